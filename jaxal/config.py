@@ -1,0 +1,272 @@
+"""Structured configs (Hydra ConfigStore), validation at start-up, and the Static / Dynamic split.
+
+The Hydra config is converted ONCE into frozen, hashable ``Settings`` (Static: shapes and loop lengths) and a
+``Dynamic`` pytree of arrays (values that may be batched or changed without recompiling). No DictConfig ever
+enters jit. Every rule a user can break raises ``ConfigError`` naming the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import typing
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Optional, Tuple
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+DOMAIN_MODULES = {
+    "grid3d2d": "jaxal.domains.grid3d2d",
+    "linkarms": "jaxal.domains.linkarms",
+    "mc2pendulum": "jaxal.domains.mc2pendulum",
+}
+METHODS = ("Proposed", "Proposed (density)", "LinearRegression", "Optimal", "Random")
+EXPECTATIONS = ("mean", "density")
+FEATURE_KINDS = ("onehot", "identity", "rbf")
+LSCDE_SCORES = ("nll", "squared")
+
+
+class ConfigError(ValueError):
+    """A user-settable value breaks a rule: names the key, the value and what is allowed."""
+
+    def __init__(self, key: str, value: Any, allowed: str):
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"invalid config: {key}={value!r}: {allowed}")
+
+
+def logspace(start: float, stop: float, num: int) -> list[float]:
+    """OmegaConf resolver ``${logspace:start,stop,num}``: a log-spaced grid as a plain list."""
+    return [float(v) for v in np.logspace(float(start), float(stop), int(num))]
+
+
+if not OmegaConf.has_resolver("logspace"):
+    OmegaConf.register_new_resolver("logspace", logspace)
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """Values swept inside ONE batch (padded and masked to one shape); None = no sweep."""
+
+    n_paired: Optional[Tuple[int, ...]] = None
+
+
+@dataclass(frozen=True)
+class ExperimentSettings:
+    name: str = "tables"
+    n_reps: int = 20
+    seed: int = 0
+    x64: bool = False
+    methods: Tuple[str, ...] = METHODS
+    sweep: SweepSettings = field(default_factory=SweepSettings)
+    max_batch: Optional[int] = None
+    devices: str = "1"
+    figures: bool = True
+
+
+@dataclass(frozen=True)
+class LSCDESettings:
+    n_kernels: int = 100
+    n_folds: int = 5
+    sigma_grid: Tuple[float, ...] = tuple(logspace(-1.5, 1.5, 9))
+    lambda_grid: Tuple[float, ...] = tuple(logspace(-3, 1, 9))
+    score: str = "nll"
+    cv_mask_heldout_centres: bool = False
+    standardize: bool = False
+
+
+@dataclass(frozen=True)
+class REIRLSettings:
+    gamma: float = 0.98
+    epsilon: float = 0.05
+    n_samples: int = 1000
+    n_iters: int = 1000
+    step_size: float = 1.0
+    max_backtracks: int = 12
+
+
+@dataclass(frozen=True)
+class MappingSettings:
+    expectation: str = "mean"
+
+
+@dataclass(frozen=True)
+class FeatureSettings:
+    kind: str = "onehot"
+    rbf_width: float = 1.0
+
+
+@dataclass(frozen=True)
+class VISettings:
+    n_sweeps: int = 1000
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All Static settings of one run (hashable: usable as a jit static argument or a cache key)."""
+
+    domain: Any
+    experiment: ExperimentSettings = field(default_factory=ExperimentSettings)
+    lscde: LSCDESettings = field(default_factory=LSCDESettings)
+    reirl: REIRLSettings = field(default_factory=REIRLSettings)
+    mapping: MappingSettings = field(default_factory=MappingSettings)
+    features: FeatureSettings = field(default_factory=FeatureSettings)
+    vi: VISettings = field(default_factory=VISettings)
+
+
+class Dynamic(NamedTuple):
+    """Hyperparameters that are traced arrays: changing them does not recompile (DESIGN 2)."""
+
+    sigma_grid: Any  # [n_sigma]
+    lambda_grid: Any  # [n_lambda]
+    gamma: Any  # []
+    epsilon: Any  # []
+    step_size: Any  # []
+
+
+def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
+    """The Dynamic pytree of a run (NumPy arrays; the caller moves them to the device)."""
+    return Dynamic(
+        sigma_grid=np.asarray(settings.lscde.sigma_grid, dtype),
+        lambda_grid=np.asarray(settings.lscde.lambda_grid, dtype),
+        gamma=np.asarray(settings.reirl.gamma, dtype),
+        epsilon=np.asarray(settings.reirl.epsilon, dtype),
+        step_size=np.asarray(settings.reirl.step_size, dtype),
+    )
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Conversion from Hydra's DictConfig
+
+
+def _freeze(cls, data: Any, prefix: str):
+    """Build frozen dataclass ``cls`` from plain ``data`` (lists -> tuples), type-checked by OmegaConf."""
+    try:
+        node = OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.create(data if data is not None else {}))
+        plain = OmegaConf.to_container(node, resolve=True)
+    except OmegaConfBaseException as err:
+        key = getattr(err, "full_key", None) or ""
+        msg = str(err).splitlines()[0]
+        raise ConfigError(f"{prefix}.{key}".rstrip("."), getattr(err, "value", None), msg) from None
+    return _build(cls, plain)
+
+
+def _build(cls, plain: dict):
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        value = plain.get(f.name)
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint) and isinstance(value, dict):
+            value = _build(hint, value)
+        elif isinstance(value, list):
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def domain_module(name: str):
+    """The module of a domain (lazy import), or a ConfigError listing the known domains."""
+    if name not in DOMAIN_MODULES:
+        raise ConfigError("domain", name, f"allowed: {', '.join(DOMAIN_MODULES)}")
+    return importlib.import_module(DOMAIN_MODULES[name])
+
+
+def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
+    if not cond:
+        raise ConfigError(key, value, allowed)
+
+
+def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) -> None:
+    """Rules shared by every domain (the domain adds its own, e.g. goals on the grid)."""
+    e, lc, r = s.experiment, s.lscde, s.reirl
+    _check(e.n_reps >= 1, "experiment.n_reps", e.n_reps, "an integer >= 1")
+    _check(e.seed >= 0, "experiment.seed", e.seed, "an integer >= 0")
+    for m in e.methods:
+        _check(m in METHODS, "experiment.methods", m, f"each one of {list(METHODS)}")
+    _check(len(e.methods) >= 1, "experiment.methods", list(e.methods), "a non-empty list")
+    _check(len(set(e.methods)) == len(e.methods), "experiment.methods", list(e.methods), "no repeats")
+    _check(e.max_batch is None or e.max_batch >= 1, "experiment.max_batch", e.max_batch, "null or >= 1")
+    _check(
+        e.devices == "auto" or (e.devices.isdigit() and int(e.devices) >= 1),
+        "experiment.devices",
+        e.devices,
+        "'auto' or an integer >= 1",
+    )
+    if e.sweep.n_paired is not None:
+        _check(
+            len(e.sweep.n_paired) >= 1,
+            "experiment.sweep.n_paired",
+            list(e.sweep.n_paired),
+            "a non-empty list of integers >= 2",
+        )
+        for n in e.sweep.n_paired:
+            _check(n >= 2, "experiment.sweep.n_paired", n, "integers >= 2")
+    _check(n_paired_max >= 2, "domain.n_paired", n_paired_max, "an integer >= 2")
+    _check(n_demos >= 1, "domain.n_demos", n_demos, "an integer >= 1")
+    _check(horizon >= 1, "domain.horizon", horizon, "an integer >= 1 (horizon > 0)")
+    _check(lc.n_kernels >= 1, "lscde.n_kernels", lc.n_kernels, "an integer >= 1")
+    _check(lc.n_folds >= 2, "lscde.n_folds", lc.n_folds, "an integer >= 2")
+    n_min = min(e.sweep.n_paired) if e.sweep.n_paired else n_paired_max
+    _check(
+        lc.n_folds <= n_min, "lscde.n_folds", lc.n_folds, f"at most the number of paired samples ({n_min})"
+    )
+    _check(len(lc.sigma_grid) >= 1, "lscde.sigma_grid", list(lc.sigma_grid), "a non-empty list of values > 0")
+    for v in lc.sigma_grid:
+        _check(np.isfinite(v) and v > 0, "lscde.sigma_grid", v, "values > 0 (a Gaussian width)")
+    _check(
+        len(lc.lambda_grid) >= 1, "lscde.lambda_grid", list(lc.lambda_grid), "a non-empty list of values > 0"
+    )
+    for v in lc.lambda_grid:
+        _check(np.isfinite(v) and v > 0, "lscde.lambda_grid", v, "values > 0 (a ridge regulariser)")
+    _check(lc.score in LSCDE_SCORES, "lscde.score", lc.score, f"one of {list(LSCDE_SCORES)}")
+    _check(0.0 <= r.gamma < 1.0, "reirl.gamma", r.gamma, "a discount rate in [0, 1)")
+    _check(np.isfinite(r.epsilon) and r.epsilon >= 0, "reirl.epsilon", r.epsilon, "a margin >= 0")
+    _check(r.n_samples >= 1, "reirl.n_samples", r.n_samples, "an integer >= 1")
+    _check(r.n_iters >= 1, "reirl.n_iters", r.n_iters, "an integer >= 1")
+    _check(np.isfinite(r.step_size) and r.step_size > 0, "reirl.step_size", r.step_size, "a step > 0")
+    _check(0 <= r.max_backtracks <= 60, "reirl.max_backtracks", r.max_backtracks, "an integer in [0, 60]")
+    _check(
+        s.mapping.expectation in EXPECTATIONS,
+        "mapping.expectation",
+        s.mapping.expectation,
+        f"one of {list(EXPECTATIONS)}",
+    )
+    _check(
+        s.features.kind in FEATURE_KINDS, "features.kind", s.features.kind, f"one of {list(FEATURE_KINDS)}"
+    )
+    _check(
+        np.isfinite(s.features.rbf_width) and s.features.rbf_width > 0,
+        "features.rbf_width",
+        s.features.rbf_width,
+        "a width > 0",
+    )
+    _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1")
+
+
+def load(cfg: DictConfig | dict) -> Settings:
+    """Validate a composed config and convert it into frozen ``Settings`` (raises ``ConfigError``)."""
+    data = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+    dom = data.get("domain") or {}
+    name = dom.get("name") if isinstance(dom, dict) else dom
+    module = domain_module(str(name))
+    sections = {
+        "experiment": ExperimentSettings,
+        "lscde": LSCDESettings,
+        "reirl": REIRLSettings,
+        "mapping": MappingSettings,
+        "features": FeatureSettings,
+        "vi": VISettings,
+    }
+    unknown = set(data) - set(sections) - {"domain", "hydra"}
+    if unknown:
+        key = sorted(unknown)[0]
+        raise ConfigError(key, data[key], f"not a config section; allowed: domain, {', '.join(sections)}")
+    kwargs = {k: _freeze(cls, data.get(k), k) for k, cls in sections.items()}
+    exp = kwargs["experiment"]
+    if isinstance(exp.devices, int):
+        kwargs["experiment"] = dataclasses.replace(exp, devices=str(exp.devices))
+    settings = Settings(domain=_freeze(module.Config, dom, "domain"), **kwargs)
+    module.validate(settings)
+    return settings

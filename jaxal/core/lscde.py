@@ -1,0 +1,256 @@
+"""Least-Squares Conditional Density Estimation (Sugiyama et al. 2010; paper eq. 3-5, 7; DESIGN 3.1).
+
+p(y|x) is modelled as alpha^T phi(x, y) / Z(x) with Gaussian product kernels (eq. 5)
+
+    phi_l(x, y) = exp(-|x - u_l|^2 / 2 sigma^2) exp(-|y - v_l|^2 / 2 sigma^2),
+
+one width sigma for x and y. Everything here works for ONE data set; padded samples (weight 0) and padded
+kernels (mask 0) let sets of different sizes share one shape, so a sweep over sample counts vmaps.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+# The reference code's density floor (MATLAB eps), a fixed constant so float32 and float64 choose alike.
+DENSITY_FLOOR = 2.2e-16
+SCORES = ("nll", "squared")
+
+
+class LSCDEModel(NamedTuple):
+    """A fitted LSCDE model."""
+
+    alpha: jax.Array  # [b] non-negative coefficients, 0 on masked kernels
+    u: jax.Array  # [b, dx] kernel centres in the expert space
+    v: jax.Array  # [b, dy] kernel centres in the agent space
+    kernel_mask: jax.Array  # [b] 1.0 for real kernels, 0.0 for padding
+    sigma: jax.Array  # [] Gaussian width
+    lam: jax.Array  # [] ridge regulariser lambda
+
+
+class CVResult(NamedTuple):
+    """Cross-validation outcome over the sigma x lambda grid."""
+
+    scores: jax.Array  # [n_sigma, n_lambda] held-out score (lower is better), mean over folds
+    sigma_index: jax.Array  # [] int32
+    lambda_index: jax.Array  # [] int32
+    sigma_at_edge: jax.Array  # [] bool: the chosen sigma is the first or last of its grid
+    lambda_at_edge: jax.Array  # [] bool
+
+
+def _sq_dists(a: jax.Array, b: jax.Array) -> jax.Array:
+    """|a_i - b_j|^2 [n, m], computed by differences (not the expanded form) so it is never negative."""
+    return jnp.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=-1)
+
+
+def choose_centres(key: jax.Array, sample_weight: jax.Array, n_kernels: int) -> tuple[jax.Array, jax.Array]:
+    """b = min(n_kernels, n_valid) centres drawn uniformly without replacement among the valid samples.
+
+    Args:
+      key: PRNG key.
+      sample_weight: [n] 1 for valid samples, 0 for padding.
+      n_kernels: static maximum number of kernels (the padded kernel count).
+    Returns:
+      (centre_idx [n_kernels] int32, kernel_mask [n_kernels] float). Padded kernels point at a valid sample
+      but are masked out.
+    """
+    n = sample_weight.shape[0]
+    priority = jax.random.uniform(key, (n,))
+    priority = jnp.where(sample_weight > 0, priority, 2.0)  # valid samples first, in random order
+    order = jnp.argsort(priority)
+    n_valid = jnp.sum(sample_weight > 0)
+    if n_kernels > n:
+        order = jnp.concatenate([order, jnp.zeros((n_kernels - n,), order.dtype)])
+    slots = jnp.arange(n_kernels)
+    kernel_mask = (slots < n_valid).astype(sample_weight.dtype)
+    centre_idx = jnp.where(slots < n_valid, order[:n_kernels], order[0]).astype(jnp.int32)
+    return centre_idx, kernel_mask
+
+
+def design_matrices(
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    u: jax.Array,
+    v: jax.Array,
+    kernel_mask: jax.Array,
+    sigma: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """H and h of the LSCDE least-squares problem (Sugiyama et al. 2010, eq. 9-10; DESIGN 3.1).
+
+    H_ll' = (sqrt(pi) sigma)^dy exp(-|v_l - v_l'|^2 / 4 sigma^2) mean_i k(x_i,u_l) k(x_i,u_l'),
+    h_l = mean_i phi_l(x_i, y_i); means weighted by ``sample_weight``; padded kernels get zero rows.
+
+    Returns:
+      (H [b, b], h [b]).
+    """
+    dy = y.shape[-1]
+    wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
+    kx = jnp.exp(-_sq_dists(x, u) / (2.0 * sigma**2)) * kernel_mask  # [n, b]
+    ky = jnp.exp(-_sq_dists(y, v) / (2.0 * sigma**2))  # [n, b]
+    kvv = jnp.exp(-_sq_dists(v, v) / (4.0 * sigma**2))  # [b, b]
+    weighted = kx * sample_weight[:, None]
+    H = (jnp.sqrt(jnp.pi) * sigma) ** dy * kvv * (weighted.T @ kx) / wsum
+    h = jnp.sum(weighted * ky, axis=0) / wsum
+    return H, h
+
+
+def _masked_eigh(H: jax.Array, kernel_mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    # Padded kernels become an identity block with zero right-hand side, so their alpha is exactly 0 and the
+    # real block is solved as if the padding were not there.
+    outer = kernel_mask[:, None] * kernel_mask[None, :]
+    Hm = H * outer + jnp.diag(1.0 - kernel_mask)
+    return jnp.linalg.eigh(Hm)
+
+
+def _alpha_from_eigh(evals, evecs, h, lam, kernel_mask):
+    coef = (evecs.T @ (h * kernel_mask)) / (evals + lam)
+    return jnp.maximum(evecs @ coef, 0.0) * kernel_mask
+
+
+def solve_alpha(H: jax.Array, h: jax.Array, lam: jax.Array, kernel_mask: jax.Array) -> jax.Array:
+    """alpha = max(0, (H + lambda I)^-1 h) on the real kernels, 0 on padding (Sugiyama et al. 2010, eq. 11)."""
+    evals, evecs = _masked_eigh(H, kernel_mask)
+    return _alpha_from_eigh(evals, evecs, h, lam, kernel_mask)
+
+
+def fit(
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    u: jax.Array,
+    v: jax.Array,
+    kernel_mask: jax.Array,
+    sigma: jax.Array,
+    lam: jax.Array,
+) -> LSCDEModel:
+    """Fit alpha for fixed (sigma, lambda) on weighted samples x [n, dx], y [n, dy] (eq. 4-5)."""
+    H, h = design_matrices(x, y, sample_weight, u, v, kernel_mask, sigma)
+    alpha = solve_alpha(H, h, lam, kernel_mask)
+    return LSCDEModel(alpha, u, v, kernel_mask, jnp.asarray(sigma), jnp.asarray(lam))
+
+
+def _log_alpha(model: LSCDEModel) -> jax.Array:
+    return jnp.where(model.alpha > 0, jnp.log(jnp.where(model.alpha > 0, model.alpha, 1.0)), -jnp.inf)
+
+
+def log_density(model: LSCDEModel, x: jax.Array, y: jax.Array) -> jax.Array:
+    """log p(y|x) = log alpha^T phi(x, y) - log Z(x), Z(x) = (sqrt(2 pi) sigma)^dy sum_l alpha_l k(x, u_l).
+
+    Computed in log space; -inf where the model puts no mass near x (all alpha_l k(x, u_l) = 0).
+    """
+    dy = y.shape[-1]
+    log_a = _log_alpha(model)
+    log_kx = -jnp.sum((x - model.u) ** 2, axis=-1) / (2.0 * model.sigma**2)
+    log_ky = -jnp.sum((y - model.v) ** 2, axis=-1) / (2.0 * model.sigma**2)
+    log_num = jax.nn.logsumexp(log_a + log_kx + log_ky)
+    log_z = dy * jnp.log(jnp.sqrt(2.0 * jnp.pi) * model.sigma) + jax.nn.logsumexp(log_a + log_kx)
+    return jnp.where(jnp.isfinite(log_z), log_num - log_z, -jnp.inf)
+
+
+def density(model: LSCDEModel, x: jax.Array, y: jax.Array) -> jax.Array:
+    """p(y|x) of eq. (6)'s integrand, normalised over y (0 where the model is empty near x)."""
+    return jnp.exp(log_density(model, x, y))
+
+
+def mixture_weights(model: LSCDEModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Eq. (7)'s soft-max weights w_j(x) = alpha_j k(x, u_j) / sum_k alpha_k k(x, u_k), in log space.
+
+    Where every alpha_j k(x, u_j) is 0 (all alpha 0), fall back to the nearest real centre (DESIGN 3.1).
+
+    Returns:
+      (w [b] summing to 1, fallback [] bool).
+    """
+    d2 = jnp.sum((x - model.u) ** 2, axis=-1)
+    logits = _log_alpha(model) - d2 / (2.0 * model.sigma**2)
+    fallback = ~jnp.isfinite(jax.nn.logsumexp(logits))
+    nearest = jnp.argmin(jnp.where(model.kernel_mask > 0, d2, jnp.inf))
+    w_nearest = jax.nn.one_hot(nearest, d2.shape[0], dtype=d2.dtype)
+    safe_logits = jnp.where(fallback, 0.0, logits)
+    w = jnp.where(fallback, w_nearest, jax.nn.softmax(safe_logits))
+    return w, fallback
+
+
+def conditional_mean(model: LSCDEModel, x: jax.Array) -> jax.Array:
+    """m(x) = E[y|x] = sum_j w_j(x) v_j (eq. 7 before averaging over the demonstration samples) -> [dy]."""
+    w, _ = mixture_weights(model, x)
+    return w @ model.v
+
+
+def _fold_score(model: LSCDEModel, x, y, heldout_weight, score: str):
+    if score == "nll":
+        logp = jax.vmap(lambda xi, yi: log_density(model, xi, yi))(x, y)
+        logp = jnp.maximum(logp, jnp.log(DENSITY_FLOOR))
+        return -jnp.sum(heldout_weight * logp) / jnp.maximum(jnp.sum(heldout_weight), 1.0)
+    # Squared-loss criterion of Sugiyama et al. (2010), eq. 16: 1/2 alpha^T H_te alpha - h_te^T alpha.
+    H, h = design_matrices(x, y, heldout_weight, model.u, model.v, model.kernel_mask, model.sigma)
+    return 0.5 * model.alpha @ H @ model.alpha - h @ model.alpha
+
+
+def cross_validate(
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    fold_ids: jax.Array,
+    centre_idx: jax.Array,
+    kernel_mask: jax.Array,
+    sigma_grid: jax.Array,
+    lambda_grid: jax.Array,
+    n_folds: int,
+    mask_heldout_centres: bool = False,
+    score: str = "nll",
+) -> tuple[LSCDEModel, CVResult]:
+    """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; DESIGN 3.1).
+
+    The folds x sigma x lambda grid is one vmapped computation: one eigendecomposition of H per (sigma, fold)
+    serves every lambda. Centres are fixed across folds (drawn once from all samples, as the reference code
+    does); ``mask_heldout_centres`` drops, in each fold, the kernels whose centre is held out.
+
+    Args:
+      x: [n, dx], y: [n, dy] paired samples; sample_weight: [n] 1 valid / 0 padding.
+      fold_ids: [n] int fold of each sample (only valid samples are ever used).
+      centre_idx: [b] int indices of the centres among the samples; kernel_mask: [b].
+      sigma_grid: [n_sigma]; lambda_grid: [n_lambda] candidate values (Dynamic: traced, no recompile).
+      n_folds: static number of folds.
+    Returns:
+      (model refitted on all samples at the chosen (sigma, lambda), CVResult).
+    """
+    if score not in SCORES:
+        raise ValueError(f"lscde.score={score!r} is not one of {SCORES}")
+    u, v = x[centre_idx], y[centre_idx]
+
+    def per_sigma_fold(sigma, fold):
+        in_fold = fold_ids == fold
+        train_w = sample_weight * (~in_fold)
+        test_w = sample_weight * in_fold
+        kmask = kernel_mask
+        if mask_heldout_centres:
+            kmask = kmask * (~in_fold[centre_idx])
+        H, h = design_matrices(x, y, train_w, u, v, kmask, sigma)
+        evals, evecs = _masked_eigh(H, kmask)
+
+        def per_lambda(lam):
+            alpha = _alpha_from_eigh(evals, evecs, h, lam, kmask)
+            model = LSCDEModel(alpha, u, v, kmask, sigma, lam)
+            return _fold_score(model, x, y, test_w, score)
+
+        return jax.vmap(per_lambda)(lambda_grid)
+
+    folds = jnp.arange(n_folds)
+    per_fold = jax.vmap(lambda s: jax.vmap(lambda f: per_sigma_fold(s, f))(folds))(sigma_grid)
+    scores = jnp.mean(per_fold, axis=1)  # [n_sigma, n_lambda]
+    flat = jnp.argmin(scores)
+    si, li = jnp.divmod(flat, scores.shape[1])
+    sigma, lam = sigma_grid[si], lambda_grid[li]
+    model = fit(x, y, sample_weight, u, v, kernel_mask, sigma, lam)
+    cv = CVResult(
+        scores=scores,
+        sigma_index=si.astype(jnp.int32),
+        lambda_index=li.astype(jnp.int32),
+        sigma_at_edge=(si == 0) | (si == sigma_grid.shape[0] - 1),
+        lambda_at_edge=(li == 0) | (li == lambda_grid.shape[0] - 1),
+    )
+    return model, cv

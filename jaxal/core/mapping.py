@@ -1,0 +1,168 @@
+"""Expert -> agent feature mappings behind one interface: LSCDE (the proposed method) and linear regression.
+
+Both turn an expert feature vector x into agent reward features psi_hat(x) [K]:
+
+* LSCDE, ``mean`` mode (the literal reading of Algorithm 1): psi(m(x)) with m(x) = E[y|x] of eq. (7);
+* LSCDE, ``density`` mode: E_{p(y|x)}[psi(y)] under the LSCDE model in closed form (DESIGN 3.2);
+* linear regression (sec. IV-C baseline): psi(A x + b), least squares on the paired samples.
+
+The feature expectation of the demonstrations is then f_hat = (1/M) sum_m sum_t gamma^t psi_hat(x_{m,t}).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxal.core import features, lscde
+
+EXPECTATIONS = ("mean", "density")
+
+
+class Standardizer(NamedTuple):
+    """Per-dimension affine units change fitted on the paired samples (identity when not standardising)."""
+
+    x_mean: jax.Array  # [dx]
+    x_scale: jax.Array  # [dx]
+    y_mean: jax.Array  # [dy]
+    y_scale: jax.Array  # [dy]
+
+
+class LSCDEMapping(NamedTuple):
+    """LSCDE fitted in standardised units, with the units change that maps its centres back."""
+
+    model: lscde.LSCDEModel  # in standardised units
+    cv: lscde.CVResult
+    units: Standardizer
+
+
+class LinearMapping(NamedTuple):
+    """y = A x + b fitted by (weighted) least squares."""
+
+    A: jax.Array  # [dy, dx]
+    b: jax.Array  # [dy]
+
+
+def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, standardize: bool) -> Standardizer:
+    """Mean and sd of each dimension over the valid paired samples (DESIGN 3.1, "Units")."""
+    if not standardize:
+        return Standardizer(
+            jnp.zeros(x.shape[-1], x.dtype),
+            jnp.ones(x.shape[-1], x.dtype),
+            jnp.zeros(y.shape[-1], y.dtype),
+            jnp.ones(y.shape[-1], y.dtype),
+        )
+    wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
+
+    def moments(z):
+        mean = sample_weight @ z / wsum
+        var = sample_weight @ (z - mean) ** 2 / wsum
+        # A constant dimension keeps unit scale rather than dividing by zero.
+        return mean, jnp.where(var > 0, jnp.sqrt(jnp.where(var > 0, var, 1.0)), 1.0)
+
+    xm, xs = moments(x)
+    ym, ys = moments(y)
+    return Standardizer(xm, xs, ym, ys)
+
+
+def fit_lscde_mapping(
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    fold_ids: jax.Array,
+    centre_idx: jax.Array,
+    kernel_mask: jax.Array,
+    sigma_grid: jax.Array,
+    lambda_grid: jax.Array,
+    n_folds: int,
+    standardize: bool = False,
+    mask_heldout_centres: bool = False,
+    score: str = "nll",
+) -> LSCDEMapping:
+    """Cross-validated LSCDE fit (Algorithm 1, line 3) on paired samples x [n, dx], y [n, dy]."""
+    units = fit_standardizer(x, y, sample_weight, standardize)
+    xs = (x - units.x_mean) / units.x_scale
+    ys = (y - units.y_mean) / units.y_scale
+    model, cv = lscde.cross_validate(
+        xs,
+        ys,
+        sample_weight,
+        fold_ids,
+        centre_idx,
+        kernel_mask,
+        sigma_grid,
+        lambda_grid,
+        n_folds,
+        mask_heldout_centres=mask_heldout_centres,
+        score=score,
+    )
+    return LSCDEMapping(model, cv, units)
+
+
+def lscde_conditional_mean(mapping: LSCDEMapping, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """m(x) of eq. (7) in the agent space's original units -> ([dy], fallback [] bool)."""
+    u = mapping.units
+    w, fallback = lscde.mixture_weights(mapping.model, (x - u.x_mean) / u.x_scale)
+    v = mapping.model.v * u.y_scale + u.y_mean
+    return w @ v, fallback
+
+
+def lscde_psi(
+    kind: str, fmap: features.FeatureMap, mapping: LSCDEMapping, x: jax.Array, expectation: str
+) -> tuple[jax.Array, jax.Array]:
+    """psi_hat(x) [K] for one expert feature vector under the LSCDE mapping, and whether it fell back."""
+    if expectation not in EXPECTATIONS:
+        raise ValueError(f"mapping.expectation={expectation!r} is not one of {EXPECTATIONS}")
+    u = mapping.units
+    w, fallback = lscde.mixture_weights(mapping.model, (x - u.x_mean) / u.x_scale)
+    v = mapping.model.v * u.y_scale + u.y_mean
+    mean_psi = features.psi(kind, fmap, w @ v)
+    if expectation == "mean":
+        return mean_psi, fallback
+    sigma = mapping.model.sigma * u.y_scale
+    dens = features.expected_psi_gaussian_mixture(kind, fmap, w, v, sigma)
+    # A density that underflows at every agent state falls back to the mean mode's nearest state.
+    empty = ~(jnp.sum(jnp.abs(dens)) > 0)
+    return jnp.where(empty, mean_psi, dens), fallback | empty
+
+
+def fit_linear(x: jax.Array, y: jax.Array, sample_weight: jax.Array) -> LinearMapping:
+    """Weighted least squares y ~ A x + b (sec. IV-C's baseline; padded samples have weight 0).
+
+    ``lstsq`` returns the minimum-norm solution, so degenerate samples (all identical) still give finite A, b.
+    """
+    design = jnp.concatenate([x, jnp.ones((x.shape[0], 1), x.dtype)], axis=1)
+    sw = jnp.sqrt(sample_weight)[:, None]
+    coef, *_ = jnp.linalg.lstsq(design * sw, y * sw)
+    return LinearMapping(A=coef[:-1].T, b=coef[-1])
+
+
+def linear_psi(kind: str, fmap: features.FeatureMap, mapping: LinearMapping, x: jax.Array) -> jax.Array:
+    """psi(A x + b) [K] for one expert feature vector."""
+    return features.psi(kind, fmap, mapping.A @ x + mapping.b)
+
+
+def lscde_feature_expectation(
+    kind: str,
+    fmap: features.FeatureMap,
+    mapping: LSCDEMapping,
+    x_demos: jax.Array,
+    gamma: jax.Array,
+    expectation: str,
+) -> tuple[jax.Array, jax.Array]:
+    """f_hat of eq. (7) generalised to psi: demonstrations x_demos [M, H, dx] -> ([K], n_fallbacks [])."""
+    flat = x_demos.reshape(-1, x_demos.shape[-1])
+    psi_flat, fallback = jax.vmap(lambda xi: lscde_psi(kind, fmap, mapping, xi, expectation))(flat)
+    psi_demos = psi_flat.reshape(x_demos.shape[:2] + psi_flat.shape[-1:])
+    return features.feature_expectation(psi_demos, gamma), jnp.sum(fallback).astype(jnp.int32)
+
+
+def linear_feature_expectation(
+    kind: str, fmap: features.FeatureMap, mapping: LinearMapping, x_demos: jax.Array, gamma: jax.Array
+) -> jax.Array:
+    """f_hat under the linear-regression mapping: x_demos [M, H, dx] -> [K]."""
+    flat = x_demos.reshape(-1, x_demos.shape[-1])
+    psi_flat = jax.vmap(lambda xi: linear_psi(kind, fmap, mapping, xi))(flat)
+    return features.feature_expectation(psi_flat.reshape(x_demos.shape[:2] + psi_flat.shape[-1:]), gamma)

@@ -1,0 +1,140 @@
+"""Deterministic tabular MDPs as next-state tables (DESIGN 3.4).
+
+An MDP is ``next_state: int32[S, A]`` (sparse by construction; never a dense S x A x S tensor) with a reward
+on states received in the current state: V(s) = R(s) + gamma max_a V(next_state[s, a]). Loops have fixed
+trip counts (``lax.scan``), so everything vmaps without running to the slowest member.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Actions whose value is within this relative tolerance of the best are ties (float32 values).
+TIE_RTOL = 1e-5
+
+
+def grid_next_state(shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, int]:
+    """Next-state table of a d-dimensional grid with moves {-1, 0, 1}^d clipped at the border (sec. IV-A).
+
+    States are in C order over ``shape``; actions in ``itertools.product([-1, 0, 1], repeat=d)`` order.
+
+    Returns:
+      (next_state int32[S, 3^d], coords int32[S, d] zero-based, stay_action index).
+    """
+    coords = np.stack(np.unravel_index(np.arange(int(np.prod(shape))), shape), axis=1)
+    moves = np.array(list(itertools.product([-1, 0, 1], repeat=len(shape))))
+    dest = np.clip(coords[:, None, :] + moves[None, :, :], 0, np.asarray(shape) - 1)
+    next_state = np.ravel_multi_index(tuple(np.moveaxis(dest, -1, 0)), shape).astype(np.int32)
+    stay = int(np.flatnonzero(np.all(moves == 0, axis=1))[0])
+    return next_state, coords.astype(np.int32), stay
+
+
+def bellman_q(next_state: jax.Array, reward: jax.Array, V: jax.Array, gamma: jax.Array) -> jax.Array:
+    """Q(s, a) = R(s) + gamma V(next_state[s, a]) -> [S, A]."""
+    return reward[:, None] + gamma * V[next_state]
+
+
+def value_iteration(
+    next_state: jax.Array, reward: jax.Array, gamma: jax.Array, n_sweeps: int
+) -> tuple[jax.Array, jax.Array]:
+    """Value iteration V <- max_a R + gamma V[next] for a fixed number of sweeps (classical VI, sec. III-D).
+
+    Args:
+      next_state: int32[S, A]; reward: [S]; gamma: []; n_sweeps: static.
+    Returns:
+      (V [S], residual [] = max |V_n - V_{n-1}| of the last sweep).
+    """
+
+    def sweep(V, _):
+        return jnp.max(bellman_q(next_state, reward, V, gamma), axis=1), None
+
+    V_prev, _ = jax.lax.scan(sweep, jnp.zeros_like(reward), None, length=max(n_sweeps - 1, 0))
+    V, _ = sweep(V_prev, None)
+    return V, jnp.max(jnp.abs(V - V_prev))
+
+
+def near_optimal_actions(Q: jax.Array, rtol: float = TIE_RTOL) -> jax.Array:
+    """Mask [S, A] of the actions within a relative tolerance of the best action's value."""
+    best = jnp.max(Q, axis=1, keepdims=True)
+    return Q >= best - rtol * jnp.maximum(jnp.abs(best), 1e-30)
+
+
+def greedy_policy(Q: jax.Array, stay_action: int, rtol: float = TIE_RTOL) -> jax.Array:
+    """Deterministic greedy policy int32[S]: the stay action wins ties, then the lowest index (DESIGN 3.4).
+
+    Letting "stay" win keeps an agent still under a constant reward instead of wandering (or an arm spinning).
+    """
+    ties = near_optimal_actions(Q, rtol)
+    first = jnp.argmax(ties, axis=1)
+    return jnp.where(ties[:, stay_action], stay_action, first).astype(jnp.int32)
+
+
+def policy_successor(next_state: jax.Array, policy: jax.Array) -> jax.Array:
+    """s -> next_state[s, policy[s]], int32[S]."""
+    return jnp.take_along_axis(next_state, policy[:, None], axis=1)[:, 0]
+
+
+def evaluate_policy(
+    next_state: jax.Array, policy: jax.Array, reward: jax.Array, gamma: jax.Array, n_doublings: int = 12
+) -> jax.Array:
+    """V^pi of a deterministic policy by pointer doubling: V = sum_{t < 2^n} gamma^t R(s_t) (exact to float).
+
+    Doubling composes the successor map with itself, so 2^12 = 4096 steps cost 12 gathers; the neglected tail
+    gamma^4096 / (1 - gamma) max|R| is ~1e-34 at gamma = 0.98.
+    """
+    succ = policy_successor(next_state, policy)
+
+    def double(carry, _):
+        value, succ_k, discount_k = carry
+        value = value + discount_k * value[succ_k]
+        return (value, succ_k[succ_k], discount_k * discount_k), None
+
+    (value, _, _), _ = jax.lax.scan(double, (reward, succ, gamma), None, length=n_doublings)
+    return value
+
+
+def rollout(successor: jax.Array, start: jax.Array, n_steps: int) -> jax.Array:
+    """The state reached after ``n_steps`` steps of a deterministic successor map from ``start``."""
+
+    def step(s, _):
+        return successor[s], None
+
+    final, _ = jax.lax.scan(step, start, None, length=n_steps)
+    return final
+
+
+def sample_trajectories(
+    key: jax.Array, next_state: jax.Array, action_mask: jax.Array, starts: jax.Array, horizon: int
+) -> jax.Array:
+    """Trajectories int32[M, H] choosing uniformly among the allowed actions of each state.
+
+    ``action_mask`` [S, A] says which actions may be taken: all True for a uniform random policy,
+    ``near_optimal_actions(Q)`` for an optimal policy with uniform tie-breaking. Row m starts at starts[m]
+    (t = 0 is the start state; H states per trajectory).
+    """
+    logits = jnp.where(action_mask, 0.0, -jnp.inf)
+
+    def step(states, k):
+        actions = jax.random.categorical(k, logits[states])
+        nxt = next_state[states, actions]
+        return nxt, states
+
+    keys = jax.random.split(key, horizon)
+    _, traj = jax.lax.scan(step, starts, keys)
+    return traj.T.astype(jnp.int32)
+
+
+def discounted_visit_counts(traj: jax.Array, n_states: int, gamma: jax.Array) -> jax.Array:
+    """Discounted state-visit counts sum_t gamma^t [s_{m,t} = s] of trajectories int32[M, H] -> [M, S].
+
+    These are the one-hot feature counts of sec. II; a scatter-add avoids materialising [M, H, S].
+    """
+    n_traj, horizon = traj.shape
+    discount = gamma ** jnp.arange(horizon, dtype=jnp.result_type(gamma, jnp.float32))
+    rows = jnp.broadcast_to(jnp.arange(n_traj)[:, None], traj.shape)
+    counts = jnp.zeros((n_traj, n_states), discount.dtype)
+    return counts.at[rows, traj].add(jnp.broadcast_to(discount, traj.shape))

@@ -1,0 +1,74 @@
+"""Evaluation metrics (paper sec. IV-A-2, DESIGN 3.5): policy loss, terminal state, learning curves."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxal.core import mdp
+
+# R_hat values within this relative distance of the maximum count as tied maxima (float32 rewards).
+ARGMAX_RTOL = 1e-6
+
+
+def argmax_ties(reward: jax.Array, rtol: float = ARGMAX_RTOL) -> jax.Array:
+    """Mask [S] of the states tied for the maximum of R_hat (all states for a constant reward)."""
+    best = jnp.max(reward)
+    scale = jnp.maximum(jnp.max(jnp.abs(reward)), 1e-30)
+    return reward >= best - rtol * scale
+
+
+def normalised_goal_values(next_state: jax.Array, gamma: jax.Array, n_sweeps: int) -> jax.Array:
+    """Vbar_g(s) = V_g(s) / max_s V_g(s) for every goal g, V_g optimal for reward 1 at g -> [S_goal, S].
+
+    Computed once per agent MDP (it depends on nothing learned), so the policy loss of any estimated goal is
+    a table look-up.
+    """
+    n_states = next_state.shape[0]
+
+    def one_goal(g):
+        V, _ = mdp.value_iteration(next_state, jax.nn.one_hot(g, n_states), gamma, n_sweeps)
+        return V / jnp.max(V)
+
+    return jax.lax.map(one_goal, jnp.arange(n_states), batch_size=min(n_states, 64))
+
+
+def policy_loss_table(vbar: jax.Array, goals: jax.Array) -> jax.Array:
+    """L(g, g') = mean_s |Vbar_g(s) - Vbar_g'(s)| for each true goal g in ``goals`` and every g' -> [G, S]."""
+    return jax.vmap(lambda g: jnp.mean(jnp.abs(vbar[g][None, :] - vbar), axis=1))(goals)
+
+
+def policy_loss(loss_row: jax.Array, reward: jax.Array) -> jax.Array:
+    """The paper's policy loss (sec. IV-A-2; Ramachandran & Amir's variant) of R_hat for one true goal.
+
+    g_hat = argmax_s R_hat(s); L = mean_s |Vbar_g(s) - Vbar_g_hat(s)|. Ties for the maximum (a constant
+    reward included) give the mean of L over the tied states: the expected loss of a uniform tie-break.
+
+    Args:
+      loss_row: [S] L(g, g') for the true goal g and every candidate g' (``policy_loss_table``).
+      reward: [S] R_hat.
+    """
+    ties = argmax_ties(reward)
+    return jnp.sum(jnp.where(ties, loss_row, 0.0)) / jnp.sum(ties)
+
+
+def tied_mean(values: jax.Array, reward: jax.Array) -> jax.Array:
+    """Mean of ``values`` [S, ...] over the states tied for max R_hat (e.g. g_hat's coordinates)."""
+    ties = argmax_ties(reward).astype(values.dtype)
+    return jnp.tensordot(ties, values, axes=1) / jnp.sum(ties)
+
+
+def policy_loss_classic(
+    next_state: jax.Array, true_reward: jax.Array, v_star: jax.Array, policy: jax.Array, gamma: jax.Array
+) -> jax.Array:
+    """Classical policy loss mean_s |V*(s) - V^pi_hat(s)| / max_s V*(s) under the TRUE reward (DESIGN 3.5)."""
+    v_pi = mdp.evaluate_policy(next_state, policy, true_reward, gamma)
+    return jnp.mean(jnp.abs(v_star - v_pi)) / jnp.max(v_star)
+
+
+def moving_average(x: jax.Array, window: int) -> jax.Array:
+    """Trailing moving average over the last axis; the first window-1 entries average what exists so far."""
+    c = jnp.cumsum(x, axis=-1)
+    shifted = jnp.concatenate([jnp.zeros_like(c[..., :window]), c[..., :-window]], axis=-1)
+    counts = jnp.minimum(jnp.arange(1, x.shape[-1] + 1), window)
+    return (c - shifted[..., : x.shape[-1]]) / counts

@@ -1,0 +1,132 @@
+"""Relative Entropy IRL (Boularias, Kober, Peters 2011; paper sec. III-D; DESIGN 3.3).
+
+REIRL maximises the dual
+
+    g(theta) = theta^T f_hat - log( (1/N) sum_i exp(theta^T f_i) ) - eps |theta|_1
+
+over sampled trajectory feature counts f_i (rows of F). With a uniform sampling policy every importance
+weight is 1, so the gradient of the smooth part is f_hat - softmax(F theta)^T F. The eps term is handled by
+its exact proximal map (soft thresholding), with a bounded backtracking line search that restarts from the
+same initial step every iteration and never grows past it (a growing step overflows where the dual is
+unbounded; a fixed step oscillates where the curvature is large).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class REIRLResult(NamedTuple):
+    """Outcome of one REIRL run."""
+
+    theta: jax.Array  # [K] reward weights, R_hat(s) = theta^T psi(y(s))
+    theta_half: jax.Array  # [K] theta after half the iterations (for the stability of argmax R_hat)
+    grad_norm: jax.Array  # [] final proximal-gradient norm |theta - prox(theta + t grad)| / t
+    step: jax.Array  # [] step accepted at the last iteration
+    nonfinite_steps: jax.Array  # [] int32 iterations whose candidate was not finite (the step was refused)
+
+
+def smooth_dual(theta: jax.Array, f_hat: jax.Array, F: jax.Array) -> jax.Array:
+    """Smooth part of the REIRL dual: theta^T f_hat - logsumexp(F theta) + log N."""
+    return theta @ f_hat - jax.nn.logsumexp(F @ theta) + jnp.log(F.shape[0])
+
+
+def smooth_grad(theta: jax.Array, f_hat: jax.Array, F: jax.Array) -> jax.Array:
+    """Gradient of ``smooth_dual``: f_hat - softmax(F theta)^T F (all importance weights 1)."""
+    return f_hat - jax.nn.softmax(F @ theta) @ F
+
+
+def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
+    """prox of tau |.|_1: sign(z) max(|z| - tau, 0)."""
+    return jnp.sign(z) * jnp.maximum(jnp.abs(z) - tau, 0.0)
+
+
+def reirl(
+    f_hat: jax.Array,
+    F: jax.Array,
+    epsilon: jax.Array,
+    step_size: jax.Array,
+    n_iters: int,
+    max_backtracks: int,
+    chunk: int = 1,
+) -> REIRLResult:
+    """Proximal gradient ascent on the REIRL dual from theta_0 = 0 (DESIGN 3.3).
+
+    Each iteration tries t = step_size, step_size/2, ... (at most ``max_backtracks`` halvings) and takes the
+    first t whose prox step satisfies the sufficient-increase condition of the smooth part
+    s(theta+) >= s(theta) + grad^T d - |d|^2 / 2t, d = theta+ - theta; if none does, the smallest t.
+    The candidates are evaluated ``chunk`` at a time (one [chunk, K] x [K, N] product) until one passes, so
+    an iteration that accepts an early step costs one chunk instead of the whole ladder; the accepted step
+    is the same as evaluating the ladder one halving at a time.
+
+    Args:
+      f_hat: [K] feature expectation of the demonstrations (discounted counts, sec. II).
+      F: [N, K] discounted feature counts of the N sampled trajectories.
+      epsilon: [] margin eps of eq. (1). step_size: [] initial step t0. (Dynamic: traced.)
+      n_iters, max_backtracks: static loop lengths; chunk: static candidates per product.
+    Returns:
+      REIRLResult.
+    """
+    dtype = F.dtype
+    log_n = jnp.log(jnp.asarray(F.shape[0], dtype))
+    n_cand = max_backtracks + 1
+    n_chunks = -(-n_cand // chunk)
+    ladder = jnp.arange(n_chunks * chunk)
+    ts_all = step_size * 0.5 ** jnp.minimum(ladder, max_backtracks).astype(dtype)  # [n_chunks * chunk]
+
+    eps32 = jnp.finfo(dtype).eps
+
+    def smooth(theta, logits):
+        return theta @ f_hat - jax.nn.logsumexp(logits, axis=-1) + log_n
+
+    def rounding(theta, logits):
+        # The float error of evaluating s: near the optimum the true increase drops below it, and without
+        # this slack the test fails on rounding alone and every iteration runs the whole ladder.
+        return 16.0 * eps32 * (jnp.abs(theta @ f_hat) + jnp.abs(jax.nn.logsumexp(logits)) + log_n)
+
+    def iteration(carry, _):
+        theta, logits, s0 = carry
+        grad = f_hat - jax.nn.softmax(logits) @ F
+        slack = rounding(theta, logits)
+
+        def try_chunk(state):
+            i, _, _, _, _ = state
+            js = i * chunk + jnp.arange(chunk)
+            ts = jax.lax.dynamic_slice(ts_all, (i * chunk,), (chunk,))
+            cand = soft_threshold(theta[None, :] + ts[:, None] * grad[None, :], (ts * epsilon)[:, None])
+            cand_logits = cand @ F.T  # [chunk, N]
+            s_cand = smooth(cand, cand_logits)
+            d = cand - theta[None, :]
+            bound = s0 + d @ grad - jnp.sum(d * d, axis=1) / (2.0 * ts) - slack
+            finite = jnp.isfinite(s_cand) & jnp.all(jnp.isfinite(cand_logits), axis=1)
+            ok = ((s_cand >= bound) & finite) | (js == max_backtracks)
+            ok = ok & (js <= max_backtracks)
+            pick = jnp.argmax(ok)
+            return (i + 1, jnp.any(ok), cand[pick], cand_logits[pick], (s_cand[pick], ts[pick], finite[pick]))
+
+        def not_done(state):
+            return ~state[1]
+
+        init = (jnp.int32(0), jnp.bool_(False), theta, logits, (s0, step_size, jnp.bool_(True)))
+        _, _, new_theta, new_logits, (new_s, t, finite) = jax.lax.while_loop(not_done, try_chunk, init)
+        # A candidate that overflowed is refused: keep the iterate (and count it).
+        new_theta = jnp.where(finite, new_theta, theta)
+        new_logits = jnp.where(finite, new_logits, logits)
+        new_s = jnp.where(finite, new_s, s0)
+        return (new_theta, new_logits, new_s), (t, ~finite)
+
+    theta0 = jnp.zeros_like(f_hat)
+    logits0 = jnp.zeros(F.shape[0], dtype)
+    carry0 = (theta0, logits0, smooth(theta0, logits0))
+    half = n_iters // 2
+    carry_half, (_, bad1) = jax.lax.scan(iteration, carry0, None, length=half)
+    (theta, _, _), (steps, bad2) = jax.lax.scan(iteration, carry_half, None, length=n_iters - half)
+    t_last = steps[-1]
+    grad = smooth_grad(theta, f_hat, F)
+    prox = soft_threshold(theta + t_last * grad, t_last * epsilon)
+    grad_norm = jnp.linalg.norm(prox - theta) / t_last
+    nonfinite = (jnp.sum(bad1) + jnp.sum(bad2)).astype(jnp.int32)
+    return REIRLResult(theta, carry_half[0], grad_norm, t_last, nonfinite)

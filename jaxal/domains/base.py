@@ -1,0 +1,59 @@
+"""The Domain interface: what Algorithm 1 needs from a domain, and nothing domain-specific beyond it.
+
+A domain is a NamedTuple of pure functions plus a params pytree of arrays. The pipeline in
+``jaxal.experiment`` calls these functions for ONE repetition and ONE condition (condition index ``c`` is
+a traced int32 scalar, so the condition axis can be added with ``jax.vmap``); it never looks inside
+``params``.
+
+Observations ("obs") are whatever the domain uses to denote agent states along a trajectory: state indices
+(int32) for tabular domains, feature vectors for continuous ones. ``trajectory_features`` turns them into
+discounted reward-feature counts sum_t gamma^t psi(y(s_t)), so the pipeline never needs to know which it is
+(and a tabular domain can count visits with a scatter instead of materialising one-hot vectors).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+
+from jaxal.core.features import FeatureMap
+
+
+class Domain(NamedTuple):
+    """One domain of the paper (sec. IV), as pure functions over ``params``.
+
+    Fields:
+      name: the domain's config name (``grid3d2d``, ``linkarms``, ``mc2pendulum``).
+      condition_labels: one label per goal condition, e.g. ``("(7,7,7)", "(12,12,3)")``.
+      feature_kind: reward feature map psi in the agent space: ``onehot`` | ``identity`` | ``rbf``.
+      feature_map: the parameters of psi (agent state features for ``onehot``, lattice for ``rbf``).
+      params: pytree of arrays (MDP tables, features, goals); passed to every function below.
+      paired_samples(params, key, n_max) -> (x [n_max, dx], y [n_max, dy]): corresponding points
+        (x^c_i, y^c_i), i.i.d. or in a random order, so that any prefix is a valid smaller sample set.
+      expert_demos(params, key, c) -> x [M, H, dx]: expert demonstrations in the EXPERT feature space,
+        padded with their final state to the horizon H.
+      agent_demos(params, key, c, kind) -> obs [M, H, ...]: agent-space demonstrations for the baselines,
+        ``kind`` in {"optimal", "random"} (a static Python string).
+      reirl_samples(params, key) -> obs [N, H, ...]: REIRL's sampled trajectories in the agent MDP
+        (uniform random policy, from the task's own initial-state distribution d_0).
+      trajectory_features(params, obs [M, H, ...], gamma) -> [M, K]: discounted reward-feature counts.
+      evaluate(params, c, theta, theta_half, gamma) -> dict[str, Array]: forward RL on R_hat = theta^T psi
+        and the domain's metrics for condition c, as a flat dict of arrays with a fixed shape (``theta_half``,
+        REIRL's iterate at half its iterations, tells whether argmax R_hat had settled).
+      condition_has_truth: per condition, whether the agent has a ground-truth goal (an Optimal
+        baseline); where it has none the report leaves the Optimal row out of that condition.
+    """
+
+    name: str
+    condition_labels: tuple[str, ...]
+    condition_has_truth: tuple[bool, ...]
+    feature_kind: str
+    feature_map: FeatureMap
+    params: Any
+    paired_samples: Callable[[Any, jax.Array, int], tuple[jax.Array, jax.Array]]
+    expert_demos: Callable[[Any, jax.Array, jax.Array], jax.Array]
+    agent_demos: Callable[[Any, jax.Array, jax.Array, str], jax.Array]
+    reirl_samples: Callable[[Any, jax.Array], jax.Array]
+    trajectory_features: Callable[[Any, jax.Array, jax.Array], jax.Array]
+    evaluate: Callable[[Any, jax.Array, jax.Array, jax.Array, jax.Array], dict]

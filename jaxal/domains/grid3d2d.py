@@ -1,0 +1,235 @@
+"""3D -> 2D grid world (paper sec. IV-A; DESIGN 4.1).
+
+Expert: states (x, y, z) in {1..15}^3, 27 actions {-1,0,1}^3 clipped at the border, reward 1 at the goal x^g.
+Agent: (x, y) in {1..15}^2, 9 actions. Features are the coordinates; the agent's true goal is (x^g_1, x^g_2).
+Paired samples: y^c uniform over agent states (with replacement), x^c = (y^c, z) with z uniform.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Tuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxal.config import ConfigError, Settings, validate_common
+from jaxal.core import features, mdp, metrics
+from jaxal.domains.base import Domain
+
+
+@dataclass(frozen=True)
+class Config:
+    """``domain.*`` keys of the grid world (configs/domain/grid3d2d.yaml)."""
+
+    name: str = "grid3d2d"
+    expert_shape: Tuple[int, ...] = (15, 15, 15)
+    agent_shape: Tuple[int, ...] = (15, 15)
+    goals: Tuple[Any, ...] = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
+    n_paired: int = 100
+    n_demos: int = 30
+    horizon: int = 50
+
+
+class GridParams(NamedTuple):
+    """Arrays of the grid domain (built once per configuration)."""
+
+    expert_next: jax.Array  # [Sx, 27] int32
+    expert_features: jax.Array  # [Sx, 3] coordinates, 1-based
+    expert_opt_mask: jax.Array  # [C, Sx, 27] bool: optimal actions for each goal (uniform tie-breaking)
+    agent_next: jax.Array  # [Sy, 9] int32
+    agent_features: jax.Array  # [Sy, 2] coordinates, 1-based
+    agent_opt_mask: jax.Array  # [C, Sy, 9] bool
+    agent_goal: jax.Array  # [C] int32 true agent goal state
+    psi_table: jax.Array  # [Sy, K] reward features of every agent state
+    loss_table: jax.Array  # [C, Sy] policy loss L(g_c, g') for every candidate g'
+    v_star: jax.Array  # [C, Sy] optimal value under the true reward (1 at the agent goal)
+
+
+def validate(s: Settings) -> None:
+    """Grid-specific rules on top of ``validate_common``."""
+    d = s.domain
+    validate_common(
+        s,
+        d.n_paired if not s.experiment.sweep.n_paired else max(s.experiment.sweep.n_paired),
+        d.n_demos,
+        d.horizon,
+    )
+    for key, shape in (("domain.expert_shape", d.expert_shape), ("domain.agent_shape", d.agent_shape)):
+        if len(shape) < 1 or any((not isinstance(n, int)) or n < 1 for n in shape):
+            raise ConfigError(key, list(shape), "a non-empty list of positive integers")
+    if len(d.expert_shape) <= len(d.agent_shape) or tuple(d.expert_shape[: len(d.agent_shape)]) != tuple(
+        d.agent_shape
+    ):
+        raise ConfigError(
+            "domain.expert_shape",
+            list(d.expert_shape),
+            f"one more axis than domain.agent_shape={list(d.agent_shape)}, sharing its first axes",
+        )
+    goals = d.goals
+    if len(goals) < 1:
+        raise ConfigError("domain.goals", [], "a non-empty list of goals")
+    for g in goals:
+        if (
+            (not isinstance(g, tuple | list))
+            or len(g) != len(d.expert_shape)
+            or any(
+                (not isinstance(v, int)) or not 1 <= v <= n for v, n in zip(g, d.expert_shape, strict=False)
+            )
+        ):
+            raise ConfigError(
+                "domain.goals",
+                list(g) if isinstance(g, tuple | list) else g,
+                f"goals on the expert grid: {len(d.expert_shape)} integers in 1..n per axis "
+                f"of {list(d.expert_shape)}",
+            )
+    if s.features.kind == "identity" and s.mapping.expectation not in ("mean", "density"):
+        raise ConfigError("mapping.expectation", s.mapping.expectation, "mean or density")
+
+
+def condition_label(goal) -> str:
+    return "(" + ",".join(str(int(v)) for v in goal) + ")"
+
+
+def _goals(s: Settings) -> tuple[tuple[int, ...], ...]:
+    return tuple(tuple(g) for g in s.domain.goals)
+
+
+def feature_map(kind: str, agent_features: np.ndarray, rbf_width: float) -> features.FeatureMap:
+    """psi over the agent grid: onehot/rbf centres on the agent states (DESIGN 3.2)."""
+    return features.FeatureMap(jnp.asarray(agent_features, jnp.float32), jnp.asarray(rbf_width, jnp.float32))
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def _optimal_masks(next_state, goals, gamma, n_sweeps):
+    n_states = next_state.shape[0]
+
+    def one(g):
+        reward = jax.nn.one_hot(g, n_states)
+        V, _ = mdp.value_iteration(next_state, reward, gamma, n_sweeps)
+        return mdp.near_optimal_actions(mdp.bellman_q(next_state, reward, V, gamma)), V
+
+    return jax.lax.map(one, goals)
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def _loss_tables(next_state, goals, gamma, n_sweeps):
+    vbar = metrics.normalised_goal_values(next_state, gamma, n_sweeps)
+    return metrics.policy_loss_table(vbar, goals)
+
+
+def build_params(s: Settings) -> GridParams:
+    """Tables, optimal policies and the policy-loss look-up table of the grid (computed once)."""
+    d = s.domain
+    gamma = jnp.asarray(s.reirl.gamma, jnp.float32)
+    ex_next, ex_coords, _ = mdp.grid_next_state(tuple(d.expert_shape))
+    ag_next, ag_coords, _ = mdp.grid_next_state(tuple(d.agent_shape))
+    goals = np.asarray(_goals(s), np.int64) - 1
+    expert_goal = np.ravel_multi_index(tuple(goals.T), tuple(d.expert_shape)).astype(np.int32)
+    agent_goal = np.ravel_multi_index(tuple(goals[:, : len(d.agent_shape)].T), tuple(d.agent_shape))
+    agent_goal = agent_goal.astype(np.int32)
+    ex_mask, _ = _optimal_masks(jnp.asarray(ex_next), jnp.asarray(expert_goal), gamma, s.vi.n_sweeps)
+    ag_mask, v_star = _optimal_masks(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
+    loss_table = _loss_tables(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
+    agent_features = (ag_coords + 1).astype(np.float32)
+    fmap = feature_map(s.features.kind, agent_features, s.features.rbf_width)
+    psi_table = jax.vmap(lambda y: features.psi(s.features.kind, fmap, y))(jnp.asarray(agent_features))
+    return GridParams(
+        expert_next=jnp.asarray(ex_next),
+        expert_features=jnp.asarray(ex_coords + 1, jnp.float32),
+        expert_opt_mask=ex_mask,
+        agent_next=jnp.asarray(ag_next),
+        agent_features=jnp.asarray(agent_features),
+        agent_opt_mask=ag_mask,
+        agent_goal=jnp.asarray(agent_goal),
+        psi_table=psi_table,
+        loss_table=loss_table,
+        v_star=v_star,
+    )
+
+
+def build(s: Settings) -> Domain:
+    """The grid world as a ``Domain`` (DESIGN 4.1)."""
+    d = s.domain
+    kind = s.features.kind
+    params = build_params(s)
+    fmap = feature_map(kind, np.asarray(params.agent_features), s.features.rbf_width)
+    n_agent = params.agent_next.shape[0]
+    n_expert = params.expert_next.shape[0]
+    n_agent_dims = len(d.agent_shape)
+    z_sizes = tuple(d.expert_shape[n_agent_dims:])
+    stay = mdp.grid_next_state(tuple(d.agent_shape))[2]
+    horizon, n_demos, n_samples, n_sweeps = d.horizon, d.n_demos, s.reirl.n_samples, s.vi.n_sweeps
+
+    def paired_samples(p: GridParams, key, n_max):
+        k_y, k_z = jax.random.split(key)
+        y_idx = jax.random.randint(k_y, (n_max,), 0, n_agent)
+        z = jnp.stack(
+            [
+                jax.random.randint(k, (n_max,), 1, n + 1)
+                for k, n in zip(jax.random.split(k_z, len(z_sizes)), z_sizes, strict=True)
+            ],
+            axis=1,
+        )
+        y = p.agent_features[y_idx]
+        return jnp.concatenate([y, z.astype(y.dtype)], axis=1), y
+
+    def expert_demos(p: GridParams, key, c):
+        k_start, k_walk = jax.random.split(key)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert)
+        traj = mdp.sample_trajectories(k_walk, p.expert_next, p.expert_opt_mask[c], starts, horizon)
+        return p.expert_features[traj]
+
+    def agent_demos(p: GridParams, key, c, kind_: str):
+        k_start, k_walk = jax.random.split(key)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent)
+        mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
+        return mdp.sample_trajectories(k_walk, p.agent_next, mask, starts, horizon)
+
+    def reirl_samples(p: GridParams, key):
+        k_start, k_walk = jax.random.split(key)
+        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent)
+        mask = jnp.ones(p.agent_next.shape, bool)
+        return mdp.sample_trajectories(k_walk, p.agent_next, mask, starts, horizon)
+
+    def trajectory_features(p: GridParams, obs, gamma):
+        counts = mdp.discounted_visit_counts(obs, n_agent, gamma)
+        return counts if kind == "onehot" else counts @ p.psi_table
+
+    def evaluate(p: GridParams, c, theta, theta_half, gamma):
+        reward = p.psi_table @ theta
+        ties = metrics.argmax_ties(reward)
+        terminal = metrics.tied_mean(p.agent_features, reward)
+        V, residual = mdp.value_iteration(p.agent_next, reward, gamma, n_sweeps)
+        policy = mdp.greedy_policy(mdp.bellman_q(p.agent_next, reward, V, gamma), stay)
+        true_reward = jax.nn.one_hot(p.agent_goal[c], n_agent, dtype=reward.dtype)
+        classic = metrics.policy_loss_classic(p.agent_next, true_reward, p.v_star[c], policy, gamma)
+        final = mdp.rollout(mdp.policy_successor(p.agent_next, policy), jnp.arange(n_agent), horizon)
+        out = {
+            "policy_loss_1e-2": 100.0 * metrics.policy_loss(p.loss_table[c], reward),
+            "policy_loss_classic": classic,
+            "terminal_share": jnp.mean(ties[final]),
+            "constant_reward": jnp.all(ties),
+            "argmax_stable": jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
+            "vi_residual": residual,
+        }
+        for i, axis in enumerate("xyzw"[:n_agent_dims]):
+            out[f"terminal_{axis}"] = terminal[i]
+        return out
+
+    return Domain(
+        name="grid3d2d",
+        condition_labels=tuple(condition_label(g) for g in _goals(s)),
+        condition_has_truth=tuple(True for _ in _goals(s)),
+        feature_kind=kind,
+        feature_map=fmap,
+        params=params,
+        paired_samples=paired_samples,
+        expert_demos=expert_demos,
+        agent_demos=agent_demos,
+        reirl_samples=reirl_samples,
+        trajectory_features=trajectory_features,
+        evaluate=evaluate,
+    )
