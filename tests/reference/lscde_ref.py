@@ -1,0 +1,211 @@
+"""Float64 NumPy oracle for LSCDE (Sugiyama et al. 2010; paper eq. 3-7; DESIGN 3.1-3.2).
+
+Shapes: x [n, dx] expert features, y [n, dy] agent features, u [b, dx] and v [b, dy] kernel centres,
+alpha [b]. Everything is computed literally (not in log space), so a log-space kernel is checked against the
+plain formula; where the literal formula breaks down (Z(x) underflows to 0) the functions say what they do.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: The reference code's density floor, a fixed constant (not the dtype's epsilon, DESIGN 3.1).
+DENSITY_FLOOR = 2.2e-16
+
+
+def _as_2d(a) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    return a[:, None] if a.ndim == 1 else a
+
+
+def sqdist(a, b) -> np.ndarray:
+    """Squared Euclidean distances |a_i - b_j|^2, [n, m]."""
+    a = _as_2d(a)
+    b = _as_2d(b)
+    # Explicit differences rather than the |a|^2 - 2ab + |b|^2 expansion: an exact 0 at a == b matters here,
+    # because every held-out sample is also a centre when b = n_c.
+    return ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+
+
+def kernel(x, u, sigma) -> np.ndarray:
+    """k(x_i, u_l) = exp(-|x_i - u_l|^2 / 2 sigma^2), [n, b] (the x-part of eq. 5)."""
+    return np.exp(-sqdist(x, u) / (2.0 * sigma**2))
+
+
+def basis(x, y, u, v, sigma) -> np.ndarray:
+    """phi_l(x_i, y_i) = k(x_i, u_l) exp(-|y_i - v_l|^2 / 2 sigma^2), [n, b] (eq. 5)."""
+    return kernel(x, u, sigma) * kernel(y, v, sigma)
+
+
+def design(x, y, u, v, sigma) -> tuple[np.ndarray, np.ndarray]:
+    """LSCDE's quadratic problem (Sugiyama et al. 2010, eq. 9-10; DESIGN 3.1).
+
+    H_ll' = (sqrt(pi) sigma)^dy exp(-|v_l - v_l'|^2 / 4 sigma^2) * mean_i k(x_i,u_l) k(x_i,u_l'),
+    h_l   = mean_i phi_l(x_i, y_i).
+
+    The y-factor of H is the closed-form integral over y of the product of two Gaussians of width sigma.
+    Returns (H [b, b], h [b]).
+    """
+    x = _as_2d(x)
+    y = _as_2d(y)
+    v = _as_2d(v)
+    dy = y.shape[1]
+    n = x.shape[0]
+    kx = kernel(x, u, sigma)
+    hy = (np.sqrt(np.pi) * sigma) ** dy * np.exp(-sqdist(v, v) / (4.0 * sigma**2))
+    H = hy * (kx.T @ kx) / n
+    h = (kx * kernel(y, v, sigma)).mean(axis=0)
+    return H, h
+
+
+def fit(x, y, u, v, sigma, lam) -> np.ndarray:
+    """alpha = max(0, (H + lambda I)^-1 h) (Sugiyama et al. 2010, eq. 11-12; DESIGN 3.1)."""
+    H, h = design(x, y, u, v, sigma)
+    alpha = np.linalg.solve(H + lam * np.eye(H.shape[0]), h)
+    return np.maximum(alpha, 0.0)
+
+
+def normaliser(x, u, alpha, sigma, dy: int) -> np.ndarray:
+    """Z(x) = int alpha^T phi(x, y) dy = (sqrt(2 pi) sigma)^dy sum_l alpha_l k(x, u_l), [n] (eq. 6)."""
+    return (np.sqrt(2.0 * np.pi) * sigma) ** dy * (kernel(x, u, sigma) @ np.asarray(alpha, dtype=np.float64))
+
+
+def density(x, y, u, v, alpha, sigma) -> np.ndarray:
+    """p(y_i | x_i) = alpha^T phi(x_i, y_i) / Z(x_i), [n] (eq. 4 normalised as in eq. 6).
+
+    Where Z(x_i) is 0 (all alpha 0, or every kernel underflowed) the density is returned as 0, which the CV
+    score then floors; the literal formula would give 0/0.
+    """
+    y = _as_2d(y)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    num = basis(x, y, u, v, sigma) @ alpha
+    z = normaliser(x, u, alpha, sigma, y.shape[1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = np.where(z > 0.0, num / np.where(z > 0.0, z, 1.0), 0.0)
+    return p
+
+
+def _nearest_centre(x, u, alpha) -> np.ndarray:
+    """Nearest centre to each x, among those with alpha > 0 when there are any (the fallback of DESIGN 3.1).
+
+    Restricting to alpha > 0 is the limit of the eq. 7 weights as the kernels shrink, so the fallback is the
+    continuous extension of the formula; with all alpha 0 every centre is a candidate.
+    """
+    d = sqdist(x, u)
+    pos = np.asarray(alpha) > 0.0
+    if pos.any():
+        d = np.where(pos[None, :], d, np.inf)
+    return np.argmin(d, axis=1)
+
+
+def conditional_mean(x, u, v, alpha, sigma, return_fallback: bool = False):
+    """m(x) = sum_j alpha_j k(x,u_j) v_j / sum_k alpha_k k(x,u_k), the summand of eq. 7, [n, dy].
+
+    Eq. 7 is the average of m over the demonstration samples. Computed by the literal formula; where the
+    denominator is 0 (all alpha 0, or Z(x) underflows) m falls back to the v of the nearest centre
+    (DESIGN 3.1). With return_fallback, also returns the boolean mask [n] of samples that fell back.
+    """
+    x = _as_2d(x)
+    v = _as_2d(v)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    w = kernel(x, u, sigma) * alpha[None, :]
+    den = w.sum(axis=1)
+    fb = ~(den > 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = (w @ v) / den[:, None]
+    if fb.any():
+        m[fb] = v[_nearest_centre(x[fb], u, alpha)]
+    return (m, fb) if return_fallback else m
+
+
+def density_over_states(x, u, v, alpha, sigma, states) -> np.ndarray:
+    """q_s(x) = p(y_s | x) / sum_s' p(y_s' | x): the LSCDE density at each agent state, normalised
+    over the states.
+
+    The `density` expectation of onehot features (DESIGN 3.2): the expected indicator of each agent state
+    under the model restricted to the finite set of states. Z(x) cancels in the normalisation. x may be one
+    sample [dx] (returns [n_states]) or [n, dx] (returns [n, n_states]). Where every term underflows, q is
+    onehot at the state nearest to the v of the nearest centre (the fallback of DESIGN 3.1).
+    """
+    single = np.asarray(x).ndim == 1
+    x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+    states = _as_2d(states)
+    v = _as_2d(v)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    w = kernel(x, u, sigma) * alpha[None, :]  # [n, b]
+    num = w @ kernel(states, v, sigma).T  # [n, S]
+    tot = num.sum(axis=1)
+    fb = ~(tot > 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = num / tot[:, None]
+    if fb.any():
+        c = _nearest_centre(x[fb], u, alpha)
+        s = np.argmin(sqdist(v[c], states), axis=1)
+        q[fb] = 0.0
+        q[np.flatnonzero(fb), s] = 1.0
+    return q[0] if single else q
+
+
+def cv_score(x, y, u, v, alpha, sigma) -> float:
+    """Held-out score: -mean_i log(max(p(y_i|x_i), 2.2e-16)) (the reference code's default; DESIGN 3.1)."""
+    p = density(x, y, u, v, alpha, sigma)
+    return float(-np.mean(np.log(np.maximum(p, DENSITY_FLOOR))))
+
+
+def cross_validate(
+    x,
+    y,
+    fold_ids,
+    centre_idx,
+    sigma_grid,
+    lambda_grid,
+    n_folds: int,
+    mask_heldout_centres: bool = False,
+) -> tuple[float, float, np.ndarray]:
+    """K-fold cross-validation of (sigma, lambda) for LSCDE (DESIGN 3.1).
+
+    Centres (u, v) = (x, y)[centre_idx] are fixed across folds. For each sigma, fold k and lambda, alpha is
+    fitted on the samples with fold_ids != k and scored on the rest; scores [n_sigma, n_lambda] are the mean
+    over folds. The choice is the first minimum in row-major order. With mask_heldout_centres, the kernels
+    whose centre is a held-out sample of fold k are left out of that fold's fit (and hence of its density).
+    Returns (sigma, lambda, scores).
+    """
+    x = _as_2d(x)
+    y = _as_2d(y)
+    fold_ids = np.asarray(fold_ids)
+    centre_idx = np.asarray(centre_idx)
+    sigma_grid = np.asarray(sigma_grid, dtype=np.float64)
+    lambda_grid = np.asarray(lambda_grid, dtype=np.float64)
+    u, v = x[centre_idx], y[centre_idx]
+    scores = np.zeros((sigma_grid.size, lambda_grid.size))
+    for i, sigma in enumerate(sigma_grid):
+        for k in range(n_folds):
+            test = fold_ids == k
+            train = ~test
+            if not test.any() or not train.any():
+                raise ValueError(f"fold {k} leaves an empty training or held-out set")
+            keep = fold_ids[centre_idx] != k if mask_heldout_centres else np.ones(centre_idx.size, bool)
+            uk, vk = u[keep], v[keep]
+            H, h = design(x[train], y[train], uk, vk, sigma)
+            eye = np.eye(H.shape[0])
+            for j, lam in enumerate(lambda_grid):
+                alpha = np.maximum(np.linalg.solve(H + lam * eye, h), 0.0)
+                scores[i, j] += cv_score(x[test], y[test], uk, vk, alpha, sigma)
+    scores /= n_folds
+    i, j = np.unravel_index(np.argmin(scores), scores.shape)
+    return float(sigma_grid[i]), float(lambda_grid[j]), scores
+
+
+def fit_cv(x, y, fold_ids, centre_idx, sigma_grid, lambda_grid, n_folds: int, mask_heldout_centres=False):
+    """Cross-validate, then refit on all samples (Algorithm 1, line 3).
+
+    Returns dict(alpha, u, v, sigma, lam, scores).
+    """
+    x = _as_2d(x)
+    y = _as_2d(y)
+    sigma, lam, scores = cross_validate(
+        x, y, fold_ids, centre_idx, sigma_grid, lambda_grid, n_folds, mask_heldout_centres
+    )
+    u, v = x[centre_idx], y[centre_idx]
+    alpha = fit(x, y, u, v, sigma, lam)
+    return dict(alpha=alpha, u=u, v=v, sigma=sigma, lam=lam, scores=scores)
