@@ -11,7 +11,7 @@ import dataclasses
 import importlib
 import typing
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Optional, Tuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -49,7 +49,7 @@ if not OmegaConf.has_resolver("logspace"):
 class SweepSettings:
     """Values swept inside ONE batch (padded and masked to one shape); None = no sweep."""
 
-    n_paired: Optional[Tuple[int, ...]] = None
+    n_paired: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -58,9 +58,9 @@ class ExperimentSettings:
     n_reps: int = 20
     seed: int = 0
     x64: bool = False
-    methods: Tuple[str, ...] = METHODS
+    methods: tuple[str, ...] = METHODS
     sweep: SweepSettings = field(default_factory=SweepSettings)
-    max_batch: Optional[int] = None
+    max_batch: int | None = None
     devices: str = "1"
     figures: bool = True
 
@@ -69,8 +69,8 @@ class ExperimentSettings:
 class LSCDESettings:
     n_kernels: int = 100
     n_folds: int = 5
-    sigma_grid: Tuple[float, ...] = tuple(logspace(-1.5, 1.5, 9))
-    lambda_grid: Tuple[float, ...] = tuple(logspace(-3, 1, 9))
+    sigma_grid: tuple[float, ...] = tuple(logspace(-1.5, 1.5, 9))
+    lambda_grid: tuple[float, ...] = tuple(logspace(-3, 1, 9))
     score: str = "nll"
     cv_mask_heldout_centres: bool = False
     standardize: bool = False
@@ -143,13 +143,25 @@ def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
 def _freeze(cls, data: Any, prefix: str):
     """Build frozen dataclass ``cls`` from plain ``data`` (lists -> tuples), type-checked by OmegaConf."""
     try:
-        node = OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.create(data if data is not None else {}))
+        schema = _writable(OmegaConf.structured(cls))
+        node = OmegaConf.merge(schema, OmegaConf.create(data if data is not None else {}))
         plain = OmegaConf.to_container(node, resolve=True)
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None) or ""
         msg = str(err).splitlines()[0]
         raise ConfigError(f"{prefix}.{key}".rstrip("."), getattr(err, "value", None), msg) from None
     return _build(cls, plain)
+
+
+def _writable(node):
+    """Frozen dataclasses make read-only nodes (nested ones too); merging user values needs them writable."""
+    OmegaConf.set_readonly(node, None)
+    if isinstance(node, DictConfig):
+        for key in node:
+            child = node._get_node(key)
+            if isinstance(child, DictConfig):
+                _writable(child)
+    return node
 
 
 def _build(cls, plain: dict):

@@ -11,7 +11,8 @@ masked to one shape) and the repetition axis are vmapped outside. Outputs are sh
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp

@@ -13,7 +13,8 @@ discounted reward-feature counts sum_t gamma^t psi(y(s_t)), so the pipeline neve
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Tuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,9 +25,9 @@ class Config:
     """``domain.*`` keys of the grid world (configs/domain/grid3d2d.yaml)."""
 
     name: str = "grid3d2d"
-    expert_shape: Tuple[int, ...] = (15, 15, 15)
-    agent_shape: Tuple[int, ...] = (15, 15)
-    goals: Tuple[Any, ...] = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
+    expert_shape: tuple[int, ...] = (15, 15, 15)
+    agent_shape: tuple[int, ...] = (15, 15)
+    goals: tuple[Any, ...] = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
     n_paired: int = 100
     n_demos: int = 30
     horizon: int = 50
@@ -233,3 +233,85 @@ def build(s: Settings) -> Domain:
         trajectory_features=trajectory_features,
         evaluate=evaluate,
     )
+
+
+def tables(s: Settings) -> list:
+    """Table I (policy loss) and Table II (terminal state); a sweep writes its own table (Table III)."""
+    from jaxal.runner import TableSpec
+
+    loss = ("policy_loss_1e-2", "policy_loss_classic")
+    axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
+    if s.experiment.sweep.n_paired is not None:
+        return [TableSpec(s.experiment.name, "Policy loss L [1e-2] for the number of paired samples", loss,
+                          {}, 2)]
+    return [
+        TableSpec("table1", "Table I: policy loss L [1e-2]", loss[:1], {}, 2),
+        TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*)", loss[1:], {}, 4),
+        TableSpec("table2", "Table II: terminal state (state of highest estimated reward)", axes,
+                  {a: a.split("_")[1] for a in axes}, 1),
+    ]
+
+
+def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
+    """Fig. 2: mean over repetitions of the normalised estimated reward theta^T psi / max|.|, per goal."""
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxal.report import save_figure
+
+    if len(s.domain.agent_shape) != 2:
+        return
+    methods = list(s.experiment.methods)
+    psi_table = np.asarray(domain.params.psi_table, np.float64)
+    if s.experiment.sweep.n_paired is not None:
+        _sweep_figure(res, s, out_dir)
+        return
+    method = methods.index("Proposed") if "Proposed" in methods else 0
+    theta = res.theta[:, method, 0]  # [C, R, K]
+    reward = theta @ psi_table.T  # [C, R, S]
+    scale = np.max(np.abs(reward), axis=-1, keepdims=True)
+    mean_reward = np.mean(np.where(scale > 0, reward / np.where(scale > 0, scale, 1.0), 0.0), axis=1)
+    goals = _goals(s)
+    fig, axes = plt.subplots(1, len(goals), figsize=(4.2 * len(goals), 3.8), squeeze=False)
+    nx, ny = s.domain.agent_shape
+    for ci, ax in enumerate(axes[0]):
+        img = mean_reward[ci].reshape(nx, ny).T  # rows = y, columns = x
+        im = ax.imshow(img, origin="lower", extent=(0.5, nx + 0.5, 0.5, ny + 0.5), cmap="viridis")
+        ax.plot(goals[ci][0], goals[ci][1], marker="x", color="red", markersize=10, mew=2, label="true goal")
+        ax.set_title(f"goal {condition_label(goals[ci])}")
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    axes[0][0].legend(loc="lower left", fontsize=8)
+    fig.suptitle(f"Fig. 2: mean estimated reward ({methods[method]}, {s.experiment.n_reps} repetitions)")
+    save_figure(fig, os.path.join(out_dir, "fig2_reward.png"))
+    plt.close(fig)
+
+
+def _sweep_figure(res, s: Settings, out_dir: str) -> None:
+    """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III)."""
+    import os
+
+    import matplotlib.pyplot as plt
+
+    from jaxal.report import save_figure
+
+    sweep = np.asarray(s.experiment.sweep.n_paired)
+    loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for ci, goal in enumerate(_goals(s)):
+        for mi, method in enumerate(s.experiment.methods):
+            mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
+            ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
+            ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25)
+    ax.set_xscale("log")
+    ax.set_xlabel("number of paired samples")
+    ax.set_ylabel("policy loss L [1e-2]")
+    ax.set_title("Table III: policy loss vs paired samples")
+    ax.legend(fontsize=8)
+    save_figure(fig, os.path.join(out_dir, "fig_table3.png"))
+    plt.close(fig)

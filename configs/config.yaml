@@ -1,0 +1,38 @@
+# jaxal: top-level config. Choose a domain with `domain=<name>` and an experiment with `experiment=<name>`.
+# Every key is validated at start-up against the dataclasses in jaxal/config.py (and the domain's Config).
+defaults:
+  - _self_
+  - domain: grid3d2d
+  - experiment: default
+
+lscde:
+  n_kernels: 100            # b = min(n_kernels, n_paired) Gaussian kernels (paper sec. IV-A)
+  n_folds: 5                # five-fold cross-validation (sec. IV-A)
+  sigma_grid: ${logspace:-1.5,1.5,9}    # Gaussian width candidates (DESIGN 3.1)
+  lambda_grid: ${logspace:-3,1,9}       # ridge regulariser candidates
+  score: nll                # held-out -mean log p(y|x) (reference code default) | squared
+  cv_mask_heldout_centres: false        # reference behaviour: centres drawn once from all samples
+  standardize: false        # fit in raw units (grid, arms); true for mountain car -> pendulum
+reirl:
+  gamma: 0.98               # discount rate (sec. IV-A)
+  epsilon: 0.05             # feature-matching margin (sec. IV-A)
+  n_samples: 1000           # sampled trajectories in the agent MDP (decided, DESIGN 3.3)
+  n_iters: 1000             # proximal gradient iterations (decided)
+  step_size: 1.0            # initial step t0 of the backtracking line search
+  max_backtracks: 12        # halvings of t0 at most per iteration
+mapping:
+  expectation: mean         # mean: psi(E[y|x]) (Algorithm 1) | density: E_{p(y|x)} psi(y)
+features:
+  kind: onehot              # reward features psi: onehot | identity | rbf
+  rbf_width: 1.0            # width of rbf bumps (grid and arms)
+vi:
+  n_sweeps: 1000            # value-iteration sweeps (fixed trip count; residual reported)
+
+hydra:
+  job:
+    name: jaxal
+    chdir: false
+  job_logging:
+    loggers:
+      jax:
+        level: WARNING

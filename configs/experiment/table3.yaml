@@ -1,0 +1,11 @@
+# @package _global_
+# Table III: policy loss at goal (12,12,12) for 10..200 paired samples, all in ONE jitted batch.
+defaults:
+  - default
+experiment:
+  name: table3
+  methods: [Proposed]
+  sweep:
+    n_paired: [10, 25, 50, 100, 150, 200]
+domain:
+  goals: [[12, 12, 12]]

@@ -1,0 +1,6 @@
+"""``python -m jaxal``."""
+
+from jaxal.cli import main
+
+if __name__ == "__main__":
+    main()

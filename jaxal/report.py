@@ -1,0 +1,140 @@
+"""Outputs: long-form tables (CSV and Markdown), results.json, and the paper-layout console tables.
+
+Every file is written atomically (a temporary file in the same folder, then ``os.replace``), so a run killed
+at any point leaves the previous complete file or none, never a truncated one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+CSV_HEADER = ("method", "condition", "metric", "mean", "sd", "n")
+
+
+def atomic_write(path: str, data: str | bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename (atomic on POSIX)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, mode) as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_figure(fig, path: str) -> None:
+    """Save a matplotlib figure as PNG atomically."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    atomic_write(path, buf.getvalue())
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(float(x)) else None
+
+
+def summarise(values: np.ndarray) -> tuple[float, float, int]:
+    """Mean and sample sd (ddof=1; 0 for a single value) of the finite entries."""
+    v = np.asarray(values, np.float64).ravel()
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    sd = float(np.std(v, ddof=1)) if v.size > 1 else 0.0
+    return float(np.mean(v)), sd, int(v.size)
+
+
+def long_rows(
+    metrics: dict, methods: Sequence[str], conditions: Sequence[str], names: Iterable[str],
+    include: np.ndarray | None = None,
+) -> list[dict]:
+    """Tidy rows ``method, condition, metric, mean, sd, n`` from metrics shaped [C, M, n_reps].
+
+    ``include`` [C, M] bool leaves out combinations without a meaning (Optimal where there is no truth).
+    """
+    rows = []
+    for name in names:
+        arr = np.asarray(metrics[name])
+        for mi, method in enumerate(methods):
+            for ci, cond in enumerate(conditions):
+                if include is not None and not include[ci, mi]:
+                    continue
+                mean, sd, n = summarise(arr[ci, mi])
+                rows.append(dict(method=method, condition=cond, metric=name, mean=mean, sd=sd, n=n))
+    return rows
+
+
+def rows_to_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CSV_HEADER)
+    for r in rows:
+        writer.writerow([r["method"], r["condition"], r["metric"], f"{r['mean']:.6g}", f"{r['sd']:.6g}", r["n"]])
+    return buf.getvalue()
+
+
+def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], digits: int = 2) -> str:
+    """A Markdown table in the paper's layout: rows "<method> (mean)" / "<method> (sd)", a column per
+    condition (and per metric when a table has several, e.g. Table II's x and y)."""
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    conditions = list(dict.fromkeys(r["condition"] for r in rows))
+    metric_names = list(dict.fromkeys(r["metric"] for r in rows))
+    index = {(r["method"], r["condition"], r["metric"]): r for r in rows}
+    columns = [(c, m) for c in conditions for m in metric_names]
+    if len(metric_names) == 1:
+        header = [str(c) for c in conditions]
+    else:
+        header = [f"{c} {metric_labels.get(m, m)}" for c, m in columns]
+    lines = [f"**{title}**", "", "| | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
+    for method in methods:
+        for stat in ("mean", "sd"):
+            cells = []
+            for c, m in columns:
+                r = index.get((method, c, m))
+                cells.append("" if r is None or not math.isfinite(r[stat]) else f"{r[stat]:.{digits}f}")
+            lines.append(f"| {method} ({stat}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(out_dir: str, name: str, rows: list[dict], title: str, metric_labels: dict[str, str],
+                digits: int = 2) -> str:
+    """Write ``<name>.csv`` (long form) and ``<name>.md`` (paper layout); return the Markdown."""
+    md = paper_layout(rows, title, metric_labels, digits)
+    atomic_write(os.path.join(out_dir, f"{name}.csv"), rows_to_csv(rows))
+    atomic_write(os.path.join(out_dir, f"{name}.md"), md)
+    return md
+
+
+def jsonable(obj: Any) -> Any:
+    """Nested containers of arrays -> JSON types; non-finite floats become null (never NaN in the JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.bool_ | bool):
+        return bool(obj)
+    if isinstance(obj, np.integer | int):
+        return int(obj)
+    if isinstance(obj, np.floating | float):
+        return _finite(obj)
+    return obj
+
+
+def write_json(path: str, data: dict) -> None:
+    atomic_write(path, json.dumps(jsonable(data), indent=1, allow_nan=False) + "\n")

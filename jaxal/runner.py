@@ -1,0 +1,146 @@
+"""One run of a domain's experiment: build, one batched call, then results.json, tables and figures.
+
+Knows nothing domain-specific: a domain module provides ``build(settings) -> Domain``, ``tables(settings)``
+(which metrics go in which table) and ``figures(...)``; a domain whose forward RL cannot run inside one jitted
+call (DPG with progress reporting) provides its own ``run`` instead.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from jaxal import config, experiment, report
+
+class TableSpec(NamedTuple):
+    """One output table: its file name, title, metrics, column labels and printed digits."""
+
+    name: str
+    title: str
+    metrics: tuple[str, ...]
+    labels: dict
+    digits: int = 2
+
+
+def stage(message: str) -> float:
+    """Print a progress line (stages with their timings) and return the current time."""
+    print(f"[jaxal] {message}", flush=True)
+    return time.perf_counter()
+
+
+def environment() -> dict:
+    """Versions and the device, for results.json."""
+    dev = jax.devices()[0]
+    return {
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+        "device": str(dev),
+        "platform": dev.platform,
+        "n_devices": jax.device_count(),
+        "x64": bool(jax.config.jax_enable_x64),
+        "machine": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def condition_labels(domain, s: config.Settings) -> list[str]:
+    """Labels of the table's condition column: goals, or sweep values when the batch has a sweep axis."""
+    sweep = experiment.sweep_values(s)
+    if s.experiment.sweep.n_paired is None:
+        return list(domain.condition_labels)
+    if len(domain.condition_labels) == 1:
+        return [str(n) for n in sweep]
+    return [f"{c} n_paired={n}" for c in domain.condition_labels for n in sweep]
+
+
+def flatten_sweep(a: np.ndarray) -> np.ndarray:
+    """[C, M, n_sweep, R, ...] -> [C * n_sweep, M, R, ...] (sweep points become table conditions)."""
+    C, M, S = a.shape[:3]
+    return np.moveaxis(a, 2, 1).reshape((C * S, M) + a.shape[3:])
+
+
+def include_mask(domain, s: config.Settings) -> np.ndarray:
+    """[C', M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
+    n_sweep = len(experiment.sweep_values(s))
+    truth = np.repeat(np.asarray(domain.condition_has_truth, bool), n_sweep)
+    methods = np.asarray([m == "Optimal" for m in s.experiment.methods])
+    return ~(methods[None, :] & ~truth[:, None])
+
+
+def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
+    """What fell back or failed to converge, counted over the whole batch (never hidden)."""
+    m = res.metrics
+    methods = s.experiment.methods
+    grad = {meth: float(np.median(m["reirl_grad_norm"][:, i])) for i, meth in enumerate(methods)}
+    return {
+        "lscde_fallbacks": int(np.sum(m["lscde_fallbacks"])),
+        "lscde_all_alpha_zero": int(np.sum(res.fit["all_alpha_zero"])),
+        "reirl_nonfinite_steps": int(np.sum(m["reirl_nonfinite_steps"])),
+        "constant_rewards": int(np.sum(m["constant_reward"])) if "constant_reward" in m else 0,
+        "argmax_unstable": int(np.sum(~m["argmax_stable"].astype(bool))) if "argmax_stable" in m else 0,
+        "vi_residual_max": float(np.max(m["vi_residual"])) if "vi_residual" in m else 0.0,
+        "reirl_grad_norm_median": grad,
+        "sigma_at_edge": int(np.sum(res.fit["sigma_at_edge"])),
+        "lambda_at_edge": int(np.sum(res.fit["lambda_at_edge"])),
+    }
+
+
+def per_repetition(res: experiment.BatchResult, labels: list[str], methods) -> dict:
+    """condition -> method -> metric -> [n_reps] values."""
+    flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
+    return {
+        cond: {meth: {k: v[ci, mi] for k, v in flat.items()} for mi, meth in enumerate(methods)}
+        for ci, cond in enumerate(labels)
+    }
+
+
+def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float) -> dict:
+    module = config.domain_module(settings.domain.name)
+    if hasattr(module, "run"):
+        return module.run(settings, resolved, out_dir, t_start)
+    os.makedirs(out_dir, exist_ok=True)
+    t = stage(f"domain {settings.domain.name}: building tables and optimal policies")
+    domain = module.build(settings)
+    jax.block_until_ready(domain.params)
+    build_s = time.perf_counter() - t
+    dtype = np.float64 if settings.experiment.x64 else np.float32
+    stage(f"built in {build_s:.2f} s; compiling and running the batch")
+    res = experiment.run_batch(domain, settings, config.dynamic(settings, dtype))
+    stage(f"batch {res.batch_shape} [conditions, methods, sweep, reps]: compile {res.compile_s:.2f} s, "
+          f"run {res.run_s:.2f} s")
+
+    labels = condition_labels(domain, settings)
+    methods = list(settings.experiment.methods)
+    include = include_mask(domain, settings)
+    flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
+    console = []
+    for spec in module.tables(settings):
+        rows = report.long_rows(flat, methods, labels, spec.metrics, include)
+        console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits))
+    if settings.experiment.figures:
+        module.figures(res, domain, settings, out_dir)
+    total_s = time.perf_counter() - t_start
+    results = {
+        "domain": settings.domain.name,
+        "experiment": settings.experiment.name,
+        "settings": resolved,
+        "conditions": labels,
+        "methods": methods,
+        "sweep": {"n_paired": list(experiment.sweep_values(settings))},
+        "batch_shape": list(res.batch_shape),
+        "batch_axes": ["condition", "method", "sweep", "repetition"],
+        "per_repetition": per_repetition(res, labels, methods),
+        "lscde": {k: v for k, v in res.fit.items()},
+        "summary": summary(res, settings),
+        "timing": {"build_s": build_s, "compile_s": res.compile_s, "run_s": res.run_s, "total_s": total_s},
+        "environment": environment(),
+    }
+    report.write_json(os.path.join(out_dir, "results.json"), results)
+    print("\n".join(console), flush=True)
+    stage(f"wrote results to {out_dir} (total {total_s:.1f} s)")
+    return results
