@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxal import config, experiment, report
 
+
 class TableSpec(NamedTuple):
     """One output table: its file name, title, metrics, column labels and printed digits."""
 

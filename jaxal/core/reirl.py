@@ -19,6 +19,47 @@ import jax
 import jax.numpy as jnp
 
 
+class VisitCounts(NamedTuple):
+    """The feature matrix F of one-hot features, kept implicit as the trajectories themselves.
+
+    F[i, s] = sum_t gamma^t [states[i, t] = s]. With many states (3344 on the arms) the dense F is mostly
+    zeros, and F theta is a gather of theta along the trajectories, F^T p a scatter-add.
+    """
+
+    states: jax.Array  # [N, H] int32 visited states
+    discount: jax.Array  # [H] gamma^t
+
+
+def n_rows(F) -> int:
+    """N, the number of sampled trajectories."""
+    return F.states.shape[0] if isinstance(F, VisitCounts) else F.shape[0]
+
+
+def counts_dtype(F):
+    return F.discount.dtype if isinstance(F, VisitCounts) else F.dtype
+
+
+def apply(F, theta: jax.Array) -> jax.Array:
+    """F theta: theta [..., K] -> logits [..., N], for a dense F [N, K] or ``VisitCounts``."""
+    if isinstance(F, VisitCounts):
+        return theta[..., F.states] @ F.discount
+    return theta @ F.T
+
+
+def apply_transpose(F, p: jax.Array, n_features: int) -> jax.Array:
+    """F^T p: weights p [N] over trajectories -> [K]."""
+    if isinstance(F, VisitCounts):
+        contrib = p[:, None] * F.discount[None, :]
+        return jnp.zeros((n_features,), contrib.dtype).at[F.states].add(contrib)
+    return p @ F
+
+
+def mean_counts(F, n_features: int) -> jax.Array:
+    """(1/N) sum_i F_i: the empirical feature expectation of the trajectories behind F -> [K]."""
+    n = n_rows(F)
+    return apply_transpose(F, jnp.full((n,), 1.0 / n, counts_dtype(F)), n_features)
+
+
 class REIRLResult(NamedTuple):
     """Outcome of one REIRL run."""
 
@@ -29,14 +70,14 @@ class REIRLResult(NamedTuple):
     nonfinite_steps: jax.Array  # [] int32 iterations whose candidate was not finite (the step was refused)
 
 
-def smooth_dual(theta: jax.Array, f_hat: jax.Array, F: jax.Array) -> jax.Array:
+def smooth_dual(theta: jax.Array, f_hat: jax.Array, F) -> jax.Array:
     """Smooth part of the REIRL dual: theta^T f_hat - logsumexp(F theta) + log N."""
-    return theta @ f_hat - jax.nn.logsumexp(F @ theta) + jnp.log(F.shape[0])
+    return theta @ f_hat - jax.nn.logsumexp(apply(F, theta)) + jnp.log(n_rows(F))
 
 
-def smooth_grad(theta: jax.Array, f_hat: jax.Array, F: jax.Array) -> jax.Array:
+def smooth_grad(theta: jax.Array, f_hat: jax.Array, F) -> jax.Array:
     """Gradient of ``smooth_dual``: f_hat - softmax(F theta)^T F (all importance weights 1)."""
-    return f_hat - jax.nn.softmax(F @ theta) @ F
+    return f_hat - apply_transpose(F, jax.nn.softmax(apply(F, theta)), theta.shape[0])
 
 
 def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
@@ -46,7 +87,7 @@ def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
 
 def reirl(
     f_hat: jax.Array,
-    F: jax.Array,
+    F,
     epsilon: jax.Array,
     step_size: jax.Array,
     n_iters: int,
@@ -64,14 +105,15 @@ def reirl(
 
     Args:
       f_hat: [K] feature expectation of the demonstrations (discounted counts, sec. II).
-      F: [N, K] discounted feature counts of the N sampled trajectories.
+      F: [N, K] discounted feature counts of the N sampled trajectories (dense, or ``VisitCounts``).
       epsilon: [] margin eps of eq. (1). step_size: [] initial step t0. (Dynamic: traced.)
       n_iters, max_backtracks: static loop lengths; chunk: static candidates per product.
     Returns:
       REIRLResult.
     """
-    dtype = F.dtype
-    log_n = jnp.log(jnp.asarray(F.shape[0], dtype))
+    dtype = counts_dtype(F)
+    n_features = f_hat.shape[0]
+    log_n = jnp.log(jnp.asarray(n_rows(F), dtype))
     n_cand = max_backtracks + 1
     n_chunks = -(-n_cand // chunk)
     ladder = jnp.arange(n_chunks * chunk)
@@ -89,7 +131,7 @@ def reirl(
 
     def iteration(carry, _):
         theta, logits, s0 = carry
-        grad = f_hat - jax.nn.softmax(logits) @ F
+        grad = f_hat - apply_transpose(F, jax.nn.softmax(logits), n_features)
         slack = rounding(theta, logits)
 
         def try_chunk(state):
@@ -97,7 +139,7 @@ def reirl(
             js = i * chunk + jnp.arange(chunk)
             ts = jax.lax.dynamic_slice(ts_all, (i * chunk,), (chunk,))
             cand = soft_threshold(theta[None, :] + ts[:, None] * grad[None, :], (ts * epsilon)[:, None])
-            cand_logits = cand @ F.T  # [chunk, N]
+            cand_logits = apply(F, cand)  # [chunk, N]
             s_cand = smooth(cand, cand_logits)
             d = cand - theta[None, :]
             bound = s0 + d @ grad - jnp.sum(d * d, axis=1) / (2.0 * ts) - slack
@@ -119,7 +161,7 @@ def reirl(
         return (new_theta, new_logits, new_s), (t, ~finite)
 
     theta0 = jnp.zeros_like(f_hat)
-    logits0 = jnp.zeros(F.shape[0], dtype)
+    logits0 = jnp.zeros(n_rows(F), dtype)
     carry0 = (theta0, logits0, smooth(theta0, logits0))
     half = n_iters // 2
     carry_half, (_, bad1) = jax.lax.scan(iteration, carry0, None, length=half)
