@@ -114,10 +114,11 @@ def _optimal_masks(next_state, goals, gamma, n_sweeps):
     return jax.lax.map(one, goals)
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
 def _loss_tables(next_state, goals, gamma, n_sweeps):
-    vbar = metrics.normalised_goal_values(next_state, gamma, n_sweeps)
-    return metrics.policy_loss_table(vbar, goals)
+    # Vbar is materialised before the table is formed: inside one fusion XLA may evaluate V / max V twice
+    # with different roundings, and then L(g, g) would not be exactly 0.
+    vbar = jax.jit(metrics.normalised_goal_values, static_argnames=("n_sweeps",))(next_state, gamma, n_sweeps)
+    return metrics.policy_loss_table(jax.block_until_ready(vbar), goals)
 
 
 def build_params(s: Settings) -> GridParams:
@@ -242,8 +243,14 @@ def tables(s: Settings) -> list:
     loss = ("policy_loss_1e-2", "policy_loss_classic")
     axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
     if s.experiment.sweep.n_paired is not None:
-        return [TableSpec(s.experiment.name, "Policy loss L [1e-2] for the number of paired samples", loss,
-                          {}, 2)]
+        # Table III's layout: one column per number of paired samples, mean and sd rows, one metric per table.
+        goals = ", ".join(condition_label(g) for g in _goals(s))
+        return [
+            TableSpec(s.experiment.name, f"Table III: policy loss L [1e-2] for the number of paired samples "
+                      f"(goal {goals})", loss[:1], {}, 2),
+            TableSpec(f"{s.experiment.name}_classic", "Policy loss (classical form, V*-V^pi over max V*) for the "
+                      "number of paired samples", loss[1:], {}, 4),
+        ]
     return [
         TableSpec("table1", "Table I: policy loss L [1e-2]", loss[:1], {}, 2),
         TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*)", loss[1:], {}, 4),
@@ -306,12 +313,14 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     for ci, goal in enumerate(_goals(s)):
         for mi, method in enumerate(s.experiment.methods):
             mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
-            ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
-            ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25)
+            (line,) = ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
+            ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25, color=line.get_color())
     ax.set_xscale("log")
+    ax.set_xticks(sweep, [str(n) for n in sweep])  # the sweep values themselves, not powers of ten
+    ax.minorticks_off()
     ax.set_xlabel("number of paired samples")
     ax.set_ylabel("policy loss L [1e-2]")
-    ax.set_title("Table III: policy loss vs paired samples")
+    ax.set_title(f"Table III: policy loss vs paired samples (mean, sd band, {loss.shape[-1]} reps)")
     ax.legend(fontsize=8)
     save_figure(fig, os.path.join(out_dir, "fig_table3.png"))
     plt.close(fig)

@@ -1,0 +1,58 @@
+"""Shared test helpers: tiny configurations that compile and run in seconds on 2 CPU cores."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# A 5x5x5 -> 5x5 grid with short loops: the same code paths as the paper's settings, small shapes.
+TINY_GRID = [
+    "domain=grid3d2d",
+    "domain.expert_shape=[5,5,5]",
+    "domain.agent_shape=[5,5]",
+    "domain.goals=[[3,3,3],[4,4,1]]",
+    "domain.n_paired=20",
+    "domain.n_demos=5",
+    "domain.horizon=10",
+    "lscde.n_kernels=20",
+    "lscde.sigma_grid=[0.3,1.0,3.0]",
+    "lscde.lambda_grid=[0.01,0.1,1.0]",
+    "reirl.n_samples=100",
+    "reirl.n_iters=60",
+    "vi.n_sweeps=200",
+    "experiment.n_reps=2",
+    "experiment.figures=false",
+]
+
+
+def tiny_grid_dict(**overrides) -> dict:
+    """The TINY_GRID settings as a plain dict for ``jaxal.config.load``."""
+    cfg = {
+        "domain": {"name": "grid3d2d", "expert_shape": [5, 5, 5], "agent_shape": [5, 5],
+                   "goals": [[3, 3, 3], [4, 4, 1]], "n_paired": 20, "n_demos": 5, "horizon": 10},
+        "lscde": {"n_kernels": 20, "sigma_grid": [0.3, 1.0, 3.0], "lambda_grid": [0.01, 0.1, 1.0]},
+        "reirl": {"n_samples": 100, "n_iters": 60},
+        "vi": {"n_sweeps": 200},
+        "experiment": {"n_reps": 2, "figures": False},
+    }
+    for key, value in overrides.items():
+        section, name = key.split(".", 1)
+        cfg.setdefault(section, {})[name] = value
+    return cfg
+
+
+def run_cli(args: list[str], run_dir, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``python -m jaxal <args> hydra.run.dir=<run_dir>`` in a subprocess (CPU only)."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu", HYDRA_FULL_ERROR="0")
+    cmd = [sys.executable, "-m", "jaxal", *args, f"hydra.run.dir={run_dir}"]
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def tiny_grid():
+    return list(TINY_GRID)

@@ -1,0 +1,80 @@
+"""The batch equals a Python loop over repetitions; Dynamic hyperparameters do not retrace."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxal import config, experiment
+from jaxal.domains import grid3d2d
+from tests.conftest import tiny_grid_dict
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    s = config.load(tiny_grid_dict(**{"experiment.n_reps": 3}))
+    return s, grid3d2d.build(s)
+
+
+def test_experiment__batch_equals_loop_over_repetitions(tiny):
+    s, dom = tiny
+    res = experiment.run_batch(dom, s, config.dynamic(s))
+    assert res.batch_shape == (2, 5, 1, 3)
+    one = jax.jit(experiment.make_repetition(dom, s))
+    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    keys = experiment.repetition_keys(s.experiment.seed, s.experiment.n_reps)
+    for r in range(3):
+        out, fit, theta = one(dom.params, dyn, keys[r])
+        looped_theta = np.moveaxis(np.asarray(theta), 0, 2)
+        # float32 products batched differently round differently; compare relative to the scale of theta.
+        scale = np.max(np.abs(looped_theta), axis=-1, keepdims=True) + 1e-12
+        np.testing.assert_allclose(res.theta[:, :, :, r] / scale, looped_theta / scale, atol=1e-3)
+        for name, value in out.items():
+            looped = np.moveaxis(np.asarray(value), 0, 2)
+            if name == "vi_residual":  # the rounding floor of |V| ~ |R| / (1 - gamma), not a result
+                continue
+            # Continuous REIRL diagnostics follow float32 reassociation along the iterations; the results
+            # (losses, terminal states, shares, flags) must agree to float precision.
+            rtol = 1e-2 if name.startswith("reirl_") else 1e-5
+            np.testing.assert_allclose(res.metrics[name][:, :, :, r], looped, rtol=rtol, atol=1e-5, err_msg=name)
+        np.testing.assert_allclose(res.fit["sigma"][:, r], np.asarray(fit["sigma"]))
+
+
+def test_experiment__dynamic_change_does_not_retrace(tiny):
+    s, dom = tiny
+    one = experiment.make_repetition(dom, s)
+    counted = chex.assert_max_traces(one, n=1)
+    fn = jax.jit(counted)
+    key = experiment.repetition_keys(0, 1)[0]
+    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    jax.block_until_ready(fn(dom.params, dyn, key))
+    changed = dyn._replace(
+        sigma_grid=dyn.sigma_grid * 1.5, lambda_grid=dyn.lambda_grid * 0.5, gamma=jnp.asarray(0.9, jnp.float32),
+        epsilon=jnp.asarray(0.1, jnp.float32), step_size=jnp.asarray(0.5, jnp.float32),
+    )
+    jax.block_until_ready(fn(dom.params, changed, key))  # a second trace would raise
+
+
+def test_experiment__same_seed_same_numbers_and_seeds_differ(tiny):
+    s, dom = tiny
+    a = experiment.run_batch(dom, s, config.dynamic(s))
+    b = experiment.run_batch(dom, s, config.dynamic(s))
+    for name in a.metrics:
+        np.testing.assert_array_equal(a.metrics[name], b.metrics[name])
+    s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.seed": 1}))
+    c = experiment.run_batch(grid3d2d.build(s2), s2, config.dynamic(s2))
+    assert not np.array_equal(a.theta, c.theta)
+
+
+def test_experiment__optimal_baseline_is_exact(tiny):
+    s, dom = tiny
+    res = experiment.run_batch(dom, s, config.dynamic(s))
+    opt = s.experiment.methods.index("Optimal")
+    np.testing.assert_array_equal(res.metrics["policy_loss_1e-2"][:, opt], 0.0)
+    goals = np.asarray(s.domain.goals)[:, :2]
+    for c in range(2):
+        np.testing.assert_array_equal(res.metrics["terminal_x"][c, opt], goals[c, 0])
+        np.testing.assert_array_equal(res.metrics["terminal_y"][c, opt], goals[c, 1])
