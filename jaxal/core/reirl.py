@@ -68,6 +68,7 @@ class REIRLResult(NamedTuple):
     grad_norm: jax.Array  # [] final proximal-gradient norm |theta - prox(theta + t grad)| / t
     step: jax.Array  # [] step accepted at the last iteration
     nonfinite_steps: jax.Array  # [] int32 iterations whose candidate was not finite (the step was refused)
+    ladder_chunks: jax.Array  # [] mean number of candidate chunks evaluated per iteration (line-search cost)
 
 
 def smooth_dual(theta: jax.Array, f_hat: jax.Array, F) -> jax.Array:
@@ -153,22 +154,23 @@ def reirl(
             return ~state[1]
 
         init = (jnp.int32(0), jnp.bool_(False), theta, logits, (s0, step_size, jnp.bool_(True)))
-        _, _, new_theta, new_logits, (new_s, t, finite) = jax.lax.while_loop(not_done, try_chunk, init)
+        n_tried, _, new_theta, new_logits, (new_s, t, finite) = jax.lax.while_loop(not_done, try_chunk, init)
         # A candidate that overflowed is refused: keep the iterate (and count it).
         new_theta = jnp.where(finite, new_theta, theta)
         new_logits = jnp.where(finite, new_logits, logits)
         new_s = jnp.where(finite, new_s, s0)
-        return (new_theta, new_logits, new_s), (t, ~finite)
+        return (new_theta, new_logits, new_s), (t, ~finite, n_tried)
 
     theta0 = jnp.zeros_like(f_hat)
     logits0 = jnp.zeros(n_rows(F), dtype)
     carry0 = (theta0, logits0, smooth(theta0, logits0))
     half = n_iters // 2
-    carry_half, (_, bad1) = jax.lax.scan(iteration, carry0, None, length=half)
-    (theta, _, _), (steps, bad2) = jax.lax.scan(iteration, carry_half, None, length=n_iters - half)
+    carry_half, (_, bad1, tried1) = jax.lax.scan(iteration, carry0, None, length=half)
+    (theta, _, _), (steps, bad2, tried2) = jax.lax.scan(iteration, carry_half, None, length=n_iters - half)
     t_last = steps[-1]
     grad = smooth_grad(theta, f_hat, F)
     prox = soft_threshold(theta + t_last * grad, t_last * epsilon)
     grad_norm = jnp.linalg.norm(prox - theta) / t_last
     nonfinite = (jnp.sum(bad1) + jnp.sum(bad2)).astype(jnp.int32)
-    return REIRLResult(theta, carry_half[0], grad_norm, t_last, nonfinite)
+    chunks = (jnp.sum(tried1) + jnp.sum(tried2)) / n_iters
+    return REIRLResult(theta, carry_half[0], grad_norm, t_last, nonfinite, chunks)
