@@ -5,6 +5,9 @@ defaults:
   - domain: grid3d2d
   - experiment: default
 
+experiment:                 # base values; configs/experiment/<name>.yaml sets the rest of this section
+  n_reps: 20                # repetitions per condition (sec. IV-A); a domain config may override it
+  methods: [Proposed, "Proposed (density)", LinearRegression, Optimal, Random]   # likewise
 lscde:
   n_kernels: 100            # b = min(n_kernels, n_paired) Gaussian kernels (paper sec. IV-A)
   n_folds: 5                # five-fold cross-validation (sec. IV-A)

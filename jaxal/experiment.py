@@ -44,6 +44,22 @@ def repetition_keys(seed: int, n_reps: int) -> jax.Array:
     return jax.random.split(jax.random.key(seed), n_reps)
 
 
+class RepetitionKeys(NamedTuple):
+    """The named, never reused keys of one repetition (a domain that redraws, e.g. for a figure, what the
+    batch drew uses these)."""
+
+    pairs: jax.Array  # paired samples
+    centres: jax.Array  # LSCDE kernel centres
+    samples: jax.Array  # REIRL's sampled trajectories
+    demos: jax.Array  # expert demonstrations
+    baselines: jax.Array  # agent-space demonstrations of the Optimal and Random baselines
+
+
+def repetition_subkeys(key: jax.Array) -> RepetitionKeys:
+    """Split one repetition key into its named keys."""
+    return RepetitionKeys(*jax.random.split(key, 5))
+
+
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], dict]:
     """Algorithm 1 for one repetition over all conditions, methods and sweep points (no repetition axis)."""
     methods = s.experiment.methods
@@ -55,28 +71,23 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
     lc, rc = s.lscde, s.reirl
 
     def one_repetition(params, dyn: Dynamic, key: jax.Array) -> dict:
-        k_pairs, k_centres, k_samples, k_demos, k_base = jax.random.split(key, 5)
+        k_pairs, k_centres, k_samples, k_demos, k_base = repetition_subkeys(key)
         x, y = domain.paired_samples(params, k_pairs, n_max)
         F = domain.trajectory_features(params, domain.reirl_samples(params, k_samples), dyn.gamma)
         conditions = jnp.arange(n_conditions)
         k_opt, k_rand = jax.random.split(k_base)
 
+        def baseline(k, c, kind_):
+            # Only for the baselines that are run (None otherwise), so a domain need not offer the others.
+            if kind_.capitalize() not in methods:
+                return None
+            obs = domain.agent_demos(params, k, c, kind_)
+            return jnp.mean(domain.trajectory_features(params, obs, dyn.gamma), axis=0)
+
         def demos(c):
             # The same keys for every condition: the start states are paired across goals.
             x_demo = domain.expert_demos(params, k_demos, c)
-            f_opt = jnp.mean(
-                domain.trajectory_features(
-                    params, domain.agent_demos(params, k_opt, c, "optimal"), dyn.gamma
-                ),
-                axis=0,
-            )
-            f_rand = jnp.mean(
-                domain.trajectory_features(
-                    params, domain.agent_demos(params, k_rand, c, "random"), dyn.gamma
-                ),
-                axis=0,
-            )
-            return x_demo, f_opt, f_rand
+            return x_demo, baseline(k_opt, c, "optimal"), baseline(k_rand, c, "random")
 
         x_demos, f_opt, f_rand = jax.vmap(demos)(conditions)
 
