@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal.config import Dynamic, Settings
-from jaxal.core import lscde, mapping, reirl
+from jaxal.core import features, lscde, mapping, reirl
 from jaxal.domains.base import Domain
 
 
@@ -60,6 +60,13 @@ def repetition_subkeys(key: jax.Array) -> RepetitionKeys:
     return RepetitionKeys(*jax.random.split(key, 5))
 
 
+def mean_features(F, n_features: int) -> jax.Array:
+    """(1/M) sum_m F_m of trajectory features: a dense [M, K] matrix or implicit ``reirl.VisitCounts``."""
+    if isinstance(F, reirl.VisitCounts):
+        return reirl.mean_counts(F, n_features)
+    return jnp.mean(F, axis=0)
+
+
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], dict]:
     """Algorithm 1 for one repetition over all conditions, methods and sweep points (no repetition axis)."""
     methods = s.experiment.methods
@@ -76,13 +83,14 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
         F = domain.trajectory_features(params, domain.reirl_samples(params, k_samples), dyn.gamma)
         conditions = jnp.arange(n_conditions)
         k_opt, k_rand = jax.random.split(k_base)
+        n_psi = features.n_features(kind, fmap, y.shape[-1])
 
         def baseline(k, c, kind_):
             # Only for the baselines that are run (None otherwise), so a domain need not offer the others.
             if kind_.capitalize() not in methods:
                 return None
             obs = domain.agent_demos(params, k, c, kind_)
-            return jnp.mean(domain.trajectory_features(params, obs, dyn.gamma), axis=0)
+            return mean_features(domain.trajectory_features(params, obs, dyn.gamma), n_psi)
 
         def demos(c):
             # The same keys for every condition: the start states are paired across goals.

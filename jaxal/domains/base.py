@@ -38,7 +38,9 @@ class Domain(NamedTuple):
         ``kind`` in {"optimal", "random"} (a static Python string).
       reirl_samples(params, key) -> obs [N, H, ...]: REIRL's sampled trajectories in the agent MDP
         (uniform random policy, from the task's own initial-state distribution d_0).
-      trajectory_features(params, obs [M, H, ...], gamma) -> [M, K]: discounted reward-feature counts.
+      trajectory_features(params, obs [M, H, ...], gamma) -> [M, K]: discounted reward-feature counts, a dense
+        matrix or, for one-hot features, the implicit ``jaxal.core.reirl.VisitCounts`` (the pipeline only
+        averages it, ``experiment.mean_features``, and hands it to ``reirl.reirl``).
       evaluate(params, c, theta, theta_half, gamma) -> dict[str, Array]: forward RL on R_hat = theta^T psi
         and the domain's metrics for condition c, as a flat dict of arrays with a fixed shape (``theta_half``,
         REIRL's iterate at half its iterations, tells whether argmax R_hat had settled).

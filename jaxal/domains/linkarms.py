@@ -18,11 +18,19 @@ Conventions (DESIGN 4.2):
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+import os
+import string
+import tempfile
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxal.config import ConfigError, Settings, validate_common
+from jaxal.core import features, mdp, metrics, reirl
+from jaxal.domains.base import Domain
 
 N_BINS = 16
 BIN_WIDTH = 2.0 * np.pi / N_BINS
@@ -69,8 +77,8 @@ class LinkArmsParams(NamedTuple):
     expert_next: jax.Array  # [S_expert, 9] int32
     expert_states: jax.Array  # [S_expert, 2] int32
     expert_features: jax.Array  # [S_expert, 4] float32, end points (x1, y1, x2, y2)
-    expert_goal: jax.Array  # [2] int32, expert goal state per condition
-    agent_goal: jax.Array  # [2] int32, true agent goal per condition, -1 where there is none (b)
+    expert_goal: jax.Array  # [C] int32, expert goal state per condition (C = 2 in the paper)
+    agent_goal: jax.Array  # [C] int32, true agent goal per condition, -1 where there is none (b)
     agent_init: jax.Array  # [] int32, agent initial state for evaluation, (-pi/2, -pi/2, -pi/2)
     pair_x: jax.Array  # [48, 4] float32, expert features of the paired samples (Fig. 3, left)
     pair_y: jax.Array  # [48, 6] float32, agent features of the paired samples (Fig. 3, right)
@@ -315,16 +323,24 @@ def build_tables() -> tuple[ArmTables, ArmTables]:
 
 
 @functools.cache
-def build_params() -> LinkArmsParams:
-    """Build the link-arms domain's arrays once (sec. IV-B); see ``LinkArmsParams`` for the fields."""
+def build_params(
+    expert_goals: tuple = EXPERT_GOAL_ANGLES,
+    agent_goals: tuple = AGENT_GOAL_ANGLES,
+    agent_init: tuple = AGENT_INIT_ANGLES,
+) -> LinkArmsParams:
+    """Build the link-arms domain's arrays once (sec. IV-B); see ``LinkArmsParams`` for the fields.
+
+    Goals and the initial posture are absolute link angles in radians (hashable tuples; ``None`` for a
+    condition without an agent ground truth); the defaults are the paper's conditions a) and b).
+    """
     ex, ag = build_tables()
     pe_bins, pa_bins, posture = basic_pair_bins()
     pair_expert = ex.full_to_allowed[state_index(pe_bins)]
     pair_agent = ag.full_to_allowed[state_index(pa_bins)]
     if np.any(pair_expert < 0) or np.any(pair_agent < 0):
         raise ValueError("a paired posture is a forbidden state")
-    expert_goal = [_allowed_index(ex, g) for g in EXPERT_GOAL_ANGLES]
-    agent_goal = [-1 if g is None else _allowed_index(ag, g) for g in AGENT_GOAL_ANGLES]
+    expert_goal = [_allowed_index(ex, g) for g in expert_goals]
+    agent_goal = [-1 if g is None else _allowed_index(ag, g) for g in agent_goals]
     i32 = functools.partial(jnp.asarray, dtype=jnp.int32)
     f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
     return LinkArmsParams(
@@ -336,7 +352,7 @@ def build_params() -> LinkArmsParams:
         expert_features=f32(ex.features),
         expert_goal=i32(expert_goal),
         agent_goal=i32(agent_goal),
-        agent_init=i32(_allowed_index(ag, AGENT_INIT_ANGLES)),
+        agent_init=i32(_allowed_index(ag, agent_init)),
         pair_x=f32(ex.features[pair_expert]),
         pair_y=f32(ag.features[pair_agent]),
         pair_expert=i32(pair_expert),
@@ -403,7 +419,8 @@ def plot_pairs(path, pairs, posture=None) -> None:
     plt.close(fig)
 
 
-def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, agent_all_angles=None) -> None:
+def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, agent_all_angles=None,
+                  title: str | None = None) -> None:
     """Fig. 4: expert terminal posture (black), agent initial (red) and mean terminal (blue) posture.
 
     Angles are absolute link angles in radians: expert [2], agent [3]; ``agent_all_angles`` [R, 3] optionally
@@ -411,6 +428,8 @@ def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, age
     """
     plt, fig, axes = _figure(1)
     ax = axes[0, 0]
+    if title:
+        ax.set_title(title, fontsize=9)
     if agent_all_angles is not None:
         for a in np.asarray(agent_all_angles):
             _draw_arm(ax, a, color="blue", alpha=0.15, linewidth=1)
@@ -425,3 +444,300 @@ def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, age
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The Domain (jaxal.domains.base): Config, validate, build, tables, figures
+
+LATTICE_DEG = 360.0 / N_BINS  # 22.5 degrees between neighbouring angles
+HALF_BIN = BIN_WIDTH / 2.0  # 11.25 degrees: "points where the expert does" (DESIGN 4.2)
+# A float32 direction error exactly at half a bin still counts as within it.
+DIRECTION_TOL = 1e-5
+END_METRICS = ("end1_x", "end1_y", "end2_x", "end2_y", "end3_x", "end3_y")
+END_LABELS = {f"end{i}_{a}": f"{o} {a}" for i, o in ((1, "1st"), (2, "2nd"), (3, "3rd")) for a in "xy"}
+
+
+@dataclass(frozen=True)
+class Config:
+    """``domain.*`` keys of the link arms (configs/domain/linkarms.yaml). Angles in degrees, absolute link
+    orientations on the 16-bin lattice (multiples of 22.5)."""
+
+    name: str = "linkarms"
+    expert_goals: tuple[Any, ...] = ((90.0, 90.0), (45.0, 90.0))  # expert reward 1 there, per condition
+    agent_goals: tuple[Any, ...] = ((90.0, 90.0, 90.0), None)  # true agent goal, null = no ground truth
+    agent_init: tuple[float, ...] = (-90.0, -90.0, -90.0)  # start of the evaluation rollout (Table IV)
+    n_paired: int = 48  # paired samples, a random subset of the 48 of Fig. 3 when fewer
+    n_demos: int = 30
+    horizon: int = 50
+    eval_steps: int = 100  # greedy rollout length from agent_init (2 x horizon; the terminal state is checked)
+    visit_counts: bool = True  # REIRL's F as implicit one-hot visit counts (reirl.VisitCounts), else dense
+
+
+class ArmsParams(NamedTuple):
+    """Arrays of the link-arms Domain: the tables plus what depends on the goals and gamma."""
+
+    arms: LinkArmsParams
+    expert_opt_mask: jax.Array  # [C, S_expert, 9] bool, optimal expert actions (uniform tie-breaking)
+    agent_opt_mask: jax.Array  # [C, S_agent, 27] bool, optimal agent actions; all True without a truth
+    expert_direction: jax.Array  # [C] float32, direction atan2(y, x) of the expert goal's tip
+    psi_table: jax.Array  # [S_agent, K] reward features of every agent state; [0] for onehot (psi = I)
+
+
+def condition_labels(n: int) -> tuple[str, ...]:
+    """Conditions are named a), b), ... as in sec. IV-B 2."""
+    return tuple(string.ascii_lowercase[i] for i in range(n))
+
+
+def _radians(angles):
+    return None if angles is None else tuple(float(np.deg2rad(float(a))) for a in angles)
+
+
+def _degrees_text(angles) -> str:
+    return "(" + ", ".join(f"{float(a):g}" for a in angles) + ")"
+
+
+def _check_posture(key: str, angles, n_links: int, tables: ArmTables, none_ok: bool = False) -> None:
+    if angles is None and none_ok:
+        return
+    what = f"{n_links} absolute link angles in degrees, multiples of {LATTICE_DEG:g}" + (", or null" if none_ok else "")
+    value = list(angles) if isinstance(angles, tuple | list) else angles
+    if not isinstance(angles, tuple | list) or len(angles) != n_links:
+        raise ConfigError(key, value, what)
+    for a in angles:
+        if isinstance(a, bool) or not isinstance(a, int | float) or not np.isfinite(a):
+            raise ConfigError(key, value, what)
+        q = float(a) / LATTICE_DEG
+        if abs(q - round(q)) > 1e-9:
+            raise ConfigError(key, value, what)
+    idx = tables.full_to_allowed[state_index(angle_to_bin(np.deg2rad(np.asarray(angles, np.float64))))]
+    if idx < 0:
+        raise ConfigError(key, value, "an allowed posture (links neither folded back nor crossing)")
+
+
+def validate(s: Settings) -> None:
+    """Link-arms rules on top of ``validate_common``: at most 48 pairs, goals on the angle lattice."""
+    d = s.domain
+    sweep = s.experiment.sweep.n_paired
+    validate_common(s, max(sweep) if sweep else d.n_paired, d.n_demos, d.horizon)
+    for n in sweep or (d.n_paired,):
+        if n > N_PAIRS:
+            key = "experiment.sweep.n_paired" if sweep else "domain.n_paired"
+            raise ConfigError(key, n, f"at most {N_PAIRS} (3 basic postures x 16 base angles, Fig. 3)")
+    if d.eval_steps < 1:
+        raise ConfigError("domain.eval_steps", d.eval_steps, "an integer >= 1")
+    ex, ag = build_tables()
+    if not isinstance(d.expert_goals, tuple | list) or len(d.expert_goals) < 1:
+        raise ConfigError("domain.expert_goals", d.expert_goals, "a non-empty list of expert goals")
+    if len(d.expert_goals) > len(string.ascii_lowercase):
+        raise ConfigError("domain.expert_goals", len(d.expert_goals), "at most 26 conditions (a-z)")
+    if not isinstance(d.agent_goals, tuple | list) or len(d.agent_goals) != len(d.expert_goals):
+        raise ConfigError(
+            "domain.agent_goals",
+            list(d.agent_goals) if isinstance(d.agent_goals, tuple | list) else d.agent_goals,
+            f"one entry per expert goal ({len(d.expert_goals)}): 3 angles or null",
+        )
+    for g in d.expert_goals:
+        _check_posture("domain.expert_goals", g, EXPERT_LINKS, ex)
+    for g in d.agent_goals:
+        _check_posture("domain.agent_goals", g, AGENT_LINKS, ag, none_ok=True)
+    _check_posture("domain.agent_init", d.agent_init, AGENT_LINKS, ag)
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def _optimal_masks(next_state, goals, gamma, n_sweeps):
+    """Optimal actions (within ``mdp.TIE_RTOL``) for reward 1 at each goal; all actions where goal = -1."""
+    n_states = next_state.shape[0]
+
+    def one(g):
+        reward = jax.nn.one_hot(g, n_states)
+        V, _ = mdp.value_iteration(next_state, reward, gamma, n_sweeps)
+        mask = mdp.near_optimal_actions(mdp.bellman_q(next_state, reward, V, gamma))
+        return jnp.where(g >= 0, mask, True)
+
+    return jax.lax.map(one, goals)
+
+
+def build_domain_params(s: Settings) -> ArmsParams:
+    """Tables (cached), optimal expert and agent policies per condition, and psi over the agent states."""
+    d = s.domain
+    arms = build_params(
+        tuple(_radians(g) for g in d.expert_goals), tuple(_radians(g) for g in d.agent_goals), _radians(d.agent_init)
+    )
+    gamma = jnp.asarray(s.reirl.gamma, jnp.float32)
+    ex_mask = _optimal_masks(arms.expert_next, arms.expert_goal, gamma, s.vi.n_sweeps)
+    ag_mask = _optimal_masks(arms.agent_next, arms.agent_goal, gamma, s.vi.n_sweeps)
+    tips = features_from_bins(angle_to_bin(np.deg2rad(np.asarray(d.expert_goals, np.float64))))
+    direction = jnp.asarray(end_effector_direction(tips), jnp.float32)
+    kind = s.features.kind
+    fmap = feature_map(arms, s.features.rbf_width)
+    if kind == "onehot":
+        psi_table = jnp.zeros((0,), jnp.float32)
+    else:
+        psi_table = jax.vmap(lambda y: features.psi(kind, fmap, y))(arms.agent_features)
+    return ArmsParams(arms, ex_mask, ag_mask, direction, psi_table)
+
+
+def feature_map(arms: LinkArmsParams, rbf_width: float) -> features.FeatureMap:
+    """psi over the agent arm: onehot over the 3344 allowed states (DESIGN 3.2), rbf bumps centred on them."""
+    return features.FeatureMap(arms.agent_features, jnp.asarray(rbf_width, jnp.float32))
+
+
+def build(s: Settings) -> Domain:
+    """The link arms as a ``Domain`` (sec. IV-B; DESIGN 4.2)."""
+    d = s.domain
+    kind = s.features.kind
+    params = build_domain_params(s)
+    fmap = feature_map(params.arms, s.features.rbf_width)
+    n_agent = params.arms.agent_next.shape[0]
+    n_expert = params.arms.expert_next.shape[0]
+    horizon, n_demos, n_samples = d.horizon, d.n_demos, s.reirl.n_samples
+    n_sweeps, eval_steps, sparse = s.vi.n_sweeps, d.eval_steps, d.visit_counts
+
+    def _paired_samples(p: ArmsParams, key, n_max):
+        return paired_samples(p.arms, key, n_max)
+
+    def expert_demos(p: ArmsParams, key, c):
+        # Optimal expert, uniform tie-breaking, uniform allowed starts; the goal is absorbing (only "stay"
+        # and moves blocked back onto the goal are optimal there), so the demonstrations pad themselves.
+        k_start, k_walk = jax.random.split(key)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert)
+        traj = mdp.sample_trajectories(k_walk, p.arms.expert_next, p.expert_opt_mask[c], starts, horizon)
+        return p.arms.expert_features[traj]
+
+    def agent_demos(p: ArmsParams, key, c, kind_: str):
+        # "optimal" where a condition has no agent ground truth (b) is the uniform random policy: harmless,
+        # and the report leaves Optimal out of such conditions (condition_has_truth).
+        k_start, k_walk = jax.random.split(key)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent)
+        mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
+        return mdp.sample_trajectories(k_walk, p.arms.agent_next, mask, starts, horizon)
+
+    def reirl_samples(p: ArmsParams, key):
+        k_start, k_walk = jax.random.split(key)
+        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent)
+        mask = jnp.ones(p.arms.agent_next.shape, bool)
+        return mdp.sample_trajectories(k_walk, p.arms.agent_next, mask, starts, horizon)
+
+    def trajectory_features(p: ArmsParams, obs, gamma):
+        if kind == "onehot" and sparse:
+            discount = gamma ** jnp.arange(obs.shape[1], dtype=jnp.result_type(gamma, jnp.float32))
+            return reirl.VisitCounts(obs, discount)
+        counts = mdp.discounted_visit_counts(obs, n_agent, gamma)
+        return counts if kind == "onehot" else counts @ p.psi_table
+
+    def evaluate(p: ArmsParams, c, theta, theta_half, gamma):
+        a = p.arms
+        reward = theta if kind == "onehot" else p.psi_table @ theta
+        reward_half = theta_half if kind == "onehot" else p.psi_table @ theta_half
+        ties = metrics.argmax_ties(reward)
+        V, residual = mdp.value_iteration(a.agent_next, reward, gamma, n_sweeps)
+        policy = mdp.greedy_policy(mdp.bellman_q(a.agent_next, reward, V, gamma), AGENT_STAY)
+        successor = mdp.policy_successor(a.agent_next, policy)
+        final = mdp.rollout(successor, a.agent_init, eval_steps)
+        ends = a.agent_features[final]
+        error = jnp.abs(wrap_angle(end_effector_direction(ends) - p.expert_direction[c]))
+        goal = a.agent_goal[c]
+        out = {name: ends[i] for i, name in enumerate(END_METRICS)}
+        out.update(
+            direction_match=(error <= HALF_BIN + DIRECTION_TOL).astype(reward.dtype),
+            direction_error_deg=jnp.rad2deg(error),
+            goal_reached=jnp.where(goal >= 0, (final == goal).astype(reward.dtype), jnp.nan),
+            terminal_fixed=successor[final] == final,
+            terminal_at_argmax=ties[final],
+            constant_reward=jnp.all(ties),
+            argmax_stable=jnp.all(ties == metrics.argmax_ties(reward_half)),
+            vi_residual=residual,
+        )
+        return out
+
+    return Domain(
+        name="linkarms",
+        condition_labels=condition_labels(len(d.expert_goals)),
+        condition_has_truth=tuple(g is not None for g in d.agent_goals),
+        feature_kind=kind,
+        feature_map=fmap,
+        params=params,
+        paired_samples=_paired_samples,
+        expert_demos=expert_demos,
+        agent_demos=agent_demos,
+        reirl_samples=reirl_samples,
+        trajectory_features=trajectory_features,
+        evaluate=evaluate,
+    )
+
+
+def _conditions_text(s: Settings) -> str:
+    d = s.domain
+    goals = "; ".join(f"{c}) {_degrees_text(g)}" for c, g in zip(condition_labels(len(d.expert_goals)),
+                                                                   d.expert_goals, strict=True))
+    return f"expert goal {goals} deg"
+
+
+def tables(s: Settings) -> list:
+    """Table IV (end points of each link after the greedy rollout) and the direction share of condition b."""
+    from jaxal.runner import TableSpec
+
+    init = _degrees_text(s.domain.agent_init)
+    return [
+        TableSpec(
+            "table4",
+            f"Table IV: end-point position of each link, greedy policy from {init} deg ({_conditions_text(s)})",
+            END_METRICS,
+            END_LABELS,
+            2,
+        ),
+        TableSpec(
+            "table4_direction",
+            f"End-effector direction within half a bin ({np.rad2deg(HALF_BIN):g} deg) of the expert's: share of "
+            "repetitions (match), and the absolute direction error [deg]",
+            ("direction_match", "direction_error_deg"),
+            {"direction_match": "match", "direction_error_deg": "error"},
+            2,
+        ),
+    ]
+
+
+def _atomic_plot(path: str, plot, *args, **kwargs) -> None:
+    """Run a plot helper that saves to a path, through a temporary file and a rename (like report.py)."""
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-", suffix=".png")
+    os.close(fd)
+    try:
+        plot(tmp, *args, **kwargs)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def figure_condition(domain: Domain) -> int:
+    """Fig. 4 shows the first condition without an agent ground truth (b), else the last one."""
+    missing = [i for i, t in enumerate(domain.condition_has_truth) if not t]
+    return missing[0] if missing else len(domain.condition_has_truth) - 1
+
+
+def terminal_angles(res, ci: int, mi: int, si: int = -1) -> np.ndarray:
+    """Absolute link angles [R, 3] of each repetition's terminal posture (from the end points)."""
+    ends = np.stack([np.asarray(res.metrics[m][ci, mi, si], np.float64) for m in END_METRICS], axis=-1)
+    return angles_from_features(ends)
+
+
+def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
+    """Fig. 3 (the paired samples) and Fig. 4 (condition b: expert terminal posture black, agent initial red,
+    agent mean terminal posture blue, the circular mean of each link's angle over the repetitions)."""
+    arms = domain.params.arms
+    _atomic_plot(os.path.join(out_dir, "fig3_pairs.png"), plot_pairs,
+                 (np.asarray(arms.pair_x), np.asarray(arms.pair_y)), np.asarray(arms.pair_posture))
+    methods = list(s.experiment.methods)
+    mi = methods.index("Proposed") if "Proposed" in methods else 0
+    ci = figure_condition(domain)
+    angles = terminal_angles(res, ci, mi)
+    share = float(np.mean(res.metrics["direction_match"][ci, mi, -1]))
+    goal = s.domain.expert_goals[ci]
+    title = (
+        f"Fig. 4, condition {domain.condition_labels[ci]}): expert goal {_degrees_text(goal)} deg\n"
+        f"{methods[mi]}: circular mean of {angles.shape[0]} repetitions (faint: each)\n"
+        f"tip direction within {np.rad2deg(HALF_BIN):g} deg of the expert's: {share:.0%}"
+    )
+    _atomic_plot(os.path.join(out_dir, "fig4_posture.png"), plot_postures, np.deg2rad(np.asarray(goal, float)),
+                 np.deg2rad(np.asarray(s.domain.agent_init, float)), circular_mean(angles, axis=0),
+                 agent_all_angles=angles, title=title)
