@@ -156,6 +156,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 reirl_theta_norm=jnp.linalg.norm(res.theta, axis=-1),
                 reirl_nonfinite_steps=res.nonfinite_steps,
                 reirl_step=res.step,
+                reirl_ladder_chunks=res.ladder_chunks,
             )
             fit = {
                 "sigma": lmap.model.sigma,

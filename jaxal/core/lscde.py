@@ -98,23 +98,29 @@ def design_matrices(
     return H, h
 
 
-def _masked_eigh(H: jax.Array, kernel_mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+def _masked_system(H: jax.Array, kernel_mask: jax.Array) -> jax.Array:
     # Padded kernels become an identity block with zero right-hand side, so their alpha is exactly 0 and the
     # real block is solved as if the padding were not there.
     outer = kernel_mask[:, None] * kernel_mask[None, :]
-    Hm = H * outer + jnp.diag(1.0 - kernel_mask)
-    return jnp.linalg.eigh(Hm)
+    return H * outer + jnp.diag(1.0 - kernel_mask)
 
 
-def _alpha_from_eigh(evals, evecs, h, lam, kernel_mask):
-    coef = (evecs.T @ (h * kernel_mask)) / (evals + lam)
-    return jnp.maximum(evecs @ coef, 0.0) * kernel_mask
+def _alpha_from_system(Hm, h, lam, kernel_mask):
+    # H is a Schur product of Gram matrices (positive semi-definite), so H + lambda I is positive definite and
+    # a Cholesky factorisation per lambda is the cheap exact solve: on CPU one 100 x 100 eigendecomposition
+    # costs about as much as 25 Cholesky factorisations, so nine lambdas are cheaper this way (measured).
+    eye = jnp.eye(Hm.shape[0], dtype=Hm.dtype)
+    factor = jax.scipy.linalg.cho_factor(Hm + lam * eye, lower=True)
+    alpha = jax.scipy.linalg.cho_solve(factor, h * kernel_mask)
+    # Where float rounding leaves H + lambda I numerically indefinite (a wide sigma with a tiny lambda) the
+    # factorisation fails with NaNs: that candidate becomes an empty model, whose CV score is the worst.
+    alpha = jnp.where(jnp.all(jnp.isfinite(alpha)), alpha, 0.0)
+    return jnp.maximum(alpha, 0.0) * kernel_mask
 
 
 def solve_alpha(H: jax.Array, h: jax.Array, lam: jax.Array, kernel_mask: jax.Array) -> jax.Array:
     """alpha = max(0, (H + lambda I)^-1 h) on the real kernels, 0 on padding (Sugiyama et al. 2010, eq. 11)."""
-    evals, evecs = _masked_eigh(H, kernel_mask)
-    return _alpha_from_eigh(evals, evecs, h, lam, kernel_mask)
+    return _alpha_from_system(_masked_system(H, kernel_mask), h, lam, kernel_mask)
 
 
 def fit(
@@ -205,9 +211,10 @@ def cross_validate(
 ) -> tuple[LSCDEModel, CVResult]:
     """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; DESIGN 3.1).
 
-    The folds x sigma x lambda grid is one vmapped computation: one eigendecomposition of H per (sigma, fold)
-    serves every lambda. Centres are fixed across folds (drawn once from all samples, as the reference code
-    does); ``mask_heldout_centres`` drops, in each fold, the kernels whose centre is held out.
+    The folds x sigma x lambda grid is one vmapped computation: H and h are built once per (sigma, fold) and
+    solved by one Cholesky factorisation per lambda. Centres are fixed across folds (drawn once from all
+    samples, as the reference code does); ``mask_heldout_centres`` drops, in each fold, the kernels whose
+    centre is held out.
 
     Args:
       x: [n, dx], y: [n, dy] paired samples; sample_weight: [n] 1 valid / 0 padding.
@@ -230,10 +237,10 @@ def cross_validate(
         if mask_heldout_centres:
             kmask = kmask * (~in_fold[centre_idx])
         H, h = design_matrices(x, y, train_w, u, v, kmask, sigma)
-        evals, evecs = _masked_eigh(H, kmask)
+        Hm = _masked_system(H, kmask)
 
         def per_lambda(lam):
-            alpha = _alpha_from_eigh(evals, evecs, h, lam, kmask)
+            alpha = _alpha_from_system(Hm, h, lam, kmask)
             model = LSCDEModel(alpha, u, v, kmask, sigma, lam)
             return _fold_score(model, x, y, test_w, score)
 
