@@ -7,6 +7,7 @@ trip counts (``lax.scan``), so everything vmaps without running to the slowest m
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import jax
@@ -43,18 +44,65 @@ def value_iteration(
 ) -> tuple[jax.Array, jax.Array]:
     """Value iteration V <- max_a R + gamma V[next] for a fixed number of sweeps (classical VI, sec. III-D).
 
+    Written for one reward; under ``jax.vmap`` over rewards (the experiment's methods, conditions and
+    repetitions) a batching rule runs all of them with the values laid out [S, B], so each gather along the
+    next-state table moves B contiguous values instead of one scattered value per batch member.
+
     Args:
       next_state: int32[S, A]; reward: [S]; gamma: []; n_sweeps: static.
     Returns:
       (V [S], residual [] = max |V_n - V_{n-1}| of the last sweep).
     """
+    return _value_iteration_fn(int(n_sweeps))(next_state, reward, gamma)
 
+
+def _value_iteration_single(next_state, reward, gamma, n_sweeps):
+    # max_a (R + gamma V') = R + gamma max_a V' (rounding is monotone), written as the batched rule writes it.
     def sweep(V, _):
-        return jnp.max(bellman_q(next_state, reward, V, gamma), axis=1), None
+        return reward + gamma * jnp.max(V[next_state], axis=1), None
 
     V_prev, _ = jax.lax.scan(sweep, jnp.zeros_like(reward), None, length=max(n_sweeps - 1, 0))
     V, _ = sweep(V_prev, None)
     return V, jnp.max(jnp.abs(V - V_prev))
+
+
+def _value_iteration_columns(next_state, reward_cols, gamma_row, n_sweeps):
+    """Value iteration for B rewards at once: reward_cols [S, B], gamma_row [B] -> (V [S, B], residual [B])."""
+
+    # A running maximum over actions: each step gathers whole rows V[next_state[:, a]] ([S, B]) and no
+    # [S, A, B] intermediate is formed.
+    columns = [next_state[:, a] for a in range(next_state.shape[1])]
+
+    def sweep(V, _):
+        best = V[columns[0]]
+        for col in columns[1:]:
+            best = jnp.maximum(best, V[col])
+        return reward_cols + gamma_row[None, :] * best, None
+
+    V_prev, _ = jax.lax.scan(sweep, jnp.zeros_like(reward_cols), None, length=max(n_sweeps - 1, 0))
+    V, _ = sweep(V_prev, None)
+    return V, jnp.max(jnp.abs(V - V_prev), axis=0)
+
+
+@functools.cache
+def _value_iteration_fn(n_sweeps: int):
+    @jax.custom_batching.custom_vmap
+    def vi(next_state, reward, gamma):
+        return _value_iteration_single(next_state, reward, gamma, n_sweeps)
+
+    @vi.def_vmap
+    def vi_batched(axis_size, in_batched, next_state, reward, gamma):
+        table_batched, reward_batched, gamma_batched = in_batched
+        if table_batched:  # one table per batch member: no shared layout to exploit
+            axes = tuple(0 if b else None for b in in_batched)
+            single = functools.partial(_value_iteration_single, n_sweeps=n_sweeps)
+            return jax.vmap(single, in_axes=axes)(next_state, reward, gamma), (True, True)
+        rewards = reward if reward_batched else jnp.broadcast_to(reward, (axis_size,) + reward.shape)
+        gammas = gamma if gamma_batched else jnp.broadcast_to(gamma, (axis_size,))
+        V, residual = _value_iteration_columns(next_state, rewards.T, gammas.astype(rewards.dtype), n_sweeps)
+        return (V.T, residual), (True, True)
+
+    return vi
 
 
 def near_optimal_actions(Q: jax.Array, rtol: float = TIE_RTOL) -> jax.Array:
