@@ -19,9 +19,15 @@ def tiny():
     return s, grid3d2d.build(s)
 
 
-def test_experiment__batch_equals_loop_over_repetitions(tiny):
+@pytest.fixture(scope="module")
+def tiny_result(tiny):
     s, dom = tiny
-    res = experiment.run_batch(dom, s, config.dynamic(s))
+    return experiment.run_batch(dom, s, config.dynamic(s))
+
+
+def test_experiment__batch_equals_loop_over_repetitions(tiny, tiny_result):
+    s, dom = tiny
+    res = tiny_result
     assert res.batch_shape == (2, 5, 1, 3)
     one = jax.jit(experiment.make_repetition(dom, s))
     dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
@@ -58,20 +64,23 @@ def test_experiment__dynamic_change_does_not_retrace(tiny):
     jax.block_until_ready(fn(dom.params, changed, key))  # a second trace would raise
 
 
-def test_experiment__same_seed_same_numbers_and_seeds_differ(tiny):
+def test_experiment__same_seed_same_numbers_and_seeds_differ(tiny, tiny_result):
     s, dom = tiny
-    a = experiment.run_batch(dom, s, config.dynamic(s))
-    b = experiment.run_batch(dom, s, config.dynamic(s))
-    for name in a.metrics:
-        np.testing.assert_array_equal(a.metrics[name], b.metrics[name])
-    s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.seed": 1}))
-    c = experiment.run_batch(grid3d2d.build(s2), s2, config.dynamic(s2))
-    assert not np.array_equal(a.theta, c.theta)
+    fn = experiment.make_batch(dom, s)
+    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    out_a, _, theta_a = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed, 3))
+    out_b, _, theta_b = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed, 3))
+    for name in out_a:
+        np.testing.assert_array_equal(np.asarray(out_a[name]), np.asarray(out_b[name]), err_msg=name)
+    # The same numbers as the batch run through run_batch (which compiles its own executable).
+    np.testing.assert_array_equal(experiment._to_layout(np.asarray(theta_a)), tiny_result.theta)
+    _, _, theta_c = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed + 1, 3))
+    assert not np.array_equal(np.asarray(theta_a), np.asarray(theta_c))
 
 
-def test_experiment__optimal_baseline_is_exact(tiny):
+def test_experiment__optimal_baseline_is_exact(tiny, tiny_result):
     s, dom = tiny
-    res = experiment.run_batch(dom, s, config.dynamic(s))
+    res = tiny_result
     opt = s.experiment.methods.index("Optimal")
     np.testing.assert_array_equal(res.metrics["policy_loss_1e-2"][:, opt], 0.0)
     goals = np.asarray(s.domain.goals)[:, :2]
