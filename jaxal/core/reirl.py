@@ -13,6 +13,7 @@ unbounded; a fixed step oscillates where the curvature is large).
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -97,6 +98,12 @@ def reirl(
 ) -> REIRLResult:
     """Proximal gradient ascent on the REIRL dual from theta_0 = 0 (DESIGN 3.3).
 
+    Written for one f_hat. Under ``jax.vmap`` a batching rule lays the batch out for the machine: vmapped
+    f_hats that share one F (conditions and methods of a repetition) become one [B, K] x [K, N] product per
+    step, and vmapped feature matrices (repetitions) are looped over with ``lax.map``, so each F stays in
+    cache for all its iterations instead of streaming every F through memory at every iteration (twice as
+    fast on a 2-core CPU, measured). The numbers are those of the plain vmap.
+
     Each iteration tries t = step_size, step_size/2, ... (at most ``max_backtracks`` halvings) and takes the
     first t whose prox step satisfies the sufficient-increase condition of the smooth part
     s(theta+) >= s(theta) + grad^T d - |d|^2 / 2t, d = theta+ - theta; if none does, the smallest t.
@@ -112,6 +119,57 @@ def reirl(
     Returns:
       REIRLResult.
     """
+    multi = _multi_fn(int(n_iters), int(max_backtracks), int(chunk))
+    out = multi(f_hat[None], F, jnp.asarray(epsilon), jnp.asarray(step_size))
+    return jax.tree.map(lambda a: a[0], out)
+
+
+def _true_like(tree):
+    return jax.tree.map(lambda _: True, tree)
+
+
+@functools.cache
+def _multi_fn(n_iters: int, max_backtracks: int, chunk: int):
+    """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
+    single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk)
+
+    def plain(f_hats, F, epsilon, step_size):
+        return jax.vmap(single, in_axes=(0, None, None, None))(f_hats, F, epsilon, step_size)
+
+    @jax.custom_batching.custom_vmap
+    def multi(f_hats, F, epsilon, step_size):
+        return plain(f_hats, F, epsilon, step_size)
+
+    @multi.def_vmap
+    def multi_batched(axis_size, in_batched, f_hats, F, epsilon, step_size):
+        f_b, F_b, eps_b, step_b = in_batched
+        f_hats = f_hats if f_b else jnp.broadcast_to(f_hats, (axis_size,) + f_hats.shape)
+        if eps_b or step_b:  # swept hyperparameters: nothing shared to exploit
+            axes = (0, jax.tree.map(lambda b: 0 if b else None, F_b), 0 if eps_b else None, 0 if step_b else None)
+            out = jax.vmap(plain, in_axes=axes)(f_hats, F, epsilon, step_size)
+            return out, _true_like(out)
+        if not any(jax.tree.leaves(F_b)):
+            # Fold the new axis into the instance axis (and call ``multi`` again, so outer vmaps fold too).
+            flat = f_hats.reshape((-1, f_hats.shape[-1]))
+            out = multi(flat, F, epsilon, step_size)
+            out = jax.tree.map(lambda a: a.reshape((axis_size, f_hats.shape[1]) + a.shape[1:]), out)
+            return out, _true_like(out)
+        F = jax.tree.map(lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape), F, F_b)
+        out = jax.lax.map(lambda args: multi(args[0], args[1], epsilon, step_size), (f_hats, F))
+        return out, _true_like(out)
+
+    return multi
+
+
+def _reirl_single(
+    f_hat: jax.Array,
+    F,
+    epsilon: jax.Array,
+    step_size: jax.Array,
+    n_iters: int,
+    max_backtracks: int,
+    chunk: int = 1,
+) -> REIRLResult:
     dtype = counts_dtype(F)
     n_features = f_hat.shape[0]
     log_n = jnp.log(jnp.asarray(n_rows(F), dtype))
