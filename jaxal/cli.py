@@ -91,7 +91,10 @@ def run(cfg: DictConfig, out_dir: str) -> dict:
 
     resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
-    return runner.run(settings, resolved, out_dir, t_start)
+    try:
+        return runner.run(settings, resolved, out_dir, t_start)
+    except config.ConfigError as err:  # found once JAX knows its devices (experiment.devices)
+        _fail(str(err))
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")

@@ -6,10 +6,23 @@ feature matrix. The condition and method axes are vmapped inside, so REIRL's mat
 shared feature matrix become matrix-matrix products; the sweep axis (number of paired samples, padded and
 masked to one shape) and the repetition axis are vmapped outside. Outputs are shaped
 ``[n_conditions, n_methods, n_sweep, n_reps, ...]``.
+
+With ``experiment.devices`` = N > 1 (or ``auto``) the repetition axis is sharded over N devices: the keys are
+placed with a ``NamedSharding`` over a one-axis mesh and each device runs the same vmapped batch on its share
+(``jax.shard_map``, so REIRL's line-search loop never waits on another device). Repetitions are independent and
+keyed by index, so the results are those of one device; n_reps is padded to a multiple of N with copies of the
+last key, whose outputs are dropped.
+
+CPU devices and jaxlib 0.10.2: its batched LAPACK kernels (the Cholesky of LSCDE's cross-validation) split a
+batch over XLA's intra-op thread pool and block until the pieces finish; when N CPU devices run such a kernel at
+once and N is at least the pool's size (the number of cores), every pool thread waits and the run deadlocks
+(seen here: 2 devices on 2 cores hang in ``lapack_spotrf_ffi``). So on a CPU with fewer cores than N + 1 the N
+shards run one after another on one device (``sharding_mode``; ``JAXAL_CPU_SHARDING=concurrent`` overrides).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -17,8 +30,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
-from jaxal.config import Dynamic, Settings
+from jaxal.config import ConfigError, Dynamic, Settings
 from jaxal.core import features, lscde, mapping, reirl
 from jaxal.domains.base import Domain
 
@@ -32,6 +47,8 @@ class BatchResult(NamedTuple):
     batch_shape: tuple  # (C, M, n_sweep, n_reps)
     compile_s: float
     run_s: float
+    n_devices: int = 1  # devices the repetition axis was split over (experiment.devices)
+    sharding: str = "none"  # none | concurrent (shard_map) | serial (shards in turn; CPU, see the module doc)
 
 
 def sweep_values(s: Settings) -> tuple[int, ...]:
@@ -173,8 +190,71 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
     return one_repetition
 
 
-def make_batch(domain: Domain, s: Settings) -> Callable:
-    """``jit(vmap(one_repetition))`` over the repetition keys (``lax.map`` in chunks when memory-bound)."""
+REPS_AXIS = "reps"
+
+
+def device_count(s: Settings) -> int:
+    """How many devices the repetition axis is sharded over (``experiment.devices``: ``auto`` = all of them)."""
+    available = jax.devices()
+    want = s.experiment.devices
+    n = len(available) if want == "auto" else int(want)
+    if n > len(available):
+        cpu = available[0].platform == "cpu"
+        hint = " (on a CPU: XLA_FLAGS=--xla_force_host_platform_device_count=N)" if cpu else ""
+        raise ConfigError("experiment.devices", want,
+                          f"'auto' or at most the {len(available)} available {available[0].platform} device(s){hint}")
+    return n
+
+
+def request_cpu_devices(s: Settings) -> None:
+    """``experiment.devices=N`` on a CPU: split the host into N JAX devices (``jax_num_cpu_devices``).
+
+    Only possible before JAX starts its backends, and left alone when ``XLA_FLAGS`` already sets
+    ``--xla_force_host_platform_device_count``; it does not change which platform JAX uses (a GPU stays the
+    default), so a GPU run still needs N GPUs.
+    """
+    from jax._src import xla_bridge
+
+    want = s.experiment.devices
+    if not want.isdigit() or int(want) <= 1 or xla_bridge.backends_are_initialized():
+        return
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
+    jax.config.update("jax_num_cpu_devices", int(want))
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (the size of XLA's CPU intra-op thread pool)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def sharding_mode(n_devices: int) -> str:
+    """How N devices share the repetitions: ``none`` (one device), ``concurrent`` (``shard_map`` over a mesh), or
+    ``serial`` (N shards in turn on one device: CPU devices with fewer cores than N + 1, see the module doc)."""
+    if n_devices <= 1:
+        return "none"
+    override = os.environ.get("JAXAL_CPU_SHARDING", "auto")
+    if jax.devices()[0].platform != "cpu" or override == "concurrent":
+        return "concurrent"
+    if override == "serial" or usable_cores() < n_devices + 1:
+        return "serial"
+    return "concurrent"
+
+
+def make_mesh(n_devices: int) -> Mesh:
+    """A one-axis mesh (``REPS_AXIS``) over the first ``n_devices`` devices."""
+    return Mesh(np.asarray(jax.devices()[:n_devices]), (REPS_AXIS,))
+
+
+def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callable:
+    """``jit(vmap(one_repetition))`` over the repetition keys (``lax.map`` in chunks when memory-bound).
+
+    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
+    values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch`` pads).
+    """
     one = make_repetition(domain, s)
     max_batch = s.experiment.max_batch
 
@@ -183,6 +263,11 @@ def make_batch(domain: Domain, s: Settings) -> Callable:
             return jax.lax.map(lambda k: one(params, dyn, k), keys, batch_size=max_batch)
         return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
 
+    if mesh is not None and mesh.size > 1:
+        # check_vma=False: the kernels' loop carries start from constants (not "varying" over the mesh axis);
+        # each device computes independent repetitions, so there is nothing to check.
+        batch = jax.shard_map(batch, mesh=mesh, in_specs=(P(), P(), P(REPS_AXIS)), out_specs=P(REPS_AXIS),
+                              check_vma=False)
     return jax.jit(batch)
 
 
@@ -193,21 +278,35 @@ def _to_layout(a: np.ndarray) -> np.ndarray:
 
 def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     """Compile and run the whole experiment as one jitted call; compile and run times are measured apart."""
-    keys = repetition_keys(s.experiment.seed, s.experiment.n_reps)
-    fn = make_batch(domain, s)
+    n_reps = s.experiment.n_reps
+    keys = repetition_keys(s.experiment.seed, n_reps)
+    params = domain.params
     dyn = jax.tree.map(jnp.asarray, dyn)
+    n_devices = device_count(s)
+    mode = sharding_mode(n_devices)
+    mesh = make_mesh(n_devices) if mode == "concurrent" else None
+    if n_devices > 1:
+        n_padded = -(-n_reps // n_devices) * n_devices  # copies of the last key; their outputs are dropped
+        keys = keys[np.minimum(np.arange(n_padded), n_reps - 1)]
+    if mesh is not None:
+        keys = jax.device_put(keys, NamedSharding(mesh, P(REPS_AXIS)))
+        params, dyn = jax.device_put((params, dyn), NamedSharding(mesh, P()))
+    per = keys.shape[0] // n_devices
+    shards = [keys] if mode != "serial" else [keys[i * per:(i + 1) * per] for i in range(n_devices)]
+    fn = make_batch(domain, s, mesh)
     t0 = time.perf_counter()
-    compiled = fn.lower(domain.params, dyn, keys).compile()
+    compiled = fn.lower(params, dyn, shards[0]).compile()
     t1 = time.perf_counter()
-    out, fit, theta = jax.block_until_ready(compiled(domain.params, dyn, keys))
+    parts = [jax.block_until_ready(compiled(params, dyn, k)) for k in shards]
+    out, fit, theta = jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *parts)
     t2 = time.perf_counter()
-    out = {k: _to_layout(np.asarray(v)) for k, v in out.items()}
-    fit = {k: np.asarray(v).T for k, v in fit.items()}  # [R, n_sweep] -> [n_sweep, R]
-    theta = _to_layout(np.asarray(theta))
+    out = {k: _to_layout(np.asarray(v)[:n_reps]) for k, v in out.items()}
+    fit = {k: np.asarray(v)[:n_reps].T for k, v in fit.items()}  # [R, n_sweep] -> [n_sweep, R]
+    theta = _to_layout(np.asarray(theta)[:n_reps])
     shape = (
         len(domain.condition_labels),
         len(s.experiment.methods),
         len(sweep_values(s)),
         s.experiment.n_reps,
     )
-    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1)
+    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1, n_devices, mode)

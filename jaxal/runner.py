@@ -101,6 +101,8 @@ def per_repetition(res: experiment.BatchResult, labels: list[str], methods) -> d
 
 
 def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float) -> dict:
+    experiment.request_cpu_devices(settings)
+    experiment.device_count(settings)  # more devices than JAX sees: a ConfigError before any work
     module = config.domain_module(settings.domain.name)
     if hasattr(module, "run"):
         return module.run(settings, resolved, out_dir, t_start)
@@ -139,6 +141,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         "lscde": {k: v for k, v in res.fit.items()},
         "summary": summary(res, settings),
         "timing": {"build_s": build_s, "compile_s": res.compile_s, "run_s": res.run_s, "total_s": total_s},
+        "sharding": {"devices": res.n_devices, "mode": res.sharding},
         "environment": environment(),
     }
     report.write_json(os.path.join(out_dir, "results.json"), results)

@@ -1,0 +1,644 @@
+"""Public Python API: Algorithm 1 of the paper on your own problem, as pure functions of arrays and keys.
+
+Everything here is built from the kernels in ``jaxal.core`` (nothing is re-implemented) and is jit- and
+vmap-friendly: every function is a pure function of arrays and PRNG keys, static sizes and modes are keyword
+arguments (``n_kernels``, ``n_iters``, ``expectation``, ...), and results are NamedTuples (pytrees). The public
+functions are already wrapped in ``jax.jit`` with their static keywords declared, so they compile once per shape
+and can be ``jax.vmap``-ed over keys or data::
+
+    import jax, jaxal
+    feats = jaxal.onehot_features(agent.state_features)
+    res = jaxal.apprenticeship(key, (x_pairs, y_pairs), demos_x, agent, feats, n_iters=500)
+    res.goal, res.policy                              # argmax of R_hat, greedy policy for R_hat
+    many = jax.vmap(lambda k: jaxal.apprenticeship(k, (x_pairs, y_pairs), demos_x, agent, feats))(keys)
+
+The pieces, in the order of Algorithm 1 (paper sec. III):
+
+* ``fit_mapping``: LSCDE p(y|x) from paired samples with cross-validated (sigma, lambda) (eq. 3-5);
+  the returned ``LSCDEMap`` gives ``conditional_mean`` (eq. 7 before averaging), ``density`` (p(y|x), eq. 6's
+  integrand) and ``feature_expectation`` (eq. 7, generalised to reward features psi);
+* ``reirl``: relative-entropy IRL on a feature expectation and sampled trajectories' features;
+* ``value_iteration`` / ``solve``: forward RL on a deterministic tabular MDP;
+* ``apprenticeship``: all of it end to end.
+
+Documentation with a worked example: ``docs/api.md``; a complete new domain: ``examples/custom_domain.py``.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxal.core import features as _features
+from jaxal.core import lscde as _lscde
+from jaxal.core import mapping as _mapping
+from jaxal.core import mdp as _mdp
+from jaxal.core import reirl as _reirl
+
+__all__ = [
+    "DEFAULT_LAMBDA_GRID",
+    "DEFAULT_SIGMA_GRID",
+    "ApprenticeshipResult",
+    "Features",
+    "LSCDEMap",
+    "LinearMap",
+    "MDPSolution",
+    "REIRLResult",
+    "TabularMDP",
+    "VisitCounts",
+    "apprenticeship",
+    "fit_linear_mapping",
+    "fit_mapping",
+    "grid_mdp",
+    "identity_features",
+    "onehot_features",
+    "rbf_features",
+    "reirl",
+    "sample_trajectories",
+    "solve",
+    "tabular_mdp",
+    "trajectory_features",
+    "value_iteration",
+]
+
+# The paper's cross-validation grids (DESIGN 3.1), in the units the fit works in.
+DEFAULT_SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
+DEFAULT_LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
+
+REIRLResult = _reirl.REIRLResult
+VisitCounts = _reirl.VisitCounts
+
+
+def _float(a) -> jax.Array:
+    """An array in the default float dtype (float32, or float64 under ``jax_enable_x64``)."""
+    return jnp.asarray(a, dtype=jnp.result_type(float))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Reward features psi(y)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["centres", "width"], meta_fields=["kind"])
+@dataclass(frozen=True)
+class Features:
+    """Reward features psi(y) in the agent space; the reward is linear in them, R(s) = theta^T psi(y(s)).
+
+    Make one with ``onehot_features``, ``rbf_features`` or ``identity_features``. A pytree whose ``kind`` is
+    static (it sets shapes), so it can be passed into jitted and vmapped functions.
+
+    Fields:
+      kind: ``"onehot"`` (indicator of the nearest centre), ``"rbf"`` (Gaussian bumps) or ``"identity"``.
+      centres: [K, dy] the centres (agent states' features for onehot, a lattice for rbf; [0, dy] for identity).
+      width: [] or [dy] the rbf width s (unused otherwise).
+    """
+
+    kind: str
+    centres: jax.Array  # [K, dy]
+    width: jax.Array  # [] or [dy]
+
+    @property
+    def n_features(self) -> int:
+        """K, the number of reward features."""
+        return _features.n_features(self.kind, self.fmap, self.centres.shape[-1])
+
+    @property
+    def fmap(self) -> _features.FeatureMap:
+        """The core ``FeatureMap`` (arrays only)."""
+        return _features.FeatureMap(self.centres, self.width)
+
+    def psi(self, y: jax.Array) -> jax.Array:
+        """psi(y): agent features y [..., dy] -> reward features [..., K]."""
+        return jnp.vectorize(lambda yi: _features.psi(self.kind, self.fmap, yi), signature="(d)->(k)")(_float(y))
+
+
+def onehot_features(state_features: jax.Array) -> Features:
+    """One-hot reward features over a finite set of agent states (the default of both tabular domains).
+
+    Args:
+      state_features: [S, dy] the agent features y(s) of every state; psi(y) is the indicator of the state
+        whose features are nearest to y.
+    Returns:
+      ``Features`` with K = S.
+    """
+    centres = _float(state_features)
+    return Features("onehot", centres, jnp.ones((), centres.dtype))
+
+
+def rbf_features(centres: jax.Array, width) -> Features:
+    """Gaussian bumps psi_k(y) = exp(-|y - c_k|^2 / 2 s^2) (the pendulum's default).
+
+    Args:
+      centres: [K, dy] bump centres c_k (e.g. a lattice over the agent space).
+      width: [] or [dy] the width s.
+    Returns:
+      ``Features`` with K = centres.shape[0].
+    """
+    centres = _float(centres)
+    return Features("rbf", centres, _float(width))
+
+
+def identity_features(dy: int) -> Features:
+    """psi(y) = y (a reward linear in the agent features; it can only peak at a border of the space).
+
+    Args:
+      dy: the dimension of the agent features.
+    Returns:
+      ``Features`` with K = dy.
+    """
+    return Features("identity", jnp.zeros((0, dy), jnp.result_type(float)), jnp.ones((), jnp.result_type(float)))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Mappings: LSCDE (the proposed method) and linear regression (the sec. IV-C baseline)
+
+
+class LSCDEMap(NamedTuple):
+    """A fitted LSCDE model of p(y|x) (paper eq. 3-5), with its cross-validation record and units change.
+
+    Fields:
+      model: ``jaxal.core.lscde.LSCDEModel`` (alpha [b], centres u [b, dx] and v [b, dy], kernel_mask [b],
+        sigma [], lam []), in the (possibly standardised) units the fit worked in.
+      cv: ``jaxal.core.lscde.CVResult`` (scores [n_sigma, n_lambda], chosen indices, whether each is at an edge).
+      units: ``jaxal.core.mapping.Standardizer`` (per-dimension means and scales; identity without
+        ``standardize``).
+    """
+
+    model: _lscde.LSCDEModel
+    cv: _lscde.CVResult
+    units: _mapping.Standardizer
+
+    @property
+    def sigma(self) -> jax.Array:
+        """[] the chosen Gaussian width (in the fit's units)."""
+        return self.model.sigma
+
+    @property
+    def lam(self) -> jax.Array:
+        """[] the chosen ridge regulariser lambda."""
+        return self.model.lam
+
+    def _core(self) -> _mapping.LSCDEMapping:
+        return _mapping.LSCDEMapping(self.model, self.cv, self.units)
+
+    def conditional_mean(self, x: jax.Array) -> jax.Array:
+        """m(x) = E[y|x] = sum_j w_j(x) v_j (eq. 7 before the average over demonstration samples).
+
+        Args:
+          x: [..., dx] expert features.
+        Returns:
+          [..., dy] the conditional mean in the agent space's original units.
+        """
+        return _lscde_mean(self, _float(x))[0]
+
+    def fallbacks(self, x: jax.Array) -> jax.Array:
+        """Whether the model has no mass near x, so eq. 7 falls back to the nearest centre: [..., dx] -> [...]."""
+        return _lscde_mean(self, _float(x))[1]
+
+    def density(self, x: jax.Array, y: jax.Array) -> jax.Array:
+        """p(y|x) = alpha^T phi(x, y) / Z(x) (eq. 4-6), a density over y in the agent space's original units.
+
+        Args:
+          x: [..., dx] expert features; y: [..., dy] agent features (leading axes broadcast).
+        Returns:
+          [...] p(y|x) (0 where the model has no mass near x).
+        """
+        return _lscde_density(self, _float(x), _float(y))
+
+    def feature_expectation(
+        self, demos_x: jax.Array, features: Features, gamma=0.98, expectation: str = "mean"
+    ) -> jax.Array:
+        """The demonstrations' feature expectation in the agent space (eq. 7, generalised to psi; DESIGN 3.2).
+
+        f_hat = (1/M) sum_m sum_{t<H} gamma^t psi_hat(x_{m,t}), discounted and not normalised (sec. II), with
+        psi_hat(x) = psi(m(x)) for ``expectation="mean"`` (Algorithm 1 read literally) or E_{p(y|x)} psi(y) in
+        closed form for ``"density"``.
+
+        Args:
+          demos_x: [M, H, dx] expert demonstrations in the expert feature space.
+          features: reward features psi of the agent space.
+          gamma: [] discount rate.
+          expectation: ``"mean"`` or ``"density"`` (static).
+        Returns:
+          [K] f_hat.
+        """
+        return _lscde_feature_expectation(self, _float(demos_x), features, _float(gamma), expectation)[0]
+
+
+@jax.jit
+def _lscde_mean(m: LSCDEMap, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    core = m._core()
+    return jnp.vectorize(lambda xi: _mapping.lscde_conditional_mean(core, xi), signature="(d)->(e),()")(x)
+
+
+@jax.jit
+def _lscde_density(m: LSCDEMap, x: jax.Array, y: jax.Array) -> jax.Array:
+    u = m.units
+    log_jac = jnp.sum(jnp.log(u.y_scale))
+
+    def one(xi, yi):
+        logp = _lscde.log_density(m.model, (xi - u.x_mean) / u.x_scale, (yi - u.y_mean) / u.y_scale)
+        return jnp.exp(logp - log_jac)
+
+    return jnp.vectorize(one, signature="(d),(e)->()")(x, y)
+
+
+@functools.partial(jax.jit, static_argnames=("expectation",))
+def _lscde_feature_expectation(m: LSCDEMap, demos_x, features: Features, gamma, expectation: str):
+    return _mapping.lscde_feature_expectation(features.kind, features.fmap, m._core(), demos_x, gamma, expectation)
+
+
+class LinearMap(NamedTuple):
+    """y = A x + b fitted by least squares on the paired samples (the paper's sec. IV-C baseline).
+
+    Fields:
+      A: [dy, dx]; b: [dy].
+    """
+
+    A: jax.Array
+    b: jax.Array
+
+    def conditional_mean(self, x: jax.Array) -> jax.Array:
+        """A x + b: [..., dx] -> [..., dy]."""
+        return _float(x) @ self.A.T + self.b
+
+    def feature_expectation(
+        self, demos_x: jax.Array, features: Features, gamma=0.98, expectation: str = "mean"
+    ) -> jax.Array:
+        """f_hat = (1/M) sum_m sum_t gamma^t psi(A x_{m,t} + b) -> [K] (``expectation`` must be ``"mean"``)."""
+        if expectation != "mean":
+            raise ValueError(f"a LinearMap has no density: expectation={expectation!r}; use 'mean'")
+        return _mapping.linear_feature_expectation(
+            features.kind, features.fmap, _mapping.LinearMapping(self.A, self.b), _float(demos_x), _float(gamma)
+        )
+
+
+@functools.partial(
+    jax.jit,
+    static_argnames=("n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds"),
+)
+def fit_mapping(
+    x_pairs: jax.Array,
+    y_pairs: jax.Array,
+    *,
+    key: jax.Array,
+    n_kernels: int = 100,
+    n_folds: int = 5,
+    sigma_grid=None,
+    lambda_grid=None,
+    standardize: bool = False,
+    sample_weight=None,
+    score: str = "nll",
+    mask_heldout_centres: bool = False,
+    shuffle_folds: bool = True,
+) -> LSCDEMap:
+    """Fit LSCDE p(y|x) on paired samples, with (sigma, lambda) chosen by K-fold cross-validation (eq. 3-5).
+
+    Algorithm 1, line 3 (Sugiyama et al. 2010; DESIGN 3.1). b = min(n_kernels, n) kernel centres are drawn
+    uniformly without replacement from the paired samples with ``key``; the whole folds x sigma x lambda grid is
+    one vmapped computation, then the model is refitted on all samples at the best point.
+
+    Args:
+      x_pairs: [n, dx] expert features of the paired samples (x^c_i).
+      y_pairs: [n, dy] the corresponding agent features (y^c_i).
+      key: PRNG key (kernel centres; fold assignment when ``shuffle_folds``).
+      n_kernels: static maximum number of kernels b (the paper: 100).
+      n_folds: static number of cross-validation folds (the paper: 5), 2 <= n_folds <= n.
+      sigma_grid: [n_sigma] width candidates (default ``DEFAULT_SIGMA_GRID`` = logspace(-1.5, 1.5, 9)).
+      lambda_grid: [n_lambda] regulariser candidates (default ``DEFAULT_LAMBDA_GRID`` = logspace(-3, 1, 9)).
+      standardize: static; fit on per-dimension standardised features (use it when ranges differ).
+      sample_weight: [n] optional 1/0 weights (0 = padding, never used), e.g. to share one shape across sets.
+      score: static CV score, ``"nll"`` (held-out negative log-likelihood) or ``"squared"`` (LSCDE's loss).
+      mask_heldout_centres: static; drop the kernels centred on held-out samples in each fold.
+      shuffle_folds: static; random balanced folds (True), or folds by index i mod n_folds (the experiment
+        engine's choice for i.i.d. samples). Use True when the samples are ordered (e.g. along trajectories).
+    Returns:
+      ``LSCDEMap``.
+    """
+    x, y = _float(x_pairs), _float(y_pairs)
+    if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
+        raise ValueError(f"x_pairs [n, dx] and y_pairs [n, dy] with the same n: got {x.shape} and {y.shape}")
+    n = x.shape[0]
+    if not 2 <= n_folds <= n:
+        raise ValueError(f"n_folds={n_folds}: needs 2 <= n_folds <= n = {n}")
+    weight = jnp.ones((n,), x.dtype) if sample_weight is None else _float(sample_weight)
+    sigmas = _float(DEFAULT_SIGMA_GRID if sigma_grid is None else sigma_grid)
+    lambdas = _float(DEFAULT_LAMBDA_GRID if lambda_grid is None else lambda_grid)
+    centre_idx, kernel_mask = _lscde.choose_centres(key, weight, min(n_kernels, n))
+    fold_ids = jnp.arange(n) % n_folds
+    if shuffle_folds:
+        fold_ids = fold_ids[jax.random.permutation(jax.random.fold_in(key, 1), n)]
+    core = _mapping.fit_lscde_mapping(
+        x, y, weight, fold_ids, centre_idx, kernel_mask, sigmas, lambdas, n_folds,
+        standardize=standardize, mask_heldout_centres=mask_heldout_centres, score=score,
+    )
+    return LSCDEMap(*core)
+
+
+@jax.jit
+def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=None) -> LinearMap:
+    """Least squares y = A x + b on paired samples (the baseline of sec. IV-C).
+
+    Args:
+      x_pairs: [n, dx]; y_pairs: [n, dy]; sample_weight: [n] optional weights (0 = padding).
+    Returns:
+      ``LinearMap`` (minimum-norm solution where the samples are degenerate).
+    """
+    x, y = _float(x_pairs), _float(y_pairs)
+    weight = jnp.ones((x.shape[0],), x.dtype) if sample_weight is None else _float(sample_weight)
+    lin = _mapping.fit_linear(x, y, weight)
+    return LinearMap(lin.A, lin.b)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Tabular agent MDPs
+
+
+class TabularMDP(NamedTuple):
+    """A deterministic tabular MDP as a next-state table (DESIGN 3.4), with the agent features of its states.
+
+    Fields:
+      next_state: int32[S, A] the successor of each state under each action (a move into a wall: stay).
+      state_features: [S, dy] the agent features y(s) of each state.
+      initial: [S] the initial-state distribution d_0 (REIRL's sampled trajectories start from it).
+      stay_action: int32 [] the action that stays put, which wins ties in the greedy policy; -1 if none
+        (then the lowest action index wins).
+    """
+
+    next_state: jax.Array
+    state_features: jax.Array
+    initial: jax.Array
+    stay_action: jax.Array
+
+    @property
+    def n_states(self) -> int:
+        return self.next_state.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.next_state.shape[1]
+
+
+def tabular_mdp(next_state, state_features, initial=None, stay_action: int = -1) -> TabularMDP:
+    """Build a ``TabularMDP``.
+
+    Args:
+      next_state: int[S, A] successor table.
+      state_features: [S, dy] agent features of each state.
+      initial: [S] non-negative start weights (normalised here); default uniform over the states.
+      stay_action: the index of the "stay" action, or -1.
+    Returns:
+      ``TabularMDP``.
+    """
+    next_state = jnp.asarray(next_state, jnp.int32)
+    n_states = next_state.shape[0]
+    init = jnp.ones((n_states,)) if initial is None else _float(initial)
+    return TabularMDP(next_state, _float(state_features), init / jnp.sum(init), jnp.asarray(stay_action, jnp.int32))
+
+
+def grid_mdp(shape: tuple[int, ...]) -> TabularMDP:
+    """A d-dimensional grid with moves {-1, 0, 1}^d clipped at the border (the paper's grid worlds, sec. IV-A).
+
+    States are in C order over ``shape``; the state features are the 1-based coordinates; d_0 is uniform.
+
+    Args:
+      shape: static grid size per axis, e.g. (15, 15).
+    Returns:
+      ``TabularMDP`` with S = prod(shape) states and 3^d actions.
+    """
+    next_state, coords, stay = _mdp.grid_next_state(tuple(int(n) for n in shape))
+    return tabular_mdp(next_state, coords + 1, stay_action=stay)
+
+
+class MDPSolution(NamedTuple):
+    """Value iteration's outcome for one reward."""
+
+    values: jax.Array  # [S] V after n_sweeps sweeps
+    q: jax.Array  # [S, A] Q(s, a) = R(s) + gamma V(next_state[s, a])
+    policy: jax.Array  # int32[S] greedy policy (stay wins ties, then the lowest index)
+    residual: jax.Array  # [] max |V_n - V_{n-1}| of the last sweep
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000):
+    """Classical value iteration V <- max_a R + gamma V[next] for a fixed number of sweeps (paper sec. III-D).
+
+    Args:
+      next_state: int32[S, A] successor table; reward: [S] reward received in each state; gamma: [] discount.
+      n_sweeps: static number of sweeps (1000 leaves a residual below float32 resolution at gamma 0.98).
+    Returns:
+      (V [S], residual []).
+    """
+    return _mdp.value_iteration(jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma), n_sweeps)
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000) -> MDPSolution:
+    """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
+
+    Ties among actions (within a relative 1e-5 of the best) go to the stay action, then the lowest index, so a
+    constant reward leaves the agent still (DESIGN 3.4).
+
+    Args:
+      agent_mdp: the MDP; reward: [S]; gamma: [] discount; n_sweeps: static number of sweeps.
+    Returns:
+      ``MDPSolution``.
+    """
+    reward = _float(reward)
+    gamma = _float(gamma)
+    V, residual = _mdp.value_iteration(agent_mdp.next_state, reward, gamma, n_sweeps)
+    q = _mdp.bellman_q(agent_mdp.next_state, reward, V, gamma)
+    stay = agent_mdp.stay_action
+    policy = _mdp.greedy_policy(q, jnp.maximum(stay, 0))
+    lowest = jnp.argmax(_mdp.near_optimal_actions(q), axis=1).astype(jnp.int32)
+    return MDPSolution(V, q, jnp.where(stay >= 0, policy, lowest), residual)
+
+
+@functools.partial(jax.jit, static_argnames=("n", "horizon"))
+def sample_trajectories(
+    key: jax.Array, agent_mdp: TabularMDP, *, n: int, horizon: int, policy=None, starts=None
+) -> jax.Array:
+    """Trajectories of states in a tabular MDP (for REIRL's samples, or an expert's demonstrations).
+
+    Args:
+      key: PRNG key.
+      agent_mdp: the MDP.
+      n: static number of trajectories; horizon: static number of states per trajectory (t = 0 is the start).
+      policy: None (a uniform random policy: REIRL's sampling policy), int[S] (a deterministic policy), or
+        bool[S, A] (uniform among the allowed actions of each state, e.g. all optimal actions).
+      starts: int[n] start states; default drawn from ``agent_mdp.initial``.
+    Returns:
+      int32[n, horizon] visited states.
+    """
+    k_start, k_walk = jax.random.split(key)
+    n_states, n_actions = agent_mdp.next_state.shape
+    if starts is None:
+        starts = jax.random.categorical(k_start, jnp.log(agent_mdp.initial), shape=(n,))
+    if policy is None:
+        mask = jnp.ones((n_states, n_actions), bool)
+    else:
+        policy = jnp.asarray(policy)
+        mask = policy.astype(bool) if policy.ndim == 2 else jax.nn.one_hot(policy, n_actions, dtype=bool)
+    return _mdp.sample_trajectories(k_walk, agent_mdp.next_state, mask, jnp.asarray(starts, jnp.int32), horizon)
+
+
+def trajectory_features(
+    agent_mdp: TabularMDP, features: Features, trajectories: jax.Array, gamma=0.98, implicit: bool = False
+):
+    """Discounted reward-feature counts f^tau = sum_{t<H} gamma^t psi(y(s_t)) of each trajectory (DESIGN 3.3).
+
+    Args:
+      agent_mdp: the MDP (its ``state_features`` give y(s)).
+      features: reward features psi.
+      trajectories: int32[N, H] states.
+      gamma: [] discount rate.
+      implicit: for one-hot features, return the implicit ``VisitCounts`` (no dense [N, K] matrix; ``reirl``
+        accepts either) instead of a dense matrix.
+    Returns:
+      [N, K] dense counts, or ``VisitCounts``.
+    """
+    gamma = _float(gamma)
+    traj = jnp.asarray(trajectories, jnp.int32)
+    psi_table = features.psi(agent_mdp.state_features)  # [S, K]
+    if implicit and features.kind == "onehot":
+        index = jnp.argmax(psi_table, axis=1).astype(jnp.int32)  # the feature each state lights up
+        return VisitCounts(index[traj], gamma ** jnp.arange(traj.shape[1], dtype=psi_table.dtype))
+    return _mdp.discounted_visit_counts(traj, agent_mdp.n_states, gamma) @ psi_table
+
+
+# ---------------------------------------------------------------------------------------------------------
+# REIRL and Algorithm 1 end to end
+
+
+@functools.partial(jax.jit, static_argnames=("n_iters", "max_backtracks"))
+def reirl(
+    f_hat: jax.Array,
+    F,
+    *,
+    epsilon=0.05,
+    step_size=1.0,
+    n_iters: int = 1000,
+    max_backtracks: int = 12,
+) -> REIRLResult:
+    """Relative-entropy IRL (Boularias, Kober, Peters 2011; Algorithm 1, line 5; DESIGN 3.3).
+
+    Maximises the dual g(theta) = theta^T f_hat - log((1/N) sum_i exp(theta^T f_i)) - eps |theta|_1 (the margin
+    of eq. 1) by proximal gradient ascent from theta = 0, with a bounded backtracking line search that restarts
+    at ``step_size`` every iteration. Where the dual is unbounded (f_hat farther than eps outside the hull of the
+    samples) |theta| grows with the iterations while argmax theta^T psi settles early: expected.
+
+    Args:
+      f_hat: [K] the demonstrations' feature expectation (``LSCDEMap.feature_expectation``).
+      F: [N, K] feature counts of N trajectories of a uniform random policy in the agent MDP
+        (``trajectory_features``), dense or ``VisitCounts``.
+      epsilon: [] margin eps; step_size: [] initial step t0.
+      n_iters: static number of iterations; max_backtracks: static halvings of t0 at most per iteration.
+    Returns:
+      ``REIRLResult`` (theta [K], theta_half [K], grad_norm [], step [], nonfinite_steps [], ladder_chunks []).
+    """
+    f_hat = _float(f_hat)
+    return _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks)
+
+
+class ApprenticeshipResult(NamedTuple):
+    """Outcome of Algorithm 1 for one problem (shapes: K reward features, S agent states)."""
+
+    mapping: LSCDEMap | LinearMap  # the fitted expert -> agent mapping
+    f_hat: jax.Array  # [K] the demonstrations' feature expectation in the agent space (eq. 7)
+    n_fallbacks: jax.Array  # [] int32 demonstration samples where LSCDE fell back to the nearest centre
+    reirl: REIRLResult  # REIRL's outcome (theta, diagnostics)
+    reward: jax.Array  # [S] R_hat(s) = theta^T psi(y(s))
+    values: jax.Array  # [S] optimal values under R_hat
+    policy: jax.Array  # int32[S] greedy policy under R_hat
+    goal: jax.Array  # int32 [] argmax_s R_hat(s) (the lowest index among ties)
+    vi_residual: jax.Array  # [] value iteration's last-sweep residual
+
+
+@functools.partial(
+    jax.jit,
+    static_argnames=(
+        "mapping", "expectation", "n_samples", "horizon", "n_iters", "max_backtracks", "n_sweeps", "n_kernels",
+        "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
+    ),
+)
+def apprenticeship(
+    key: jax.Array,
+    pairs: tuple[jax.Array, jax.Array],
+    demos_x: jax.Array,
+    agent_mdp: TabularMDP,
+    features: Features,
+    *,
+    mapping: str = "lscde",
+    expectation: str = "mean",
+    gamma=0.98,
+    epsilon=0.05,
+    step_size=1.0,
+    sigma_grid=None,
+    lambda_grid=None,
+    n_samples: int = 1000,
+    horizon: int | None = None,
+    n_iters: int = 1000,
+    max_backtracks: int = 12,
+    n_sweeps: int = 1000,
+    n_kernels: int = 100,
+    n_folds: int = 5,
+    standardize: bool = False,
+    score: str = "nll",
+    mask_heldout_centres: bool = False,
+    shuffle_folds: bool = True,
+) -> ApprenticeshipResult:
+    """Algorithm 1 end to end: LSCDE -> eq. 7 feature expectation -> REIRL -> value iteration -> greedy policy.
+
+    The expert is seen only through its features; the agent lives in a tabular MDP with its own features.
+
+    1. (line 3) ``fit_mapping`` on the paired samples (or ``fit_linear_mapping`` with ``mapping="linear"``);
+    2. (line 4) f_hat of the demonstrations in the agent space (eq. 7, generalised to psi; ``expectation``);
+    3. (line 5) REIRL against ``n_samples`` trajectories of a uniform random policy from ``agent_mdp.initial``,
+       of the demonstrations' horizon (DESIGN 3.3: the same H, or the reward's level drifts);
+    4. (line 6) value iteration on R_hat(s) = theta^T psi(y(s)) and the greedy policy.
+
+    Args:
+      key: PRNG key (split into the mapping's and the REIRL samples' keys).
+      pairs: (x_pairs [n, dx], y_pairs [n, dy]) paired samples.
+      demos_x: [M, H, dx] expert demonstrations in the expert feature space (pad a demonstration that ends
+        early with its final state).
+      agent_mdp: the agent's ``TabularMDP``.
+      features: the agent's reward features psi.
+      mapping: static, ``"lscde"`` (the proposed method) or ``"linear"`` (the sec. IV-C baseline).
+      expectation: static, ``"mean"`` (psi(E[y|x]), Algorithm 1) or ``"density"`` (E_{p(y|x)} psi(y)).
+      gamma, epsilon, step_size: [] discount, REIRL margin and initial step (traced: no recompile).
+      sigma_grid, lambda_grid: LSCDE cross-validation grids (see ``fit_mapping``).
+      n_samples, horizon, n_iters, max_backtracks, n_sweeps: static sizes (horizon defaults to H of demos_x).
+      n_kernels, n_folds, standardize, score, mask_heldout_centres, shuffle_folds: see ``fit_mapping``.
+    Returns:
+      ``ApprenticeshipResult``.
+    """
+    if mapping not in ("lscde", "linear"):
+        raise ValueError(f"mapping={mapping!r}: 'lscde' or 'linear'")
+    k_map, k_samples = jax.random.split(key)
+    x_pairs, y_pairs = pairs
+    demos_x = _float(demos_x)
+    gamma = _float(gamma)
+    if mapping == "lscde":
+        fitted = fit_mapping(
+            x_pairs, y_pairs, key=k_map, n_kernels=n_kernels, n_folds=n_folds, sigma_grid=sigma_grid,
+            lambda_grid=lambda_grid, standardize=standardize, score=score,
+            mask_heldout_centres=mask_heldout_centres, shuffle_folds=shuffle_folds,
+        )
+        f_hat, n_fallbacks = _lscde_feature_expectation(fitted, demos_x, features, gamma, expectation)
+    else:
+        fitted = fit_linear_mapping(x_pairs, y_pairs)
+        f_hat = fitted.feature_expectation(demos_x, features, gamma, expectation)
+        n_fallbacks = jnp.zeros((), jnp.int32)
+    traj = sample_trajectories(k_samples, agent_mdp, n=n_samples, horizon=demos_x.shape[1] if horizon is None
+                               else horizon)
+    F = trajectory_features(agent_mdp, features, traj, gamma, implicit=True)
+    res = _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks)
+    reward = features.psi(agent_mdp.state_features) @ res.theta
+    sol = solve(agent_mdp, reward, gamma=gamma, n_sweeps=n_sweeps)
+    goal = jnp.argmax(reward).astype(jnp.int32)
+    return ApprenticeshipResult(fitted, f_hat, n_fallbacks, res, reward, sol.values, sol.policy, goal, sol.residual)
