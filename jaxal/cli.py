@@ -6,7 +6,9 @@ Bad input stops before any work with ONE line naming the key, the value and what
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import time
 
 import hydra
@@ -19,6 +21,7 @@ REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG_DIR = os.path.join(REPO_DIR, "configs")
 SWEEPS_DIR = os.path.join(REPO_DIR, "sweeps")
 EXIT_BAD_CONFIG = 2
+EXIT_INTERRUPTED = 130
 
 
 def register_sweeps(folder: str = SWEEPS_DIR) -> list[str]:
@@ -60,6 +63,44 @@ def precheck_groups(argv: list[str]) -> None:
                         _fail(f"{group}={value!r}: allowed: {', '.join(allowed)}")
 
 
+def _default_domain() -> str:
+    for item in OmegaConf.load(os.path.join(CONFIG_DIR, "config.yaml")).get("defaults", []):
+        if isinstance(item, DictConfig) and "domain" in item:
+            return str(item["domain"])
+    return "grid3d2d"
+
+
+def precheck_overrides(argv: list[str]) -> None:
+    """Override syntax and key names, before Hydra: ``reirl.epsilonn=0.1`` or ``lscde.sigma_grid=[1,`` stop with
+    one line and exit code 2 (Hydra's own error would take several lines and exit 1). Keys added with ``+`` are
+    left to ``config.load``, which names them too."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import OverrideParseException
+
+    parser = OverridesParser.create()
+    parsed = []
+    for arg in argv:
+        if arg.startswith("-") or not ("=" in arg or arg.startswith("~")):
+            continue  # a flag (-m, --cfg job, ...) or a flag's value
+        try:
+            parsed.extend((arg, o) for o in parser.parse_overrides([arg]))
+        except OverrideParseException as err:
+            _fail(f"invalid override {arg!r}: {str(err).splitlines()[0]}")
+    domains = [_default_domain()]
+    for arg, o in parsed:
+        if o.key_or_group == "domain" and not o.is_delete():
+            domains = arg.split("=", 1)[1].strip("[]").split(",")
+    for arg, o in parsed:
+        key = o.key_or_group
+        if o.is_add() or o.is_force_add() or o.is_delete() or o.package is not None:
+            continue
+        if key in ("domain", "experiment", "sweep") or key.split(".")[0] == "hydra" or "/" in key:
+            continue  # config groups and Hydra's own keys
+        problem = config.key_error(key, domains)
+        if problem is not None:
+            _fail(str(config.ConfigError(key, arg.split("=", 1)[1], problem)))
+
+
 def enable_compilation_cache() -> None:
     """JAX's persistent compilation cache, so repeated runs and multirun jobs do not each pay the compile.
 
@@ -97,6 +138,38 @@ def run(cfg: DictConfig, out_dir: str) -> dict:
         _fail(str(err))
 
 
+def _interrupted() -> None:
+    """Ctrl-C: one line and exit code 130, at once. ``os._exit`` skips the interpreter's shutdown, which can crash
+    (SIGSEGV) while XLA still compiles on another thread; every output file is written atomically, so nothing
+    half-written is left behind under its real name."""
+    try:
+        print("jaxal: interrupted", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+    except Exception:  # a closed pipe must not keep the process alive
+        pass
+    os._exit(EXIT_INTERRUPTED)
+
+
+def _watch_interrupts(grace_s: float = 1.0) -> None:
+    """End the run ``grace_s`` after a SIGINT even when the main thread is inside a long C++ call (an XLA compile),
+    where Python would raise KeyboardInterrupt only once that call returns. The signal's wake-up byte reaches this
+    thread at once (``signal.set_wakeup_fd``); the normal path (KeyboardInterrupt) usually gets there first."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    signal.set_wakeup_fd(write_fd)
+
+    def watch() -> None:
+        while True:
+            data = os.read(read_fd, 64)
+            if signal.SIGINT in data:
+                time.sleep(grace_s)
+                _interrupted()
+
+    threading.Thread(target=watch, name="jaxal-interrupt", daemon=True).start()
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
 def _hydra_main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
@@ -105,14 +178,14 @@ def _hydra_main(cfg: DictConfig) -> None:
     try:
         run(cfg, out_dir)
     except KeyboardInterrupt:
-        print("jaxal: interrupted", file=sys.stderr)
-        sys.exit(130)
+        _interrupted()
 
 
 def main() -> None:
     precheck_groups(sys.argv[1:])
+    precheck_overrides(sys.argv[1:])
+    _watch_interrupts()
     try:
         _hydra_main()
     except KeyboardInterrupt:
-        print("jaxal: interrupted", file=sys.stderr)
-        sys.exit(130)
+        _interrupted()

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import re
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -26,6 +28,15 @@ METHODS = ("Proposed", "Proposed (density)", "LinearRegression", "Optimal", "Ran
 EXPECTATIONS = ("mean", "density")
 FEATURE_KINDS = ("onehot", "identity", "rbf")
 LSCDE_SCORES = ("nll", "squared")
+# Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
+# already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
+# not representable in float32.
+SIGMA_RANGE = (1e-6, 1e6)
+LAMBDA_RANGE = (1e-12, 1e12)
+WIDTH_RANGE = (1e-6, 1e6)
+FLOAT32_SAFE = 1e30  # the largest step size or margin accepted (float32 overflows at 3.4e38)
+SEED_MAX = 2**32 - 1  # jax.random.key keeps 32 bits of the seed: 2**32 would be seed 0 again
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]*"  # experiment.name names output files (table3.csv, ...)
 
 
 class ConfigError(ValueError):
@@ -67,7 +78,7 @@ class ExperimentSettings:
 
 @dataclass(frozen=True)
 class LSCDESettings:
-    n_kernels: int = 100
+    n_kernels: int = 100  # b = min(n_kernels, n_paired): more kernels than samples is capped, not an error
     n_folds: int = 5
     sigma_grid: tuple[float, ...] = tuple(logspace(-1.5, 1.5, 9))
     lambda_grid: tuple[float, ...] = tuple(logspace(-3, 1, 9))
@@ -115,6 +126,16 @@ class Settings:
     vi: VISettings = field(default_factory=VISettings)
 
 
+SECTIONS = {
+    "experiment": ExperimentSettings,
+    "lscde": LSCDESettings,
+    "reirl": REIRLSettings,
+    "mapping": MappingSettings,
+    "features": FeatureSettings,
+    "vi": VISettings,
+}
+
+
 class Dynamic(NamedTuple):
     """Hyperparameters that are traced arrays: changing them does not recompile (DESIGN 2)."""
 
@@ -142,6 +163,7 @@ def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
 
 def _freeze(cls, data: Any, prefix: str):
     """Build frozen dataclass ``cls`` from plain ``data`` (lists -> tuples), type-checked by OmegaConf."""
+    _check_keys(cls, data, prefix)
     try:
         schema = _writable(OmegaConf.structured(cls))
         node = OmegaConf.merge(schema, OmegaConf.create(data if data is not None else {}))
@@ -149,8 +171,69 @@ def _freeze(cls, data: Any, prefix: str):
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None) or ""
         msg = str(err).splitlines()[0]
-        raise ConfigError(f"{prefix}.{key}".rstrip("."), getattr(err, "value", None), msg) from None
+        hint = _field_hint(cls, key)
+        allowed = describe(hint) if hint is not None else msg
+        raise ConfigError(f"{prefix}.{key}".rstrip("."), getattr(err, "value", None), allowed) from None
     return _build(cls, plain)
+
+
+def _check_keys(cls, data: Any, prefix: str) -> None:
+    """Unknown keys (``+reirl.epsilonn=0.1``) and non-bool values of bool fields, named before OmegaConf sees them
+    (OmegaConf turns any integer into a bool and reports an unknown key without its value)."""
+    if data is None:
+        return
+    names = [f.name for f in dataclasses.fields(cls)]
+    if not isinstance(data, dict):
+        raise ConfigError(prefix, data, f"a mapping with keys {', '.join(names)}")
+    hints = typing.get_type_hints(cls)
+    for key, value in data.items():
+        full = f"{prefix}.{key}"
+        if key not in names:
+            raise ConfigError(full, value, f"not a key of {prefix}; allowed: {', '.join(names)}")
+        hint = hints[key]
+        if dataclasses.is_dataclass(hint):
+            _check_keys(hint, value, full)
+        elif hint is bool and not isinstance(value, bool):
+            raise ConfigError(full, value, "true or false")
+
+
+def _field_hint(cls, key: str):
+    """The type hint of dotted ``key`` (list indices dropped) inside dataclass ``cls``, or None."""
+    hint = cls
+    for part in key.split("[")[0].split("."):
+        if not part:
+            continue
+        if not dataclasses.is_dataclass(hint):
+            return None
+        hints = typing.get_type_hints(hint)
+        if part not in hints:
+            return None
+        hint = hints[part]
+    return None if hint is cls else hint
+
+
+def describe(hint) -> str:
+    """What a field of type ``hint`` accepts, in words (the 'allowed' part of a ConfigError)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is bool:
+        return "true or false"
+    if hint is int:
+        return "an integer"
+    if hint is float:
+        return "a number"
+    if hint is str:
+        return "a string"
+    if origin in (tuple, list):
+        item = describe(args[0]) if args and args[0] is not Any else "a value"
+        return "a list of " + {"an integer": "integers", "a number": "numbers", "a string": "strings"}.get(
+            item, "values"
+        )
+    if type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        return "null or " + (describe(rest[0]) if len(rest) == 1 else "a value")
+    if dataclasses.is_dataclass(hint):
+        return "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(hint))
+    return "a value of the documented type"
 
 
 def _writable(node):
@@ -190,11 +273,22 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
         raise ConfigError(key, value, allowed)
 
 
+def _real_in(v: Any, lo: float, hi: float) -> bool:
+    """A finite real number (not a bool) in [lo, hi]."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v)) and lo <= v <= hi
+
+
 def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) -> None:
     """Rules shared by every domain (the domain adds its own, e.g. goals on the grid)."""
     e, lc, r = s.experiment, s.lscde, s.reirl
+    _check(
+        re.fullmatch(NAME_PATTERN, e.name) is not None,
+        "experiment.name",
+        e.name,
+        "a file-name stem: letters, digits, '_', '.', '-', not starting with '.' (it names output files)",
+    )
     _check(e.n_reps >= 1, "experiment.n_reps", e.n_reps, "an integer >= 1")
-    _check(e.seed >= 0, "experiment.seed", e.seed, "an integer >= 0")
+    _check(0 <= e.seed <= SEED_MAX, "experiment.seed", e.seed, f"an integer in [0, {SEED_MAX}] (32-bit seed)")
     for m in e.methods:
         _check(m in METHODS, "experiment.methods", m, f"each one of {list(METHODS)}")
     _check(len(e.methods) >= 1, "experiment.methods", list(e.methods), "a non-empty list")
@@ -215,6 +309,12 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
         )
         for n in e.sweep.n_paired:
             _check(n >= 2, "experiment.sweep.n_paired", n, "integers >= 2")
+        _check(
+            len(set(e.sweep.n_paired)) == len(e.sweep.n_paired),
+            "experiment.sweep.n_paired",
+            list(e.sweep.n_paired),
+            "no repeats (each value is a table column)",
+        )
     _check(n_paired_max >= 2, "domain.n_paired", n_paired_max, "an integer >= 2")
     _check(n_demos >= 1, "domain.n_demos", n_demos, "an integer >= 1")
     _check(horizon >= 1, "domain.horizon", horizon, "an integer >= 1 (horizon > 0)")
@@ -226,18 +326,33 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
     )
     _check(len(lc.sigma_grid) >= 1, "lscde.sigma_grid", list(lc.sigma_grid), "a non-empty list of values > 0")
     for v in lc.sigma_grid:
-        _check(np.isfinite(v) and v > 0, "lscde.sigma_grid", v, "values > 0 (a Gaussian width)")
+        _check(
+            _real_in(v, *SIGMA_RANGE),
+            "lscde.sigma_grid",
+            v,
+            f"Gaussian widths in [{SIGMA_RANGE[0]:g}, {SIGMA_RANGE[1]:g}] (in the units the fit works in)",
+        )
     _check(
         len(lc.lambda_grid) >= 1, "lscde.lambda_grid", list(lc.lambda_grid), "a non-empty list of values > 0"
     )
     for v in lc.lambda_grid:
-        _check(np.isfinite(v) and v > 0, "lscde.lambda_grid", v, "values > 0 (a ridge regulariser)")
+        _check(
+            _real_in(v, *LAMBDA_RANGE),
+            "lscde.lambda_grid",
+            v,
+            f"ridge regularisers in [{LAMBDA_RANGE[0]:g}, {LAMBDA_RANGE[1]:g}]",
+        )
     _check(lc.score in LSCDE_SCORES, "lscde.score", lc.score, f"one of {list(LSCDE_SCORES)}")
     _check(0.0 <= r.gamma < 1.0, "reirl.gamma", r.gamma, "a discount rate in [0, 1)")
-    _check(np.isfinite(r.epsilon) and r.epsilon >= 0, "reirl.epsilon", r.epsilon, "a margin >= 0")
+    _check(_real_in(r.epsilon, 0.0, FLOAT32_SAFE), "reirl.epsilon", r.epsilon, f"a margin in [0, {FLOAT32_SAFE:g}]")
     _check(r.n_samples >= 1, "reirl.n_samples", r.n_samples, "an integer >= 1")
     _check(r.n_iters >= 1, "reirl.n_iters", r.n_iters, "an integer >= 1")
-    _check(np.isfinite(r.step_size) and r.step_size > 0, "reirl.step_size", r.step_size, "a step > 0")
+    _check(
+        _real_in(r.step_size, 0.0, FLOAT32_SAFE) and r.step_size > 0,
+        "reirl.step_size",
+        r.step_size,
+        f"a step in (0, {FLOAT32_SAFE:g}]",
+    )
     _check(0 <= r.max_backtracks <= 60, "reirl.max_backtracks", r.max_backtracks, "an integer in [0, 60]")
     _check(
         s.mapping.expectation in EXPECTATIONS,
@@ -249,12 +364,33 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
         s.features.kind in FEATURE_KINDS, "features.kind", s.features.kind, f"one of {list(FEATURE_KINDS)}"
     )
     _check(
-        np.isfinite(s.features.rbf_width) and s.features.rbf_width > 0,
+        _real_in(s.features.rbf_width, *WIDTH_RANGE),
         "features.rbf_width",
         s.features.rbf_width,
-        "a width > 0",
+        f"a width in [{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}]",
     )
     _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1")
+
+
+def key_error(key: str, domains: Sequence[str]) -> str | None:
+    """None when dotted ``key`` names a config key, section or nested mapping (of at least one of ``domains``);
+    otherwise what is allowed where it goes wrong (the CLI checks overrides with it before Hydra does)."""
+    parts = key.split(".")
+    if parts[0] != "domain" and parts[0] not in SECTIONS:
+        return f"not a config key; allowed: domain, {', '.join(SECTIONS)}"
+    classes = [domain_module(d).Config for d in domains] if parts[0] == "domain" else [SECTIONS[parts[0]]]
+    errors = []
+    for cls in classes:
+        hint, where = cls, parts[0]
+        for part in parts[1:]:
+            names = [f.name for f in dataclasses.fields(hint)] if dataclasses.is_dataclass(hint) else []
+            if part not in names:
+                errors.append(f"not a key of {where}; allowed: {', '.join(names)}" if names else f"{where} has no keys")
+                break
+            hint, where = typing.get_type_hints(hint)[part], f"{where}.{part}"
+        else:
+            return None
+    return errors[0]
 
 
 def load(cfg: DictConfig | dict) -> Settings:
@@ -263,14 +399,7 @@ def load(cfg: DictConfig | dict) -> Settings:
     dom = data.get("domain") or {}
     name = dom.get("name") if isinstance(dom, dict) else dom
     module = domain_module(str(name))
-    sections = {
-        "experiment": ExperimentSettings,
-        "lscde": LSCDESettings,
-        "reirl": REIRLSettings,
-        "mapping": MappingSettings,
-        "features": FeatureSettings,
-        "vi": VISettings,
-    }
+    sections = SECTIONS
     unknown = set(data) - set(sections) - {"domain", "hydra"}
     if unknown:
         key = sorted(unknown)[0]

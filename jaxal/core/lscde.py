@@ -58,7 +58,7 @@ def choose_centres(key: jax.Array, sample_weight: jax.Array, n_kernels: int) -> 
       but are masked out.
     """
     n = sample_weight.shape[0]
-    priority = jax.random.uniform(key, (n,))
+    priority = jax.random.uniform(key, (n,), jnp.float32)  # float32 draws: the same centres under x64
     priority = jnp.where(sample_weight > 0, priority, 2.0)  # valid samples first, in random order
     order = jnp.argsort(priority)
     n_valid = jnp.sum(sample_weight > 0)

@@ -151,7 +151,7 @@ def rollout(successor: jax.Array, start: jax.Array, n_steps: int) -> jax.Array:
     def step(s, _):
         return successor[s], None
 
-    final, _ = jax.lax.scan(step, start, None, length=n_steps)
+    final, _ = jax.lax.scan(step, jnp.asarray(start, successor.dtype), None, length=n_steps)  # int64 under x64
     return final
 
 
@@ -164,7 +164,7 @@ def sample_trajectories(
     ``near_optimal_actions(Q)`` for an optimal policy with uniform tie-breaking. Row m starts at starts[m]
     (t = 0 is the start state; H states per trajectory).
     """
-    logits = jnp.where(action_mask, 0.0, -jnp.inf)
+    logits = jnp.where(action_mask, 0.0, -jnp.inf).astype(jnp.float32)  # float32: the same draws under x64
 
     def step(states, k):
         actions = jax.random.categorical(k, logits[states])
@@ -172,7 +172,7 @@ def sample_trajectories(
         return nxt, states
 
     keys = jax.random.split(key, horizon)
-    _, traj = jax.lax.scan(step, starts, keys)
+    _, traj = jax.lax.scan(step, jnp.asarray(starts, next_state.dtype), keys)  # int64 starts under x64
     return traj.T.astype(jnp.int32)
 
 

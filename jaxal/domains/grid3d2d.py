@@ -76,7 +76,8 @@ def validate(s: Settings) -> None:
             (not isinstance(g, tuple | list))
             or len(g) != len(d.expert_shape)
             or any(
-                (not isinstance(v, int)) or not 1 <= v <= n for v, n in zip(g, d.expert_shape, strict=False)
+                isinstance(v, bool) or (not isinstance(v, int)) or not 1 <= v <= n
+                for v, n in zip(g, d.expert_shape, strict=False)
             )
         ):
             raise ConfigError(
@@ -85,6 +86,9 @@ def validate(s: Settings) -> None:
                 f"goals on the expert grid: {len(d.expert_shape)} integers in 1..n per axis "
                 f"of {list(d.expert_shape)}",
             )
+    labels = [condition_label(g) for g in goals]
+    if len(set(labels)) != len(labels):
+        raise ConfigError("domain.goals", [list(g) for g in goals], "no repeated goal (each goal is a table column)")
     if s.features.kind == "identity" and s.mapping.expectation not in ("mean", "density"):
         raise ConfigError("mapping.expectation", s.mapping.expectation, "mean or density")
 
@@ -166,10 +170,10 @@ def build(s: Settings) -> Domain:
 
     def paired_samples(p: GridParams, key, n_max):
         k_y, k_z = jax.random.split(key)
-        y_idx = jax.random.randint(k_y, (n_max,), 0, n_agent)
+        y_idx = jax.random.randint(k_y, (n_max,), 0, n_agent, jnp.int32)
         z = jnp.stack(
             [
-                jax.random.randint(k, (n_max,), 1, n + 1)
+                jax.random.randint(k, (n_max,), 1, n + 1, jnp.int32)
                 for k, n in zip(jax.random.split(k_z, len(z_sizes)), z_sizes, strict=True)
             ],
             axis=1,
@@ -179,19 +183,19 @@ def build(s: Settings) -> Domain:
 
     def expert_demos(p: GridParams, key, c):
         k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert, jnp.int32)
         traj = mdp.sample_trajectories(k_walk, p.expert_next, p.expert_opt_mask[c], starts, horizon)
         return p.expert_features[traj]
 
     def agent_demos(p: GridParams, key, c, kind_: str):
         k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent, jnp.int32)
         mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
         return mdp.sample_trajectories(k_walk, p.agent_next, mask, starts, horizon)
 
     def reirl_samples(p: GridParams, key):
         k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent)
+        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent, jnp.int32)
         mask = jnp.ones(p.agent_next.shape, bool)
         return mdp.sample_trajectories(k_walk, p.agent_next, mask, starts, horizon)
 

@@ -617,7 +617,8 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
 
 
 def _finite(v) -> bool:
-    return isinstance(v, int | float) and math.isfinite(v)
+    # finite in float32 too: the values become float32 arrays
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e30
 
 
 def validate(s: Settings) -> None:
@@ -650,6 +651,8 @@ def validate(s: Settings) -> None:
         _check(v >= 1, f"domain.dpg.{key}", v, "an integer >= 1")
     for key, v in (("sigma_b", g.sigma_b), ("a_theta", g.a_theta), ("a_w", g.a_w), ("a_v", g.a_v)):
         _check(_finite(v) and v >= 0, f"domain.dpg.{key}", v, "a finite value >= 0")
+    _check(g.window <= g.n_episodes, "domain.dpg.window", g.window,
+           f"at most domain.dpg.n_episodes ({g.n_episodes}): the moving average needs one full window")
     _check(_finite(g.gamma) and 0 <= g.gamma < 1, "domain.dpg.gamma", g.gamma, "a discount rate in [0, 1)")
     _check(_finite(g.threshold) and g.threshold > 0, "domain.dpg.threshold", g.threshold, "a step count > 0")
     _check(g.reward_norm in REWARD_NORMS, "domain.dpg.reward_norm", g.reward_norm,
