@@ -1,0 +1,97 @@
+"""``python -m jaxal.reproduce``: every part composed and run, and REPORT.md gathering their outputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+from jaxal import reproduce
+from tests.conftest import REPO
+
+
+def _fake_run(fail: str | None = None):
+    """A stand-in for ``jaxal.cli.run`` that writes what a part writes, in no time."""
+
+    def run(cfg, out_dir):
+        name = cfg.domain.name + ("_t3" if cfg.experiment.name == "table3" else "")
+        if name == fail:
+            raise RuntimeError(f"boom in {name}")
+        with open(os.path.join(out_dir, f"table_{name}.md"), "w") as fh:
+            fh.write(f"**Table of {name}**\n\n| | c |\n|---|---|\n| Proposed (mean) | 1.00 |\n")
+        with open(os.path.join(out_dir, f"table_{name}.csv"), "w") as fh:
+            fh.write("method,condition,metric,mean,sd,n\n")
+        with open(os.path.join(out_dir, f"fig_{name}.png"), "wb") as fh:
+            fh.write(b"\x89PNG\r\n\x1a\n")
+        results = {"settings": {"domain": {"name": cfg.domain.name}, "reirl": {"n_iters": cfg.reirl.n_iters}},
+                   "timing": {"compile_s": 1.5, "run_s": 0.5}, "batch_shape": [1, 1, 1, 2],
+                   "batch_axes": ["condition", "method", "sweep", "repetition"], "summary": {"lscde_fallbacks": 0}}
+        with open(os.path.join(out_dir, "results.json"), "w") as fh:
+            json.dump(results, fh)
+        return results
+
+    return run
+
+
+def _report(out) -> tuple[str, str]:
+    (root,) = [os.path.join(out, d) for d in os.listdir(out)]
+    with open(os.path.join(root, "REPORT.md")) as fh:
+        return root, fh.read()
+
+
+def _links(text: str) -> list[str]:
+    return [m for m in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text) if not m.startswith("http")]
+
+
+def test_reproduce__report_gathers_every_part(tmp_path, monkeypatch):
+    from jaxal import cli
+
+    monkeypatch.setattr(cli, "run", _fake_run())
+    assert reproduce.main(["--out", str(tmp_path)]) == 0
+    root, text = _report(tmp_path)
+    for part in reproduce.PARTS:
+        assert f"## {part.name}: {part.title}" in text
+        assert os.path.isfile(os.path.join(root, part.name, "config.yaml"))  # the resolved composition
+    for name in ("grid3d2d", "grid3d2d_t3", "linkarms", "mc2pendulum"):
+        assert f"**Table of {name}**" in text and "![" in text and f"fig_{name}.png)" in text
+    # The paper's settings: table3 is composed with experiment=table3, and nothing is shrunk.
+    assert "`python -m jaxal domain=grid3d2d experiment=table3`" in text
+    assert "reirl.n_iters=1000" in text and "Quick mode" not in text
+    for needle in ("Reproduction notes", "jax 0.10.2", "Load average", "Device: cpu", "compile s", "All parts ran"):
+        assert needle in text, needle
+    for link in _links(text):  # every relative link points at a file that exists
+        assert os.path.exists(os.path.normpath(os.path.join(root, link))), link
+
+
+def test_reproduce__a_failed_part_is_reported_and_the_others_still_run(tmp_path, monkeypatch):
+    from jaxal import cli
+
+    monkeypatch.setattr(cli, "run", _fake_run(fail="linkarms"))
+    assert reproduce.main(["--out", str(tmp_path), "--quick", "--only", "linkarms,mc2pendulum"]) == 1
+    _, text = _report(tmp_path)
+    assert "1 part(s) failed: linkarms" in text and "RuntimeError: boom in linkarms" in text
+    assert "**Table of mc2pendulum**" in text and "Quick mode" in text
+    assert "reirl.n_iters=10" in text  # --quick's tiny sizes
+
+
+def test_reproduce__unknown_part_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as err:
+        reproduce.main(["--only", "grid,tables"])
+    assert err.value.code == 2 and "tables" in capsys.readouterr().err
+
+
+def test_reproduce__quick_grid_runs_for_real(tmp_path):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    cmd = [sys.executable, "-m", "jaxal.reproduce", "--quick", "--only", "grid", "--out", str(tmp_path)]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "[reproduce] (1/1) grid: ok in" in proc.stdout
+    root, text = _report(tmp_path)
+    assert "**Table I: policy loss L [1e-2]**" in text and "**Table II: terminal state" in text
+    assert "](grid/fig2_reward.png)" in text and os.path.getsize(os.path.join(root, "grid", "fig2_reward.png")) > 1000
+    with open(os.path.join(root, "grid", "results.json")) as fh:
+        assert json.load(fh)["batch_shape"] == [3, 5, 1, 2]
