@@ -280,6 +280,19 @@ def _real_in(v: Any, lo: float, hi: float) -> bool:
 
 def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) -> None:
     """Rules shared by every domain (the domain adds its own, e.g. goals on the grid)."""
+    validate_sections(s)
+    e, lc = s.experiment, s.lscde
+    _check(n_paired_max >= 2, "domain.n_paired", n_paired_max, "an integer >= 2")
+    _check(n_demos >= 1, "domain.n_demos", n_demos, "an integer >= 1")
+    _check(horizon >= 1, "domain.horizon", horizon, "an integer >= 1 (horizon > 0)")
+    n_min = min(e.sweep.n_paired) if e.sweep.n_paired else n_paired_max
+    _check(
+        lc.n_folds <= n_min, "lscde.n_folds", lc.n_folds, f"at most the number of paired samples ({n_min})"
+    )
+
+
+def validate_sections(s: Settings) -> None:
+    """The rules that need nothing of the domain (``load`` checks them before importing the domain and JAX)."""
     e, lc, r = s.experiment, s.lscde, s.reirl
     _check(
         re.fullmatch(NAME_PATTERN, e.name) is not None,
@@ -315,15 +328,8 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
             list(e.sweep.n_paired),
             "no repeats (each value is a table column)",
         )
-    _check(n_paired_max >= 2, "domain.n_paired", n_paired_max, "an integer >= 2")
-    _check(n_demos >= 1, "domain.n_demos", n_demos, "an integer >= 1")
-    _check(horizon >= 1, "domain.horizon", horizon, "an integer >= 1 (horizon > 0)")
     _check(lc.n_kernels >= 1, "lscde.n_kernels", lc.n_kernels, "an integer >= 1")
     _check(lc.n_folds >= 2, "lscde.n_folds", lc.n_folds, "an integer >= 2")
-    n_min = min(e.sweep.n_paired) if e.sweep.n_paired else n_paired_max
-    _check(
-        lc.n_folds <= n_min, "lscde.n_folds", lc.n_folds, f"at most the number of paired samples ({n_min})"
-    )
     _check(len(lc.sigma_grid) >= 1, "lscde.sigma_grid", list(lc.sigma_grid), "a non-empty list of values > 0")
     for v in lc.sigma_grid:
         _check(
@@ -398,7 +404,8 @@ def load(cfg: DictConfig | dict) -> Settings:
     data = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
     dom = data.get("domain") or {}
     name = dom.get("name") if isinstance(dom, dict) else dom
-    module = domain_module(str(name))
+    if str(name) not in DOMAIN_MODULES:
+        raise ConfigError("domain", name, f"allowed: {', '.join(DOMAIN_MODULES)}")
     sections = SECTIONS
     unknown = set(data) - set(sections) - {"domain", "hydra"}
     if unknown:
@@ -408,6 +415,8 @@ def load(cfg: DictConfig | dict) -> Settings:
     exp = kwargs["experiment"]
     if isinstance(exp.devices, int):
         kwargs["experiment"] = dataclasses.replace(exp, devices=str(exp.devices))
+    validate_sections(Settings(domain=None, **kwargs))  # fails fast: the domain module imports JAX
+    module = domain_module(str(name))
     settings = Settings(domain=_freeze(module.Config, dom, "domain"), **kwargs)
     module.validate(settings)
     return settings

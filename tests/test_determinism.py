@@ -1,19 +1,22 @@
 """Determinism and precision through the real CLI (issue #8; README "Determinism, precision, interruption").
 
-Four tiny grid runs: seed 0 twice (bit-identical results.json metrics and tables), seed 1 (different numbers), and
-seed 0 in float64 (``experiment.x64=true``), which must agree with float32 on every reported metric to the
-tolerances stated below, and give the same policy-loss table wherever the argmax states agree.
+Four tiny grid runs in three processes: seed 0 twice (bit-identical results.json metrics and tables), seed 1
+(different numbers), and seed 0 in float64 (``experiment.x64=true``), which must agree with float32 on every
+reported metric to the tolerances stated below, and give the same policy-loss table wherever the argmax states agree.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
 
-from tests.conftest import TINY_GRID, run_cli
+from tests.conftest import REPO, TINY_GRID, run_cli
 
 EXACT = ("terminal_x", "terminal_y", "terminal_share", "constant_reward", "argmax_stable", "lscde_fallbacks",
          "reirl_nonfinite_steps")
@@ -33,18 +36,31 @@ TOLERANCE = {
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    """a: seed 0; x64: seed 0 in float64; b and seed1: ONE multirun process (basic launcher) with jobs for seeds 0
+    and 1, so the repeat also checks that a second job in a warm process reproduces a fresh process bit for bit."""
     root = tmp_path_factory.mktemp("determinism")
-    specs = {"a": [], "b": [], "seed1": ["experiment.seed=1"], "x64": ["experiment.x64=true"]}
 
-    def one(name):
-        proc = run_cli(TINY_GRID + specs[name], root / name)
+    def load(run_dir):
+        with open(run_dir / "results.json") as fh:
+            return json.load(fh), run_dir
+
+    def single(name, extra):
+        proc = run_cli(TINY_GRID + extra, root / name)
         assert proc.returncode == 0, (name, proc.stderr[-3000:])
-        with open(root / name / "results.json") as fh:
-            return name, (json.load(fh), root / name)
+        return {name: load(root / name)}
 
-    out = dict([one("a")])  # the first run fills the compilation cache the float32 repeats can use
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        out.update(pool.map(one, ["x64", "b", "seed1"]))
+    def multirun():
+        env = dict(os.environ, JAX_PLATFORMS="cpu", HYDRA_FULL_ERROR="0")
+        cmd = [sys.executable, "-m", "jaxal", "-m", *TINY_GRID, "experiment.seed=0,1", f"hydra.sweep.dir={root}/m"]
+        proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return {"b": load(root / "m" / "0"), "seed1": load(root / "m" / "1")}
+
+    out = single("a", [])  # the first run fills the compilation cache the float32 repeats can use
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for part in pool.map(lambda f: f(), [lambda: single("x64", ["experiment.x64=true"]), multirun]):
+            out.update(part)
+    assert out["seed1"][0]["settings"]["experiment"]["seed"] == 1
     return out
 
 
