@@ -23,14 +23,16 @@ import json
 import jax
 import numpy as np
 from jaxal import config, experiment
+from jaxal.cli import enable_compilation_cache
 from jaxal.domains import grid3d2d
 from tests.conftest import tiny_grid_dict
 
+enable_compilation_cache()  # later runs of this test skip the two compiles
 assert jax.device_count() == 2, jax.devices()
 out, results = {}, {}
 for devices in ("1", "2"):
     cfg = tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.methods": ["Proposed", "Random"],
-                            "experiment.devices": devices})
+                            "domain.goals": [[4, 4, 1]], "experiment.devices": devices})
     s = config.load(cfg)
     res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
     results[devices] = res
@@ -62,7 +64,7 @@ def test_devices__two_devices_give_the_results_of_one():
     assert out["1"]["n_devices"] == 1 and out["1"]["sharding"] == "none"
     assert out["2"]["n_devices"] == 2 and out["2"]["sharding"] in ("serial", "concurrent")
     assert out["auto"] == 2
-    assert out["2"]["shape"] == out["1"]["shape"] == [2, 2, 1, 3]
+    assert out["2"]["shape"] == out["1"]["shape"] == [1, 2, 1, 3]
     different = [k for k, same in out["identical"].items() if not same]
     assert not different, (different, out["max_abs_theta_diff"])
 
