@@ -1,0 +1,46 @@
+"""``python -m jaxal.bench --tiny`` runs every group end to end and writes the documented schema (no timing is
+asserted: the numbers of a tiny run mean nothing, and the machine may be loaded)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+from jaxal import bench
+from tests.conftest import REPO
+
+
+def test_bench__tiny_run_writes_the_schema(tmp_path):
+    out = tmp_path / "bench"
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    proc = subprocess.run([sys.executable, "-m", "jaxal.bench", "--tiny", "--out", str(out)], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = json.loads((out / "latest.json").read_text())
+    assert set(data) >= {"machine", "rows"}
+    for key in ("cpu", "logical_cpus", "jax", "devices", "loadavg_start", "loadavg_end"):
+        assert key in data["machine"], key
+    rows = {r["id"]: r for r in data["rows"]}
+    assert len(rows) == len(data["rows"]), "row ids are unique"
+    for row in data["rows"]:
+        assert set(bench.ROW_KEYS) <= set(row), row
+    for rid in bench.REQUIRED_IDS:
+        assert rid in rows, rid
+        assert rows[rid]["seconds"] is not None and math.isfinite(rows[rid]["seconds"]), rid
+    for rid in ("grid_batch_vs_loop", "grid_batch_vs_numpy", "lscde20_vs_numpy", "reirl_vs_numpy"):
+        r = rows[rid]
+        assert r["vs"] and r["vs_seconds"] > 0
+        assert math.isclose(r["ratio"], r["vs_seconds"] / r["seconds"], rel_tol=1e-9)
+    for rid in ("grid_cold_s", "vi20_s"):
+        assert rows[rid]["vs"] is None and rows[rid]["ratio"] is None
+    floors = [r for r in data["rows"] if r["id"].startswith("floor_")]
+    assert floors
+    for r in floors:  # ratio = achieved / floor
+        assert math.isclose(r["ratio"], r["seconds"] / r["vs_seconds"], rel_tol=1e-9)
+    md = (out / "latest.md").read_text()
+    assert "| id | seconds | vs | vs seconds | ratio | runs |" in md
+    assert data["machine"]["cpu"] in md
+    assert (out / "scaling.png").stat().st_size > 0
