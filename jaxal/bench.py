@@ -525,7 +525,13 @@ def bench_grid(b: Bench) -> None:
     dyn = dynamic(s)
     keys = experiment.repetition_keys(s.experiment.seed, n_reps)
     loop_keys = [keys[r] for r in range(min(plan.loop_reps, n_reps))]
-    fns = {"batch": run_batch}
+    last = {}
+
+    def batch():
+        last["out"] = run_batch()  # kept for jaxal's own line-search count (the floor row's note)
+        return last["out"]
+
+    fns = {"batch": batch}
 
     def loop():
         return [one(dom.params, dyn, k) for k in loop_keys]
@@ -557,8 +563,11 @@ def bench_grid(b: Bench) -> None:
     t = alternate(fns, plan.runs, warmup=warm)
     batch_s = med(t["batch"])
     per_rep = batch_s / n_reps
+    chunks = None
+    with contextlib.suppress(Exception):  # newer experiment.py reports REIRL's line-search chunks per iteration
+        chunks = float(np.mean(np.asarray(last["out"][0]["reirl_ladder_chunks"])))
     b.shared.update(grid_batch_s=batch_s, grid_one=one, grid_batch_runs=t["batch"],
-                    floor_grid=(s, n_reps, batch_s, cand))
+                    floor_grid=(s, n_reps, batch_s, cand, chunks))
     C, M = len(goals), len(s.experiment.methods)
     b.add("grid_batch_s", batch_s, runs=plan.runs,
           what=f"the grid experiment as ONE jitted batch: {C} conditions x {M} methods x {n_reps} repetitions",
@@ -810,7 +819,7 @@ def bench_lscde(b: Bench) -> None:
                for r, m in enumerate(ref))
     what = (f"LSCDE {n_folds}-fold CV over {len(sigma_grid)} sigmas x {len(lambda_grid)} lambdas and the refit, "
             f"{n} samples, {b_} kernels")
-    algo = "jaxal: one eigh per (sigma, fold) for all lambdas; NumPy: one solve per lambda (the same closed form)"
+    algo = "NumPy solves (H + lambda I) alpha = h once per (sigma, fold, lambda): the same closed form"
     b.add("lscde1_vs_numpy", med(t["ours1"]), "tests/reference/lscde_ref.fit_cv (float64)", med(t["np1"]),
           runs=plan.runs, what=what + ", one repetition", note=f"jit(lscde.cross_validate); {algo}")
     b.add("lscde20_vs_numpy", med(t["oursR"]), f"lscde_ref.fit_cv in a loop x {plan.lscde_reps}", med(t["npR"]),
@@ -842,7 +851,8 @@ def bench_reirl(b: Bench) -> None:
     T, bt = s.reirl.n_iters, s.reirl.max_backtracks
 
     def solve(f, F, e, t0):
-        return reirl.reirl(f, F, e, t0, T, bt).theta
+        res = reirl.reirl(f, F, e, t0, T, bt)
+        return res.theta, getattr(res, "ladder_chunks", jnp.full((), jnp.nan))  # reported by newer reirl.py
 
     ours = jax.jit(jax.vmap(solve, in_axes=(0, None, None, None))).lower(f32, F32, eps, step).compile()
 
@@ -853,17 +863,20 @@ def bench_reirl(b: Bench) -> None:
         theta_np = numpy_loop()  # NumPy's warm-up, counting the line-search candidates
     cand = counts["candidates"] / max(counts["iterations"], 1)
     t = alternate({"ours": lambda: ours(f32, F32, eps, step), "numpy": lambda: (numpy_loop(), None)[1]}, plan.runs)
-    theta = np.asarray(ours(f32, F32, eps, step), np.float64)
+    theta, chunks = ours(f32, F32, eps, step)
+    theta, chunks = np.asarray(theta, np.float64), float(np.mean(np.asarray(chunks)))
+    ours_cand = "" if not np.isfinite(chunks) else f" (jaxal: {chunks:.2f} candidate chunks per iteration)"
     same_argmax = int(np.sum(np.argmax(theta, axis=1) == np.argmax(theta_np, axis=1)))
     rel = float(np.max(np.abs(theta - theta_np)) / max(np.max(np.abs(theta_np)), 1e-30))
     b.add("reirl_vs_numpy", med(t["ours"]), f"tests/reference/reirl_ref.reirl (float64) in a loop x {len(f64)}",
           med(t["numpy"]), runs=plan.runs,
           what=f"REIRL, {len(f64)} instances of one repetition (3 goals x {', '.join(REIRL_METHODS)}), F [{N}, {K}] "
                f"one-hot counts, {T} iterations (vmap over the instances)",
-          note=f"NumPy evaluated {cand:.2f} line-search candidates per iteration; argmax theta equal in "
+          note=f"NumPy evaluated {cand:.2f} line-search candidates per iteration{ours_cand}; argmax theta equal in "
                f"{same_argmax}/{len(f64)}, max|dtheta| / max|theta| = {rel:.2g}", candidates_per_iter=cand)
     flops = len(f64) * reirl_flops(N, K, T, cand)
-    b.shared["floor_reirl"] = (med(t["ours"]), flops, reirl_bytes(N, K, len(f64)), xla_flops(ours), cand, T)
+    b.shared["floor_reirl"] = (med(t["ours"]), flops, reirl_bytes(N, K, len(f64)), xla_flops(ours), cand, T,
+                               ours_cand)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -998,7 +1011,7 @@ def plot_scaling(data: dict, path: str) -> None:
 def bench_floors(b: Bench, rates: dict) -> None:
     pending = b.shared.get("floor_grid")
     if pending is not None:
-        s, n_reps, batch_s, cand = pending
+        s, n_reps, batch_s, cand, chunks = pending
         parts = grid_flops(s, n_reps, cand)
         flops = sum(parts.values())
         nbytes = 4.0 * n_reps * 3 * len(s.experiment.methods) * int(np.prod(s.domain.agent_shape)) * 2  # theta out
@@ -1006,7 +1019,8 @@ def bench_floors(b: Bench, rates: dict) -> None:
         share = ", ".join(f"{k} {v / flops:.0%}" for k, v in parts.items() if v > 0)
         b.add("floor_grid_batch", batch_s, FLOOR, floor, ratio=batch_s / floor, runs=len(b.shared["grid_batch_runs"]),
               what="grid batch (grid_batch_s) against its floor",
-              note=f"{flops:.3g} flops ({share}; REIRL with {cand:.2f} candidates per iteration as NumPy needed), "
+              note=f"{flops:.3g} flops ({share}; REIRL with {cand:.2f} candidates per iteration as NumPy needed"
+                   + ("" if chunks is None else f", jaxal evaluated {chunks:.2f} candidate chunks") + "), "
                    f"{nbytes:.3g} bytes; ratio = achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts)
     elif "grid" in b.groups:
         b.skip("floor_grid_batch", "no grid row")
@@ -1015,15 +1029,16 @@ def bench_floors(b: Bench, rates: dict) -> None:
         floor = floor_seconds(flops, nbytes, rates)
         b.add("floor_lscde20", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
               what=f"LSCDE CV, {reps} repetitions (lscde20_vs_numpy) against its floor",
-              note=f"{flops:.3g} flops (eigh as (4/3) b^3), {nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops without "
-                   "the eigh (it masks instead of slicing folds, so it computes H on all samples); ratio = achieved "
-                   "/ floor", flops=flops, bytes=nbytes, xla_flops=xla)
+              note=f"{flops:.3g} flops (per (sigma, fold) one (4/3) b^3 tridiagonal reduction serving every lambda), "
+                   f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls (eigh, Cholesky) not included; "
+                   "ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
     if "floor_reirl" in b.shared:
-        seconds, flops, nbytes, xla, cand, T = b.shared["floor_reirl"]
+        seconds, flops, nbytes, xla, cand, T, ours_cand = b.shared["floor_reirl"]
         floor = floor_seconds(flops, nbytes, rates)
         b.add("floor_reirl", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
               what="REIRL, 9 instances (reirl_vs_numpy) against its floor",
-              note=f"{flops:.3g} flops ({T} iterations x (1 gradient + {cand:.2f} candidates) x 2NK per instance), "
+              note=f"{flops:.3g} flops ({T} iterations x (1 gradient + {cand:.2f} candidates{ours_cand}) x 2NK per "
+                   "instance), "
                    f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops (each loop body once); ratio = achieved / floor",
               flops=flops, bytes=nbytes, xla_flops=xla)
     if "vi" in b.shared:
