@@ -131,3 +131,11 @@ def test_reirl__visit_counts_equal_dense_features():
     b = jaxal.reirl(demo, implicit, n_iters=50)
     np.testing.assert_allclose(a.theta, b.theta, rtol=1e-4, atol=1e-5)
     assert int(jnp.argmax(a.theta)) == 4
+
+
+def test_api__lazy_export_list_matches_the_module():
+    import jaxal
+    from jaxal import api
+
+    # jaxal/__init__.py lists the API names itself so `import jaxal` does not import JAX; keep them in step.
+    assert set(jaxal._API) == set(api.__all__)

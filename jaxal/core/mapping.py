@@ -101,11 +101,16 @@ def fit_lscde_mapping(
     return LSCDEMapping(model, cv, units)
 
 
-def lscde_conditional_mean(mapping: LSCDEMapping, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """m(x) of eq. (7) in the agent space's original units -> ([dy], fallback [] bool)."""
+def _weights_and_centres(mapping: LSCDEMapping, x: jax.Array):
+    """Eq. (7)'s weights w(x) [b], the centres v [b, dy] in original units, and whether it fell back."""
     u = mapping.units
     w, fallback = lscde.mixture_weights(mapping.model, (x - u.x_mean) / u.x_scale)
-    v = mapping.model.v * u.y_scale + u.y_mean
+    return w, mapping.model.v * u.y_scale + u.y_mean, fallback
+
+
+def lscde_conditional_mean(mapping: LSCDEMapping, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """m(x) of eq. (7) in the agent space's original units -> ([dy], fallback [] bool)."""
+    w, v, fallback = _weights_and_centres(mapping, x)
     return w @ v, fallback
 
 
@@ -115,13 +120,11 @@ def lscde_psi(
     """psi_hat(x) [K] for one expert feature vector under the LSCDE mapping, and whether it fell back."""
     if expectation not in EXPECTATIONS:
         raise ValueError(f"mapping.expectation={expectation!r} is not one of {EXPECTATIONS}")
-    u = mapping.units
-    w, fallback = lscde.mixture_weights(mapping.model, (x - u.x_mean) / u.x_scale)
-    v = mapping.model.v * u.y_scale + u.y_mean
+    w, v, fallback = _weights_and_centres(mapping, x)
     mean_psi = features.psi(kind, fmap, w @ v)
     if expectation == "mean":
         return mean_psi, fallback
-    sigma = mapping.model.sigma * u.y_scale
+    sigma = mapping.model.sigma * mapping.units.y_scale
     dens = features.expected_psi_gaussian_mixture(kind, fmap, w, v, sigma)
     # A density that underflows at every agent state falls back to the mean mode's nearest state.
     empty = ~(jnp.sum(jnp.abs(dens)) > 0)
