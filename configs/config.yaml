@@ -23,6 +23,7 @@ reirl:
   n_iters: 1000             # proximal gradient iterations (decided)
   step_size: 1.0            # initial step t0 of the backtracking line search
   max_backtracks: 12        # halvings of t0 at most per iteration
+  ladder_chunk: 4           # line-search candidates evaluated per product (speed only; same ladder)
 mapping:
   expectation: mean         # mean: psi(E[y|x]) (Algorithm 1) | density: E_{p(y|x)} psi(y)
 features:

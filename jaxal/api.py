@@ -514,7 +514,7 @@ def trajectory_features(
 # REIRL and Algorithm 1 end to end
 
 
-@functools.partial(jax.jit, static_argnames=("n_iters", "max_backtracks"))
+@functools.partial(jax.jit, static_argnames=("n_iters", "max_backtracks", "ladder_chunk"))
 def reirl(
     f_hat: jax.Array,
     F,
@@ -523,6 +523,7 @@ def reirl(
     step_size=1.0,
     n_iters: int = 1000,
     max_backtracks: int = 12,
+    ladder_chunk: int = _reirl.LADDER_CHUNK,
 ) -> REIRLResult:
     """Relative-entropy IRL (Boularias, Kober, Peters 2011; Algorithm 1, line 5; DESIGN 3.3).
 
@@ -536,12 +537,13 @@ def reirl(
       F: [N, K] feature counts of N trajectories of a uniform random policy in the agent MDP
         (``trajectory_features``), dense or ``VisitCounts``.
       epsilon: [] margin eps; step_size: [] initial step t0.
-      n_iters: static number of iterations; max_backtracks: static halvings of t0 at most per iteration.
+      n_iters: static number of iterations; max_backtracks: static halvings of t0 at most per iteration;
+      ladder_chunk: static line-search candidates per product (speed only).
     Returns:
       ``REIRLResult`` (theta [K], theta_half [K], grad_norm [], step [], nonfinite_steps [], ladder_chunks []).
     """
     f_hat = _float(f_hat)
-    return _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks)
+    return _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks, ladder_chunk)
 
 
 class ApprenticeshipResult(NamedTuple):
@@ -561,8 +563,8 @@ class ApprenticeshipResult(NamedTuple):
 @functools.partial(
     jax.jit,
     static_argnames=(
-        "mapping", "expectation", "n_samples", "horizon", "n_iters", "max_backtracks", "n_sweeps", "n_kernels",
-        "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
+        "mapping", "expectation", "n_samples", "horizon", "n_iters", "max_backtracks", "ladder_chunk", "n_sweeps",
+        "n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
     ),
 )
 def apprenticeship(
@@ -583,6 +585,7 @@ def apprenticeship(
     horizon: int | None = None,
     n_iters: int = 1000,
     max_backtracks: int = 12,
+    ladder_chunk: int = _reirl.LADDER_CHUNK,
     n_sweeps: int = 1000,
     n_kernels: int = 100,
     n_folds: int = 5,
@@ -612,7 +615,8 @@ def apprenticeship(
       expectation: static, ``"mean"`` (psi(E[y|x]), Algorithm 1) or ``"density"`` (E_{p(y|x)} psi(y)).
       gamma, epsilon, step_size: [] discount, REIRL margin and initial step (traced: no recompile).
       sigma_grid, lambda_grid: LSCDE cross-validation grids (see ``fit_mapping``).
-      n_samples, horizon, n_iters, max_backtracks, n_sweeps: static sizes (horizon defaults to H of demos_x).
+      n_samples, horizon, n_iters, max_backtracks, ladder_chunk, n_sweeps: static sizes (horizon defaults to H
+        of demos_x).
       n_kernels, n_folds, standardize, score, mask_heldout_centres, shuffle_folds: see ``fit_mapping``.
     Returns:
       ``ApprenticeshipResult``.
@@ -637,7 +641,7 @@ def apprenticeship(
     traj = sample_trajectories(k_samples, agent_mdp, n=n_samples, horizon=demos_x.shape[1] if horizon is None
                                else horizon)
     F = trajectory_features(agent_mdp, features, traj, gamma, implicit=True)
-    res = _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks)
+    res = _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks, ladder_chunk)
     reward = features.psi(agent_mdp.state_features) @ res.theta
     sol = solve(agent_mdp, reward, gamma=gamma, n_sweeps=n_sweeps)
     goal = jnp.argmax(reward).astype(jnp.int32)

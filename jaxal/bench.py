@@ -50,7 +50,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxal import config, experiment, report  # noqa: E402
-from jaxal.core import lscde, mdp, metrics, reirl  # noqa: E402
+from jaxal.core import lscde, mdp, reirl  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
 
 REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -259,37 +259,11 @@ def compile_one(dom, s: config.Settings):
     return compiled, time.perf_counter() - t0
 
 
-def _build(s: config.Settings, closed_form_loss: bool = False):
+def _build(s: config.Settings):
     t0 = time.perf_counter()
-    with _closed_form_loss_tables(tuple(s.domain.agent_shape)) if closed_form_loss else contextlib.nullcontext():
-        dom = grid3d2d.build(s)
+    dom = grid3d2d.build(s)
     jax.block_until_ready(dom.params)
     return dom, time.perf_counter() - t0
-
-
-@contextlib.contextmanager
-def _closed_form_loss_tables(agent_shape: tuple):
-    """Build the grid's policy-loss look-up table in closed form instead of S value iterations.
-
-    The table is a build-time constant of the domain, not part of the timed batch. grid3d2d computes it with
-    one value iteration per agent state (O(S^2 x sweeps): minutes at 60 x 60). On this king-move grid
-    V_g(s) = gamma^chebyshev(s, g) / (1 - gamma) exactly, so Vbar_g(s) = gamma^chebyshev(s, g).
-    """
-    def loss_tables(next_state, goals, gamma, n_sweeps):
-        coords = np.stack(np.unravel_index(np.arange(int(np.prod(agent_shape))), agent_shape), axis=1)
-        cheb = np.zeros((coords.shape[0],) * 2, np.int16)
-        for axis in range(coords.shape[1]):
-            c = coords[:, axis].astype(np.int16)
-            np.maximum(cheb, np.abs(c[:, None] - c[None, :]), out=cheb)
-        vbar = jnp.asarray(np.float32(gamma) ** cheb.astype(np.float32))
-        return metrics.policy_loss_table(vbar, goals)
-
-    original = grid3d2d._loss_tables
-    grid3d2d._loss_tables = loss_tables
-    try:
-        yield
-    finally:
-        grid3d2d._loss_tables = original
 
 
 @contextlib.contextmanager
@@ -951,7 +925,7 @@ def bench_scaling(b: Bench) -> dict:
         sg = grid_settings(plan, n_reps, **{"domain.agent_shape": [side, side],
                                              "domain.expert_shape": list(expert_shape),
                                              "domain.goals": _scaled_goals(side, expert_shape)})
-        dom_g, build_s = _build(sg, closed_form_loss=side > 15)
+        dom_g, build_s = _build(sg)
         fn, compile_s = compile_batch(dom_g, sg, n_reps)
         warm = runs > 1
         t = alternate({"batch": fn}, runs, warmup=warm)
@@ -960,7 +934,7 @@ def bench_scaling(b: Bench) -> dict:
               what=f"grid experiment, agent {side}x{side} ({side**2} states, one-hot K = {side**2}), expert "
                    f"{'x'.join(map(str, expert_shape))}, {n_reps} repetitions",
               note=f"{seconds / n_reps:.3g} s per repetition; build {build_s:.1f} s"
-                   + (" (loss table in closed form)" if side > 15 else "") + f", compile {compile_s:.1f} s"
+                   + f", compile {compile_s:.1f} s"
                    + ("" if warm else ", no warm-up run"), per_rep=seconds / n_reps, agent_states=side**2)
         out["grids"].append((side, seconds / n_reps))
         del fn, dom_g

@@ -95,6 +95,7 @@ class REIRLSettings:
     n_iters: int = 1000
     step_size: float = 1.0
     max_backtracks: int = 12
+    ladder_chunk: int = 4
 
 
 @dataclass(frozen=True)
@@ -360,6 +361,7 @@ def validate_sections(s: Settings) -> None:
         f"a step in (0, {FLOAT32_SAFE:g}]",
     )
     _check(0 <= r.max_backtracks <= 60, "reirl.max_backtracks", r.max_backtracks, "an integer in [0, 60]")
+    _check(1 <= r.ladder_chunk <= 61, "reirl.ladder_chunk", r.ladder_chunk, "an integer in [1, 61]")
     _check(
         s.mapping.expectation in EXPECTATIONS,
         "mapping.expectation",

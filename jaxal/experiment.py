@@ -158,7 +158,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
             f_hat, fallbacks = jax.vmap(method_features)(x_demos, f_opt, f_rand)  # [C, M, K], [C, M]
 
             def solve(f):
-                return reirl.reirl(f, F, dyn.epsilon, dyn.step_size, rc.n_iters, rc.max_backtracks)
+                return reirl.reirl(f, F, dyn.epsilon, dyn.step_size, rc.n_iters, rc.max_backtracks, rc.ladder_chunk)
 
             res = jax.vmap(jax.vmap(solve))(f_hat)
 

@@ -154,6 +154,8 @@ LOAD_CASES = [
     (G, {"reirl.step_size": -1.0}, "reirl.step_size"),
     (G, {"reirl.max_backtracks": -1}, "reirl.max_backtracks"),
     (G, {"reirl.max_backtracks": 61}, "reirl.max_backtracks"),
+    (G, {"reirl.ladder_chunk": 0}, "reirl.ladder_chunk"),
+    (G, {"reirl.ladder_chunk": 62}, "reirl.ladder_chunk"),
     (G, {"mapping.expectation": "mode"}, "mapping.expectation"),
     (G, {"mapping.typo": 1}, "mapping.typo"),
     (G, {"features.kind": "poly"}, "features.kind"),

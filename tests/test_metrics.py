@@ -47,6 +47,40 @@ def test_metrics__normalised_goal_values_match_reference(loss_tables):
         np.testing.assert_allclose(vbar[g], (GAMMA**d - GAMMA**N_SWEEPS) / (1 - GAMMA**N_SWEEPS), rtol=1e-12)
 
 
+@pytest.mark.parametrize(
+    ("shape", "gamma", "n_sweeps"), [(SHAPE, GAMMA, N_SWEEPS), ((4, 3, 5), 0.9, 7), (SHAPE, 0.0, 5)]
+)
+def test_metrics__grid_closed_form_vbar_equals_value_iteration(x64, shape, gamma, n_sweeps):
+    """grid3d2d builds its loss table from Vbar in closed form; it must be the value iterations' Vbar, also where
+    few sweeps leave far states at 0 (4 x 3 x 5 with 7 sweeps: Chebyshev distances up to 4 < 7, and 2 sweeps below)
+    and at gamma = 0."""
+    from jaxal.domains import grid3d2d
+
+    ns, coords, _ = mdp.grid_next_state(shape)
+    for n in (n_sweeps, 2):
+        vi = np.asarray(jax.jit(metrics.normalised_goal_values, static_argnums=2)(ns, gamma, n))
+        closed = grid3d2d.normalised_goal_values(coords, gamma, n)
+        np.testing.assert_allclose(closed, vi, rtol=1e-12, atol=1e-15)
+        if n == 2:
+            assert np.any(closed == 0.0) and np.all(closed[np.abs(coords[:, None] - coords[None]).max(-1) >= 2] == 0)
+
+
+def test_metrics__grid_domain_loss_table_is_the_value_iteration_table():
+    from jaxal import config
+    from jaxal.domains import grid3d2d
+
+    s = config.load({"domain": {"name": "grid3d2d", "expert_shape": [6, 5, 4], "agent_shape": [6, 5],
+                                "goals": [[2, 3, 1], [6, 5, 4]], "n_paired": 20},
+                     "lscde": {"n_kernels": 20}, "vi": {"n_sweeps": 300}})
+    table = np.asarray(grid3d2d.build_params(s).loss_table)
+    ns, _, _ = mdp.grid_next_state((6, 5))
+    vbar = jax.jit(metrics.normalised_goal_values, static_argnums=2)(ns, jnp.float32(0.98), 300)
+    expect = np.asarray(metrics.policy_loss_table(vbar, jnp.array([1 * 5 + 2, 5 * 5 + 4])))  # goals (2, 3), (6, 5)
+    assert table.dtype == np.float32 and table.shape == expect.shape
+    np.testing.assert_allclose(table, expect, rtol=1e-5, atol=1e-6)
+    assert table[0, 7] == 0.0 and table[1, 29] == 0.0
+
+
 def test_metrics__policy_loss_table(x64, loss_tables):
     vbar, table = loss_tables
     expect = np.array([[np.abs(vbar[g] - vbar[h]).mean() for h in range(S)] for g in range(S)])

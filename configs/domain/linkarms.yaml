@@ -11,3 +11,5 @@ domain:
   horizon: 50              # demonstration and REIRL-sample horizon H (decided, as the grid)
   eval_steps: 100          # greedy rollout length from agent_init (2 x horizon; terminal_fixed checks it)
   visit_counts: true       # REIRL's F as implicit one-hot visit counts instead of a dense [N, 3344] matrix
+reirl:
+  ladder_chunk: 1          # F is implicit visit counts: each candidate is a gather, so 4 at once cost more (measured)

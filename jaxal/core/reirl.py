@@ -19,6 +19,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+# Line-search candidates per [chunk, K] x [K, N] product (``reirl``'s ``chunk``): on the grid's 15 vmapped
+# instances, 4 at a time finish 99% of iterations in one product (the plain ladder, one halving per product,
+# ran 3.5 products an iteration, as the vmapped loop waits for the slowest instance); measured in docs/bench.md.
+LADDER_CHUNK = 4
+
 
 class VisitCounts(NamedTuple):
     """The feature matrix F of one-hot features, kept implicit as the trajectories themselves.
@@ -94,7 +99,7 @@ def reirl(
     step_size: jax.Array,
     n_iters: int,
     max_backtracks: int,
-    chunk: int = 1,
+    chunk: int = LADDER_CHUNK,
 ) -> REIRLResult:
     """Proximal gradient ascent on the REIRL dual from theta_0 = 0 (DESIGN 3.3).
 
@@ -168,7 +173,7 @@ def _reirl_single(
     step_size: jax.Array,
     n_iters: int,
     max_backtracks: int,
-    chunk: int = 1,
+    chunk: int = LADDER_CHUNK,
 ) -> REIRLResult:
     dtype = counts_dtype(F)
     n_features = f_hat.shape[0]
@@ -180,51 +185,51 @@ def _reirl_single(
 
     eps32 = jnp.finfo(dtype).eps
 
-    def smooth(theta, logits):
-        return theta @ f_hat - jax.nn.logsumexp(logits, axis=-1) + log_n
-
-    def rounding(theta, logits):
+    def rounding(theta, lse):
         # The float error of evaluating s: near the optimum the true increase drops below it, and without
         # this slack the test fails on rounding alone and every iteration runs the whole ladder.
-        return 16.0 * eps32 * (jnp.abs(theta @ f_hat) + jnp.abs(jax.nn.logsumexp(logits)) + log_n)
+        return 16.0 * eps32 * (jnp.abs(theta @ f_hat) + jnp.abs(lse) + log_n)
 
     def iteration(carry, _):
-        theta, logits, s0 = carry
-        grad = f_hat - apply_transpose(F, jax.nn.softmax(logits), n_features)
-        slack = rounding(theta, logits)
+        # The carry holds the accepted candidate's logits F theta and their logsumexp, so the gradient's
+        # softmax is one exp and the dual at theta is never recomputed.
+        theta, logits, lse, s0 = carry
+        grad = f_hat - apply_transpose(F, jnp.exp(logits - lse), n_features)
+        slack = rounding(theta, lse)
 
         def try_chunk(state):
-            i, _, _, _, _ = state
+            i = state[0]
             js = i * chunk + jnp.arange(chunk)
             ts = jax.lax.dynamic_slice(ts_all, (i * chunk,), (chunk,))
             cand = soft_threshold(theta[None, :] + ts[:, None] * grad[None, :], (ts * epsilon)[:, None])
             cand_logits = apply(F, cand)  # [chunk, N]
-            s_cand = smooth(cand, cand_logits)
+            cand_lse = jax.nn.logsumexp(cand_logits, axis=-1)
+            s_cand = cand @ f_hat - cand_lse + log_n
             d = cand - theta[None, :]
             bound = s0 + d @ grad - jnp.sum(d * d, axis=1) / (2.0 * ts) - slack
             finite = jnp.isfinite(s_cand) & jnp.all(jnp.isfinite(cand_logits), axis=1)
             ok = ((s_cand >= bound) & finite) | (js == max_backtracks)
             ok = ok & (js <= max_backtracks)
             pick = jnp.argmax(ok)
-            return (i + 1, jnp.any(ok), cand[pick], cand_logits[pick], (s_cand[pick], ts[pick], finite[pick]))
+            picked = (cand[pick], cand_logits[pick], cand_lse[pick], s_cand[pick])
+            return (i + 1, jnp.any(ok), picked, (ts[pick], finite[pick]))
 
         def not_done(state):
             return ~state[1]
 
-        init = (jnp.int32(0), jnp.bool_(False), theta, logits, (s0, step_size, jnp.bool_(True)))
-        n_tried, _, new_theta, new_logits, (new_s, t, finite) = jax.lax.while_loop(not_done, try_chunk, init)
+        init = (jnp.int32(0), jnp.bool_(False), (theta, logits, lse, s0), (step_size, jnp.bool_(True)))
+        n_tried, _, picked, (t, finite) = jax.lax.while_loop(not_done, try_chunk, init)
         # A candidate that overflowed is refused: keep the iterate (and count it).
-        new_theta = jnp.where(finite, new_theta, theta)
-        new_logits = jnp.where(finite, new_logits, logits)
-        new_s = jnp.where(finite, new_s, s0)
-        return (new_theta, new_logits, new_s), (t, ~finite, n_tried)
+        new = jax.tree.map(lambda a, b: jnp.where(finite, a, b), picked, (theta, logits, lse, s0))
+        return new, (t, ~finite, n_tried)
 
     theta0 = jnp.zeros_like(f_hat)
     logits0 = jnp.zeros(n_rows(F), dtype)
-    carry0 = (theta0, logits0, smooth(theta0, logits0))
+    lse0 = jax.nn.logsumexp(logits0)
+    carry0 = (theta0, logits0, lse0, theta0 @ f_hat - lse0 + log_n)
     half = n_iters // 2
     carry_half, (_, bad1, tried1) = jax.lax.scan(iteration, carry0, None, length=half)
-    (theta, _, _), (steps, bad2, tried2) = jax.lax.scan(iteration, carry_half, None, length=n_iters - half)
+    (theta, _, _, _), (steps, bad2, tried2) = jax.lax.scan(iteration, carry_half, None, length=n_iters - half)
     t_last = steps[-1]
     grad = smooth_grad(theta, f_hat, F)
     prox = soft_threshold(theta + t_last * grad, t_last * epsilon)

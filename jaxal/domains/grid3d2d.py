@@ -118,11 +118,27 @@ def _optimal_masks(next_state, goals, gamma, n_sweeps):
     return jax.lax.map(one, goals)
 
 
-def _loss_tables(next_state, goals, gamma, n_sweeps):
-    # Vbar is materialised before the table is formed: inside one fusion XLA may evaluate V / max V twice
-    # with different roundings, and then L(g, g) would not be exactly 0.
-    vbar = jax.jit(metrics.normalised_goal_values, static_argnames=("n_sweeps",))(next_state, gamma, n_sweeps)
-    return metrics.policy_loss_table(jax.block_until_ready(vbar), goals)
+def normalised_goal_values(coords: np.ndarray, gamma: float, n_sweeps: int) -> np.ndarray:
+    """Vbar_g(s) of ``metrics.normalised_goal_values`` on this grid, in closed form -> [S, S] float64.
+
+    With moves {-1, 0, 1}^d the fewest steps from s to g is the Chebyshev distance d(s, g), and the optimal
+    policy for reward 1 at g goes there and stays; n sweeps of value iteration from V = 0 then give
+    V_g(s) = sum_{d <= t < n} gamma^t = (gamma^d - gamma^n) / (1 - gamma) (0 where d >= n) and max_s V_g = V_g(g),
+    so Vbar_g(s) = (gamma^d - gamma^n)+ / (1 - gamma^n). S value iterations cost O(S^2 n) (minutes at 60 x 60),
+    this O(S^2); tests/test_metrics.py checks it against the value iterations.
+    """
+    cheb = np.zeros((coords.shape[0],) * 2, np.int64)
+    for axis in range(coords.shape[1]):
+        c = coords[:, axis].astype(np.int64)
+        np.maximum(cheb, np.abs(c[:, None] - c[None, :]), out=cheb)
+    gamma_n = float(gamma) ** int(n_sweeps)
+    return np.maximum(float(gamma) ** cheb - gamma_n, 0.0) / (1.0 - gamma_n)
+
+
+def _loss_tables(coords, goals, gamma, n_sweeps):
+    vbar = normalised_goal_values(coords, gamma, n_sweeps)
+    vbar = jnp.asarray(vbar, jax.dtypes.canonicalize_dtype(jnp.float64))  # float32 unless x64 is on
+    return metrics.policy_loss_table(vbar, goals)
 
 
 def build_params(s: Settings) -> GridParams:
@@ -137,7 +153,7 @@ def build_params(s: Settings) -> GridParams:
     agent_goal = agent_goal.astype(np.int32)
     ex_mask, _ = _optimal_masks(jnp.asarray(ex_next), jnp.asarray(expert_goal), gamma, s.vi.n_sweeps)
     ag_mask, v_star = _optimal_masks(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
-    loss_table = _loss_tables(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
+    loss_table = _loss_tables(ag_coords, jnp.asarray(agent_goal), s.reirl.gamma, s.vi.n_sweeps)
     agent_features = (ag_coords + 1).astype(np.float32)
     fmap = feature_map(s.features.kind, agent_features, s.features.rbf_width)
     psi_table = jax.vmap(lambda y: features.psi(s.features.kind, fmap, y))(jnp.asarray(agent_features))
