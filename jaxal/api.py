@@ -335,6 +335,7 @@ def fit_mapping(
     core = _mapping.fit_lscde_mapping(
         x, y, weight, fold_ids, centre_idx, kernel_mask, sigmas, lambdas, n_folds,
         standardize=standardize, mask_heldout_centres=mask_heldout_centres, score=score,
+        fold_size=-(-n // n_folds),  # folds by index (shuffled or not) hold at most ceil(n / n_folds)
     )
     return LSCDEMap(*core)
 

@@ -773,7 +773,7 @@ def bench_lscde(b: Bench) -> None:
     w, kmask, folds = jnp.ones(n, jnp.float32), jnp.ones(b_, jnp.float32), jnp.asarray(fold_np, jnp.int32)
 
     def fit(x, y, c):
-        model, cv = lscde.cross_validate(x, y, w, folds, c, kmask, sg, lg, n_folds)
+        model, cv = lscde.cross_validate(x, y, w, folds, c, kmask, sg, lg, n_folds, fold_size=-(-n // n_folds))
         return model.alpha, cv.sigma_index, cv.lambda_index
 
     ours1 = jax.jit(fit).lower(Xj[0], Yj[0], Cj[0]).compile()

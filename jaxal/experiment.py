@@ -135,6 +135,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 standardize=lc.standardize,
                 mask_heldout_centres=lc.cv_mask_heldout_centres,
                 score=lc.score,
+                fold_size=-(-n_max // lc.n_folds),
             )
             linmap = mapping.fit_linear(x, y, weight)
 

@@ -49,7 +49,7 @@ def _model(alpha, u, v, sigma, lam=0.1, kernel_mask=None):
 # Jitted once per shape and dtype (x64 or not): eager op-by-op dispatch would compile every primitive separately.
 _design = jax.jit(lscde.design_matrices)
 _fit = jax.jit(lscde.fit)
-_cv = jax.jit(lscde.cross_validate, static_argnames=("n_folds", "mask_heldout_centres", "score"))
+_cv = jax.jit(lscde.cross_validate, static_argnames=("n_folds", "mask_heldout_centres", "score", "fold_size"))
 _log_density_v = jax.jit(jax.vmap(lscde.log_density, in_axes=(None, 0, 0)))
 _cond_mean_v = jax.jit(jax.vmap(lscde.conditional_mean, in_axes=(None, 0)))
 _weights_v = jax.jit(jax.vmap(lscde.mixture_weights, in_axes=(None, 0)))
@@ -318,6 +318,26 @@ def test_lscde__padded_cross_validation_equals_unpadded(x64, mask_heldout_centre
     np.testing.assert_allclose(m1.alpha[kreal], m0.alpha, rtol=1e-10, atol=1e-13)
     xq = np.random.default_rng(4).uniform(0, 3, (N, DX))
     np.testing.assert_allclose(_cond_mean(m1, xq), _cond_mean(m0, xq), rtol=1e-10, atol=1e-11)
+
+
+@pytest.mark.parametrize(("mask_heldout_centres", "score"), [(False, "nll"), (True, "nll"), (False, "squared")])
+def test_lscde__fold_size_gathers_the_same_scores(x64, mask_heldout_centres, score):
+    """fold_size scores each fold on its own samples, gathered: the same CV as weights over all n, for shuffled
+    folds and for padding that sits in arbitrary folds (fold_size = the largest fold, padding included)."""
+    x, y, ci = _data(seed=12)
+    folds = (np.arange(N) % 5)[np.random.default_rng(5).permutation(N)]
+    xp, yp, weight, real, cip, kmask, _ = _pad(x, y, ci, n_extra=13, b_extra=9, seed=6)
+    folds_p = np.random.default_rng(7).integers(0, 5, xp.shape[0])
+    folds_p[real] = folds
+    sg = np.logspace(-0.5, 1.5, 7)
+    kw = dict(mask_heldout_centres=mask_heldout_centres, score=score)
+    for data in ((x, y, np.ones(N), folds, ci, np.ones(B)), (xp, yp, weight, folds_p, cip, kmask)):
+        m0, cv0 = _cv(*data, sg, LAMBDA_GRID, 5, **kw)
+        m1, cv1 = _cv(*data, sg, LAMBDA_GRID, 5, fold_size=int(np.bincount(data[3]).max()), **kw)
+        np.testing.assert_allclose(cv1.scores, cv0.scores, rtol=1e-12, atol=1e-12)
+        assert int(cv1.sigma_index) == int(cv0.sigma_index) and int(cv1.lambda_index) == int(cv0.lambda_index)
+        np.testing.assert_array_equal(m1.alpha, m0.alpha)
+    assert np.bincount(folds_p).max() > np.bincount(folds).max()  # the padded case has a larger fold
 
 
 # ---------------------------------------------------------------- centres

@@ -208,6 +208,7 @@ def cross_validate(
     n_folds: int,
     mask_heldout_centres: bool = False,
     score: str = "nll",
+    fold_size: int | None = None,
 ) -> tuple[LSCDEModel, CVResult]:
     """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; DESIGN 3.1).
 
@@ -222,6 +223,10 @@ def cross_validate(
       centre_idx: [b] int indices of the centres among the samples; kernel_mask: [b].
       sigma_grid: [n_sigma]; lambda_grid: [n_lambda] candidate values (Dynamic: traced, no recompile).
       n_folds: static number of folds.
+      fold_size: static bound on the samples of any one fold (padding included), or None. Given, each fold's
+        held-out score runs over its own samples, gathered (n / n_folds of them), instead of over all n samples
+        with weight 0 outside the fold: the same score, 1/n_folds of the work. Folds by index (i % n_folds,
+        shuffled or not) hold at most ceil(n / n_folds); a fold larger than ``fold_size`` would lose samples.
     Returns:
       (model refitted on all samples at the chosen (sigma, lambda), CVResult).
     """
@@ -238,11 +243,17 @@ def cross_validate(
             kmask = kmask * (~in_fold[centre_idx])
         H, h = design_matrices(x, y, train_w, u, v, kmask, sigma)
         Hm = _masked_system(H, kmask)
+        if fold_size is None:
+            x_te, y_te, w_te = x, y, test_w
+        else:
+            idx = jnp.nonzero(in_fold, size=fold_size, fill_value=0)[0]
+            w_te = jnp.where(jnp.arange(fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
+            x_te, y_te = x[idx], y[idx]
 
         def per_lambda(lam):
             alpha = _alpha_from_system(Hm, h, lam, kmask)
             model = LSCDEModel(alpha, u, v, kmask, sigma, lam)
-            return _fold_score(model, x, y, test_w, score)
+            return _fold_score(model, x_te, y_te, w_te, score)
 
         return jax.vmap(per_lambda)(lambda_grid)
 

@@ -80,8 +80,13 @@ def fit_lscde_mapping(
     standardize: bool = False,
     mask_heldout_centres: bool = False,
     score: str = "nll",
+    fold_size: int | None = None,
 ) -> LSCDEMapping:
-    """Cross-validated LSCDE fit (Algorithm 1, line 3) on paired samples x [n, dx], y [n, dy]."""
+    """Cross-validated LSCDE fit (Algorithm 1, line 3) on paired samples x [n, dx], y [n, dy].
+
+    ``fold_size``: static bound on any fold's size, so each held-out score runs over its fold only
+    (``lscde.cross_validate``).
+    """
     units = fit_standardizer(x, y, sample_weight, standardize)
     xs = (x - units.x_mean) / units.x_scale
     ys = (y - units.y_mean) / units.y_scale
@@ -97,6 +102,7 @@ def fit_lscde_mapping(
         n_folds,
         mask_heldout_centres=mask_heldout_centres,
         score=score,
+        fold_size=fold_size,
     )
     return LSCDEMapping(model, cv, units)
 
