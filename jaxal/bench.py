@@ -255,7 +255,8 @@ def compile_one(dom, s: config.Settings):
     dyn = dynamic(s)
     key = experiment.repetition_keys(0, 1)[0]
     t0 = time.perf_counter()
-    compiled = jax.jit(experiment.make_repetition(dom, s)).lower(dom.params, dyn, key).compile()
+    one = jax.jit(experiment.make_repetition(dom, s), compiler_options=experiment.compiler_options())
+    compiled = one.lower(dom.params, dyn, key).compile()
     return compiled, time.perf_counter() - t0
 
 
@@ -577,8 +578,12 @@ def bench_table3(b: Bench) -> None:
         b.skip("table3_compile_vs_loop", f"--{plan.name}")
         return
     sweep = list(plan.table3_sweep)
+    from omegaconf import OmegaConf
+
+    table3 = OmegaConf.load(os.path.join(REPO_DIR, "configs", "experiment", "table3.yaml"))  # as `experiment=table3`
     s = grid_settings(plan, plan.table3_reps, **{"domain.goals": [[12, 12, 12]], "experiment.methods": ["Proposed"],
-                                                 "experiment.sweep": {"n_paired": sweep}})
+                                                 "experiment.sweep": {"n_paired": sweep},
+                                                 "reirl.ladder_chunk": int(table3.reirl.ladder_chunk)})
     dom, _ = _build(s)
     run_batch, compile_s = compile_batch(dom, s, plan.table3_reps)
     points, compile_loop = [], 0.0
@@ -822,10 +827,10 @@ def bench_reirl(b: Bench) -> None:
     N, K = F64.shape
     F32, f32 = jnp.asarray(F64, jnp.float32), jnp.asarray(f64, jnp.float32)
     eps, step = jnp.float32(s.reirl.epsilon), jnp.float32(s.reirl.step_size)
-    T, bt = s.reirl.n_iters, s.reirl.max_backtracks
+    T, bt, chunk = s.reirl.n_iters, s.reirl.max_backtracks, s.reirl.ladder_chunk
 
     def solve(f, F, e, t0):
-        res = reirl.reirl(f, F, e, t0, T, bt)
+        res = reirl.reirl(f, F, e, t0, T, bt, chunk)
         return res.theta, getattr(res, "ladder_chunks", jnp.full((), jnp.nan))  # reported by newer reirl.py
 
     ours = jax.jit(jax.vmap(solve, in_axes=(0, None, None, None))).lower(f32, F32, eps, step).compile()
@@ -839,7 +844,7 @@ def bench_reirl(b: Bench) -> None:
     t = alternate({"ours": lambda: ours(f32, F32, eps, step), "numpy": lambda: (numpy_loop(), None)[1]}, plan.runs)
     theta, chunks = ours(f32, F32, eps, step)
     theta, chunks = np.asarray(theta, np.float64), float(np.mean(np.asarray(chunks)))
-    ours_cand = "" if not np.isfinite(chunks) else f" (jaxal: {chunks:.2f} candidate chunks per iteration)"
+    ours_cand = "" if not np.isfinite(chunks) else f" (jaxal: {chunks:.2f} chunks of {chunk} candidates per iteration)"
     same_argmax = int(np.sum(np.argmax(theta, axis=1) == np.argmax(theta_np, axis=1)))
     rel = float(np.max(np.abs(theta - theta_np)) / max(np.max(np.abs(theta_np)), 1e-30))
     b.add("reirl_vs_numpy", med(t["ours"]), f"tests/reference/reirl_ref.reirl (float64) in a loop x {len(f64)}",
@@ -994,7 +999,8 @@ def bench_floors(b: Bench, rates: dict) -> None:
         b.add("floor_grid_batch", batch_s, FLOOR, floor, ratio=batch_s / floor, runs=len(b.shared["grid_batch_runs"]),
               what="grid batch (grid_batch_s) against its floor",
               note=f"{flops:.3g} flops ({share}; REIRL with {cand:.2f} candidates per iteration as NumPy needed"
-                   + ("" if chunks is None else f", jaxal evaluated {chunks:.2f} candidate chunks") + "), "
+                   + ("" if chunks is None else
+                      f", jaxal evaluated {chunks:.2f} chunks of {s.reirl.ladder_chunk} candidates") + "), "
                    f"{nbytes:.3g} bytes; ratio = achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts)
     elif "grid" in b.groups:
         b.skip("floor_grid_batch", "no grid row")

@@ -133,6 +133,7 @@ def run(cfg: DictConfig, out_dir: str) -> dict:
     resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
     try:
+        runner.experiment.cpu_opt_level()  # JAXAL_XLA_CPU_OPT_LEVEL, checked before the build
         return runner.run(settings, resolved, out_dir, t_start)
     except config.ConfigError as err:  # found once JAX knows its devices (experiment.devices)
         _fail(str(err))

@@ -192,6 +192,32 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
 
 
 REPS_AXIS = "reps"
+CPU_OPT_LEVEL_ENV = "JAXAL_XLA_CPU_OPT_LEVEL"
+
+
+def compiler_options() -> dict | None:
+    """XLA options for the experiment's jitted calls: on CPU, LLVM optimisation level 1 (``JAXAL_XLA_CPU_OPT_LEVEL``;
+    ``default`` keeps XLA's own).
+
+    The run time is in matrix products (library calls) and small fusions, which level 1 compiles as fast code: the
+    grid batch compiled in 6.5 s instead of 10.0 s and ran in 13.2 / 12.8 s against 13.1 / 14.3 s (2-core Xeon);
+    level 0 doubled the run time. The persistent compilation cache keys on these options.
+    """
+    level = cpu_opt_level()
+    if level is None or jax.default_backend() != "cpu":
+        return None
+    return {"xla_backend_optimization_level": level}
+
+
+def cpu_opt_level() -> int | None:
+    """``JAXAL_XLA_CPU_OPT_LEVEL`` (default 1; None for ``default``), checked without starting a JAX backend (the
+    CLI checks it at start-up, before ``experiment.devices`` has set the number of CPU devices)."""
+    level = os.environ.get(CPU_OPT_LEVEL_ENV, "1").strip()
+    if level == "default":
+        return None
+    if level not in ("0", "1", "2", "3"):
+        raise ConfigError(CPU_OPT_LEVEL_ENV, level, "0, 1, 2, 3 or default")
+    return int(level)
 
 
 def device_count(s: Settings) -> int:
@@ -269,7 +295,7 @@ def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callabl
         # each device computes independent repetitions, so there is nothing to check.
         batch = jax.shard_map(batch, mesh=mesh, in_specs=(P(), P(), P(REPS_AXIS)), out_specs=P(REPS_AXIS),
                               check_vma=False)
-    return jax.jit(batch)
+    return jax.jit(batch, compiler_options=compiler_options())
 
 
 def _to_layout(a: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 
 from jaxal import config, experiment
 from jaxal.domains import grid3d2d
-from tests.conftest import tiny_grid_dict
+from tests.conftest import run_cli, tiny_grid_dict
 
 
 @pytest.fixture(scope="module")
@@ -87,3 +87,35 @@ def test_experiment__optimal_baseline_is_exact(tiny, tiny_result):
     for c in range(2):
         np.testing.assert_array_equal(res.metrics["terminal_x"][c, opt], goals[c, 0])
         np.testing.assert_array_equal(res.metrics["terminal_y"][c, opt], goals[c, 1])
+
+
+def test_experiment__cpu_compiler_options_follow_the_environment(monkeypatch):
+    monkeypatch.delenv(experiment.CPU_OPT_LEVEL_ENV, raising=False)
+    assert experiment.compiler_options() == {"xla_backend_optimization_level": 1}
+    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "default")
+    assert experiment.compiler_options() is None
+    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "3")
+    assert experiment.compiler_options() == {"xla_backend_optimization_level": 3}
+    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "fast")
+    with pytest.raises(config.ConfigError, match="JAXAL_XLA_CPU_OPT_LEVEL='fast': 0, 1, 2, 3 or default"):
+        experiment.compiler_options()
+
+
+def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkeypatch):
+    """The batch at XLA's default CPU level and at jaxal's level 1: the same numbers (float32 rounding aside)."""
+    s, dom = tiny
+    out = {}
+    for level in ("default", "1"):
+        monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, level)
+        out[level] = experiment.run_batch(dom, s, config.dynamic(s))
+    for k, v in out["1"].metrics.items():
+        np.testing.assert_allclose(v, out["default"].metrics[k], rtol=1e-4, atol=1e-5, err_msg=k)
+
+
+def test_experiment__cli_rejects_a_bad_opt_level_before_building(tmp_path, tiny_grid, monkeypatch):
+    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "fast")
+    proc = run_cli(tiny_grid, tmp_path / "run", timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert lines == ["jaxal: error: invalid config: JAXAL_XLA_CPU_OPT_LEVEL='fast': 0, 1, 2, 3 or default"], lines
+    assert "building tables" not in proc.stdout  # refused before the domain is built
