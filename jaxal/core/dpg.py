@@ -160,7 +160,8 @@ def episode(task: DPGTask, static: DPGStatic, carry: DPGCarry, key: jax.Array) -
     """
     hyper, p = carry.hyper, carry.task_params
     k_init, k_noise = jax.random.split(key)
-    noise = jax.random.normal(k_noise, (static.max_steps,))
+    noise = jax.random.normal(k_noise, (static.max_steps,), jnp.float32)  # float32 draws: the same numbers under x64
+    noise = noise.astype(jax.dtypes.canonicalize_dtype(jnp.float64))
     s0 = task.init_state(p, k_init)
 
     def body(c, eps_t):

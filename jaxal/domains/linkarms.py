@@ -368,7 +368,7 @@ def paired_samples(params: LinkArmsParams, key: jax.Array, n_max: int) -> tuple[
     ``n_max`` (a static Python int) truncates to the first ``min(n_max, 48)``; beyond 48 it is ignored.
     """
     n = min(int(n_max), params.pair_x.shape[0])
-    perm = jax.random.permutation(key, params.pair_x.shape[0])[:n]
+    perm = jax.random.permutation(key, jnp.arange(params.pair_x.shape[0], dtype=jnp.int32))[:n]
     return params.pair_x[perm], params.pair_y[perm]
 
 
@@ -600,7 +600,7 @@ def build(s: Settings) -> Domain:
         # Optimal expert, uniform tie-breaking, uniform allowed starts; the goal is absorbing (only "stay"
         # and moves blocked back onto the goal are optimal there), so the demonstrations pad themselves.
         k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert, jnp.int32)
         traj = mdp.sample_trajectories(k_walk, p.arms.expert_next, p.expert_opt_mask[c], starts, horizon)
         return p.arms.expert_features[traj]
 
@@ -608,13 +608,13 @@ def build(s: Settings) -> Domain:
         # "optimal" where a condition has no agent ground truth (b) is the uniform random policy: harmless,
         # and the report leaves Optimal out of such conditions (condition_has_truth).
         k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent)
+        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent, jnp.int32)
         mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
         return mdp.sample_trajectories(k_walk, p.arms.agent_next, mask, starts, horizon)
 
     def reirl_samples(p: ArmsParams, key):
         k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent)
+        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent, jnp.int32)
         mask = jnp.ones(p.arms.agent_next.shape, bool)
         return mdp.sample_trajectories(k_walk, p.arms.agent_next, mask, starts, horizon)
 

@@ -104,6 +104,24 @@ class MC2PendulumParams(NamedTuple):
 
 
 # ----------------------------------------------------------------------------------------------------------
+# Random draws
+
+
+def _float_dtype():
+    return jax.dtypes.canonicalize_dtype(jnp.float64)  # float32 unless x64 is on
+
+
+def _uniform(key, shape, minval, maxval):
+    """U[minval, maxval) drawn in float32, so a float64 run (experiment.x64) sees the numbers of a float32 run."""
+    return jax.random.uniform(key, shape, jnp.float32, minval, maxval).astype(_float_dtype())
+
+
+def _normal(key, shape):
+    """N(0, 1) drawn in float32 (the same numbers under x64)."""
+    return jax.random.normal(key, shape, jnp.float32).astype(_float_dtype())
+
+
+# ----------------------------------------------------------------------------------------------------------
 # Dynamics
 
 
@@ -323,7 +341,7 @@ def expert_demos(
     condition index, unused: there is one task.
     """
     del c
-    p0 = jax.random.uniform(key, (n_demos,), minval=params.car.start_low, maxval=params.car.start_high)
+    p0 = _uniform(key, (n_demos,), params.car.start_low, params.car.start_high)
     return jax.vmap(lambda p: expert_rollout(params.car, p, horizon).features)(p0)
 
 
@@ -354,7 +372,7 @@ def gaussian_torques(sigma: jax.Array, corr: jax.Array, key: jax.Array, n: int) 
     ``corr`` = 0 gives i.i.d. N(0, sigma^2) torques (the literal Gaussian exploration policy); the torque clip
     is applied by the step.
     """
-    z = jax.random.normal(key, (n,))
+    z = _normal(key, (n,))
 
     def ar1(e, z_t):
         e = corr * e + jnp.sqrt(1.0 - corr**2) * z_t
@@ -436,7 +454,7 @@ def pair_trajectories(
     figure can redraw exactly the trajectories a repetition used.
     """
     k_start, k_explore, _ = jax.random.split(key, 3)
-    p0 = jax.random.uniform(k_start, (), minval=params.car.start_low, maxval=params.car.start_high)
+    p0 = _uniform(k_start, (), params.car.start_low, params.car.start_high)
     agent = exploration_trajectory(params, k_explore, n_candidates, max_steps, select)
     return expert_rollout(params.car, p0), agent
 
@@ -458,7 +476,7 @@ def paired_samples(
     k_perm = jax.random.split(key, 3)[2]
     expert, agent = pair_trajectories(params, key, n_candidates, max_steps, select)
     x, y = corresponding_points(expert, agent, n_max)
-    order = jax.random.permutation(k_perm, n_max)
+    order = jax.random.permutation(k_perm, jnp.arange(n_max, dtype=jnp.int32))
     return x[order], y[order]
 
 
@@ -478,15 +496,15 @@ def reirl_samples(
     """
     tmax = params.pendulum.max_torque
     k_torque, k_start = jax.random.split(key)
-    torques = jax.random.uniform(k_torque, (n, horizon - 1), minval=-tmax, maxval=tmax)
+    torques = _uniform(k_torque, (n, horizon - 1), -tmax, tmax)
     if start == "hanging":
         starts = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,)), pendulum_init_state())
     elif start == "uniform":
         k_th, k_thd = jax.random.split(k_start)
         vmax = params.pendulum.max_speed
         starts = PendulumState(
-            jax.random.uniform(k_th, (n,), minval=-jnp.pi, maxval=jnp.pi),
-            jax.random.uniform(k_thd, (n,), minval=-vmax, maxval=vmax),
+            _uniform(k_th, (n,), -jnp.pi, jnp.pi),
+            _uniform(k_thd, (n,), -vmax, vmax),
         )
     else:
         raise ValueError(f"start={start!r} is not 'hanging' or 'uniform'")
