@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 
 # Line-search candidates per [chunk, K] x [K, N] product (``reirl``'s ``chunk``): on the grid's 15 vmapped
-# instances, 4 at a time finish 99% of iterations in one product (the plain ladder, one halving per product,
-# ran 3.5 products an iteration, as the vmapped loop waits for the slowest instance); measured in docs/bench.md.
+# instances, 4 at a time took 1.07 products an iteration (the plain ladder, one halving per product, took 3.5, as
+# the vmapped loop waits for the slowest instance); measured in docs/bench.md.
 LADDER_CHUNK = 4
 
 
