@@ -538,9 +538,7 @@ def bench_grid(b: Bench) -> None:
     t = alternate(fns, plan.runs, warmup=warm)
     batch_s = med(t["batch"])
     per_rep = batch_s / n_reps
-    chunks = None
-    with contextlib.suppress(Exception):  # newer experiment.py reports REIRL's line-search chunks per iteration
-        chunks = float(np.mean(np.asarray(last["out"][0]["reirl_ladder_chunks"])))
+    chunks = float(np.mean(np.asarray(last["out"][0]["reirl_ladder_chunks"])))
     b.shared.update(grid_batch_s=batch_s, grid_one=one, grid_batch_runs=t["batch"],
                     floor_grid=(s, n_reps, batch_s, cand, chunks))
     C, M = len(goals), len(s.experiment.methods)
@@ -831,7 +829,7 @@ def bench_reirl(b: Bench) -> None:
 
     def solve(f, F, e, t0):
         res = reirl.reirl(f, F, e, t0, T, bt, chunk)
-        return res.theta, getattr(res, "ladder_chunks", jnp.full((), jnp.nan))  # reported by newer reirl.py
+        return res.theta, res.ladder_chunks
 
     ours = jax.jit(jax.vmap(solve, in_axes=(0, None, None, None))).lower(f32, F32, eps, step).compile()
 
@@ -844,7 +842,7 @@ def bench_reirl(b: Bench) -> None:
     t = alternate({"ours": lambda: ours(f32, F32, eps, step), "numpy": lambda: (numpy_loop(), None)[1]}, plan.runs)
     theta, chunks = ours(f32, F32, eps, step)
     theta, chunks = np.asarray(theta, np.float64), float(np.mean(np.asarray(chunks)))
-    ours_cand = "" if not np.isfinite(chunks) else f" (jaxal: {chunks:.2f} chunks of {chunk} candidates per iteration)"
+    ours_cand = f" (jaxal: {chunks:.2f} chunks of {chunk} candidates per iteration)"
     same_argmax = int(np.sum(np.argmax(theta, axis=1) == np.argmax(theta_np, axis=1)))
     rel = float(np.max(np.abs(theta - theta_np)) / max(np.max(np.abs(theta_np)), 1e-30))
     b.add("reirl_vs_numpy", med(t["ours"]), f"tests/reference/reirl_ref.reirl (float64) in a loop x {len(f64)}",
@@ -999,8 +997,7 @@ def bench_floors(b: Bench, rates: dict) -> None:
         b.add("floor_grid_batch", batch_s, FLOOR, floor, ratio=batch_s / floor, runs=len(b.shared["grid_batch_runs"]),
               what="grid batch (grid_batch_s) against its floor",
               note=f"{flops:.3g} flops ({share}; REIRL with {cand:.2f} candidates per iteration as NumPy needed"
-                   + ("" if chunks is None else
-                      f", jaxal evaluated {chunks:.2f} chunks of {s.reirl.ladder_chunk} candidates") + "), "
+                   + f", jaxal evaluated {chunks:.2f} chunks of {s.reirl.ladder_chunk} candidates), "
                    f"{nbytes:.3g} bytes; ratio = achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts)
     elif "grid" in b.groups:
         b.skip("floor_grid_batch", "no grid row")

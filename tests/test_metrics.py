@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from jaxal.core import mdp, metrics
+from jaxal.domains import grid3d2d
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -30,21 +31,11 @@ def x64():
 
 @pytest.fixture(scope="module")
 def loss_tables():
-    """Vbar for every goal and the loss table for all true goals, float64, computed once."""
+    """Vbar for every goal (value iteration of the float64 reference) and the loss table for all true goals."""
+    vbar = np.stack([mdp_ref.normalised_optimal_value(NS, g, GAMMA, N_SWEEPS) for g in range(S)])
     with jax.enable_x64(True):
-        vbar = jax.jit(metrics.normalised_goal_values, static_argnums=2)(NS, GAMMA, N_SWEEPS)
         table = jax.jit(metrics.policy_loss_table)(vbar, jnp.arange(S))
         return np.asarray(vbar), np.asarray(table)
-
-
-def test_metrics__normalised_goal_values_match_reference(loss_tables):
-    vbar, _ = loss_tables
-    assert vbar.shape == (S, S) and vbar.dtype == np.float64
-    for g in range(S):
-        np.testing.assert_allclose(vbar[g], mdp_ref.normalised_optimal_value(NS, g, GAMMA, N_SWEEPS), rtol=1e-12)
-        # closed form after n sweeps: V_n = (gamma^d - gamma^n) / (1 - gamma), d = chebyshev(s, g)
-        d = np.abs(COORDS - COORDS[g]).max(1)
-        np.testing.assert_allclose(vbar[g], (GAMMA**d - GAMMA**N_SWEEPS) / (1 - GAMMA**N_SWEEPS), rtol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -54,11 +45,9 @@ def test_metrics__grid_closed_form_vbar_equals_value_iteration(x64, shape, gamma
     """grid3d2d builds its loss table from Vbar in closed form; it must be the value iterations' Vbar, also where
     few sweeps leave far states at 0 (4 x 3 x 5 with 7 sweeps: Chebyshev distances up to 4 < 7, and 2 sweeps below)
     and at gamma = 0."""
-    from jaxal.domains import grid3d2d
-
     ns, coords, _ = mdp.grid_next_state(shape)
     for n in (n_sweeps, 2):
-        vi = np.asarray(jax.jit(metrics.normalised_goal_values, static_argnums=2)(ns, gamma, n))
+        vi = np.stack([mdp_ref.normalised_optimal_value(ns, g, gamma, n) for g in range(ns.shape[0])])
         closed = grid3d2d.normalised_goal_values(coords, gamma, n)
         np.testing.assert_allclose(closed, vi, rtol=1e-12, atol=1e-15)
         if n == 2:
@@ -67,15 +56,15 @@ def test_metrics__grid_closed_form_vbar_equals_value_iteration(x64, shape, gamma
 
 def test_metrics__grid_domain_loss_table_is_the_value_iteration_table():
     from jaxal import config
-    from jaxal.domains import grid3d2d
 
     s = config.load({"domain": {"name": "grid3d2d", "expert_shape": [6, 5, 4], "agent_shape": [6, 5],
                                 "goals": [[2, 3, 1], [6, 5, 4]], "n_paired": 20},
                      "lscde": {"n_kernels": 20}, "vi": {"n_sweeps": 300}})
     table = np.asarray(grid3d2d.build_params(s).loss_table)
     ns, _, _ = mdp.grid_next_state((6, 5))
-    vbar = jax.jit(metrics.normalised_goal_values, static_argnums=2)(ns, jnp.float32(0.98), 300)
-    expect = np.asarray(metrics.policy_loss_table(vbar, jnp.array([1 * 5 + 2, 5 * 5 + 4])))  # goals (2, 3), (6, 5)
+    vbar = np.stack([mdp_ref.normalised_optimal_value(ns, g, 0.98, 300) for g in range(30)])
+    goals = jnp.array([1 * 5 + 2, 5 * 5 + 4])  # the agent goals (2, 3), (6, 5), 1-based
+    expect = np.asarray(metrics.policy_loss_table(jnp.asarray(vbar, jnp.float32), goals))
     assert table.dtype == np.float32 and table.shape == expect.shape
     np.testing.assert_allclose(table, expect, rtol=1e-5, atol=1e-6)
     assert table[0, 7] == 0.0 and table[1, 29] == 0.0
@@ -129,7 +118,7 @@ def test_metrics__policy_loss_with_ties_matches_reference(x64, loss_tables, case
 def test_metrics__policy_loss_float32():
     """The experiment's dtype: float32 rewards with a float32 loss table."""
     with jax.enable_x64(False):
-        vbar = metrics.normalised_goal_values(jnp.asarray(NS), jnp.float32(GAMMA), N_SWEEPS)
+        vbar = jnp.asarray(grid3d2d.normalised_goal_values(COORDS, GAMMA, N_SWEEPS), jnp.float32)
         table = metrics.policy_loss_table(vbar, jnp.arange(S))
         reward = np.zeros(S, np.float32)
         reward[[7, 8]] = 0.3

@@ -18,21 +18,6 @@ def argmax_ties(reward: jax.Array, rtol: float = ARGMAX_RTOL) -> jax.Array:
     return reward >= best - rtol * scale
 
 
-def normalised_goal_values(next_state: jax.Array, gamma: jax.Array, n_sweeps: int) -> jax.Array:
-    """Vbar_g(s) = V_g(s) / max_s V_g(s) for every goal g, V_g optimal for reward 1 at g -> [S_goal, S].
-
-    Computed once per agent MDP (it depends on nothing learned), so the policy loss of any estimated goal is
-    a table look-up.
-    """
-    n_states = next_state.shape[0]
-
-    def one_goal(g):
-        V, _ = mdp.value_iteration(next_state, jax.nn.one_hot(g, n_states), gamma, n_sweeps)
-        return V / jnp.max(V)
-
-    return jax.lax.map(one_goal, jnp.arange(n_states), batch_size=min(n_states, 64))
-
-
 def policy_loss_table(vbar: jax.Array, goals: jax.Array) -> jax.Array:
     """L(g, g') = mean_s |Vbar_g(s) - Vbar_g'(s)| for each true goal g in ``goals`` and every g' -> [G, S]."""
     return jax.vmap(lambda g: jnp.mean(jnp.abs(vbar[g][None, :] - vbar), axis=1))(goals)

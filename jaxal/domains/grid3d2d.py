@@ -119,7 +119,8 @@ def _optimal_masks(next_state, goals, gamma, n_sweeps):
 
 
 def normalised_goal_values(coords: np.ndarray, gamma: float, n_sweeps: int) -> np.ndarray:
-    """Vbar_g(s) of ``metrics.normalised_goal_values`` on this grid, in closed form -> [S, S] float64.
+    """Vbar_g(s) = V_g(s) / max_s V_g for every goal g (V_g: n sweeps of value iteration, reward 1 at g), in closed
+    form on this grid -> [S_goal, S] float64.
 
     With moves {-1, 0, 1}^d the fewest steps from s to g is the Chebyshev distance d(s, g), and the optimal
     policy for reward 1 at g goes there and stays; n sweeps of value iteration from V = 0 then give
