@@ -9,9 +9,38 @@ The public Python API (``jaxal.fit_mapping``, ``jaxal.reirl``, ``jaxal.value_ite
 first use, so ``python -m jaxal`` (and a bad-config exit) does not pay for importing JAX up front.
 """
 
+from typing import TYPE_CHECKING
+
 __version__ = "0.1.0"
 
-_API = (
+# What type checkers and IDEs see (``X as X``: an explicit re-export); at run time ``__getattr__`` below loads the
+# same names on first use.
+if TYPE_CHECKING:
+    from jaxal.api import DEFAULT_LAMBDA_GRID as DEFAULT_LAMBDA_GRID
+    from jaxal.api import DEFAULT_SIGMA_GRID as DEFAULT_SIGMA_GRID
+    from jaxal.api import ApprenticeshipResult as ApprenticeshipResult
+    from jaxal.api import Features as Features
+    from jaxal.api import LinearMap as LinearMap
+    from jaxal.api import LSCDEMap as LSCDEMap
+    from jaxal.api import MDPSolution as MDPSolution
+    from jaxal.api import REIRLResult as REIRLResult
+    from jaxal.api import TabularMDP as TabularMDP
+    from jaxal.api import VisitCounts as VisitCounts
+    from jaxal.api import apprenticeship as apprenticeship
+    from jaxal.api import fit_linear_mapping as fit_linear_mapping
+    from jaxal.api import fit_mapping as fit_mapping
+    from jaxal.api import grid_mdp as grid_mdp
+    from jaxal.api import identity_features as identity_features
+    from jaxal.api import onehot_features as onehot_features
+    from jaxal.api import rbf_features as rbf_features
+    from jaxal.api import reirl as reirl
+    from jaxal.api import sample_trajectories as sample_trajectories
+    from jaxal.api import solve as solve
+    from jaxal.api import tabular_mdp as tabular_mdp
+    from jaxal.api import trajectory_features as trajectory_features
+    from jaxal.api import value_iteration as value_iteration
+
+_API = (  # the same names as the TYPE_CHECKING import above (tests/test_packaging.py holds them equal)
     "DEFAULT_LAMBDA_GRID",
     "DEFAULT_SIGMA_GRID",
     "ApprenticeshipResult",

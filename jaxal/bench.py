@@ -52,6 +52,7 @@ import numpy as np  # noqa: E402
 from jaxal import config, experiment, report  # noqa: E402
 from jaxal.core import lscde, mdp, reirl  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
+from jaxal.paths import CONFIG_DIR  # noqa: E402
 
 REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO_DIR not in sys.path:  # tests/reference lives in the repository, not in the installed package
@@ -578,7 +579,7 @@ def bench_table3(b: Bench) -> None:
     sweep = list(plan.table3_sweep)
     from omegaconf import OmegaConf
 
-    table3 = OmegaConf.load(os.path.join(REPO_DIR, "configs", "experiment", "table3.yaml"))  # as `experiment=table3`
+    table3 = OmegaConf.load(os.path.join(CONFIG_DIR, "experiment", "table3.yaml"))  # as `experiment=table3`
     s = grid_settings(plan, plan.table3_reps, **{"domain.goals": [[12, 12, 12]], "experiment.methods": ["Proposed"],
                                                  "experiment.sweep": {"n_paired": sweep},
                                                  "reirl.ladder_chunk": int(table3.reirl.ladder_chunk)})
@@ -1125,7 +1126,7 @@ def main(argv: list[str] | None = None) -> int:
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true", help="fewer repetitions and runs (a smoke check)")
     mode.add_argument("--tiny", action="store_true", help="tiny loops and counts (the test); numbers mean nothing")
-    parser.add_argument("--out", default=os.path.join(REPO_DIR, "bench"), help="output folder (default bench/)")
+    parser.add_argument("--out", default="bench", help="output folder (default bench/ under the current directory)")
     parser.add_argument("--only", default=None, help=f"comma-separated groups among {', '.join(GROUPS)}")
     parser.add_argument("--runs", type=int, default=None, help="timed runs per row (default: the plan's)")
     parser.add_argument("--budget", type=float, default=None,

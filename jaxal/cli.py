@@ -16,10 +16,8 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from jaxal import config
+from jaxal.paths import CONFIG_DIR, SWEEPS_DIR  # the installed package's copies, or the checkout's folders
 
-REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CONFIG_DIR = os.path.join(REPO_DIR, "configs")
-SWEEPS_DIR = os.path.join(REPO_DIR, "sweeps")
 EXIT_BAD_CONFIG = 2
 EXIT_INTERRUPTED = 130
 
@@ -27,7 +25,7 @@ EXIT_INTERRUPTED = 130
 def register_sweeps(folder: str = SWEEPS_DIR) -> list[str]:
     """Make every ``sweeps/<name>.yaml`` the Hydra config ``sweep/<name>`` (package ``_global_``).
 
-    sweeps/ is a top-level folder, not a group under configs/; storing its files in Hydra's ConfigStore makes
+    sweeps/ is a folder beside configs/, not a group in it; storing its files in Hydra's ConfigStore makes
     ``python -m jaxal -m +sweep=seeds`` (and ``+sweep=[seeds,horizon]``) work from any working directory.
     """
     names = sorted(f[:-5] for f in os.listdir(folder) if f.endswith(".yaml")) if os.path.isdir(folder) else []

@@ -37,11 +37,10 @@ import traceback
 from typing import NamedTuple
 
 from jaxal import __version__
+from jaxal.paths import CHECKOUT_DIR, CONFIG_DIR
 from jaxal.report import atomic_write
 
-REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CONFIG_DIR = os.path.join(REPO_DIR, "configs")
-DEFAULT_OUT = os.path.join(REPO_DIR, "reproduce")
+DEFAULT_OUT = "reproduce"  # under the current directory, never next to the package
 BUDGET_S = 15 * 60  # the promise: the whole paper within 15 minutes on a 2-core laptop
 
 
@@ -110,10 +109,12 @@ def cpu_model() -> str:
 
 
 def git_revision() -> str:
+    if CHECKOUT_DIR is None:  # an installed package: no repository to ask (and never the one around a venv)
+        return "unknown"
     try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO_DIR, capture_output=True, text=True,
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=CHECKOUT_DIR, capture_output=True, text=True,
                              timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_DIR,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=CHECKOUT_DIR,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return f"{rev}{' (with uncommitted changes)' if dirty else ''}" if rev else "unknown"
     except (OSError, subprocess.SubprocessError):
@@ -228,7 +229,11 @@ def _summary_line(results: dict) -> str:
 
 def write_report(root: str, records: list[dict], meta: dict) -> str:
     """Assemble ``root/REPORT.md`` from the parts' folders; returns its path."""
-    repo = _rel(REPO_DIR, root)
+    repo = _rel(CHECKOUT_DIR, root) if CHECKOUT_DIR is not None else None
+
+    def doc(text: str, path: str) -> str:  # a link into the checkout; from an installed package, the source path
+        return f"[{text}]({repo}/{path})" if repo is not None else f"`{path}` (in jaxal's source)"
+
     total = sum(r["wall_s"] for r in records)
     lines = [
         "# jaxal: reproduction of \"Apprenticeship Learning in an Incompatible Feature Space\"",
@@ -284,10 +289,10 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
         "its `config.yaml`; `results.json` holds it too, with per-repetition metrics). Where the paper is silent "
         "jaxal decides, and every decision is recorded, with its reason, in:",
         "",
-        f"- [README: Reproduction notes]({repo}/README.md#reproduction-notes) (all domains)",
-        f"- [docs/linkarms.md]({repo}/docs/linkarms.md), [docs/mc2pendulum.md]({repo}/docs/mc2pendulum.md), "
-        f"[docs/sweeps.md]({repo}/docs/sweeps.md) (Table III)",
-        f"- [docs/api.md]({repo}/docs/api.md) (the Python API, to run Algorithm 1 on another problem)",
+        f"- {doc('README: Reproduction notes', 'README.md#reproduction-notes')} (all domains)",
+        f"- {doc('docs/linkarms.md', 'docs/linkarms.md')}, {doc('docs/mc2pendulum.md', 'docs/mc2pendulum.md')}, "
+        f"{doc('docs/sweeps.md', 'docs/sweeps.md')} (Table III)",
+        f"- {doc('docs/api.md', 'docs/api.md')} (the Python API, to run Algorithm 1 on another problem)",
         "",
     ]
     for r in records:
@@ -300,7 +305,7 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
                   + (f"; compile {_fmt_s(res['timing'].get('compile_s'))} s, run {_fmt_s(res['timing'].get('run_s'))} s"
                      if res.get("timing") else "") + "."]
         if part.doc:
-            lines += ["", f"Decisions specific to this part: [{part.doc}]({repo}/{part.doc})."]
+            lines += ["", f"Decisions specific to this part: {doc(part.doc, part.doc)}."]
         lines.append("")
         if r["status"] != "ok":
             lines += ["**This part failed:**", "", "```", (r["error"] or "").rstrip(), "```", ""]

@@ -1,0 +1,20 @@
+"""Packaging beyond pyproject.toml: ship the repository's top-level ``configs/`` and ``sweeps/`` inside the package.
+
+The repository keeps both folders at its top level (Hydra's config tree and the multirun sweeps); a wheel installs
+them as ``jaxal/configs`` and ``jaxal/sweeps``, where ``jaxal.paths`` finds them, so an installed jaxal runs from
+any directory. An editable install keeps reading the repository's folders.
+"""
+
+from setuptools import find_namespace_packages, setup
+
+DATA = {"jaxal.configs": "configs", "jaxal.sweeps": "sweeps"}
+# Every folder of the data trees is a (data-only) package, so setuptools installs its YAML files as declared data.
+DATA_PACKAGES = [f"{name}.{sub}" for name, folder in DATA.items() for sub in find_namespace_packages(where=folder)]
+
+setup(
+    # jaxal.core and jaxal.domains have no __init__.py (namespace packages), hence the namespace search.
+    packages=[*find_namespace_packages(include=["jaxal", "jaxal.*"], exclude=["*.__pycache__"]), *DATA,
+              *DATA_PACKAGES],
+    package_dir=DATA,
+    package_data={"jaxal": ["py.typed"], **{name: ["*.yaml"] for name in [*DATA, *DATA_PACKAGES]}},
+)
