@@ -1,4 +1,4 @@
-"""Bad input, tried systematically (issue #8): every user-settable key is validated at start-up.
+"""Bad input, tried systematically: every user-settable key is validated at start-up.
 
 Each rule of README's "Bad input" table gets a violating value. About 25 of them go through the real CLI
 (``python -m jaxal`` in a subprocess): exit code 2, ONE line on stderr naming the key, the value and what is allowed,

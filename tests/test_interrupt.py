@@ -1,4 +1,4 @@
-"""Outputs are written atomically, and Ctrl-C ends a run at once with a short message and exit code 130 (issue #8).
+"""Outputs are written atomically, and Ctrl-C ends a run at once with a short message and exit code 130.
 
 A failure injected into the writer (the rename, or the file write half-way) leaves the previous complete file or
 none, and no temporary file; a writer killed with SIGKILL at random moments leaves only complete files under their

@@ -1,4 +1,4 @@
-"""Property tests (hypothesis) of the kernels, over random data and over the whole allowed range of sigma (issue #8).
+"""Property tests (hypothesis) of the kernels, over random data and over the whole allowed range of sigma.
 
 Not repeated here (see tests/test_lscde.py, test_mdp.py, test_reirl.py, test_features.py): the density >= 0 and the
 convex-hull property for sigma in [0.1, 3], value-iteration monotonicity on a 4 x 4 grid, the dual's increase on one
