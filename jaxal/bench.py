@@ -66,7 +66,7 @@ REQUIRED_IDS = ("grid_batch_vs_loop", "grid_batch_vs_numpy", "grid_cold_s", "vi2
 ROW_KEYS = ("id", "seconds", "vs", "vs_seconds", "ratio")
 PAPER_GOALS = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
 FLOOR = "floor: max(flops / matmul rate, bytes / copy rate)"
-REIRL_METHODS = ("Proposed", "Optimal", "Random")  # the issue's three methods: 3 goals x 3 = 9 REIRL instances
+REIRL_METHODS = ("Proposed", "Optimal", "Random")  # the paper's three methods: 3 goals x 3 = 9 REIRL instances
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -545,7 +545,7 @@ def bench_grid(b: Bench) -> None:
     C, M = len(goals), len(s.experiment.methods)
     b.add("grid_batch_s", batch_s, runs=plan.runs,
           what=f"the grid experiment as ONE jitted batch: {C} conditions x {M} methods x {n_reps} repetitions",
-          note=f"run only (compile {compile_batch_s:.1f} s apart); {M} methods (the issue said 3: jaxal also runs "
+          note=f"run only (compile {compile_batch_s:.1f} s apart); {M} methods (the paper's 3, and jaxal's "
                "Proposed (density) and LinearRegression)")
     sub = (f"seconds per repetition: the loop ran the same {n_reps} repetition keys as the batch"
            if plan.loop_reps >= n_reps else f"seconds per repetition: the loop ran {plan.loop_reps} of the {n_reps} "
