@@ -63,7 +63,7 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
     assert list(rows[0]) == ["method", "condition", "metric", "mean", "sd", "n"]
     got = {(r["method"], r["metric"]) for r in rows}
     assert got == {(m, k) for m in ("LSCDE", "LinearRegression") for k in mp.TABLE_METRICS}
-    assert len(rows) == 6 and {r["condition"] for r in rows} == {"swing-up"}
+    assert len(rows) == 2 * len(mp.TABLE_METRICS) and {r["condition"] for r in rows} == {"swing-up"}
     for r in rows:
         if r["metric"] != "first_below_episode":  # n counts only trials that got below the threshold
             assert int(r["n"]) == N_TRIALS

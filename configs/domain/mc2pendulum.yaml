@@ -6,8 +6,10 @@ domain:
   n_demos: 30               # expert demonstrations, each until the goal, then padded with the goal state
   horizon: 200              # demonstration and REIRL-sample horizon H
   pairs: per_trial          # per_trial: each trial draws its own two trajectories | shared: drawn once
-  explore_sigma: 2.0        # Gaussian exploration torque sd (clipped to +-2 by the pendulum)
-  explore_corr: 0.0         # AR(1) correlation of the exploration noise; 0 = i.i.d. Gaussian
+  explore_policy: pump      # pump: u = u_max sign(phi_dot) + N(0, pump_sd^2) | gaussian: N(0, sigma^2) torques
+  explore_pump_sd: 1.0      # pump: sd of the noise added to the pumping torque
+  explore_sigma: 2.0        # gaussian: exploration torque sd (clipped to +-2 by the pendulum)
+  explore_corr: 0.0         # gaussian: AR(1) correlation of the exploration noise; 0 = i.i.d.
   explore_candidates: 128   # exploration rollouts tried at once; the first that reaches upright is used
   explore_max_steps: 500
   explore_select: first     # first | shortest
@@ -27,6 +29,7 @@ domain:
     threshold: 200.0        # first_below_episode: first episode whose moving average is below this
     project_actor: true     # projected actor step (DESIGN 3.6); false = the literal update
     reward_norm: maxabs     # maxabs: R / max|R| on the lattice | shifted: (R - max) / (max - min)
+    eval_starts: 16         # starts_success_share: final greedy policy from this many angles at rest
 lscde:
   standardize: true         # p spans 1.8, v spans 0.14: fit LSCDE on standardised features (DESIGN 3.1)
 features:

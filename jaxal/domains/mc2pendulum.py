@@ -101,6 +101,7 @@ class MC2PendulumParams(NamedTuple):
     dpg_widths: jax.Array  # [2]
     explore_sigma: jax.Array  # [] sd of the Gaussian exploration torque (before the torque clip)
     explore_corr: jax.Array  # [] AR(1) correlation of the exploration noise; 0 = i.i.d. Gaussian
+    pump_sd: jax.Array  # [] sd of the noise added to the pumping exploration policy's torque
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -278,6 +279,7 @@ def build_params(
     phi_dot_range=PHI_DOT_RANGE,
     explore_sigma: float = 2.0,
     explore_corr: float = 0.0,
+    pump_sd: float = 1.0,
 ) -> MC2PendulumParams:
     """The domain's params pytree; both lattices default to 11 x 11 over [-pi, pi] x [-8, 8]."""
     centres, spacing = lattice(lattice_size, phi_range, phi_dot_range)
@@ -290,6 +292,7 @@ def build_params(
         dpg_widths=jnp.asarray(spacing),
         explore_sigma=jnp.asarray(explore_sigma, jnp.float32),
         explore_corr=jnp.asarray(explore_corr, jnp.float32),
+        pump_sd=jnp.asarray(pump_sd, jnp.float32),
     )
 
 
@@ -346,24 +349,40 @@ def expert_demos(
 
 
 def _pendulum_rollout(
-    params: PendulumParams, torques: jax.Array, absorb: bool = True, state0: PendulumState | None = None
+    params: PendulumParams,
+    inputs: jax.Array,
+    absorb: bool = True,
+    state0: PendulumState | None = None,
+    policy=None,
 ) -> Trajectory:
-    """Pendulum from ``state0`` (hanging at rest by default) under open-loop ``torques`` [T-1]; upright
-    absorbs when ``absorb``."""
+    """Pendulum from ``state0`` (hanging at rest by default) for ``len(inputs)`` steps; upright absorbs when
+    ``absorb``.
 
-    def body(state, u):
+    ``policy(state, input_t) -> torque`` closes the loop; without one the inputs [T-1] are open-loop torques.
+    """
+
+    def body(state, x):
         up = pendulum_upright(params, state)
-        nxt = pendulum_step(params, state, u)
+        nxt = pendulum_step(params, state, x if policy is None else policy(state, x))
         if absorb:
             nxt = jax.tree.map(lambda a, b: jnp.where(up, a, b), state, nxt)
         return nxt, (pendulum_features(state), up)
 
     state0 = pendulum_init_state() if state0 is None else state0
-    final, (y, up) = jax.lax.scan(body, state0, torques)
+    final, (y, up) = jax.lax.scan(body, state0, inputs)
     y = jnp.concatenate([y, pendulum_features(final)[None]], axis=0)
     up = jnp.concatenate([up, pendulum_upright(params, final)[None]], axis=0)
     last, reached = _first_index(up)
     return Trajectory(y, last, reached)
+
+
+def pump_torque(params: PendulumParams, state: PendulumState, noise_t: jax.Array) -> jax.Array:
+    """The energy-pumping exploration policy u = u_max sign(phi_dot) + noise_t, sign(0) = +1 (clipped by the step).
+
+    Torque along the angular velocity does work u phi_dot >= 0 on the pendulum, so its energy grows until it
+    reaches upright; it is the pendulum's counterpart of the mountain-car expert's a = sign(v).
+    """
+    return jnp.where(state.theta_dot >= 0, params.max_torque, -params.max_torque) + noise_t
 
 
 def gaussian_torques(sigma: jax.Array, corr: jax.Array, key: jax.Array, n: int) -> jax.Array:
@@ -382,26 +401,44 @@ def gaussian_torques(sigma: jax.Array, corr: jax.Array, key: jax.Array, n: int) 
     return sigma * jnp.concatenate([z[:1], e])
 
 
+def exploration_torques(
+    params: MC2PendulumParams, key: jax.Array, n: int, policy: str = "pump"
+) -> tuple[jax.Array, Any]:
+    """The inputs [n] of one exploration rollout and the closed-loop policy that reads them (None: open loop).
+
+    ``pump``: N(0, pump_sd^2) noise added to ``pump_torque``; ``gaussian``: the torques of ``gaussian_torques``.
+    """
+    if policy == "pump":
+        return params.pump_sd * _normal(key, (n,)), functools.partial(pump_torque, params.pendulum)
+    if policy == "gaussian":
+        return gaussian_torques(params.explore_sigma, params.explore_corr, key, n), None
+    raise ValueError(f"policy={policy!r} is not one of {list(EXPLORE_POLICIES)}")
+
+
 def exploration_trajectory(
     params: MC2PendulumParams,
     key: jax.Array,
     n_candidates: int = N_CANDIDATES,
     max_steps: int = MAX_STEPS,
     select: str = "first",
+    policy: str = "pump",
 ) -> Trajectory:
-    """ONE pendulum trajectory from hanging at rest to upright, Gaussian exploration policy (sec. IV-C).
+    """ONE pendulum trajectory from hanging at rest to upright under an exploration policy (sec. IV-C).
 
+    ``policy``: ``pump`` (default; ``pump_torque`` with N(0, 1) noise: it reaches upright in 53-96 steps) or
+    ``gaussian`` (i.i.d. N(0, 2^2) torques by default: about 9% of its rollouts reach upright within 500
+    steps, in 250-500 steps, so most of the time-normalised trajectory is near-hanging random motion).
     ``n_candidates`` rollouts of ``max_steps`` steps are run at once (vmap, one key each) and the first
     (``select="first"``) or the shortest (``"shortest"``) that reaches upright is kept, so the result is
-    deterministic given ``key``. With the defaults (i.i.d. N(0, 2^2) torques) about 9% of rollouts reach
-    upright within 500 steps, so all 128 failing has probability about 1e-5; ``reached`` says whether one did.
+    deterministic given ``key``; ``reached`` says whether one did.
     Returns features [max_steps + 1, 2] padded with the upright state after ``last``.
     """
-    keys = jax.random.split(key, n_candidates)
-    torques = jax.vmap(lambda k: gaussian_torques(params.explore_sigma, params.explore_corr, k, max_steps))(
-        keys
-    )
-    trajs = jax.vmap(lambda u: _pendulum_rollout(params.pendulum, u))(torques)
+
+    def one(k):
+        inputs, pol = exploration_torques(params, k, max_steps, policy)
+        return _pendulum_rollout(params.pendulum, inputs, policy=pol)
+
+    trajs = jax.vmap(one)(jax.random.split(key, n_candidates))
     if select == "first":
         pick = jnp.argmax(trajs.reached)
     elif select == "shortest":
@@ -446,16 +483,17 @@ def pair_trajectories(
     n_candidates: int = N_CANDIDATES,
     max_steps: int = MAX_STEPS,
     select: str = "first",
+    policy: str = "pump",
 ) -> tuple[Trajectory, Trajectory]:
     """The two trajectories behind the corresponding points: (expert demonstration, exploration trajectory).
 
     The expert runs from a standard start to the goal (``DEMO_HORIZON`` steps at most), the pendulum from
-    hanging to upright under the Gaussian exploration policy. ``paired_samples`` uses the same keys, so a
+    hanging to upright under the exploration policy ``policy``. ``paired_samples`` uses the same keys, so a
     figure can redraw exactly the trajectories a repetition used.
     """
     k_start, k_explore, _ = jax.random.split(key, 3)
     p0 = _uniform(k_start, (), params.car.start_low, params.car.start_high)
-    agent = exploration_trajectory(params, k_explore, n_candidates, max_steps, select)
+    agent = exploration_trajectory(params, k_explore, n_candidates, max_steps, select, policy)
     return expert_rollout(params.car, p0), agent
 
 
@@ -466,6 +504,7 @@ def paired_samples(
     n_candidates: int = N_CANDIDATES,
     max_steps: int = MAX_STEPS,
     select: str = "first",
+    policy: str = "pump",
 ) -> tuple[jax.Array, jax.Array]:
     """Corresponding points x [n_max, 2] (mountain car) and y [n_max, 2] (pendulum) of sec. IV-C.
 
@@ -474,7 +513,7 @@ def paired_samples(
     valid smaller sample set (the Domain interface).
     """
     k_perm = jax.random.split(key, 3)[2]
-    expert, agent = pair_trajectories(params, key, n_candidates, max_steps, select)
+    expert, agent = pair_trajectories(params, key, n_candidates, max_steps, select, policy)
     x, y = corresponding_points(expert, agent, n_max)
     order = jax.random.permutation(k_perm, jnp.arange(n_max, dtype=jnp.int32))
     return x[order], y[order]
@@ -516,16 +555,27 @@ def reirl_samples(
 
 
 class PendulumTaskParams(NamedTuple):
-    """What the DPG task functions read: the domain and the reward weights."""
+    """What the DPG task functions read: the domain, the reward weights and the start angle."""
 
     domain: MC2PendulumParams
     reward_theta: jax.Array  # [121] weights of the reward features (normalised by the caller, DESIGN 3.6)
     reward_offset: jax.Array | float = 0.0  # [] added to the reward (the shifted normalisation of DESIGN 3.6)
+    start_phi: jax.Array | float = 0.0  # [] start angle from hanging, at rest (0: the task's start)
 
 
 def _task_init(tp: PendulumTaskParams, key: jax.Array) -> PendulumState:
-    del tp, key
-    return pendulum_init_state()
+    del key
+    s0 = pendulum_init_state()
+    return s0._replace(theta=s0.theta + jnp.asarray(tp.start_phi, s0.theta.dtype))
+
+
+def eval_start_angles(n: int) -> np.ndarray:
+    """n start angles phi from hanging [n], equally spaced strictly between the two sides of upright.
+
+    phi_j = -pi + 2 pi (j + 1) / (n + 1): the circle cut into n + 1 equal arcs at upright; with n = 16 the
+    spacing is 0.37 rad, so no start lies in the default 0.25 rad upright window.
+    """
+    return (-np.pi + 2.0 * np.pi * np.arange(1, n + 1) / (n + 1)).astype(np.float32)
 
 
 def _task_step(tp: PendulumTaskParams, state: PendulumState, action: jax.Array) -> PendulumState:
@@ -573,6 +623,7 @@ REWARD_NORMS = ("maxabs", "shifted")
 PAIRS_MODES = ("per_trial", "shared")
 REIRL_STARTS = ("hanging", "uniform")
 EXPLORE_SELECT = ("first", "shortest")
+EXPLORE_POLICIES = ("pump", "gaussian")
 # Engine methods this domain runs (there is no agent ground truth, so no Optimal baseline), with their labels.
 METHOD_LABELS = {
     "Proposed": "LSCDE",
@@ -586,7 +637,7 @@ METHOD_COLOURS = {
     "Proposed (density)": "tab:cyan",
     "Random": "tab:gray",
 }
-TABLE_METRICS = ("mean_steps", "first_below_episode", "success_share")
+TABLE_METRICS = ("mean_steps", "first_below_episode", "success_share", "final_ma_below", "starts_success_share")
 DPG_STREAM = 0xD96  # fold_in constant: DPG's keys per trial, independent of the engine's repetition sub-keys
 SHARED_PAIRS_STREAM = 0xC0FFEE  # fold_in constant of the corresponding points when drawn once for all trials
 
@@ -607,6 +658,7 @@ class DPGConfig:
     threshold: float = 200.0  # first_below_episode: first episode whose moving average is below this
     project_actor: bool = True  # DESIGN 3.6's projected actor step; false = the literal update
     reward_norm: str = "maxabs"  # maxabs: R / max|R| over the lattice | shifted: (R - max) / (max - min)
+    eval_starts: int = 16  # starts_success_share: the final greedy policy from this many angles at rest
 
 
 @dataclass(frozen=True)
@@ -618,6 +670,8 @@ class Config:
     n_demos: int = N_DEMOS  # expert demonstrations
     horizon: int = DEMO_HORIZON  # demonstration and REIRL-sample horizon H
     pairs: str = "per_trial"  # per_trial: each trial draws its own two trajectories | shared: drawn once
+    explore_policy: str = "pump"  # pump: u_max sign(phi_dot) + noise | gaussian: i.i.d. (or AR(1)) torques
+    explore_pump_sd: float = 1.0  # sd of the pumping policy's torque noise
     explore_sigma: float = 2.0  # sd of the Gaussian exploration torque
     explore_corr: float = 0.0  # AR(1) correlation of the exploration noise (0 = i.i.d.)
     explore_candidates: int = N_CANDIDATES
@@ -653,6 +707,10 @@ def validate(s: Settings) -> None:
            "rbf (the pendulum's reward features are the RBF lattice of domain.lattice)")
     _check(d.horizon >= 2, "domain.horizon", d.horizon, "an integer >= 2")
     _check(d.pairs in PAIRS_MODES, "domain.pairs", d.pairs, f"one of {list(PAIRS_MODES)}")
+    _check(d.explore_policy in EXPLORE_POLICIES, "domain.explore_policy", d.explore_policy,
+           f"one of {list(EXPLORE_POLICIES)}")
+    _check(_finite(d.explore_pump_sd) and d.explore_pump_sd >= 0, "domain.explore_pump_sd", d.explore_pump_sd,
+           "a sd >= 0")
     _check(_finite(d.explore_sigma) and d.explore_sigma > 0, "domain.explore_sigma", d.explore_sigma, "a sd > 0")
     _check(_finite(d.explore_corr) and 0 <= d.explore_corr < 1, "domain.explore_corr", d.explore_corr,
            "a correlation in [0, 1)")
@@ -667,6 +725,7 @@ def validate(s: Settings) -> None:
     for key, v in (("n_episodes", g.n_episodes), ("max_steps", g.max_steps), ("chunk", g.chunk),
                    ("window", g.window)):
         _check(v >= 1, f"domain.dpg.{key}", v, "an integer >= 1")
+    _check(g.eval_starts >= 1, "domain.dpg.eval_starts", g.eval_starts, "an integer >= 1")
     for key, v in (("sigma_b", g.sigma_b), ("a_theta", g.a_theta), ("a_w", g.a_w), ("a_v", g.a_v)):
         _check(_finite(v) and v >= 0, f"domain.dpg.{key}", v, "a finite value >= 0")
     _check(g.window <= g.n_episodes, "domain.dpg.window", g.window,
@@ -684,6 +743,7 @@ def params_from_settings(s: Settings) -> MC2PendulumParams:
         lattice_size=d.lattice,
         explore_sigma=d.explore_sigma,
         explore_corr=d.explore_corr,
+        pump_sd=d.explore_pump_sd,
     )
 
 
@@ -724,7 +784,7 @@ def build(s: Settings) -> Domain:
     params = params_from_settings(s)
     fmap = features.FeatureMap(params.reward_centres, params.reward_widths)
     n_samples = s.reirl.n_samples
-    explore = (d.explore_candidates, d.explore_max_steps, d.explore_select)
+    explore = (d.explore_candidates, d.explore_max_steps, d.explore_select, d.explore_policy)
 
     def paired(p, key, n_max):
         if d.pairs == "shared":
@@ -782,7 +842,8 @@ def build(s: Settings) -> Domain:
 
 # vmap axes of a batch of DPG carries: weights and reward per run, hyperparameters and physics shared.
 CARRY_AXES = dpg.DPGCarry(
-    weights=0, hyper=None, task_params=PendulumTaskParams(domain=None, reward_theta=0, reward_offset=0)
+    weights=0, hyper=None,
+    task_params=PendulumTaskParams(domain=None, reward_theta=0, reward_offset=0, start_phi=None),
 )
 
 
@@ -808,6 +869,22 @@ def greedy_fn(static: dpg.DPGStatic):
                             in_axes=(CARRY_AXES,)))
 
 
+@functools.cache
+def greedy_starts_fn(static: dpg.DPGStatic):
+    """jit(vmap) of the deterministic policy's episodes from given starts: (carries [B], phis [S]) ->
+    GreedyEpisode of [B, S]."""
+    key = jax.random.key(0)
+
+    def from_starts(carry, phis):
+        def one(phi):
+            c = carry._replace(task_params=carry.task_params._replace(start_phi=phi))
+            return dpg.greedy_episode_length(PENDULUM_TASK, static, c, key)
+
+        return jax.vmap(one)(phis)
+
+    return jax.jit(jax.vmap(from_starts, in_axes=(CARRY_AXES, None)))
+
+
 def first_below(moving_avg: np.ndarray, threshold: float, window: int) -> np.ndarray:
     """First episode (1-based) whose full-window moving average is below ``threshold`` [...]; NaN if none.
 
@@ -825,6 +902,7 @@ class DPGOutcome(NamedTuple):
     steps: np.ndarray  # [M, R, E] int: steps of every learning episode (behaviour policy)
     greedy_steps: np.ndarray  # [M, R] int: the final deterministic policy's steps
     greedy_reached: np.ndarray  # [M, R] bool
+    starts_reached: np.ndarray  # [M, R, S] bool: the final deterministic policy from each start angle at rest
     greedy_by_chunk: np.ndarray  # [M, R, n_chunks] int: the deterministic policy's steps after each chunk
     episodes_by_chunk: np.ndarray  # [n_chunks] int: episodes done at the end of each chunk
     compile_s: float
@@ -881,12 +959,15 @@ def run_dpg(
               f"(last {min(g.window, done)}, mean of {n_trials} trials) {parts}")
     final = greedy_c(carry)
     final_steps, reached = np.asarray(final.steps), np.asarray(final.reached)
+    phis = jnp.asarray(eval_start_angles(g.eval_starts), dtype)
+    starts_reached = np.asarray(greedy_starts_fn(static)(carry, phis).reached)
     run_s = time.perf_counter() - t1
     shape = (n_methods, n_trials)
     return DPGOutcome(
         steps=steps.reshape(shape + (n_ep,)),
         greedy_steps=final_steps.reshape(shape),
         greedy_reached=reached.reshape(shape),
+        starts_reached=starts_reached.reshape(shape + (g.eval_starts,)),
         greedy_by_chunk=np.stack(greedy_by_chunk, axis=-1).reshape(shape + (len(sizes),)),
         episodes_by_chunk=np.asarray(done_by_chunk),
         compile_s=compile_s,
@@ -902,6 +983,8 @@ def dpg_metrics(out: DPGOutcome, s: Settings) -> tuple[dict, np.ndarray]:
         "mean_steps": out.steps.mean(axis=-1),
         "first_below_episode": first_below(moving, g.threshold, g.window),
         "success_share": out.greedy_reached.astype(np.float64),
+        "final_ma_below": (moving[..., -1] < g.threshold).astype(np.float64),
+        "starts_success_share": out.starts_reached.mean(axis=-1),
         "greedy_steps": out.greedy_steps.astype(np.float64),
         "final_moving_average": moving[..., -1],
     }, moving
@@ -920,7 +1003,8 @@ def _pair_figure_data(params: MC2PendulumParams, s: Settings, n_trials: int) -> 
 
     @jax.jit
     def one(key):
-        expert, agent = pair_trajectories(params, key, d.explore_candidates, d.explore_max_steps, d.explore_select)
+        expert, agent = pair_trajectories(params, key, d.explore_candidates, d.explore_max_steps, d.explore_select,
+                                          d.explore_policy)
         x, y = corresponding_points(expert, agent, d.n_paired)
         return expert, agent, x, y
 
@@ -974,7 +1058,7 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
     panels = [
         ("expert", "x", ("position p", "velocity v"), "mountain car (expert demonstration)"),
         ("agent", "y", ("angle phi from hanging [rad]", "angular velocity [rad/s]"),
-         "pendulum (Gaussian exploration)"),
+         f"pendulum ({s.domain.explore_policy} exploration)"),
     ]
     fig, axes = plt.subplots(2, 3, figsize=(13.0, 6.4))
     for col, (traj_key, pts_key, names, title) in enumerate(panels):
@@ -1000,7 +1084,8 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
         ax.set_ylabel(names[1])
         ax.set_title(("mountain car" if col == 0 else "pendulum") + " phase plane (colour: normalised time)")
     mode = "drawn once for all trials" if s.domain.pairs == "shared" else "drawn per trial"
-    fig.suptitle(f"Corresponding points of trial {trial + 1} ({mode})")
+    fig.suptitle(f"Corresponding points of trial {trial + 1} ({mode}; exploration policy "
+                 f"{s.domain.explore_policy})")
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
@@ -1046,9 +1131,12 @@ def figure_reward(path: str, params: MC2PendulumParams, theta: np.ndarray, data:
 def tables(s: Settings) -> list:
     from jaxal.runner import TableSpec
 
+    g = s.domain.dpg
     return [TableSpec("table_mc2pendulum", "Mountain car -> pendulum (Fig. 5 summary)", TABLE_METRICS,
-                      {"mean_steps": "mean steps", "first_below_episode": f"first MA < {s.domain.dpg.threshold:g}",
-                       "success_share": "success share"}, 2)]
+                      {"mean_steps": "mean steps", "first_below_episode": f"first MA < {g.threshold:g}",
+                       "success_share": "greedy swings up from hanging",
+                       "final_ma_below": f"final MA{g.window} < {g.threshold:g}",
+                       "starts_success_share": f"greedy swing-up share, {g.eval_starts} starts"}, 2)]
 
 
 def run(settings: Settings, resolved: dict, out_dir: str, t_start: float) -> dict:
@@ -1120,6 +1208,7 @@ def run(settings: Settings, resolved: dict, out_dir: str, t_start: float) -> dic
                                       "steps per episode is below threshold; null if never"},
         "pairs": {
             "mode": d.pairs,
+            "explore_policy": d.explore_policy,
             "expert_steps": pairs["expert"].last,
             "expert_reached": pairs["expert"].reached,
             "agent_steps": pairs["agent"].last,
@@ -1130,6 +1219,10 @@ def run(settings: Settings, resolved: dict, out_dir: str, t_start: float) -> dic
         "summary": {
             **{k: v for k, v in runner.summary(res, s).items() if k != "vi_residual_max"},
             "success": {lab: f"{int(out.greedy_reached[mi].sum())}/{n_trials}" for mi, lab in enumerate(labels)},
+            "final_ma_below": {lab: f"{int(per_trial['final_ma_below'][mi].sum())}/{n_trials}"
+                               for mi, lab in enumerate(labels)},
+            "starts_success_share": {lab: float(per_trial["starts_success_share"][mi].mean())
+                                     for mi, lab in enumerate(labels)},
             "pairs_not_reached": int(np.sum(~pairs["agent"].reached) + np.sum(~pairs["expert"].reached)),
         },
         "timing": {
@@ -1147,6 +1240,10 @@ def run(settings: Settings, resolved: dict, out_dir: str, t_start: float) -> dic
     report.write_json(os.path.join(out_dir, "results.json"), results)
     print(md, flush=True)
     succ = ", ".join(f"{lab} {results['summary']['success'][lab]}" for lab in labels)
-    runner.stage(f"final deterministic policy swings up: {succ}")
+    runner.stage(f"final deterministic policy swings up from hanging: {succ}")
+    ma = ", ".join(f"{lab} {results['summary']['final_ma_below'][lab]}" for lab in labels)
+    runner.stage(f"moving average of the last {g.window} episodes below {g.threshold:g}: {ma}")
+    st = ", ".join(f"{lab} {results['summary']['starts_success_share'][lab]:.2f}" for lab in labels)
+    runner.stage(f"final deterministic policy's swing-up share from {g.eval_starts} start angles at rest: {st}")
     runner.stage(f"wrote results to {out_dir} (total {total_s:.1f} s)")
     return results
