@@ -137,8 +137,16 @@ def test_paired_samples__corresponding_points_in_random_order():
     i_goal = int(jnp.argmax(x[:, 0]))
     assert float(x[i_goal, 0]) >= PARAMS.car.goal_position
     assert abs(abs(float(y[i_goal, 0])) - np.pi) <= PARAMS.pendulum.upright_tol + 1e-6
-    # Random order: not sorted in time.
-    assert not bool(jnp.all(jnp.diff(jnp.abs(y[:, 0])) >= 0))
+    # Random order: the rows are the time-ordered corresponding points, each pair kept together, permuted by a
+    # permutation that is not the identity (a time-ordered set also fails a check on |phi|: it is not monotone).
+    expert, agent = jax.jit(mp.pair_trajectories)(PARAMS, jax.random.key(5))
+    x_t, y_t = (np.asarray(a) for a in mp.corresponding_points(expert, agent, mp.N_PAIRS))
+    xy_t = np.concatenate([x_t, y_t], axis=1)
+    xy = np.concatenate([np.asarray(x), np.asarray(y)], axis=1)
+    index = np.argmin(np.abs(xy[:, None, :] - xy_t[None, :, :]).max(axis=-1), axis=1)
+    np.testing.assert_allclose(xy, xy_t[index], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.sort(index), np.arange(mp.N_PAIRS))
+    assert np.mean(index == np.arange(mp.N_PAIRS)) < 0.1 and abs(np.corrcoef(index, np.arange(mp.N_PAIRS))[0, 1]) < 0.5
 
 
 def test_reirl_samples__uniform_torques_from_hanging():
