@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config
+from jaxal import config, experiment
+from jaxal.core import dpg
 from jaxal.domains import mc2pendulum as mp
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -95,16 +96,27 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
         np.testing.assert_allclose(trial["mean_steps"], steps.mean(axis=1), rtol=1e-6)
     assert res["episodes_by_chunk"] == [5, 10, 12]
     assert all(res["pairs"]["agent_reached"]) and all(res["pairs"]["expert_reached"])
+    assert res["pairs"]["explore_policy"] == "pump"
+    for lab in res["labels"]:  # the success measures beside the final snapshot
+        trial = res["per_trial"][lab]
+        ma = np.asarray(res["learning_curves"][lab]["moving_average"])[:, -1]
+        np.testing.assert_array_equal(trial["final_ma_below"], (ma < 200.0).astype(float))
+        assert all(v in [k / 16 for k in range(17)] for v in trial["starts_success_share"])
     for name in ("fig5_learning.png", "fig5_pairs.png", "fig5_reward.png"):
         assert (tmp_path / name).stat().st_size > 1000, name
 
 
-def test_cli__invalid_setting_exits_2_with_one_line(tmp_path):
-    proc = run_cli(["domain=mc2pendulum", "domain.dpg.n_episodes=0"], tmp_path)
+@pytest.mark.parametrize("arg, expected", [
+    ("domain.dpg.n_episodes=0", ["domain.dpg.n_episodes=0", ">= 1"]),
+    ("domain.explore_policy=foo", ["domain.explore_policy='foo'", "pump", "gaussian"]),
+])
+def test_cli__invalid_setting_exits_2_with_one_line(tmp_path, arg, expected):
+    proc = run_cli(["domain=mc2pendulum", arg], tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
-    assert "domain.dpg.n_episodes=0" in lines[0] and ">= 1" in lines[0]
+    for text in expected:
+        assert text in lines[0], lines[0]
     assert not (tmp_path / "results.json").exists()
 
 
@@ -126,8 +138,15 @@ def test_validate__names_key_value_and_allowed():
         with pytest.raises(config.ConfigError) as err:
             config.load(cfg)
         assert err.value.key == key
+    for domain, key in (({"explore_policy": "random"}, "domain.explore_policy"),
+                        ({"explore_pump_sd": -1.0}, "domain.explore_pump_sd"),
+                        ({"dpg": {"eval_starts": 0}}, "domain.dpg.eval_starts")):
+        with pytest.raises(config.ConfigError) as err:
+            tiny_settings(**domain)
+        assert err.value.key == key
     s = tiny_settings()
     assert s.domain.dpg.n_episodes == 1000 and s.domain.pairs == "per_trial"
+    assert s.domain.explore_policy == "pump" and s.domain.dpg.eval_starts == 16
     hash(s)  # static settings are hashable
 
 
@@ -171,3 +190,63 @@ def test_run_dpg__chunk_size_does_not_change_the_numbers():
     np.testing.assert_array_equal(outs[0].greedy_steps, outs[1].greedy_steps)
     assert outs[0].steps.shape == (2, N_TRIALS, 4)
     np.testing.assert_array_equal(outs[1].episodes_by_chunk, [2, 4])
+
+
+def test_eval_start_angles__equal_arcs_clear_of_upright():
+    phi = mp.eval_start_angles(16)
+    np.testing.assert_allclose(np.diff(phi), 2 * np.pi / 17, rtol=1e-5)
+    np.testing.assert_allclose(phi, -phi[::-1], atol=1e-6)  # symmetric about hanging
+    assert np.pi - np.abs(phi).max() > mp.PendulumParams().upright_tol
+
+
+def test_greedy_from_starts__hanging_start_matches_the_task_start_and_starts_differ():
+    """The multi-start evaluation runs the same greedy episode as the task's own start at phi = 0."""
+    params = mp.build_params()
+    k = mp.n_dpg_features(params)
+    static = dpg.DPGStatic(max_steps=120)
+    theta = jnp.zeros(k).at[-1].set(5.0)  # mu = +u_max everywhere: never swings up from rest near hanging
+    tp = mp.PendulumTaskParams(params, jnp.zeros(121)[None], jnp.zeros(1))
+    carry = dpg.DPGCarry(dpg.DPGWeights(theta[None], theta[None], theta[None]), dpg.default_hyper(), tp)
+    phis = jnp.array([0.0, 2.9, -0.5])
+    got = mp.greedy_starts_fn(static)(carry, phis)
+    ref = mp.greedy_fn(static)(carry)
+    assert got.steps.shape == (1, 3)
+    assert int(got.steps[0, 0]) == int(ref.steps[0]) == 120 and not bool(got.reached[0, 0])
+    # From 2.9 rad, full positive torque lifts the pendulum the last 0.24 rad at once; from -0.5 rad at rest a
+    # constant torque only shifts the swing's centre (to asin(2 / 5) = 0.41 rad), adding no energy.
+    assert bool(got.reached[0, 1]) and int(got.steps[0, 1]) < 10
+    assert not bool(got.reached[0, 2])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The pipeline at reduced size: LSCDE's estimated reward teaches DPG the swing-up, and worse pairs teach it worse.
+
+PIPE_TRIALS, PIPE_EPISODES = 4, 500
+
+
+def pipeline(policy: str):
+    """Phase 1 (pairs, LSCDE, REIRL) and phase 2 (COPDAC-Q) for LSCDE only, reduced sizes, seed 0."""
+    s = config.load({
+        "domain": {"name": "mc2pendulum", "explore_policy": policy, "dpg": {"n_episodes": PIPE_EPISODES}},
+        "features": {"kind": "rbf"},
+        "lscde": {"standardize": True},
+        "reirl": {"n_samples": 300, "n_iters": 300},
+        "experiment": {"n_reps": PIPE_TRIALS, "seed": 0, "methods": ["Proposed"]},
+    })
+    domain = mp.build(s)
+    res = experiment.run_batch(domain, s, config.dynamic(s, np.float32))
+    out = mp.run_dpg(domain.params, s, np.asarray(res.theta[0, :, 0]), ["LSCDE"], stage=lambda _: None)
+    per_trial, _ = mp.dpg_metrics(out, s)
+    return {k: v[0] for k, v in per_trial.items()}
+
+
+def test_pipeline__lscde_reward_learns_the_swing_up_and_gaussian_pairs_learn_worse():
+    pump, gauss = pipeline("pump"), pipeline("gaussian")
+    # The estimated reward (no hand-made reward anywhere) teaches every trial the swing-up.
+    np.testing.assert_array_equal(pump["success_share"], 1.0)
+    np.testing.assert_array_equal(pump["final_ma_below"], 1.0)
+    assert np.mean(pump["starts_success_share"]) >= 0.9
+    # Pairs from i.i.d. Gaussian exploration (mostly near-hanging random motion) learn measurably slower:
+    # more steps per episode in every trial, and 50 more on average (the trials' sd is about 10-30 steps).
+    assert np.all(gauss["mean_steps"] > pump["mean_steps"]), (gauss["mean_steps"], pump["mean_steps"])
+    assert np.mean(gauss["mean_steps"]) - np.mean(pump["mean_steps"]) > 50.0
