@@ -175,6 +175,8 @@ LOAD_CASES = [
     (P, {"domain.horizon": 1}, "domain.horizon"),
     (P, {"domain.n_paired": 1}, "domain.n_paired"),
     (P, {"domain.pairs": "each"}, "domain.pairs"),
+    (P, {"domain.explore_policy": "foo"}, "domain.explore_policy"),
+    (P, {"domain.explore_pump_sd": -1.0}, "domain.explore_pump_sd"),
     (P, {"domain.explore_sigma": 0.0}, "domain.explore_sigma"),
     (P, {"domain.explore_corr": 1.0}, "domain.explore_corr"),
     (P, {"domain.explore_candidates": 0}, "domain.explore_candidates"),
@@ -196,6 +198,7 @@ LOAD_CASES = [
     (P, {"domain.dpg": {"threshold": 0.0}}, "domain.dpg.threshold"),
     (P, {"domain.dpg": {"project_actor": "off"}}, "domain.dpg.project_actor"),
     (P, {"domain.dpg": {"reward_norm": "minmax"}}, "domain.dpg.reward_norm"),
+    (P, {"domain.dpg": {"eval_starts": 0}}, "domain.dpg.eval_starts"),
     (P, {"domain.dpg": {"typo": 1}}, "domain.dpg.typo"),
     (P, {"experiment.sweep": {"n_paired": [10, 20]}}, "experiment.sweep.n_paired"),
 ]
