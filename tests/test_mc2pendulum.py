@@ -177,3 +177,43 @@ def test_rbf_features__lattice_and_widths():
     assert psi_dpg.shape == (2, mp.n_dpg_features(PARAMS))
     np.testing.assert_allclose(psi_dpg[:, :-1].sum(-1), 1.0, rtol=1e-5)
     np.testing.assert_array_equal(psi_dpg[:, -1], 1.0)
+
+
+def test_pump_exploration__noise_free_rollout_matches_gymnasium():
+    """pump with no noise is the bang-bang u = 2 sign(phi_dot), sign(0) = +1: the same rollout as gymnasium's."""
+    params = mp.build_params(pump_sd=0.0)
+    traj = jax.jit(mp.exploration_trajectory, static_argnums=(2, 3))(params, jax.random.key(0), 4, 200)
+    assert bool(traj.reached)
+    last = int(traj.last)
+    env = gym.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    env.state = np.array([np.pi, 0.0])
+    phi, phi_dot = [0.0], [0.0]
+    for _ in range(last):
+        u = 2.0 if env.state[1] >= 0 else -2.0
+        env.step(np.array([u], dtype=np.float32))
+        phi.append((env.state[0] % (2 * np.pi)) - np.pi)
+        phi_dot.append(env.state[1])
+    y = np.asarray(traj.features[: last + 1])
+    np.testing.assert_allclose(y[:, 1], phi_dot, atol=2e-4)
+    np.testing.assert_allclose(y[:, 0], phi, atol=2e-4)
+    assert abs(abs(phi[-1]) - np.pi) <= 0.25 and np.all(np.abs(np.abs(phi[:-1]) - np.pi) > 0.25)
+
+
+def test_pump_exploration__reaches_upright_fast_and_draws_float32():
+    trajs = jax.jit(jax.vmap(lambda k: mp.exploration_trajectory(PARAMS, k)))(jax.random.split(jax.random.key(2), 64))
+    gauss = jax.jit(jax.vmap(lambda k: mp.exploration_trajectory(PARAMS, k, policy="gaussian")))(
+        jax.random.split(jax.random.key(2), 64))
+    assert bool(jnp.all(trajs.reached)) and bool(jnp.all(gauss.reached))
+    # Pumping adds energy every step; the Gaussian policy's random walk takes several times longer.
+    assert int(jnp.max(trajs.last)) < 100 and int(jnp.min(gauss.last)) > 2 * int(jnp.max(trajs.last))
+    key = jax.random.key(11)
+
+    def noise():
+        return mp.exploration_torques(mp.build_params(), key, 30, "pump")[0]
+
+    n32 = np.asarray(noise())
+    with jax.enable_x64(True):
+        n64 = np.asarray(noise())
+    assert n64.dtype == np.float64
+    np.testing.assert_array_equal(n32, n64.astype(np.float32))
