@@ -1134,9 +1134,9 @@ def tables(s: Settings) -> list:
     g = s.domain.dpg
     return [TableSpec("table_mc2pendulum", "Mountain car -> pendulum (Fig. 5 summary)", TABLE_METRICS,
                       {"mean_steps": "mean steps", "first_below_episode": f"first MA < {g.threshold:g}",
-                       "success_share": "greedy swings up from hanging",
+                       "success_share": "greedy success (hanging)",
                        "final_ma_below": f"final MA{g.window} < {g.threshold:g}",
-                       "starts_success_share": f"greedy swing-up share, {g.eval_starts} starts"}, 2)]
+                       "starts_success_share": f"greedy success ({g.eval_starts} starts)"}, 2)]
 
 
 def run(settings: Settings, resolved: dict, out_dir: str, t_start: float) -> dict:
