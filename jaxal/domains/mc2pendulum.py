@@ -425,9 +425,10 @@ def exploration_trajectory(
 ) -> Trajectory:
     """ONE pendulum trajectory from hanging at rest to upright under an exploration policy (sec. IV-C).
 
-    ``policy``: ``pump`` (default; ``pump_torque`` with N(0, 1) noise: it reaches upright in 53-96 steps) or
-    ``gaussian`` (i.i.d. N(0, 2^2) torques by default: about 9% of its rollouts reach upright within 500
-    steps, in 250-500 steps, so most of the time-normalised trajectory is near-hanging random motion).
+    ``policy``: ``pump`` (default; ``pump_torque`` with N(0, 1) noise: it reaches upright in 52-86 steps,
+    median 56, over 200 keys) or ``gaussian`` (i.i.d. N(0, 2^2) torques by default: about 9% of its rollouts
+    reach upright within 500 steps; the first of 128 takes 175-500 steps, median 402, so most of the
+    time-normalised trajectory is near-hanging random motion).
     ``n_candidates`` rollouts of ``max_steps`` steps are run at once (vmap, one key each) and the first
     (``select="first"``) or the shortest (``"shortest"``) that reaches upright is kept, so the result is
     deterministic given ``key``; ``reached`` says whether one did.
