@@ -377,7 +377,8 @@ def _pendulum_rollout(
 
 
 def pump_torque(params: PendulumParams, state: PendulumState, noise_t: jax.Array) -> jax.Array:
-    """The energy-pumping exploration policy u = u_max sign(phi_dot) + noise_t, sign(0) = +1 (clipped by the step).
+    """The energy-pumping exploration policy u = u_max sign(phi_dot) + noise_t, sign(0) = +1 (clipped by the step):
+    with Gaussian noise_t, a Gaussian exploration policy (sec. IV-C) whose mean pumps energy.
 
     Torque along the angular velocity does work u phi_dot >= 0 on the pendulum, so its energy grows until it
     reaches upright; it is the pendulum's counterpart of the mountain-car expert's a = sign(v).
@@ -388,7 +389,7 @@ def pump_torque(params: PendulumParams, state: PendulumState, noise_t: jax.Array
 def gaussian_torques(sigma: jax.Array, corr: jax.Array, key: jax.Array, n: int) -> jax.Array:
     """Torques sigma * e_t of a Gaussian exploration policy, e_t an AR(1) with N(0, 1) marginals [n].
 
-    ``corr`` = 0 gives i.i.d. N(0, sigma^2) torques (the literal Gaussian exploration policy); the torque clip
+    ``corr`` = 0 gives i.i.d. N(0, sigma^2) torques (the zero-mean Gaussian exploration policy); the torque clip
     is applied by the step.
     """
     z = _normal(key, (n,))
