@@ -137,8 +137,16 @@ def test_paired_samples__corresponding_points_in_random_order():
     i_goal = int(jnp.argmax(x[:, 0]))
     assert float(x[i_goal, 0]) >= PARAMS.car.goal_position
     assert abs(abs(float(y[i_goal, 0])) - np.pi) <= PARAMS.pendulum.upright_tol + 1e-6
-    # Random order: not sorted in time.
-    assert not bool(jnp.all(jnp.diff(jnp.abs(y[:, 0])) >= 0))
+    # Random order: the rows are the time-ordered corresponding points, each pair kept together, permuted by a
+    # permutation that is not the identity (a time-ordered set also fails a check on |phi|: it is not monotone).
+    expert, agent = jax.jit(mp.pair_trajectories)(PARAMS, jax.random.key(5))
+    x_t, y_t = (np.asarray(a) for a in mp.corresponding_points(expert, agent, mp.N_PAIRS))
+    xy_t = np.concatenate([x_t, y_t], axis=1)
+    xy = np.concatenate([np.asarray(x), np.asarray(y)], axis=1)
+    index = np.argmin(np.abs(xy[:, None, :] - xy_t[None, :, :]).max(axis=-1), axis=1)
+    np.testing.assert_allclose(xy, xy_t[index], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.sort(index), np.arange(mp.N_PAIRS))
+    assert np.mean(index == np.arange(mp.N_PAIRS)) < 0.1 and abs(np.corrcoef(index, np.arange(mp.N_PAIRS))[0, 1]) < 0.5
 
 
 def test_reirl_samples__uniform_torques_from_hanging():
@@ -169,3 +177,43 @@ def test_rbf_features__lattice_and_widths():
     assert psi_dpg.shape == (2, mp.n_dpg_features(PARAMS))
     np.testing.assert_allclose(psi_dpg[:, :-1].sum(-1), 1.0, rtol=1e-5)
     np.testing.assert_array_equal(psi_dpg[:, -1], 1.0)
+
+
+def test_pump_exploration__noise_free_rollout_matches_gymnasium():
+    """pump with no noise is the bang-bang u = 2 sign(phi_dot), sign(0) = +1: the same rollout as gymnasium's."""
+    params = mp.build_params(pump_sd=0.0)
+    traj = jax.jit(mp.exploration_trajectory, static_argnums=(2, 3))(params, jax.random.key(0), 4, 200)
+    assert bool(traj.reached)
+    last = int(traj.last)
+    env = gym.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    env.state = np.array([np.pi, 0.0])
+    phi, phi_dot = [0.0], [0.0]
+    for _ in range(last):
+        u = 2.0 if env.state[1] >= 0 else -2.0
+        env.step(np.array([u], dtype=np.float32))
+        phi.append((env.state[0] % (2 * np.pi)) - np.pi)
+        phi_dot.append(env.state[1])
+    y = np.asarray(traj.features[: last + 1])
+    np.testing.assert_allclose(y[:, 1], phi_dot, atol=2e-4)
+    np.testing.assert_allclose(y[:, 0], phi, atol=2e-4)
+    assert abs(abs(phi[-1]) - np.pi) <= 0.25 and np.all(np.abs(np.abs(phi[:-1]) - np.pi) > 0.25)
+
+
+def test_pump_exploration__reaches_upright_fast_and_draws_float32():
+    trajs = jax.jit(jax.vmap(lambda k: mp.exploration_trajectory(PARAMS, k)))(jax.random.split(jax.random.key(2), 64))
+    gauss = jax.jit(jax.vmap(lambda k: mp.exploration_trajectory(PARAMS, k, policy="gaussian")))(
+        jax.random.split(jax.random.key(2), 64))
+    assert bool(jnp.all(trajs.reached)) and bool(jnp.all(gauss.reached))
+    # Pumping adds energy every step; the Gaussian policy's random walk takes several times longer.
+    assert int(jnp.max(trajs.last)) < 100 and int(jnp.min(gauss.last)) > 2 * int(jnp.max(trajs.last))
+    key = jax.random.key(11)
+
+    def noise():
+        return mp.exploration_torques(mp.build_params(), key, 30, "pump")[0]
+
+    n32 = np.asarray(noise())
+    with jax.enable_x64(True):
+        n64 = np.asarray(noise())
+    assert n64.dtype == np.float64
+    np.testing.assert_array_equal(n32, n64.astype(np.float32))
