@@ -6,6 +6,13 @@ p(y|x) is modelled as alpha^T phi(x, y) / Z(x) with Gaussian product kernels (eq
 
 one width sigma for x and y. Everything here works for ONE data set; padded samples (weight 0) and padded
 kernels (mask 0) let sets of different sizes share one shape, so a sweep over sample counts vmaps.
+
+Beyond eq. 5, ``sigma`` may also be a vector [dx + dy] of per-dimension widths (expert dimensions first),
+
+    phi_l(x, y) = exp(-sum_d (x_d - u_ld)^2 / 2 sigma_d^2) exp(-sum_e (y_e - v_le)^2 / 2 sigma_{dx+e}^2),
+
+chosen by ``refine_per_dim``: coordinate-wise passes over per-dimension multiples of the shared optimum, scored by
+the same cross-validation. A scalar ``sigma`` is computed exactly as before (eq. 5 bit for bit).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import jax.numpy as jnp
 # The reference code's density floor (MATLAB eps), a fixed constant so float32 and float64 choose alike.
 DENSITY_FLOOR = 2.2e-16
 SCORES = ("nll", "squared")
+BANDWIDTHS = ("shared", "per_dim")
 
 
 class LSCDEModel(NamedTuple):
@@ -27,7 +35,7 @@ class LSCDEModel(NamedTuple):
     u: jax.Array  # [b, dx] kernel centres in the expert space
     v: jax.Array  # [b, dy] kernel centres in the agent space
     kernel_mask: jax.Array  # [b] 1.0 for real kernels, 0.0 for padding
-    sigma: jax.Array  # [] Gaussian width
+    sigma: jax.Array  # [] Gaussian width (eq. 5), or [dx + dy] per-dimension widths (expert dimensions first)
     lam: jax.Array  # [] ridge regulariser lambda
 
 
@@ -39,6 +47,42 @@ class CVResult(NamedTuple):
     lambda_index: jax.Array  # [] int32
     sigma_at_edge: jax.Array  # [] bool: the chosen sigma is the first or last of its grid
     lambda_at_edge: jax.Array  # [] bool
+
+
+class PerDimResult(NamedTuple):
+    """Outcome of the per-dimension width search (``refine_per_dim``), started from the shared optimum."""
+
+    scales: jax.Array  # [dx + dy] chosen multiples of the shared sigma (1 where the shared width was kept)
+    off: jax.Array  # [dx + dy] bool: the width is at the top of the scale grid (the dimension is switched off)
+    score: jax.Array  # [] held-out score at the chosen widths and lambda (never above the shared optimum's)
+    shared_score: jax.Array  # [] the shared optimum's held-out score (the start)
+
+
+def split_widths(sigma: jax.Array, dx: int) -> tuple[jax.Array, jax.Array]:
+    """(expert widths, agent widths): ``sigma`` itself twice when shared ([]), else its two parts [dx], [dy]."""
+    sigma = jnp.asarray(sigma)
+    if sigma.ndim == 0:
+        return sigma, sigma
+    return sigma[:dx], sigma[dx:]
+
+
+def agent_widths(model: LSCDEModel) -> jax.Array:
+    """The agent-space kernel width(s) of a model: [] shared, or [dy] per dimension."""
+    return split_widths(model.sigma, model.u.shape[-1])[1]
+
+
+def _scaled_sq_dists(a: jax.Array, b: jax.Array, width: jax.Array, factor: float) -> jax.Array:
+    """sum_d (a_id - b_jd)^2 / (factor width_d^2) [n, m]; a shared width keeps eq. 5's exact operations."""
+    if width.ndim == 0:
+        return _sq_dists(a, b) / (factor * width**2)
+    return jnp.sum((a[:, None, :] - b[None, :, :]) ** 2 / (factor * width**2), axis=-1)
+
+
+def _log_gauss_norm(width: jax.Array, dy: int, scale: float) -> jax.Array:
+    """log prod_e (scale width_e): dy log(scale sigma) shared, the sum of the logs per dimension."""
+    if width.ndim == 0:
+        return dy * jnp.log(scale * width)
+    return jnp.sum(jnp.log(scale * width))
 
 
 def _sq_dists(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -83,17 +127,24 @@ def design_matrices(
 
     H_ll' = (sqrt(pi) sigma)^dy exp(-|v_l - v_l'|^2 / 4 sigma^2) mean_i k(x_i,u_l) k(x_i,u_l'),
     h_l = mean_i phi_l(x_i, y_i); means weighted by ``sample_weight``; padded kernels get zero rows.
+    Per-dimension widths ``sigma`` [dx + dy]: prod_e sqrt(pi) sigma_e and each dimension's own width in the
+    exponents (the y-integral of two Gaussians factorises over dimensions).
 
     Returns:
       (H [b, b], h [b]).
     """
     dy = y.shape[-1]
+    sx, sy = split_widths(sigma, x.shape[-1])
     wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
-    kx = jnp.exp(-_sq_dists(x, u) / (2.0 * sigma**2)) * kernel_mask  # [n, b]
-    ky = jnp.exp(-_sq_dists(y, v) / (2.0 * sigma**2))  # [n, b]
-    kvv = jnp.exp(-_sq_dists(v, v) / (4.0 * sigma**2))  # [b, b]
+    kx = jnp.exp(-_scaled_sq_dists(x, u, sx, 2.0)) * kernel_mask  # [n, b]
+    ky = jnp.exp(-_scaled_sq_dists(y, v, sy, 2.0))  # [n, b]
+    kvv = jnp.exp(-_scaled_sq_dists(v, v, sy, 4.0))  # [b, b]
     weighted = kx * sample_weight[:, None]
-    H = (jnp.sqrt(jnp.pi) * sigma) ** dy * kvv * (weighted.T @ kx) / wsum
+    if sy.ndim == 0:
+        norm = (jnp.sqrt(jnp.pi) * sigma) ** dy
+    else:
+        norm = jnp.prod(jnp.sqrt(jnp.pi) * sy)
+    H = norm * kvv * (weighted.T @ kx) / wsum
     h = jnp.sum(weighted * ky, axis=0) / wsum
     return H, h
 
@@ -133,7 +184,8 @@ def fit(
     sigma: jax.Array,
     lam: jax.Array,
 ) -> LSCDEModel:
-    """Fit alpha for fixed (sigma, lambda) on weighted samples x [n, dx], y [n, dy] (eq. 4-5)."""
+    """Fit alpha for fixed (sigma, lambda) on weighted samples x [n, dx], y [n, dy] (eq. 4-5; ``sigma`` [] or
+    [dx + dy])."""
     H, h = design_matrices(x, y, sample_weight, u, v, kernel_mask, sigma)
     alpha = solve_alpha(H, h, lam, kernel_mask)
     return LSCDEModel(alpha, u, v, kernel_mask, jnp.asarray(sigma), jnp.asarray(lam))
@@ -146,14 +198,16 @@ def _log_alpha(model: LSCDEModel) -> jax.Array:
 def log_density(model: LSCDEModel, x: jax.Array, y: jax.Array) -> jax.Array:
     """log p(y|x) = log alpha^T phi(x, y) - log Z(x), Z(x) = (sqrt(2 pi) sigma)^dy sum_l alpha_l k(x, u_l).
 
-    Computed in log space; -inf where the model puts no mass near x (all alpha_l k(x, u_l) = 0).
+    Computed in log space; -inf where the model puts no mass near x (all alpha_l k(x, u_l) = 0). Per-dimension
+    widths: (sqrt(2 pi) sigma)^dy becomes prod_e sqrt(2 pi) sigma_e.
     """
     dy = y.shape[-1]
+    sx, sy = split_widths(model.sigma, x.shape[-1])
     log_a = _log_alpha(model)
-    log_kx = -jnp.sum((x - model.u) ** 2, axis=-1) / (2.0 * model.sigma**2)
-    log_ky = -jnp.sum((y - model.v) ** 2, axis=-1) / (2.0 * model.sigma**2)
+    log_kx = -_scaled_sq_dists(x[None], model.u, sx, 2.0)[0]
+    log_ky = -_scaled_sq_dists(y[None], model.v, sy, 2.0)[0]
     log_num = jax.nn.logsumexp(log_a + log_kx + log_ky)
-    log_z = dy * jnp.log(jnp.sqrt(2.0 * jnp.pi) * model.sigma) + jax.nn.logsumexp(log_a + log_kx)
+    log_z = _log_gauss_norm(sy, dy, jnp.sqrt(2.0 * jnp.pi)) + jax.nn.logsumexp(log_a + log_kx)
     return jnp.where(jnp.isfinite(log_z), log_num - log_z, -jnp.inf)
 
 
@@ -165,13 +219,19 @@ def density(model: LSCDEModel, x: jax.Array, y: jax.Array) -> jax.Array:
 def mixture_weights(model: LSCDEModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Eq. (7)'s soft-max weights w_j(x) = alpha_j k(x, u_j) / sum_k alpha_k k(x, u_k), in log space.
 
-    Where every alpha_j k(x, u_j) is 0 (all alpha 0), fall back to the nearest real centre (DESIGN 3.1).
+    Where every alpha_j k(x, u_j) is 0 (all alpha 0), fall back to the nearest real centre (DESIGN 3.1); with
+    per-dimension widths "nearest" is measured in those widths (a switched-off dimension hardly counts).
 
     Returns:
       (w [b] summing to 1, fallback [] bool).
     """
-    d2 = jnp.sum((x - model.u) ** 2, axis=-1)
-    logits = _log_alpha(model) - d2 / (2.0 * model.sigma**2)
+    sx = split_widths(model.sigma, x.shape[-1])[0]
+    if sx.ndim == 0:
+        d2 = jnp.sum((x - model.u) ** 2, axis=-1)
+        logits = _log_alpha(model) - d2 / (2.0 * model.sigma**2)
+    else:
+        d2 = _scaled_sq_dists(x[None], model.u, sx, 1.0)[0]
+        logits = _log_alpha(model) - d2 / 2.0
     fallback = ~jnp.isfinite(jax.nn.logsumexp(logits))
     nearest = jnp.argmin(jnp.where(model.kernel_mask > 0, d2, jnp.inf))
     w_nearest = jax.nn.one_hot(nearest, d2.shape[0], dtype=d2.dtype)
@@ -194,6 +254,54 @@ def _fold_score(model: LSCDEModel, x, y, heldout_weight, score: str):
     # Squared-loss criterion of Sugiyama et al. (2010), eq. 16: 1/2 alpha^T H_te alpha - h_te^T alpha.
     H, h = design_matrices(x, y, heldout_weight, model.u, model.v, model.kernel_mask, model.sigma)
     return 0.5 * model.alpha @ H @ model.alpha - h @ model.alpha
+
+
+class _CVData(NamedTuple):
+    """What every held-out score of one cross-validation shares (samples, folds, centres)."""
+
+    x: jax.Array
+    y: jax.Array
+    sample_weight: jax.Array
+    fold_ids: jax.Array
+    centre_idx: jax.Array
+    kernel_mask: jax.Array
+    n_folds: int
+    mask_heldout_centres: bool
+    score: str
+    fold_size: int | None
+
+
+def _width_scores(d: _CVData, sigma: jax.Array, lambda_grid: jax.Array) -> jax.Array:
+    """Held-out score [n_lambda] of widths ``sigma`` ([] or [dx + dy]) for every lambda, mean over the folds.
+
+    H and h are built once per fold and solved by one Cholesky factorisation per lambda.
+    """
+    u, v = d.x[d.centre_idx], d.y[d.centre_idx]
+
+    def per_fold(fold):
+        in_fold = d.fold_ids == fold
+        train_w = d.sample_weight * (~in_fold)
+        test_w = d.sample_weight * in_fold
+        kmask = d.kernel_mask
+        if d.mask_heldout_centres:
+            kmask = kmask * (~in_fold[d.centre_idx])
+        H, h = design_matrices(d.x, d.y, train_w, u, v, kmask, sigma)
+        Hm = _masked_system(H, kmask)
+        if d.fold_size is None:
+            x_te, y_te, w_te = d.x, d.y, test_w
+        else:
+            idx = jnp.nonzero(in_fold, size=d.fold_size, fill_value=0)[0]
+            w_te = jnp.where(jnp.arange(d.fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
+            x_te, y_te = d.x[idx], d.y[idx]
+
+        def per_lambda(lam):
+            alpha = _alpha_from_system(Hm, h, lam, kmask)
+            model = LSCDEModel(alpha, u, v, kmask, sigma, lam)
+            return _fold_score(model, x_te, y_te, w_te, d.score)
+
+        return jax.vmap(per_lambda)(lambda_grid)
+
+    return jnp.mean(jax.vmap(per_fold)(jnp.arange(d.n_folds)), axis=0)
 
 
 def cross_validate(
@@ -232,38 +340,13 @@ def cross_validate(
     """
     if score not in SCORES:
         raise ValueError(f"lscde.score={score!r} is not one of {SCORES}")
-    u, v = x[centre_idx], y[centre_idx]
-
-    def per_sigma_fold(sigma, fold):
-        in_fold = fold_ids == fold
-        train_w = sample_weight * (~in_fold)
-        test_w = sample_weight * in_fold
-        kmask = kernel_mask
-        if mask_heldout_centres:
-            kmask = kmask * (~in_fold[centre_idx])
-        H, h = design_matrices(x, y, train_w, u, v, kmask, sigma)
-        Hm = _masked_system(H, kmask)
-        if fold_size is None:
-            x_te, y_te, w_te = x, y, test_w
-        else:
-            idx = jnp.nonzero(in_fold, size=fold_size, fill_value=0)[0]
-            w_te = jnp.where(jnp.arange(fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
-            x_te, y_te = x[idx], y[idx]
-
-        def per_lambda(lam):
-            alpha = _alpha_from_system(Hm, h, lam, kmask)
-            model = LSCDEModel(alpha, u, v, kmask, sigma, lam)
-            return _fold_score(model, x_te, y_te, w_te, score)
-
-        return jax.vmap(per_lambda)(lambda_grid)
-
-    folds = jnp.arange(n_folds)
-    per_fold = jax.vmap(lambda s: jax.vmap(lambda f: per_sigma_fold(s, f))(folds))(sigma_grid)
-    scores = jnp.mean(per_fold, axis=1)  # [n_sigma, n_lambda]
+    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, n_folds, mask_heldout_centres, score,
+                fold_size)
+    scores = jax.vmap(lambda s: _width_scores(d, s, lambda_grid))(sigma_grid)  # [n_sigma, n_lambda]
     flat = jnp.argmin(scores)
     si, li = jnp.divmod(flat, scores.shape[1])
     sigma, lam = sigma_grid[si], lambda_grid[li]
-    model = fit(x, y, sample_weight, u, v, kernel_mask, sigma, lam)
+    model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, sigma, lam)
     cv = CVResult(
         scores=scores,
         sigma_index=si.astype(jnp.int32),
@@ -272,3 +355,71 @@ def cross_validate(
         lambda_at_edge=(li == 0) | (li == lambda_grid.shape[0] - 1),
     )
     return model, cv
+
+
+def refine_per_dim(
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    fold_ids: jax.Array,
+    centre_idx: jax.Array,
+    kernel_mask: jax.Array,
+    cv: CVResult,
+    sigma_grid: jax.Array,
+    lambda_grid: jax.Array,
+    scale_grid: jax.Array,
+    n_folds: int,
+    n_passes: int = 2,
+    mask_heldout_centres: bool = False,
+    score: str = "nll",
+    fold_size: int | None = None,
+) -> tuple[LSCDEModel, PerDimResult]:
+    """Per-dimension widths sigma_d = s_d sigma* by coordinate-wise cross-validation, from the shared optimum.
+
+    Beyond eq. 5 (which has one sigma): starting from the shared CV's (sigma*, lambda*) with every s_d = 1, each
+    pass visits the dx + dy dimensions in turn and scores, with the same folds and held-out score as
+    ``cross_validate``, every scale of ``scale_grid`` for that dimension (the others held) jointly with every
+    lambda; the best pair replaces the current one only if it lowers the held-out score, so the result is never
+    worse in CV than the shared optimum. A dimension whose best width is the top of ``scale_grid`` is reported
+    ``off``: its kernel factor is nearly constant over the data, so it hardly affects eq. 5 and eq. 7.
+
+    The search is one ``lax.fori_loop`` of n_passes x (dx + dy) steps, each a vmapped [n_scale, n_folds,
+    n_lambda] computation like the shared grid's, so it stays jitted and vmaps over repetitions and sweeps.
+
+    Args:
+      cv: the shared cross-validation of the same data (``cross_validate`` with the same folds and centres).
+      sigma_grid, lambda_grid: the grids ``cv`` was computed on.
+      scale_grid: [n_scale] positive multiples of sigma* tried per dimension (Dynamic).
+      n_passes: static number of passes over the dimensions.
+      Other arguments as in ``cross_validate``.
+    Returns:
+      (model refitted on all samples at the chosen widths [dx + dy] and lambda, PerDimResult).
+    """
+    if score not in SCORES:
+        raise ValueError(f"lscde.score={score!r} is not one of {SCORES}")
+    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, n_folds, mask_heldout_centres, score,
+                fold_size)
+    n_dims = x.shape[-1] + y.shape[-1]
+    sigma0 = sigma_grid[cv.sigma_index]
+    shared_score = cv.scores[cv.sigma_index, cv.lambda_index]
+    n_lambda = lambda_grid.shape[0]
+
+    def step(i, carry):
+        scales, li, best = carry
+        dim = i % n_dims
+        cand = jnp.broadcast_to(scales, (scale_grid.shape[0], n_dims)).at[:, dim].set(scale_grid)
+        scores = jax.vmap(lambda c: _width_scores(d, sigma0 * c, lambda_grid))(cand)  # [n_scale, n_lambda]
+        flat = jnp.argmin(scores)
+        ci, cli = jnp.divmod(flat, n_lambda)
+        better = scores[ci, cli] < best
+        return (
+            jnp.where(better, cand[ci], scales),
+            jnp.where(better, cli, li),
+            jnp.where(better, scores[ci, cli], best),
+        )
+
+    start = (jnp.ones((n_dims,), sigma0.dtype), cv.lambda_index, shared_score)
+    scales, li, best = jax.lax.fori_loop(0, n_passes * n_dims, step, start)
+    model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, sigma0 * scales, lambda_grid[li])
+    off = scales >= jnp.max(scale_grid)
+    return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score)
