@@ -7,7 +7,7 @@ defaults:
 
 experiment:                 # base values; configs/experiment/<name>.yaml sets the rest of this section
   n_reps: 20                # repetitions per condition (sec. IV-A); a domain config may override it
-  methods: [Proposed, "Proposed (density)", LinearRegression, Optimal, Random]   # likewise
+  methods: [Proposed, "Proposed (density)", "Proposed (per-dim)", LinearRegression, Optimal, Random]   # likewise
 lscde:
   n_kernels: 100            # b = min(n_kernels, n_paired) Gaussian kernels (paper sec. IV-A)
   n_folds: 5                # five-fold cross-validation (sec. IV-A)
@@ -16,6 +16,9 @@ lscde:
   score: nll                # held-out -mean log p(y|x) (reference code default) | squared
   cv_mask_heldout_centres: false        # reference behaviour: centres drawn once from all samples
   standardize: false        # fit in raw units (grid, arms); true for mountain car -> pendulum
+  bandwidth: shared         # Proposed rows: shared (eq. 5, one sigma) | per_dim (per-dimension widths by CV)
+  scale_grid: ${logspace:-1,2,7}        # per-dimension multiples of the shared sigma; the top one is "off"
+  per_dim_passes: 2         # coordinate-wise passes over the dimensions
 reirl:
   gamma: 0.98               # discount rate (sec. IV-A)
   epsilon: 0.05             # feature-matching margin (sec. IV-A)

@@ -24,10 +24,11 @@ DOMAIN_MODULES = {
     "linkarms": "jaxal.domains.linkarms",
     "mc2pendulum": "jaxal.domains.mc2pendulum",
 }
-METHODS = ("Proposed", "Proposed (density)", "LinearRegression", "Optimal", "Random")
+METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random")
 EXPECTATIONS = ("mean", "density")
 FEATURE_KINDS = ("onehot", "identity", "rbf")
 LSCDE_SCORES = ("nll", "squared")
+BANDWIDTHS = ("shared", "per_dim")
 # Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
 # already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
 # not representable in float32.
@@ -85,6 +86,11 @@ class LSCDESettings:
     score: str = "nll"
     cv_mask_heldout_centres: bool = False
     standardize: bool = False
+    bandwidth: str = "shared"  # Proposed / Proposed (density): eq. 5's one sigma, or per-dimension widths
+    # Per-dimension multiples of the shared optimum's sigma (Proposed (per-dim), bandwidth=per_dim): half-decade
+    # steps from a tenth (sharper) to a hundred (the top: "off", a factor above 0.99 over 14 shared widths).
+    scale_grid: tuple[float, ...] = tuple(logspace(-1, 2, 7))
+    per_dim_passes: int = 2
 
 
 @dataclass(frozen=True)
@@ -145,6 +151,7 @@ class Dynamic(NamedTuple):
     gamma: Any  # []
     epsilon: Any  # []
     step_size: Any  # []
+    scale_grid: Any = None  # [n_scale] per-dimension scales of the per-dimension LSCDE search
 
 
 def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
@@ -155,6 +162,7 @@ def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
         gamma=np.asarray(settings.reirl.gamma, dtype),
         epsilon=np.asarray(settings.reirl.epsilon, dtype),
         step_size=np.asarray(settings.reirl.step_size, dtype),
+        scale_grid=np.asarray(settings.lscde.scale_grid, dtype),
     )
 
 
@@ -350,6 +358,9 @@ def validate_sections(s: Settings) -> None:
             f"ridge regularisers in [{LAMBDA_RANGE[0]:g}, {LAMBDA_RANGE[1]:g}]",
         )
     _check(lc.score in LSCDE_SCORES, "lscde.score", lc.score, f"one of {list(LSCDE_SCORES)}")
+    _check(lc.bandwidth in BANDWIDTHS, "lscde.bandwidth", lc.bandwidth, f"one of {list(BANDWIDTHS)}")
+    validate_scale_grid(lc.scale_grid, lc.sigma_grid, "lscde.scale_grid")
+    _check(lc.per_dim_passes >= 1, "lscde.per_dim_passes", lc.per_dim_passes, "an integer >= 1")
     _check(0.0 <= r.gamma < 1.0, "reirl.gamma", r.gamma, "a discount rate in [0, 1)")
     _check(_real_in(r.epsilon, 0.0, FLOAT32_SAFE), "reirl.epsilon", r.epsilon, f"a margin in [0, {FLOAT32_SAFE:g}]")
     _check(r.n_samples >= 1, "reirl.n_samples", r.n_samples, "an integer >= 1")
@@ -378,6 +389,17 @@ def validate_sections(s: Settings) -> None:
         f"a width in [{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}]",
     )
     _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1")
+
+
+def validate_scale_grid(scale_grid: Sequence, sigma_grid: Sequence, key: str) -> None:
+    """Per-dimension scales: a non-empty list of reals > 0 whose products with every sigma_grid width stay in
+    ``SIGMA_RANGE`` (the per-dimension widths obey the shared width's rule)."""
+    lo, hi = SIGMA_RANGE
+    allowed = f"a non-empty list of scales > 0 with every sigma_grid x scale width in [{lo:g}, {hi:g}]"
+    _check(len(scale_grid) >= 1, key, list(scale_grid), allowed)
+    for v in scale_grid:
+        _check(_real_in(v, 0.0, np.inf) and v > 0, key, v, allowed)
+        _check(min(sigma_grid) * v >= lo and max(sigma_grid) * v <= hi, key, v, allowed)
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:

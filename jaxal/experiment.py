@@ -138,14 +138,24 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 fold_size=-(-n_max // lc.n_folds),
             )
             linmap = mapping.fit_linear(x, y, weight)
+            # The per-dimension search refines the shared fit of the same samples, folds and centres.
+            pd_map = None
+            if lc.bandwidth == "per_dim" or "Proposed (per-dim)" in methods:
+                pd_map = mapping.refine_per_dim(
+                    lmap, x, y, weight, fold_ids, centre_idx, kernel_mask, dyn.sigma_grid, dyn.lambda_grid,
+                    dyn.scale_grid, lc.n_folds, lc.per_dim_passes, mask_heldout_centres=lc.cv_mask_heldout_centres,
+                    score=lc.score, fold_size=-(-n_max // lc.n_folds),
+                )
+            proposed_map = pd_map if lc.bandwidth == "per_dim" else lmap
 
             def method_features(x_demo, f_opt_c, f_rand_c):
                 rows, fallbacks = [], []
                 for m in methods:
                     fb = jnp.zeros((), jnp.int32)
-                    if m in ("Proposed", "Proposed (density)"):
-                        mode = s.mapping.expectation if m == "Proposed" else "density"
-                        f, fb = mapping.lscde_feature_expectation(kind, fmap, lmap, x_demo, dyn.gamma, mode)
+                    if m in ("Proposed", "Proposed (density)", "Proposed (per-dim)"):
+                        mode = "density" if m == "Proposed (density)" else s.mapping.expectation
+                        mp = pd_map if m == "Proposed (per-dim)" else proposed_map
+                        f, fb = mapping.lscde_feature_expectation(kind, fmap, mp, x_demo, dyn.gamma, mode)
                     elif m == "LinearRegression":
                         f = mapping.linear_feature_expectation(kind, fmap, linmap, x_demo, dyn.gamma)
                     elif m == "Optimal":
@@ -184,6 +194,16 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 "n_kernels": jnp.sum(kernel_mask).astype(jnp.int32),
                 "all_alpha_zero": ~jnp.any(lmap.model.alpha > 0),
             }
+            if pd_map is not None:
+                fit.update(
+                    per_dim_sigma=pd_map.model.sigma,  # [dx + dy] expert dimensions first
+                    per_dim_scale=pd_map.per_dim.scales,
+                    per_dim_off=pd_map.per_dim.off,
+                    per_dim_lambda=pd_map.model.lam,
+                    per_dim_score=pd_map.per_dim.score,
+                    shared_score=pd_map.per_dim.shared_score,
+                    per_dim_all_alpha_zero=~jnp.any(pd_map.model.alpha > 0),
+                )
             return out, fit, res.theta
 
         return jax.vmap(one_sweep_point)(jnp.asarray(sweep, jnp.int32))
@@ -328,7 +348,7 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     out, fit, theta = jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *parts)
     t2 = time.perf_counter()
     out = {k: _to_layout(np.asarray(v)[:n_reps]) for k, v in out.items()}
-    fit = {k: np.asarray(v)[:n_reps].T for k, v in fit.items()}  # [R, n_sweep] -> [n_sweep, R]
+    fit = {k: np.swapaxes(np.asarray(v)[:n_reps], 0, 1) for k, v in fit.items()}  # [R, n_sweep, ..] -> [n_sweep, R, ..]
     theta = _to_layout(np.asarray(theta)[:n_reps])
     shape = (
         len(domain.condition_labels),

@@ -33,4 +33,4 @@ features:
   kind: rbf                 # reward features: the RBF lattice in the pendulum's (phi, phi_dot)
 experiment:
   n_reps: 5                 # trials per mapping (sec. IV-C)
-  methods: [Proposed, LinearRegression]   # labelled LSCDE and LinearRegression in the outputs
+  methods: [Proposed, "Proposed (per-dim)", LinearRegression]   # labelled LSCDE, LSCDE (per-dim), LinearRegression

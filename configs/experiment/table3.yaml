@@ -4,7 +4,7 @@ defaults:
   - default
 experiment:
   name: table3
-  methods: [Proposed]
+  methods: [Proposed, "Proposed (per-dim)"]
   sweep:
     n_paired: [10, 25, 50, 100, 150, 200]
 domain:

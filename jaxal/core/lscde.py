@@ -71,11 +71,14 @@ def agent_widths(model: LSCDEModel) -> jax.Array:
     return split_widths(model.sigma, model.u.shape[-1])[1]
 
 
-def _scaled_sq_dists(a: jax.Array, b: jax.Array, width: jax.Array, factor: float) -> jax.Array:
-    """sum_d (a_id - b_jd)^2 / (factor width_d^2) [n, m]; a shared width keeps eq. 5's exact operations."""
+def _log_kernel(a: jax.Array, b: jax.Array, width: jax.Array, factor: float) -> jax.Array:
+    """-sum_d (a_id - b_jd)^2 / (factor width_d^2) [n, m]; a shared width keeps eq. 5's exact operations."""
     if width.ndim == 0:
-        return _sq_dists(a, b) / (factor * width**2)
-    return jnp.sum((a[:, None, :] - b[None, :, :]) ** 2 / (factor * width**2), axis=-1)
+        return -_sq_dists(a, b) / (factor * width**2)
+    # Per dimension: distances between coordinates divided by their widths. (The literal sum of
+    # (a - b)^2 / (factor width^2) is miscompiled by XLA:CPU under jit + vmap over widths in jax 0.10.2: rows of
+    # the batch came out wrong by up to 1e4; this form is computed correctly, checked against eager mode.)
+    return -_sq_dists(a / width, b / width) / factor
 
 
 def _log_gauss_norm(width: jax.Array, dy: int, scale: float) -> jax.Array:
@@ -136,9 +139,9 @@ def design_matrices(
     dy = y.shape[-1]
     sx, sy = split_widths(sigma, x.shape[-1])
     wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
-    kx = jnp.exp(-_scaled_sq_dists(x, u, sx, 2.0)) * kernel_mask  # [n, b]
-    ky = jnp.exp(-_scaled_sq_dists(y, v, sy, 2.0))  # [n, b]
-    kvv = jnp.exp(-_scaled_sq_dists(v, v, sy, 4.0))  # [b, b]
+    kx = jnp.exp(_log_kernel(x, u, sx, 2.0)) * kernel_mask  # [n, b]
+    ky = jnp.exp(_log_kernel(y, v, sy, 2.0))  # [n, b]
+    kvv = jnp.exp(_log_kernel(v, v, sy, 4.0))  # [b, b]
     weighted = kx * sample_weight[:, None]
     if sy.ndim == 0:
         norm = (jnp.sqrt(jnp.pi) * sigma) ** dy
@@ -204,8 +207,12 @@ def log_density(model: LSCDEModel, x: jax.Array, y: jax.Array) -> jax.Array:
     dy = y.shape[-1]
     sx, sy = split_widths(model.sigma, x.shape[-1])
     log_a = _log_alpha(model)
-    log_kx = -_scaled_sq_dists(x[None], model.u, sx, 2.0)[0]
-    log_ky = -_scaled_sq_dists(y[None], model.v, sy, 2.0)[0]
+    if sx.ndim == 0:
+        log_kx = -jnp.sum((x - model.u) ** 2, axis=-1) / (2.0 * model.sigma**2)
+        log_ky = -jnp.sum((y - model.v) ** 2, axis=-1) / (2.0 * model.sigma**2)
+    else:
+        log_kx = _log_kernel(x[None], model.u, sx, 2.0)[0]
+        log_ky = _log_kernel(y[None], model.v, sy, 2.0)[0]
     log_num = jax.nn.logsumexp(log_a + log_kx + log_ky)
     log_z = _log_gauss_norm(sy, dy, jnp.sqrt(2.0 * jnp.pi)) + jax.nn.logsumexp(log_a + log_kx)
     return jnp.where(jnp.isfinite(log_z), log_num - log_z, -jnp.inf)
@@ -230,7 +237,7 @@ def mixture_weights(model: LSCDEModel, x: jax.Array) -> tuple[jax.Array, jax.Arr
         d2 = jnp.sum((x - model.u) ** 2, axis=-1)
         logits = _log_alpha(model) - d2 / (2.0 * model.sigma**2)
     else:
-        d2 = _scaled_sq_dists(x[None], model.u, sx, 1.0)[0]
+        d2 = -_log_kernel(x[None], model.u, sx, 1.0)[0]
         logits = _log_alpha(model) - d2 / 2.0
     fallback = ~jnp.isfinite(jax.nn.logsumexp(logits))
     nearest = jnp.argmin(jnp.where(model.kernel_mask > 0, d2, jnp.inf))
@@ -271,8 +278,8 @@ class _CVData(NamedTuple):
     fold_size: int | None
 
 
-def _width_scores(d: _CVData, sigma: jax.Array, lambda_grid: jax.Array) -> jax.Array:
-    """Held-out score [n_lambda] of widths ``sigma`` ([] or [dx + dy]) for every lambda, mean over the folds.
+def _fold_scores(d: _CVData, sigma: jax.Array, lambda_grid: jax.Array) -> jax.Array:
+    """Held-out scores [n_folds, n_lambda] of widths ``sigma`` ([] or [dx + dy]), per fold and lambda.
 
     H and h are built once per fold and solved by one Cholesky factorisation per lambda.
     """
@@ -301,7 +308,13 @@ def _width_scores(d: _CVData, sigma: jax.Array, lambda_grid: jax.Array) -> jax.A
 
         return jax.vmap(per_lambda)(lambda_grid)
 
-    return jnp.mean(jax.vmap(per_fold)(jnp.arange(d.n_folds)), axis=0)
+    return jax.vmap(per_fold)(jnp.arange(d.n_folds))
+
+
+def _grid_scores(d: _CVData, widths: jax.Array, lambda_grid: jax.Array) -> jax.Array:
+    """Held-out score [n_cand, n_lambda] of each candidate width(s) ``widths`` [n_cand, ...], mean over folds."""
+    per_fold = jax.vmap(lambda s: _fold_scores(d, s, lambda_grid))(widths)  # [n_cand, n_folds, n_lambda]
+    return jnp.mean(per_fold, axis=1)
 
 
 def cross_validate(
@@ -342,7 +355,7 @@ def cross_validate(
         raise ValueError(f"lscde.score={score!r} is not one of {SCORES}")
     d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, n_folds, mask_heldout_centres, score,
                 fold_size)
-    scores = jax.vmap(lambda s: _width_scores(d, s, lambda_grid))(sigma_grid)  # [n_sigma, n_lambda]
+    scores = _grid_scores(d, sigma_grid, lambda_grid)  # [n_sigma, n_lambda]
     flat = jnp.argmin(scores)
     si, li = jnp.divmod(flat, scores.shape[1])
     sigma, lam = sigma_grid[si], lambda_grid[li]
@@ -408,7 +421,7 @@ def refine_per_dim(
         scales, li, best = carry
         dim = i % n_dims
         cand = jnp.broadcast_to(scales, (scale_grid.shape[0], n_dims)).at[:, dim].set(scale_grid)
-        scores = jax.vmap(lambda c: _width_scores(d, sigma0 * c, lambda_grid))(cand)  # [n_scale, n_lambda]
+        scores = _grid_scores(d, sigma0 * cand, lambda_grid)  # [n_scale, n_lambda]
         flat = jnp.argmin(scores)
         ci, cli = jnp.divmod(flat, n_lambda)
         better = scores[ci, cli] < best

@@ -4,6 +4,7 @@ Both turn an expert feature vector x into agent reward features psi_hat(x) [K]:
 
 * LSCDE, ``mean`` mode (the literal reading of Algorithm 1): psi(m(x)) with m(x) = E[y|x] of eq. (7);
 * LSCDE, ``density`` mode: E_{p(y|x)}[psi(y)] under the LSCDE model in closed form (DESIGN 3.2);
+  both modes with eq. 5's shared width or with per-dimension widths (``bandwidth="per_dim"``);
 * linear regression (sec. IV-C baseline): psi(A x + b), least squares on the paired samples.
 
 The feature expectation of the demonstrations is then f_hat = (1/M) sum_m sum_t gamma^t psi_hat(x_{m,t}).
@@ -19,6 +20,7 @@ import jax.numpy as jnp
 from jaxal.core import features, lscde
 
 EXPECTATIONS = ("mean", "density")
+BANDWIDTHS = lscde.BANDWIDTHS
 
 
 class Standardizer(NamedTuple):
@@ -34,8 +36,9 @@ class LSCDEMapping(NamedTuple):
     """LSCDE fitted in standardised units, with the units change that maps its centres back."""
 
     model: lscde.LSCDEModel  # in standardised units
-    cv: lscde.CVResult
+    cv: lscde.CVResult  # the shared (eq. 5) cross-validation
     units: Standardizer
+    per_dim: lscde.PerDimResult | None = None  # the per-dimension search, when the model's widths come from it
 
 
 class LinearMapping(NamedTuple):
@@ -81,12 +84,18 @@ def fit_lscde_mapping(
     mask_heldout_centres: bool = False,
     score: str = "nll",
     fold_size: int | None = None,
+    bandwidth: str = "shared",
+    scale_grid: jax.Array | None = None,
+    n_passes: int = 2,
 ) -> LSCDEMapping:
     """Cross-validated LSCDE fit (Algorithm 1, line 3) on paired samples x [n, dx], y [n, dy].
 
     ``fold_size``: static bound on any fold's size, so each held-out score runs over its fold only
-    (``lscde.cross_validate``).
+    (``lscde.cross_validate``). ``bandwidth``: ``shared`` (eq. 5's one sigma) or ``per_dim`` (then
+    ``refine_per_dim`` with ``scale_grid`` and ``n_passes``).
     """
+    if bandwidth not in BANDWIDTHS:
+        raise ValueError(f"lscde.bandwidth={bandwidth!r} is not one of {BANDWIDTHS}")
     units = fit_standardizer(x, y, sample_weight, standardize)
     xs = (x - units.x_mean) / units.x_scale
     ys = (y - units.y_mean) / units.y_scale
@@ -104,7 +113,47 @@ def fit_lscde_mapping(
         score=score,
         fold_size=fold_size,
     )
-    return LSCDEMapping(model, cv, units)
+    shared = LSCDEMapping(model, cv, units)
+    if bandwidth == "shared":
+        return shared
+    if scale_grid is None:
+        raise ValueError("bandwidth='per_dim' needs a scale_grid")
+    return refine_per_dim(
+        shared, x, y, sample_weight, fold_ids, centre_idx, kernel_mask, sigma_grid, lambda_grid, scale_grid,
+        n_folds, n_passes, mask_heldout_centres=mask_heldout_centres, score=score, fold_size=fold_size,
+    )
+
+
+def refine_per_dim(
+    shared: LSCDEMapping,
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    fold_ids: jax.Array,
+    centre_idx: jax.Array,
+    kernel_mask: jax.Array,
+    sigma_grid: jax.Array,
+    lambda_grid: jax.Array,
+    scale_grid: jax.Array,
+    n_folds: int,
+    n_passes: int = 2,
+    mask_heldout_centres: bool = False,
+    score: str = "nll",
+    fold_size: int | None = None,
+) -> LSCDEMapping:
+    """The per-dimension mapping from a shared fit of the same data (``lscde.refine_per_dim``), in its units.
+
+    The experiment fits the shared mapping once and refines it, so ``Proposed`` and ``Proposed (per-dim)`` see
+    the same samples, folds, centres and shared optimum.
+    """
+    units = shared.units
+    xs = (x - units.x_mean) / units.x_scale
+    ys = (y - units.y_mean) / units.y_scale
+    model, per_dim = lscde.refine_per_dim(
+        xs, ys, sample_weight, fold_ids, centre_idx, kernel_mask, shared.cv, sigma_grid, lambda_grid, scale_grid,
+        n_folds, n_passes, mask_heldout_centres=mask_heldout_centres, score=score, fold_size=fold_size,
+    )
+    return LSCDEMapping(model, shared.cv, units, per_dim)
 
 
 def _weights_and_centres(mapping: LSCDEMapping, x: jax.Array):
@@ -130,7 +179,7 @@ def lscde_psi(
     mean_psi = features.psi(kind, fmap, w @ v)
     if expectation == "mean":
         return mean_psi, fallback
-    sigma = mapping.model.sigma * mapping.units.y_scale
+    sigma = lscde.agent_widths(mapping.model) * mapping.units.y_scale
     dens = features.expected_psi_gaussian_mixture(kind, fmap, w, v, sigma)
     # A density that underflows at every agent state falls back to the mean mode's nearest state.
     empty = ~(jnp.sum(jnp.abs(dens)) > 0)

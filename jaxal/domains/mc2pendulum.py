@@ -577,6 +577,7 @@ EXPLORE_SELECT = ("first", "shortest")
 METHOD_LABELS = {
     "Proposed": "LSCDE",
     "Proposed (density)": "LSCDE (density)",
+    "Proposed (per-dim)": "LSCDE (per-dim)",
     "LinearRegression": "LinearRegression",
     "Random": "Random",
 }
@@ -584,6 +585,7 @@ METHOD_COLOURS = {
     "Proposed": "tab:blue",
     "LinearRegression": "tab:red",
     "Proposed (density)": "tab:cyan",
+    "Proposed (per-dim)": "tab:purple",
     "Random": "tab:gray",
 }
 TABLE_METRICS = ("mean_steps", "first_below_episode", "success_share")
