@@ -13,6 +13,7 @@ __version__ = "0.1.0"
 
 _API = (
     "DEFAULT_LAMBDA_GRID",
+    "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
     "ApprenticeshipResult",
     "Features",

@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import config as _config
 from jaxal.core import features as _features
 from jaxal.core import lscde as _lscde
 from jaxal.core import mapping as _mapping
@@ -42,6 +43,7 @@ from jaxal.core import reirl as _reirl
 
 __all__ = [
     "DEFAULT_LAMBDA_GRID",
+    "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
     "ApprenticeshipResult",
     "Features",
@@ -69,6 +71,7 @@ __all__ = [
 # The paper's cross-validation grids (DESIGN 3.1), in the units the fit works in.
 DEFAULT_SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
 DEFAULT_LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
+DEFAULT_SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))  # per-dimension multiples of the shared sigma
 
 REIRLResult = _reirl.REIRLResult
 VisitCounts = _reirl.VisitCounts
@@ -166,15 +169,18 @@ class LSCDEMap(NamedTuple):
       cv: ``jaxal.core.lscde.CVResult`` (scores [n_sigma, n_lambda], chosen indices, whether each is at an edge).
       units: ``jaxal.core.mapping.Standardizer`` (per-dimension means and scales; identity without
         ``standardize``).
+      per_dim: ``jaxal.core.lscde.PerDimResult`` with ``bandwidth="per_dim"`` (chosen scales [dx + dy], which
+        dimensions are off, held-out scores), else None.
     """
 
     model: _lscde.LSCDEModel
     cv: _lscde.CVResult
     units: _mapping.Standardizer
+    per_dim: _lscde.PerDimResult | None = None
 
     @property
     def sigma(self) -> jax.Array:
-        """[] the chosen Gaussian width (in the fit's units)."""
+        """[] the chosen Gaussian width, or [dx + dy] per-dimension widths (in the fit's units)."""
         return self.model.sigma
 
     @property
@@ -183,7 +189,7 @@ class LSCDEMap(NamedTuple):
         return self.model.lam
 
     def _core(self) -> _mapping.LSCDEMapping:
-        return _mapping.LSCDEMapping(self.model, self.cv, self.units)
+        return _mapping.LSCDEMapping(self.model, self.cv, self.units, self.per_dim)
 
     def conditional_mean(self, x: jax.Array) -> jax.Array:
         """m(x) = E[y|x] = sum_j w_j(x) v_j (eq. 7 before the average over demonstration samples).
@@ -279,7 +285,8 @@ class LinearMap(NamedTuple):
 
 @functools.partial(
     jax.jit,
-    static_argnames=("n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds"),
+    static_argnames=("n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
+                     "bandwidth", "scale_grid", "n_passes"),
 )
 def fit_mapping(
     x_pairs: jax.Array,
@@ -295,6 +302,9 @@ def fit_mapping(
     score: str = "nll",
     mask_heldout_centres: bool = False,
     shuffle_folds: bool = True,
+    bandwidth: str = "shared",
+    scale_grid: tuple[float, ...] | None = None,
+    n_passes: int = 2,
 ) -> LSCDEMap:
     """Fit LSCDE p(y|x) on paired samples, with (sigma, lambda) chosen by K-fold cross-validation (eq. 3-5).
 
@@ -316,6 +326,13 @@ def fit_mapping(
       mask_heldout_centres: static; drop the kernels centred on held-out samples in each fold.
       shuffle_folds: static; random balanced folds (True), or folds by index i mod n_folds (the experiment
         engine's choice for i.i.d. samples). Use True when the samples are ordered (e.g. along trajectories).
+      bandwidth: static; ``"shared"`` (eq. 5: one sigma) or ``"per_dim"``: a width per expert and agent
+        dimension, sigma_d = s_d sigma*, chosen by coordinate-wise passes of the same cross-validation over
+        ``scale_grid`` from the shared optimum (``jaxal.core.lscde.refine_per_dim``); ``model.sigma`` is then
+        [dx + dy] (expert dimensions first) and ``per_dim`` records the scales and which dimensions are off.
+      scale_grid: static tuple of scales > 0, each in [1e-6, 1e6] (default ``DEFAULT_SCALE_GRID`` =
+        logspace(-1, 2, 7)); its top is "off".
+      n_passes: static number of passes over the dimensions (>= 1).
     Returns:
       ``LSCDEMap``.
     """
@@ -325,6 +342,7 @@ def fit_mapping(
     n = x.shape[0]
     if not 2 <= n_folds <= n:
         raise ValueError(f"n_folds={n_folds}: needs 2 <= n_folds <= n = {n}")
+    scales = _check_bandwidth(bandwidth, scale_grid, n_passes)
     weight = jnp.ones((n,), x.dtype) if sample_weight is None else _float(sample_weight)
     sigmas = _float(DEFAULT_SIGMA_GRID if sigma_grid is None else sigma_grid)
     lambdas = _float(DEFAULT_LAMBDA_GRID if lambda_grid is None else lambda_grid)
@@ -336,8 +354,23 @@ def fit_mapping(
         x, y, weight, fold_ids, centre_idx, kernel_mask, sigmas, lambdas, n_folds,
         standardize=standardize, mask_heldout_centres=mask_heldout_centres, score=score,
         fold_size=-(-n // n_folds),  # folds by index (shuffled or not) hold at most ceil(n / n_folds)
+        bandwidth=bandwidth, scale_grid=scales, n_passes=n_passes,
     )
     return LSCDEMap(*core)
+
+
+def _check_bandwidth(bandwidth: str, scale_grid, n_passes: int) -> jax.Array:
+    """The per-dimension search's static arguments, checked (ValueError naming the argument); the scales."""
+    if bandwidth not in _lscde.BANDWIDTHS:
+        raise ValueError(f"bandwidth={bandwidth!r}: one of {list(_lscde.BANDWIDTHS)}")
+    grid = DEFAULT_SCALE_GRID if scale_grid is None else tuple(scale_grid)
+    lo, hi = _config.SIGMA_RANGE
+    bad = [v for v in grid if not (isinstance(v, int | float) and np.isfinite(v) and lo <= v <= hi)]
+    if not grid or bad:
+        raise ValueError(f"scale_grid={scale_grid!r}: a non-empty tuple of scales in [{lo:g}, {hi:g}]")
+    if not (isinstance(n_passes, int) and n_passes >= 1):
+        raise ValueError(f"n_passes={n_passes!r}: an integer >= 1")
+    return _float(grid)
 
 
 @jax.jit
@@ -566,6 +599,7 @@ class ApprenticeshipResult(NamedTuple):
     static_argnames=(
         "mapping", "expectation", "n_samples", "horizon", "n_iters", "max_backtracks", "ladder_chunk", "n_sweeps",
         "n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
+        "bandwidth", "scale_grid", "n_passes",
     ),
 )
 def apprenticeship(
@@ -594,6 +628,9 @@ def apprenticeship(
     score: str = "nll",
     mask_heldout_centres: bool = False,
     shuffle_folds: bool = True,
+    bandwidth: str = "shared",
+    scale_grid: tuple[float, ...] | None = None,
+    n_passes: int = 2,
 ) -> ApprenticeshipResult:
     """Algorithm 1 end to end: LSCDE -> eq. 7 feature expectation -> REIRL -> value iteration -> greedy policy.
 
@@ -618,7 +655,8 @@ def apprenticeship(
       sigma_grid, lambda_grid: LSCDE cross-validation grids (see ``fit_mapping``).
       n_samples, horizon, n_iters, max_backtracks, ladder_chunk, n_sweeps: static sizes (horizon defaults to H
         of demos_x).
-      n_kernels, n_folds, standardize, score, mask_heldout_centres, shuffle_folds: see ``fit_mapping``.
+      n_kernels, n_folds, standardize, score, mask_heldout_centres, shuffle_folds, bandwidth, scale_grid,
+        n_passes: see ``fit_mapping``.
     Returns:
       ``ApprenticeshipResult``.
     """
@@ -632,7 +670,8 @@ def apprenticeship(
         fitted = fit_mapping(
             x_pairs, y_pairs, key=k_map, n_kernels=n_kernels, n_folds=n_folds, sigma_grid=sigma_grid,
             lambda_grid=lambda_grid, standardize=standardize, score=score,
-            mask_heldout_centres=mask_heldout_centres, shuffle_folds=shuffle_folds,
+            mask_heldout_centres=mask_heldout_centres, shuffle_folds=shuffle_folds, bandwidth=bandwidth,
+            scale_grid=scale_grid, n_passes=n_passes,
         )
         f_hat, n_fallbacks = _lscde_feature_expectation(fitted, demos_x, features, gamma, expectation)
     else:
