@@ -448,3 +448,118 @@ def test_lscde__properties_density_weights_convex_hull(seed, sigma, lam):
     assert np.all(m >= v.min(0) - tol) and np.all(m <= v.max(0) + tol)  # the bounding box of the hull
     # and exactly in the hull: m = w^T v with w a probability vector
     np.testing.assert_allclose(m, w @ v, rtol=1e-5, atol=1e-5)
+
+
+# ---------------------------------------------------------------- per-dimension widths
+
+
+_refine = jax.jit(lscde.refine_per_dim, static_argnames=("n_folds", "n_passes", "mask_heldout_centres", "score",
+                                                         "fold_size"))
+WIDTHS = np.array([0.7, 1.9, 0.4, 1.1, 0.5])  # [DX + DY], deliberately unequal
+
+
+def test_lscde__per_dim_kernels_match_reference(x64):
+    """H, h, alpha, log p(y|x) and eq. 7's mean with per-dimension widths against the factorised reference."""
+    x, y, ci = _data(seed=11)
+    u, v = x[ci], y[ci]
+    H, h = _design(x, y, np.ones(N), u, v, np.ones(B), WIDTHS)
+    H_ref, h_ref = lscde_ref.design_pd(x, y, u, v, WIDTHS)
+    np.testing.assert_allclose(H, H_ref, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(h, h_ref, rtol=1e-12, atol=1e-15)
+    model = _fit(x, y, np.ones(N), u, v, np.ones(B), WIDTHS, 0.05)
+    alpha_ref = lscde_ref.fit_pd(x, y, u, v, WIDTHS, 0.05)
+    assert (alpha_ref > 0).any()
+    np.testing.assert_allclose(model.alpha, alpha_ref, rtol=1e-10, atol=1e-13)
+    rng = np.random.default_rng(6)
+    xq = rng.uniform(0.0, 3.0, (N, DX))
+    yq = y + 0.3 * rng.standard_normal((N, DY))
+    np.testing.assert_allclose(_log_density(model, xq, yq),
+                               np.log(lscde_ref.density_pd(xq, yq, u, v, alpha_ref, WIDTHS)), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(_cond_mean(model, xq), lscde_ref.conditional_mean_pd(xq, u, v, alpha_ref, WIDTHS),
+                               rtol=1e-10, atol=1e-11)
+
+
+def test_lscde__per_dim_density_normalises(x64):
+    """int p(y|x) dy = 1 with unequal agent widths (the product normaliser prod_e sqrt(2 pi) sigma_e)."""
+    x, y, ci = _data(seed=12, dy=2)
+    widths = np.array([0.8, 0.8, 0.8, 0.3, 0.9])
+    model = _fit(x, y, np.ones(N), x[ci], y[ci], np.ones(B), widths, 0.05)
+    g = np.linspace(-6.0, 6.0, 241)
+    yy = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    xq = np.broadcast_to(x[3], (yy.shape[0], DX))
+    p = np.exp(_log_density(model, xq, yy))
+    np.testing.assert_allclose(p.sum() * (g[1] - g[0]) ** 2, 1.0, rtol=1e-6)
+
+
+def test_lscde__per_dim_with_equal_widths_equals_shared(x64):
+    x, y, ci = _data(seed=13)
+    u, v, s = x[ci], y[ci], 0.9
+    shared = _fit(x, y, np.ones(N), u, v, np.ones(B), s, 0.05)
+    per = _fit(x, y, np.ones(N), u, v, np.ones(B), np.full(DX + DY, s), 0.05)
+    np.testing.assert_allclose(per.alpha, shared.alpha, rtol=1e-10, atol=1e-14)
+    xq = np.random.default_rng(3).uniform(0.0, 3.0, (N, DX))
+    np.testing.assert_allclose(_log_density(per, xq, y), _log_density(shared, xq, y), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(_weights(per, xq)[0], _weights(shared, xq)[0], rtol=1e-10, atol=1e-14)
+    # The search with the single scale 1 keeps the shared optimum: same widths, lambda and alpha.
+    folds = np.arange(N) % 5
+    sg = np.logspace(-0.5, 1.5, 7)
+    m0, cv = _cv(x, y, np.ones(N), folds, ci, np.ones(B), sg, LAMBDA_GRID, 5)
+    m1, pd = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv, sg, LAMBDA_GRID, np.array([1.0]), n_folds=5)
+    np.testing.assert_array_equal(m1.sigma, np.full(DX + DY, float(m0.sigma)))
+    assert float(m1.lam) == float(m0.lam) and float(pd.score) == float(pd.shared_score)
+    np.testing.assert_allclose(m1.alpha, m0.alpha, rtol=1e-10, atol=1e-14)
+
+
+def test_lscde__per_dim_search_matches_reference(x64):
+    """The jitted coordinate search equals the float64 NumPy loop: scales, lambda, score and alpha."""
+    x, y, ci = _data(seed=20, noise=0.2)
+    x = np.concatenate([x[:, :2], 3.0 * np.random.default_rng(0).uniform(0, 3, (N, 1))], axis=1)  # x_3 irrelevant
+    folds = np.arange(N) % 5
+    sg = np.logspace(-0.5, 1.5, 7)
+    scale_grid = np.logspace(-1, 2, 7)
+    _, cv = _cv(x, y, np.ones(N), folds, ci, np.ones(B), sg, LAMBDA_GRID, 5)
+    model, pd = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv, sg, LAMBDA_GRID, scale_grid, n_folds=5,
+                        n_passes=2)
+    ref = lscde_ref.refine_per_dim(x, y, folds, ci, float(sg[int(cv.sigma_index)]), int(cv.lambda_index),
+                                   float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, scale_grid, 5, 2)
+    # The search moved: lambda away from the shared optimum's, and the irrelevant x_3 switched off.
+    assert ref["lam"] != float(LAMBDA_GRID[int(cv.lambda_index)]) and ref["scales"][2] == scale_grid.max()
+    np.testing.assert_array_equal(pd.scales, ref["scales"])
+    assert float(model.lam) == ref["lam"]
+    np.testing.assert_allclose(pd.score, ref["score"], rtol=1e-9)
+    np.testing.assert_allclose(model.alpha, ref["alpha"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(pd.off, ref["scales"] >= scale_grid.max())
+    assert float(pd.score) < float(pd.shared_score)
+
+
+def test_lscde__per_dim_float32_jit_matches_eager():
+    """Every candidate row of the per-dimension grid under jit + vmap equals eager evaluation (XLA:CPU once
+    miscompiled the literal per-dimension sum; the kernels use scaled coordinates instead)."""
+    x, y, ci = _data(seed=15)
+    d = lscde._CVData(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), jnp.ones(N), jnp.arange(N) % 5,
+                      jnp.asarray(ci), jnp.ones(B), 5, False, "nll", 8)
+    cand = np.ones((7, DX + DY), np.float32)
+    cand[:, 0] = np.logspace(-1, 2, 7)
+    lg = jnp.asarray(LAMBDA_GRID, jnp.float32)
+    jitted = jax.jit(lambda c: lscde._grid_scores(d, c, lg))(cand)
+    eager = lscde._grid_scores(d, jnp.asarray(cand), lg)
+    np.testing.assert_allclose(jitted, eager, rtol=1e-5)
+
+
+def test_lscde__padded_per_dim_search_equals_unpadded(x64):
+    x, y, ci = _data(seed=16)
+    xp, yp, weight, real, cip, kmask, kreal = _pad(x, y, ci, n_extra=13, b_extra=9, seed=5)
+    folds = np.arange(N) % 5
+    folds_p = np.random.default_rng(7).integers(0, 5, xp.shape[0])
+    folds_p[real] = folds
+    sg, scale_grid = np.logspace(-0.5, 1.5, 7), np.logspace(-1, 2, 7)
+    _, cv0 = _cv(x, y, np.ones(N), folds, ci, np.ones(B), sg, LAMBDA_GRID, 5)
+    _, cv1 = _cv(xp, yp, weight, folds_p, cip, kmask, sg, LAMBDA_GRID, 5)
+    m0, pd0 = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv0, sg, LAMBDA_GRID, scale_grid, n_folds=5)
+    m1, pd1 = _refine(xp, yp, weight, folds_p, cip, kmask, cv1, sg, LAMBDA_GRID, scale_grid, n_folds=5)
+    np.testing.assert_array_equal(pd1.scales, pd0.scales)
+    assert float(m1.lam) == float(m0.lam)
+    np.testing.assert_allclose(pd1.score, pd0.score, rtol=1e-10)
+    np.testing.assert_allclose(m1.alpha[kreal], m0.alpha, rtol=1e-10, atol=1e-13)
+    xq = np.random.default_rng(8).uniform(0, 3, (N, DX))
+    np.testing.assert_allclose(_cond_mean(m1, xq), _cond_mean(m0, xq), rtol=1e-10, atol=1e-11)

@@ -427,11 +427,11 @@ def refine_per_dim(
         better = scores[ci, cli] < best
         return (
             jnp.where(better, cand[ci], scales),
-            jnp.where(better, cli, li),
+            jnp.where(better, cli.astype(jnp.int32), li),
             jnp.where(better, scores[ci, cli], best),
         )
 
-    start = (jnp.ones((n_dims,), sigma0.dtype), cv.lambda_index, shared_score)
+    start = (jnp.ones((n_dims,), sigma0.dtype), jnp.asarray(cv.lambda_index, jnp.int32), shared_score)
     scales, li, best = jax.lax.fori_loop(0, n_passes * n_dims, step, start)
     model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, sigma0 * scales, lambda_grid[li])
     off = scales >= jnp.max(scale_grid)

@@ -209,3 +209,105 @@ def fit_cv(x, y, fold_ids, centre_idx, sigma_grid, lambda_grid, n_folds: int, ma
     u, v = x[centre_idx], y[centre_idx]
     alpha = fit(x, y, u, v, sigma, lam)
     return dict(alpha=alpha, u=u, v=v, sigma=sigma, lam=lam, scores=scores)
+
+
+# ---------------------------------------------------------------- per-dimension widths (beyond eq. 5)
+# widths: [dx + dy], expert dimensions first. Written as products over dimensions of 1-D Gaussians, so the
+# kernel's per-dimension form is checked against its factorisation.
+
+
+def _gauss_1d(a, b, width) -> np.ndarray:
+    """exp(-(a_i - b_j)^2 / 2 width^2) for one coordinate, [n, m]."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    return np.exp(-((a[:, None] - b[None, :]) ** 2) / (2.0 * width**2))
+
+
+def kernel_pd(x, u, widths) -> np.ndarray:
+    """prod_d exp(-(x_id - u_ld)^2 / 2 w_d^2), [n, b]."""
+    x, u = _as_2d(x), _as_2d(u)
+    out = np.ones((x.shape[0], u.shape[0]))
+    for d in range(x.shape[1]):
+        out *= _gauss_1d(x[:, d], u[:, d], widths[d])
+    return out
+
+
+def design_pd(x, y, u, v, widths) -> tuple[np.ndarray, np.ndarray]:
+    """H, h with per-dimension widths: the y-integral of two Gaussians per agent dimension e is
+    sqrt(pi) w_e exp(-(v_le - v_l'e)^2 / 4 w_e^2)."""
+    x, y, v = _as_2d(x), _as_2d(y), _as_2d(v)
+    dx = x.shape[1]
+    wx, wy = np.asarray(widths[:dx], float), np.asarray(widths[dx:], float)
+    kx = kernel_pd(x, u, wx)
+    hy = np.ones((v.shape[0], v.shape[0]))
+    for e in range(y.shape[1]):
+        hy *= np.sqrt(np.pi) * wy[e] * _gauss_1d(v[:, e], v[:, e], np.sqrt(2.0) * wy[e])
+    H = hy * (kx.T @ kx) / x.shape[0]
+    h = (kx * kernel_pd(y, v, wy)).mean(axis=0)
+    return H, h
+
+
+def fit_pd(x, y, u, v, widths, lam) -> np.ndarray:
+    H, h = design_pd(x, y, u, v, widths)
+    return np.maximum(np.linalg.solve(H + lam * np.eye(H.shape[0]), h), 0.0)
+
+
+def density_pd(x, y, u, v, alpha, widths) -> np.ndarray:
+    """p(y_i|x_i) = sum_l alpha_l k(x_i,u_l) k(y_i,v_l) / (prod_e sqrt(2 pi) w_e sum_l alpha_l k(x_i,u_l))."""
+    x, y = _as_2d(x), _as_2d(y)
+    dx = x.shape[1]
+    wx, wy = np.asarray(widths[:dx], float), np.asarray(widths[dx:], float)
+    alpha = np.asarray(alpha, dtype=np.float64)
+    kx = kernel_pd(x, u, wx)
+    num = (kx * kernel_pd(y, v, wy)) @ alpha
+    z = np.prod(np.sqrt(2.0 * np.pi) * wy) * (kx @ alpha)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(z > 0.0, num / np.where(z > 0.0, z, 1.0), 0.0)
+
+
+def conditional_mean_pd(x, u, v, alpha, widths) -> np.ndarray:
+    """m(x) of eq. 7 with per-dimension expert widths, [n, dy] (no fallback: callers keep Z(x) > 0)."""
+    x = _as_2d(x)
+    w = kernel_pd(x, u, np.asarray(widths[: x.shape[1]], float)) * np.asarray(alpha, float)[None, :]
+    return (w @ _as_2d(v)) / w.sum(axis=1, keepdims=True)
+
+
+def cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds: int) -> np.ndarray:
+    """Held-out -mean log p per lambda [n_lambda], mean over folds, at fixed per-dimension widths."""
+    x, y = _as_2d(x), _as_2d(y)
+    fold_ids = np.asarray(fold_ids)
+    u, v = x[np.asarray(centre_idx)], y[np.asarray(centre_idx)]
+    scores = np.zeros(len(lambda_grid))
+    for k in range(n_folds):
+        test = fold_ids == k
+        H, h = design_pd(x[~test], y[~test], u, v, widths)
+        for j, lam in enumerate(lambda_grid):
+            alpha = np.maximum(np.linalg.solve(H + lam * np.eye(H.shape[0]), h), 0.0)
+            p = density_pd(x[test], y[test], u, v, alpha, widths)
+            scores[j] += -np.mean(np.log(np.maximum(p, DENSITY_FLOOR)))
+    return scores / n_folds
+
+
+def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_score, lambda_grid, scale_grid,
+                   n_folds: int, n_passes: int) -> dict:
+    """Coordinate-wise search of per-dimension scales s_d (widths s_d sigma0), from all s_d = 1 and the shared
+    optimum's lambda and score: each pass visits every dimension and tries every (scale, lambda); the first
+    minimum (scale-major) replaces the current point only if strictly lower. Returns dict(scales, lam, score,
+    alpha) with alpha refitted on all samples."""
+    x, y = _as_2d(x), _as_2d(y)
+    n_dims = x.shape[1] + y.shape[1]
+    scales = np.ones(n_dims)
+    li, best = int(lambda_index0), float(start_score)
+    for _ in range(n_passes):
+        for d in range(n_dims):
+            table = np.zeros((len(scale_grid), len(lambda_grid)))
+            for i, s in enumerate(scale_grid):
+                trial = scales.copy()
+                trial[d] = s
+                table[i] = cv_scores_pd(x, y, fold_ids, centre_idx, sigma0 * trial, lambda_grid, n_folds)
+            i, j = np.unravel_index(np.argmin(table), table.shape)
+            if table[i, j] < best:
+                scales[d], li, best = scale_grid[i], j, table[i, j]
+    u, v = x[np.asarray(centre_idx)], y[np.asarray(centre_idx)]
+    alpha = fit_pd(x, y, u, v, sigma0 * scales, lambda_grid[li])
+    return dict(scales=scales, lam=float(lambda_grid[li]), score=best, alpha=alpha)
