@@ -139,3 +139,58 @@ def test_api__lazy_export_list_matches_the_module():
 
     # jaxal/__init__.py lists the API names itself so `import jaxal` does not import JAX; keep them in step.
     assert set(jaxal._API) == set(api.__all__)
+
+
+def _irrelevant_dim_problem(seed, n=100, side=7, zspan=3.0):
+    """Learner (y1, y2) on a 7 x 7 grid; the expert sees (y1, y2, z) with z uniform and irrelevant; demonstrations
+    sit at the goal (5, 1) with random z."""
+    rng = np.random.default_rng(seed)
+    y = rng.integers(0, side, (n, 2)).astype(np.float32)
+    x = np.concatenate([y, zspan * rng.integers(0, side, (n, 1))], 1).astype(np.float32)
+    goal = np.array([5.0, 1.0], np.float32)
+    demos = np.concatenate([np.broadcast_to(goal, (6, 10, 2)), zspan * rng.integers(0, side, (6, 10, 1))], -1)
+    return x, y, demos.astype(np.float32), goal
+
+
+def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
+    """With an uninformative z, the per-dimension widths down-weight z (at least tenfold, off in some draws) and the
+    demonstrations' feature expectation puts more of its mass on the goal, recovering it more often than eq. 5."""
+    mdp = jaxal.grid_mdp((7, 7))
+    feats = jaxal.onehot_features(mdp.state_features)
+    hits, mass, z_scale = {"shared": 0, "per_dim": 0}, {"shared": 0.0, "per_dim": 0.0}, []
+    for seed in range(6):
+        x, y, demos, goal = _irrelevant_dim_problem(seed)
+        gi = int(np.flatnonzero((np.asarray(mdp.state_features) == goal).all(1))[0])
+        for bw in ("shared", "per_dim"):
+            m = jaxal.fit_mapping(x, y, key=jax.random.key(seed), bandwidth=bw)
+            f = np.asarray(m.feature_expectation(demos, feats, 0.9))
+            hits[bw] += int(np.argmax(f) == gi)
+            mass[bw] += f[gi] / f.sum() / 6
+            if bw == "per_dim":
+                z_scale.append(float(m.per_dim.scales[2]))
+                assert m.sigma.shape == (5,) and bool(m.per_dim.score <= m.per_dim.shared_score)
+                assert bool(m.per_dim.off[2]) == (z_scale[-1] == max(jaxal.DEFAULT_SCALE_GRID))
+    assert min(z_scale) >= 10.0 and max(z_scale) == max(jaxal.DEFAULT_SCALE_GRID), z_scale
+    assert hits["per_dim"] > hits["shared"], hits
+    assert mass["per_dim"] > mass["shared"] + 0.2, mass
+
+
+def test_fit_mapping__bad_bandwidth_arguments_name_the_argument():
+    x, y = _pairs(jax.random.key(0))
+    for kwargs, name in [({"bandwidth": "perdim"}, "bandwidth="), ({"bandwidth": "per_dim", "scale_grid": ()},
+                         "scale_grid="), ({"bandwidth": "per_dim", "scale_grid": (1.0, 0.0)}, "scale_grid="),
+                         ({"bandwidth": "per_dim", "scale_grid": (1e7,)}, "scale_grid="),
+                         ({"bandwidth": "per_dim", "n_passes": 0}, "n_passes=")]:
+        with pytest.raises(ValueError, match=name):
+            jaxal.fit_mapping(x, y, key=jax.random.key(1), **kwargs)
+
+
+def test_apprenticeship__per_dim_bandwidth_reaches_the_fit():
+    x, y, demos, goal = _irrelevant_dim_problem(0, n=30)
+    mdp = jaxal.grid_mdp((7, 7))
+    res = jaxal.apprenticeship(jax.random.key(0), (x, y), demos, mdp, jaxal.onehot_features(mdp.state_features),
+                               bandwidth="per_dim", n_samples=50, n_iters=20, n_sweeps=50, n_kernels=30)
+    assert res.mapping.sigma.shape == (5,) and res.mapping.per_dim is not None
+    with pytest.raises(ValueError, match="bandwidth="):
+        jaxal.apprenticeship(jax.random.key(0), (x, y), demos, mdp, jaxal.onehot_features(mdp.state_features),
+                             bandwidth="both", n_samples=50, n_iters=20, n_sweeps=50, n_kernels=30)

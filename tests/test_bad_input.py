@@ -36,6 +36,8 @@ CLI_CASES = [
     (["lscde.sigma_grid=[1e-9,1.0]"], ["lscde.sigma_grid=1e-09", "[1e-06, 1e+06]"]),
     (["lscde.lambda_grid=[0.1,1e13]"], ["lscde.lambda_grid=10000000000000.0", "[1e-12, 1e+12]"]),
     (["lscde.score=kl"], ["lscde.score='kl'", "['nll', 'squared']"]),
+    (["lscde.bandwidth=wide"], ["lscde.bandwidth='wide'", "['shared', 'per_dim']"]),
+    (["lscde.scale_grid=[0.5,0]"], ["lscde.scale_grid=0.0", "scales > 0"]),
     (["lscde.n_folds=1"], ["lscde.n_folds=1", ">= 2"]),
     (["reirl.epsilon=-0.1"], ["reirl.epsilon=-0.1", "[0, 1e+30]"]),
     (["reirl.step_size=0"], ["reirl.step_size=0.0", "(0, 1e+30]"]),
@@ -139,6 +141,13 @@ LOAD_CASES = [
     (G, {"lscde.sigma_grid": ["nan"]}, "lscde.sigma_grid"),
     (G, {"lscde.sigma_grid": ["wide"]}, "lscde.sigma_grid[0]"),
     (G, {"lscde.sigma_grid": 0.5}, "lscde.sigma_grid"),
+    (G, {"lscde.bandwidth": "per-dim"}, "lscde.bandwidth"),
+    (G, {"lscde.scale_grid": []}, "lscde.scale_grid"),
+    (G, {"lscde.scale_grid": [-1.0]}, "lscde.scale_grid"),
+    (G, {"lscde.scale_grid": [1e6]}, "lscde.scale_grid"),  # x max(sigma_grid) 31.6: beyond 1e6
+    (G, {"lscde.scale_grid": [1e-5]}, "lscde.scale_grid"),  # x min(sigma_grid) 0.03: below 1e-6
+    (G, {"lscde.scale_grid": ["inf"]}, "lscde.scale_grid"),
+    (G, {"lscde.per_dim_passes": 0}, "lscde.per_dim_passes"),
     (G, {"lscde.lambda_grid": []}, "lscde.lambda_grid"),
     (G, {"lscde.lambda_grid": [1e-13]}, "lscde.lambda_grid"),
     (G, {"lscde.lambda_grid": ["inf"]}, "lscde.lambda_grid"),
