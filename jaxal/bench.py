@@ -781,6 +781,15 @@ def bench_lscde(b: Bench) -> None:
 
     ours1 = jax.jit(fit).lower(Xj[0], Yj[0], Cj[0]).compile()
     oursR = jax.jit(jax.vmap(fit)).lower(Xj, Yj, Cj).compile()
+    scale_grid = jnp.asarray(s.scale_grid, jnp.float32)
+
+    def fit_per_dim(x, y, c):  # the shared CV, then the per-dimension search from its optimum (Proposed (per-dim))
+        _, cv = lscde.cross_validate(x, y, w, folds, c, kmask, sg, lg, n_folds, fold_size=-(-n // n_folds))
+        model, pd = lscde.refine_per_dim(x, y, w, folds, c, kmask, cv, sg, lg, scale_grid, n_folds, s.per_dim_passes,
+                                         fold_size=-(-n // n_folds))
+        return model.alpha, pd.scales
+
+    pdR = jax.jit(jax.vmap(fit_per_dim)).lower(Xj, Yj, Cj).compile()
 
     def np_fit(r):
         return lscde_ref.fit_cv(X[r], Y[r], fold_np, Cidx[r], sigma_grid, lambda_grid, n_folds)
@@ -789,7 +798,8 @@ def bench_lscde(b: Bench) -> None:
         return [np_fit(r) for r in range(plan.lscde_reps)]
 
     t = alternate({"ours1": lambda: ours1(Xj[0], Yj[0], Cj[0]), "np1": lambda: (np_fit(0), None)[1],
-                   "oursR": lambda: oursR(Xj, Yj, Cj), "npR": lambda: (np_all(), None)[1]}, plan.runs)
+                   "oursR": lambda: oursR(Xj, Yj, Cj), "npR": lambda: (np_all(), None)[1],
+                   "pdR": lambda: pdR(Xj, Yj, Cj)}, plan.runs)
     _, si, li = oursR(Xj, Yj, Cj)
     ref = np_all()
     same = sum(int(np.isclose(sigma_grid[int(si[r])], m["sigma"]) and np.isclose(lambda_grid[int(li[r])], m["lam"]))
@@ -805,6 +815,16 @@ def bench_lscde(b: Bench) -> None:
     flops = plan.lscde_reps * lscde_flops(n, b_, 3, 2, len(sigma_grid), n_folds, len(lambda_grid))
     nbytes = 4.0 * plan.lscde_reps * (n * 5 + b_ + 2 * b_)  # samples and centres in, alpha and choices out
     b.shared["floor_lscde"] = (med(t["oursR"]), flops, nbytes, xla_flops(oursR), plan.lscde_reps)
+    steps = s.per_dim_passes * 5 * len(s.scale_grid)  # candidate widths scored, as many (fold x lambda) fits each
+    b.add("lscde20_per_dim", med(t["pdR"]), "lscde20 (the shared CV alone)", med(t["oursR"]),
+          ratio=med(t["pdR"]) / med(t["oursR"]), runs=plan.runs,
+          what=what + f", then the per-dimension search ({s.per_dim_passes} passes x 5 dimensions x "
+                      f"{len(s.scale_grid)} scales), {plan.lscde_reps} repetitions (vmap)",
+          note=f"ratio = per-dim / shared: the search scores {steps} candidate widths against the shared grid's "
+               f"{len(sigma_grid)}, so {(steps + len(sigma_grid)) / len(sigma_grid):.1f}x the shared CV's work is "
+               "its floor in units of the shared CV")
+    pd_flops = plan.lscde_reps * lscde_flops(n, b_, 3, 2, len(sigma_grid) + steps, n_folds, len(lambda_grid))
+    b.shared["floor_lscde_per_dim"] = (med(t["pdR"]), pd_flops, nbytes, xla_flops(pdR), plan.lscde_reps)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -1008,6 +1028,14 @@ def bench_floors(b: Bench, rates: dict) -> None:
               what=f"LSCDE CV, {reps} repetitions (lscde20_vs_numpy) against its floor",
               note=f"{flops:.3g} flops (per (sigma, fold) one (4/3) b^3 tridiagonal reduction serving every lambda), "
                    f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls (eigh, Cholesky) not included; "
+                   "ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
+    if "floor_lscde_per_dim" in b.shared:
+        seconds, flops, nbytes, xla, reps = b.shared["floor_lscde_per_dim"]
+        floor = floor_seconds(flops, nbytes, rates)
+        b.add("floor_lscde20_per_dim", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
+              what=f"LSCDE CV and the per-dimension search, {reps} repetitions (lscde20_per_dim) against its floor",
+              note=f"{flops:.3g} flops (lscde_flops with every candidate width of the search as one more sigma), "
+                   f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls not included; "
                    "ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
     if "floor_reirl" in b.shared:
         seconds, flops, nbytes, xla, cand, T, ours_cand = b.shared["floor_reirl"]
