@@ -20,10 +20,10 @@ def test_cli__grid_smoke_run_writes_every_output(tmp_path):
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == CSV_HEADER
     methods = {r[0] for r in rows[1:]}
-    assert methods == {"Proposed", "Proposed (density)", "LinearRegression", "Optimal", "Random"}
+    assert methods == {"Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random"}
     assert {r[1] for r in rows[1:]} == {"(3,3,3)", "(4,4,1)"}
     res = json.loads((run_dir / "results.json").read_text())
-    assert res["batch_shape"] == [2, 5, 1, 2]
+    assert res["batch_shape"] == [2, 6, 1, 2]
     assert res["timing"]["compile_s"] > 0 and res["timing"]["run_s"] > 0
     assert "jax" in res["environment"] and "device" in res["environment"]
     optimal = res["per_repetition"]["(3,3,3)"]["Optimal"]

@@ -28,7 +28,7 @@ def tiny_result(tiny):
 def test_experiment__batch_equals_loop_over_repetitions(tiny, tiny_result):
     s, dom = tiny
     res = tiny_result
-    assert res.batch_shape == (2, 5, 1, 3)
+    assert res.batch_shape == (2, len(config.METHODS), 1, 3)
     one = jax.jit(experiment.make_repetition(dom, s))
     dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
     keys = experiment.repetition_keys(s.experiment.seed, s.experiment.n_reps)

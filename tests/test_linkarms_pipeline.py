@@ -215,7 +215,7 @@ def test_linkarms_cli__optimal_is_exact(cli_run):
         r = rows[("Optimal", "a", metric)]
         assert (float(r["mean"]), float(r["sd"])) == (value, 0.0), r
     res = json.loads((run_dir / "results.json").read_text())
-    assert res["batch_shape"] == [2, 5, 1, 2] and res["conditions"] == ["a", "b"]
+    assert res["batch_shape"] == [2, 6, 1, 2] and res["conditions"] == ["a", "b"]
     opt = res["per_repetition"]["a"]["Optimal"]
     assert opt["goal_reached"] == [1.0, 1.0] and all(opt["terminal_fixed"])
     assert res["summary"]["reirl_nonfinite_steps"] == 0 and res["summary"]["lscde_fallbacks"] == 0
