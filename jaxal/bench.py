@@ -80,7 +80,7 @@ class Plan:
     loop_reps: int  # repetitions the Python loops run (their per-repetition cost is scaled to n_reps)
     numpy_reps: int  # repetitions (x 3 goals) of the float64 NumPy reference per run
     grid: dict  # config sections on top of the paper's settings (the grid stays 15 x 15 as grid_ref needs)
-    methods: tuple | None  # None: all five
+    methods: tuple | None  # None: the default method list
     table3_sweep: tuple | None  # None: skipped
     table3_reps: int
     cold_runs: int  # CLI subprocesses: the 1st with an empty compilation cache, the 2nd with that cache
@@ -99,8 +99,11 @@ class Plan:
     copy_mib: int
 
 
+# The grid rows run the five methods grid_ref implements, so they stay comparable with it and with earlier runs; the
+# per-dimension search beyond eq. 5 has its own rows (lscde20_per_dim, floor_lscde20_per_dim).
+GRID_METHODS = tuple(m for m in config.METHODS if m != "Proposed (per-dim)")
 FULL = Plan(
-    name="full", runs=5, n_reps=20, loop_reps=20, numpy_reps=1, grid={}, methods=None,
+    name="full", runs=5, n_reps=20, loop_reps=20, numpy_reps=1, grid={}, methods=GRID_METHODS,
     table3_sweep=(10, 25, 50, 100, 150, 200), table3_reps=20, cold_runs=2, vi_shape=(15, 15, 15), vi_goals=20,
     lscde_n=100, lscde_grids=None, lscde_reps=20, scaling_reps=(1, 5, 20, 80, 320),
     scaling_grids=((15, (15, 15, 15), 5, 5), (30, (30, 30, 30), 2, 3), (60, (60, 60, 15), 1, 1)), big_runs=1,
