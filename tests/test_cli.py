@@ -24,6 +24,10 @@ def test_cli__grid_smoke_run_writes_every_output(tmp_path):
     assert {r[1] for r in rows[1:]} == {"(3,3,3)", "(4,4,1)"}
     res = json.loads((run_dir / "results.json").read_text())
     assert res["batch_shape"] == [2, 6, 1, 2]
+    lc = res["lscde"]  # the per-dimension widths of every repetition, expert dimensions first: [n_sweep, reps, 3 + 2]
+    assert len(lc["per_dim_sigma"][0]) == 2 and len(lc["per_dim_sigma"][0][0]) == 5
+    assert len(lc["per_dim_off"][0][0]) == 5 and all(s <= t for s, t in zip(lc["per_dim_score"][0],
+                                                                           lc["shared_score"][0], strict=True))
     assert res["timing"]["compile_s"] > 0 and res["timing"]["run_s"] > 0
     assert "jax" in res["environment"] and "device" in res["environment"]
     optimal = res["per_repetition"]["(3,3,3)"]["Optimal"]

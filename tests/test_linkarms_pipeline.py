@@ -23,7 +23,7 @@ from jaxal.core import mdp, reirl
 from jaxal.domains import linkarms as L
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-METHODS = ["Proposed", "Proposed (density)", "LinearRegression", "Optimal", "Random"]
+METHODS = ["Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random"]
 STRAIGHT_UP = [0.0, 1.0, 0.0, 2.0, 0.0, 3.0]
 # Small but sufficient: with these, Optimal reaches the straight-up goal exactly in every repetition.
 SMALL = ["experiment.n_reps=2", "reirl.n_iters=50", "reirl.n_samples=100", "vi.n_sweeps=400"]
