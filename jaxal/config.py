@@ -35,6 +35,7 @@ BANDWIDTHS = ("shared", "per_dim")
 SIGMA_RANGE = (1e-6, 1e6)
 LAMBDA_RANGE = (1e-12, 1e12)
 WIDTH_RANGE = (1e-6, 1e6)
+SCALE_RANGE = (1e-6, 1e6)  # per-dimension multiples of sigma; the widths stay in SIGMA_RANGE (clipped)
 FLOAT32_SAFE = 1e30  # the largest step size or margin accepted (float32 overflows at 3.4e38)
 SEED_MAX = 2**32 - 1  # jax.random.key keeps 32 bits of the seed: 2**32 would be seed 0 again
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]*"  # experiment.name names output files (table3.csv, ...)
@@ -359,7 +360,7 @@ def validate_sections(s: Settings) -> None:
         )
     _check(lc.score in LSCDE_SCORES, "lscde.score", lc.score, f"one of {list(LSCDE_SCORES)}")
     _check(lc.bandwidth in BANDWIDTHS, "lscde.bandwidth", lc.bandwidth, f"one of {list(BANDWIDTHS)}")
-    validate_scale_grid(lc.scale_grid, lc.sigma_grid, "lscde.scale_grid")
+    validate_scale_grid(lc.scale_grid, "lscde.scale_grid")
     _check(lc.per_dim_passes >= 1, "lscde.per_dim_passes", lc.per_dim_passes, "an integer >= 1")
     _check(0.0 <= r.gamma < 1.0, "reirl.gamma", r.gamma, "a discount rate in [0, 1)")
     _check(_real_in(r.epsilon, 0.0, FLOAT32_SAFE), "reirl.epsilon", r.epsilon, f"a margin in [0, {FLOAT32_SAFE:g}]")
@@ -391,15 +392,14 @@ def validate_sections(s: Settings) -> None:
     _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1")
 
 
-def validate_scale_grid(scale_grid: Sequence, sigma_grid: Sequence, key: str) -> None:
-    """Per-dimension scales: a non-empty list of reals > 0 whose products with every sigma_grid width stay in
-    ``SIGMA_RANGE`` (the per-dimension widths obey the shared width's rule)."""
-    lo, hi = SIGMA_RANGE
-    allowed = f"a non-empty list of scales > 0 with every sigma_grid x scale width in [{lo:g}, {hi:g}]"
+def validate_scale_grid(scale_grid: Sequence, key: str) -> None:
+    """Per-dimension scales: a non-empty list of reals in ``SCALE_RANGE`` (the widths they give are clipped to
+    ``SIGMA_RANGE`` by the search)."""
+    lo, hi = SCALE_RANGE
+    allowed = f"a non-empty list of scales in [{lo:g}, {hi:g}] (multiples of the shared sigma)"
     _check(len(scale_grid) >= 1, key, list(scale_grid), allowed)
     for v in scale_grid:
-        _check(_real_in(v, 0.0, np.inf) and v > 0, key, v, allowed)
-        _check(min(sigma_grid) * v >= lo and max(sigma_grid) * v <= hi, key, v, allowed)
+        _check(_real_in(v, lo, hi), key, v, allowed)
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:

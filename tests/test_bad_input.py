@@ -37,7 +37,7 @@ CLI_CASES = [
     (["lscde.lambda_grid=[0.1,1e13]"], ["lscde.lambda_grid=10000000000000.0", "[1e-12, 1e+12]"]),
     (["lscde.score=kl"], ["lscde.score='kl'", "['nll', 'squared']"]),
     (["lscde.bandwidth=wide"], ["lscde.bandwidth='wide'", "['shared', 'per_dim']"]),
-    (["lscde.scale_grid=[0.5,0]"], ["lscde.scale_grid=0.0", "scales > 0"]),
+    (["lscde.scale_grid=[0.5,0]"], ["lscde.scale_grid=0.0", "scales in [1e-06, 1e+06]"]),
     (["lscde.n_folds=1"], ["lscde.n_folds=1", ">= 2"]),
     (["reirl.epsilon=-0.1"], ["reirl.epsilon=-0.1", "[0, 1e+30]"]),
     (["reirl.step_size=0"], ["reirl.step_size=0.0", "(0, 1e+30]"]),
@@ -144,8 +144,8 @@ LOAD_CASES = [
     (G, {"lscde.bandwidth": "per-dim"}, "lscde.bandwidth"),
     (G, {"lscde.scale_grid": []}, "lscde.scale_grid"),
     (G, {"lscde.scale_grid": [-1.0]}, "lscde.scale_grid"),
-    (G, {"lscde.scale_grid": [1e6]}, "lscde.scale_grid"),  # x max(sigma_grid) 3: beyond 1e6
-    (G, {"lscde.scale_grid": [1e-7]}, "lscde.scale_grid"),  # x min(sigma_grid) 0.3: below 1e-6
+    (G, {"lscde.scale_grid": [2e6]}, "lscde.scale_grid"),
+    (G, {"lscde.scale_grid": [1e-7]}, "lscde.scale_grid"),
     (G, {"lscde.scale_grid": ["inf"]}, "lscde.scale_grid"),
     (G, {"lscde.per_dim_passes": 0}, "lscde.per_dim_passes"),
     (G, {"lscde.lambda_grid": []}, "lscde.lambda_grid"),
@@ -223,7 +223,7 @@ def test_bad_input__load_rejects_and_names_the_key(domain, overrides, key):
     [
         (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.scale_grid": [1.0], "lscde.lambda_grid": [1e-12, 1e12],
              "features.rbf_width": 1e-6}),
-        (G, {"lscde.sigma_grid": [0.3, 3.0], "lscde.scale_grid": [1e6 / 3.0, 1e-6 / 0.3]}),
+        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.scale_grid": [1e-6, 1e6]}),  # widths clipped to the range
         (G, {"experiment.seed": 2**32 - 1, "reirl.gamma": 0.0, "reirl.epsilon": 0.0, "reirl.max_backtracks": 0}),
         (G, {"lscde.n_folds": 20, "domain.n_paired": 20}),
         (G, {"experiment.name": "my-run_1.b", "experiment.devices": "auto"}),

@@ -179,10 +179,10 @@ def test_degenerate__sigma_far_too_small(degenerate, monkeypatch, tmp_path):
 
 def test_degenerate__sigma_far_too_large(degenerate, monkeypatch, tmp_path):
     """sigma = 1e4..1e6: every kernel is 1, H is rank one, every Cholesky factorisation fails in float32: alpha = 0
-    in every fit, and every demonstration sample of both LSCDE methods falls back to its nearest centre."""
+    in every fit, and every demonstration sample of the three LSCDE methods falls back to its nearest centre."""
     out, _ = _run(degenerate, monkeypatch, tmp_path, **{"lscde.sigma_grid": [1e4, 1e5, 1e6]})
     assert out["summary"]["lscde_all_alpha_zero"] == N_REPS
-    assert out["summary"]["lscde_fallbacks"] == N_REPS * N_CONDITIONS * 2 * N_STEPS
+    assert out["summary"]["lscde_fallbacks"] == N_REPS * N_CONDITIONS * 3 * N_STEPS
     assert np.all(_metric(out, "LinearRegression", "lscde_fallbacks") == 0)
 
 

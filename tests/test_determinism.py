@@ -102,8 +102,10 @@ def test_determinism__float64_agrees_with_float32_on_every_reported_metric(runs)
     assert seen >= set(EXACT) | set(TOLERANCE), seen  # every metric of the grid was compared
     for k, v32 in f32["lscde"].items():
         a, b = np.asarray(v32), np.asarray(f64["lscde"][k])
-        # the same (sigma, lambda) chosen from the same grids (float32 grid values vs float64 ones)
-        np.testing.assert_allclose(b.astype(float), a.astype(float), rtol=1e-6, err_msg=k)
+        # the same (sigma, lambda) and per-dimension widths chosen from the same grids (float32 grid values vs
+        # float64 ones); the held-out scores behind the choices are continuous and follow float32 rounding
+        rtol = 1e-4 if k.endswith("_score") else 1e-6
+        np.testing.assert_allclose(b.astype(float), a.astype(float), rtol=rtol, err_msg=k)
     for k in ("lscde_fallbacks", "lscde_all_alpha_zero", "reirl_nonfinite_steps", "constant_rewards",
               "argmax_unstable", "sigma_at_edge", "lambda_at_edge"):
         assert f32["summary"][k] == f64["summary"][k], k

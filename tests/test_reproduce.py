@@ -94,4 +94,4 @@ def test_reproduce__quick_grid_runs_for_real(tmp_path):
     assert "**Table I: policy loss L [1e-2]**" in text and "**Table II: terminal state" in text
     assert "](grid/fig2_reward.png)" in text and os.path.getsize(os.path.join(root, "grid", "fig2_reward.png")) > 1000
     with open(os.path.join(root, "grid", "results.json")) as fh:
-        assert json.load(fh)["batch_shape"] == [3, 5, 1, 2]
+        assert json.load(fh)["batch_shape"] == [3, 6, 1, 2]

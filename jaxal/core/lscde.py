@@ -26,6 +26,9 @@ import jax.numpy as jnp
 DENSITY_FLOOR = 2.2e-16
 SCORES = ("nll", "squared")
 BANDWIDTHS = ("shared", "per_dim")
+# Per-dimension widths s_d sigma* are kept in the range allowed for sigma itself (README "Bad input": beyond it the
+# kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale grid.
+WIDTH_RANGE = (1e-6, 1e6)
 
 
 class LSCDEModel(NamedTuple):
@@ -370,6 +373,10 @@ def cross_validate(
     return model, cv
 
 
+def _widths(sigma0: jax.Array, scales: jax.Array) -> jax.Array:
+    return jnp.clip(sigma0 * scales, *WIDTH_RANGE)
+
+
 def refine_per_dim(
     x: jax.Array,
     y: jax.Array,
@@ -402,7 +409,8 @@ def refine_per_dim(
     Args:
       cv: the shared cross-validation of the same data (``cross_validate`` with the same folds and centres).
       sigma_grid, lambda_grid: the grids ``cv`` was computed on.
-      scale_grid: [n_scale] positive multiples of sigma* tried per dimension (Dynamic).
+      scale_grid: [n_scale] positive multiples of sigma* tried per dimension (Dynamic); the widths are clipped
+        to ``WIDTH_RANGE``.
       n_passes: static number of passes over the dimensions.
       Other arguments as in ``cross_validate``.
     Returns:
@@ -421,7 +429,7 @@ def refine_per_dim(
         scales, li, best = carry
         dim = i % n_dims
         cand = jnp.broadcast_to(scales, (scale_grid.shape[0], n_dims)).at[:, dim].set(scale_grid)
-        scores = _grid_scores(d, sigma0 * cand, lambda_grid)  # [n_scale, n_lambda]
+        scores = _grid_scores(d, _widths(sigma0, cand), lambda_grid)  # [n_scale, n_lambda]
         flat = jnp.argmin(scores)
         ci, cli = jnp.divmod(flat, n_lambda)
         better = scores[ci, cli] < best
@@ -433,6 +441,7 @@ def refine_per_dim(
 
     start = (jnp.ones((n_dims,), sigma0.dtype), jnp.asarray(cv.lambda_index, jnp.int32), shared_score)
     scales, li, best = jax.lax.fori_loop(0, n_passes * n_dims, step, start)
-    model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, sigma0 * scales, lambda_grid[li])
+    model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, _widths(sigma0, scales),
+                lambda_grid[li])
     off = scales >= jnp.max(scale_grid)
     return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score)
