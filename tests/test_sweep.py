@@ -182,11 +182,13 @@ def test_sweep__cli_small_sweep_one_row_per_point(tmp_path):
     res = _cli([*TINY_ARGS, "experiment.sweep.n_paired=[6,12]", f"hydra.run.dir={run_dir}"])
     assert res.returncode == 0, res.stderr[-3000:]
     rows = _read_csv(run_dir / "table3.csv")
-    assert [r["condition"] for r in rows] == ["6", "12"]
+    # experiment=table3 runs Proposed and Proposed (per-dim): one row per method and point
+    assert [(r["method"], r["condition"]) for r in rows] == [
+        ("Proposed", "6"), ("Proposed", "12"), ("Proposed (per-dim)", "6"), ("Proposed (per-dim)", "12")]
     assert {r["metric"] for r in rows} == {"policy_loss_1e-2"} and {r["n"] for r in rows} == {"2"}
-    assert len(_read_csv(run_dir / "table3_classic.csv")) == 2
+    assert len(_read_csv(run_dir / "table3_classic.csv")) == 4
     results = json.loads((run_dir / "results.json").read_text())
-    assert results["batch_shape"] == [1, 1, 2, 2]
+    assert results["batch_shape"] == [1, 2, 2, 2]
     assert results["batch_axes"][2] == "sweep" and results["sweep"]["n_paired"] == [6, 12]
     assert results["timing"]["run_s"] > 0 and results["timing"]["compile_s"] > 0
     assert (run_dir / "table3.md").exists() and (run_dir / "fig_table3.png").stat().st_size > 0
