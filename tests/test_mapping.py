@@ -253,3 +253,28 @@ def test_mapping__linear_feature_expectation_matches_numpy_loop(x64):
                     psi = np.exp(-((yy - STATES) ** 2).sum(1) / (2 * 0.7**2))
                 expect = expect + gamma**t * psi
         np.testing.assert_allclose(f, expect / 3, rtol=1e-12, atol=1e-14, err_msg=kind)
+
+
+def test_mapping__per_dim_mapping_in_both_modes(x64):
+    """bandwidth='per_dim' (standardised units): eq. 7's mean and the onehot density mode with per-dimension widths
+    against the float64 reference (the density of each state, normalised over the states, with each agent
+    dimension's own width)."""
+    x, y, ci = _data(seed=7)
+    fit = jax.jit(mapping.fit_lscde_mapping, static_argnames=("n_folds", "standardize", "bandwidth"))
+    lm = fit(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B), SIGMA_GRID, LAMBDA_GRID, n_folds=5,
+             standardize=True, bandwidth="per_dim", scale_grid=np.logspace(-1, 2, 7))
+    widths = np.asarray(lm.model.sigma)
+    assert widths.shape == (DX + DY,) and lm.per_dim is not None
+    u = lm.units
+    xq = np.random.default_rng(8).uniform(1, 5, (N, DX))
+    xs, ss = (xq - u.x_mean) / u.x_scale, (STATES - u.y_mean) / u.y_scale
+    alpha = np.asarray(lm.model.alpha)
+    w = lscde_ref.kernel_pd(xs, lm.model.u, widths[:DX]) * alpha[None, :]  # [N, b] unnormalised eq. 7 weights
+    v_orig = np.asarray(lm.model.v) * u.y_scale + u.y_mean
+    m, fb = _cond_mean_v(lm, xq)
+    assert not np.any(fb)
+    np.testing.assert_allclose(m, (w @ v_orig) / w.sum(1, keepdims=True), rtol=1e-10)
+    fmap = _fmap(STATES)
+    dens, _ = _lscde_psi_v("onehot", fmap, lm, xq, "density")
+    q = w @ lscde_ref.kernel_pd(ss, lm.model.v, widths[DX:]).T
+    np.testing.assert_allclose(dens, q / q.sum(1, keepdims=True), rtol=1e-9, atol=1e-13)
