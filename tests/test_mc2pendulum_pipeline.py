@@ -62,8 +62,8 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
         rows = list(csv.DictReader(fh))
     assert list(rows[0]) == ["method", "condition", "metric", "mean", "sd", "n"]
     got = {(r["method"], r["metric"]) for r in rows}
-    assert got == {(m, k) for m in ("LSCDE", "LinearRegression") for k in mp.TABLE_METRICS}
-    assert len(rows) == 6 and {r["condition"] for r in rows} == {"swing-up"}
+    assert got == {(m, k) for m in ("LSCDE", "LSCDE (per-dim)", "LinearRegression") for k in mp.TABLE_METRICS}
+    assert len(rows) == 9 and {r["condition"] for r in rows} == {"swing-up"}
     for r in rows:
         if r["metric"] != "first_below_episode":  # n counts only trials that got below the threshold
             assert int(r["n"]) == N_TRIALS
@@ -76,8 +76,8 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
     res = json.loads((tmp_path / "results.json").read_text())
     for key in ("settings", "per_trial", "learning_curves", "timing", "environment", "lscde", "pairs", "summary"):
         assert key in res, key
-    assert res["labels"] == ["LSCDE", "LinearRegression"]
-    assert res["methods"] == ["Proposed", "LinearRegression"]
+    assert res["labels"] == ["LSCDE", "LSCDE (per-dim)", "LinearRegression"]
+    assert res["methods"] == ["Proposed", "Proposed (per-dim)", "LinearRegression"]
     for key in ("irl_compile_s", "irl_run_s", "dpg_compile_s", "dpg_run_s", "total_s"):
         assert res["timing"][key] >= 0.0
     assert "jax" in res["environment"]
