@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 
 _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packaging.py holds them equal)
     "DEFAULT_LAMBDA_GRID",
+    "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
     "ApprenticeshipResult",
     "Features",

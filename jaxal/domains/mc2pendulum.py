@@ -630,6 +630,7 @@ EXPLORE_POLICIES = ("pump", "gaussian")
 METHOD_LABELS = {
     "Proposed": "LSCDE",
     "Proposed (density)": "LSCDE (density)",
+    "Proposed (per-dim)": "LSCDE (per-dim)",
     "LinearRegression": "LinearRegression",
     "Random": "Random",
 }
@@ -637,6 +638,7 @@ METHOD_COLOURS = {
     "Proposed": "tab:blue",
     "LinearRegression": "tab:red",
     "Proposed (density)": "tab:cyan",
+    "Proposed (per-dim)": "tab:purple",
     "Random": "tab:gray",
 }
 TABLE_METRICS = ("mean_steps", "first_below_episode", "success_share", "final_ma_below", "starts_success_share")
