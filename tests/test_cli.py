@@ -5,6 +5,9 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
+import pytest
+
 from jaxal.report import CSV_HEADER
 from tests.conftest import TINY_GRID, run_cli
 
@@ -32,3 +35,32 @@ def test_cli__grid_smoke_run_writes_every_output(tmp_path):
     with open(run_dir / "table2.csv") as fh:
         metrics = {r["metric"] for r in csv.DictReader(fh)}
     assert metrics == {"terminal_x", "terminal_y"}
+
+
+def test_cli__tables_are_the_per_repetition_mean_and_sample_sd(tmp_path):
+    """Every row of every table: mean and sd (ddof = 1) recomputed from results.json's per-repetition values,
+    and the Markdown table shows the same numbers."""
+    run_dir = tmp_path / "run"
+    proc = run_cli([*TINY_GRID, "experiment.n_reps=3"], run_dir)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads((run_dir / "results.json").read_text())
+    per = res["per_repetition"]
+    names = {"table1": {"policy_loss_1e-2"}, "table1_classic": {"policy_loss_classic"},
+             "table2": {"terminal_x", "terminal_y"}}
+    for name, metrics in names.items():
+        with open(run_dir / f"{name}.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        assert {r["metric"] for r in rows} == metrics
+        assert len(rows) == len(metrics) * len(res["methods"]) * len(res["conditions"])
+        md = (run_dir / f"{name}.md").read_text()
+        for row in rows:
+            values = np.asarray(per[row["condition"]][row["method"]][row["metric"]], np.float64)
+            assert values.shape == (3,) and int(row["n"]) == 3
+            assert float(row["mean"]) == pytest.approx(values.mean(), rel=1e-5, abs=1e-9), (name, row)
+            assert float(row["sd"]) == pytest.approx(values.std(ddof=1), rel=1e-5, abs=1e-9), (name, row)
+        digits = {"table1": 2, "table1_classic": 4, "table2": 1}[name]  # grid3d2d.tables
+        for method in res["methods"]:
+            line = next(ln for ln in md.splitlines() if ln.startswith(f"| {method} (sd) |"))
+            cells = [float(c) for c in line.strip().strip("|").split("|")[1:]]
+            want = [np.std(per[c][method][m], ddof=1) for c in res["conditions"] for m in sorted(metrics)]
+            np.testing.assert_allclose(cells, want, atol=0.51 * 10.0**-digits, err_msg=(name, method))
