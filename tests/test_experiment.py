@@ -119,3 +119,57 @@ def test_experiment__cli_rejects_a_bad_opt_level_before_building(tmp_path, tiny_
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert lines == ["jaxal: error: invalid config: JAXAL_XLA_CPU_OPT_LEVEL='fast': 0, 1, 2, 3 or default"], lines
     assert "building tables" not in proc.stdout  # refused before the domain is built
+
+
+# --- every method and condition is what its name says -------------------------------------------------------
+
+
+def test_experiment__methods_are_what_their_names_say(tiny, tiny_result):
+    """Density is not mean; LinearRegression is neither LSCDE mode; Random is not Optimal (per repetition)."""
+    s, _ = tiny
+    theta, methods = tiny_result.theta, s.experiment.methods
+    P, D, L, O, R = (methods.index(m) for m in ("Proposed", "Proposed (density)", "LinearRegression", "Optimal",
+                                                 "Random"))
+    for c in range(theta.shape[0]):
+        for r in range(theta.shape[3]):
+            for a, b in ((P, D), (P, L), (D, L), (O, R)):
+                assert not np.allclose(theta[c, a, 0, r], theta[c, b, 0, r], rtol=1e-3, atol=1e-3), (c, r, a, b)
+
+
+def test_experiment__linear_regression_reaches_each_conditions_goal(tiny, tiny_result):
+    """On the grid the agent's features are the first two expert coordinates, an exactly linear map: the
+    LinearRegression demonstrations are the expert's own, projected, so argmax R_hat is each condition's goal
+    (and the policy loss 0). A condition fed another condition's demonstrations lands on that one's goal."""
+    s, _ = tiny
+    m = s.experiment.methods.index("LinearRegression")
+    for c, goal in enumerate(s.domain.goals):
+        np.testing.assert_array_equal(tiny_result.metrics["terminal_x"][c, m], goal[0])
+        np.testing.assert_array_equal(tiny_result.metrics["terminal_y"][c, m], goal[1])
+        np.testing.assert_array_equal(tiny_result.metrics["policy_loss_1e-2"][c, m], 0.0)
+
+
+def test_experiment__random_baseline_does_not_find_the_goal(tiny, tiny_result):
+    """Random demonstrations (5 uniform walks of 10 steps) leave no mark at the goal: its loss is positive where
+    Optimal's is 0, in every condition."""
+    s, _ = tiny
+    loss = tiny_result.metrics["policy_loss_1e-2"]
+    rand, opt = s.experiment.methods.index("Random"), s.experiment.methods.index("Optimal")
+    for c in range(loss.shape[0]):
+        assert np.mean(loss[c, rand]) > 1.0 and np.all(loss[c, opt] == 0.0), loss[c, rand]
+
+
+def test_experiment__max_batch_gives_the_numbers_of_the_plain_batch(tiny, tiny_result):
+    """``experiment.max_batch=2`` (``lax.map`` over a chunk of 2 keys and a remainder of 1) = the plain batch."""
+    s, dom = tiny
+    s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.max_batch": 2}))
+    chunked = experiment.run_batch(dom, s2, config.dynamic(s2))
+    for name, value in tiny_result.metrics.items():
+        if name == "vi_residual" or name.startswith("reirl_"):  # rounding floors and float32 diagnostics
+            continue
+        np.testing.assert_allclose(chunked.metrics[name], value, rtol=1e-5, atol=1e-5, err_msg=name)
+    scale = np.max(np.abs(tiny_result.theta), axis=-1, keepdims=True) + 1e-12
+    np.testing.assert_allclose(chunked.theta / scale, tiny_result.theta / scale, atol=1e-3)
+    np.testing.assert_array_equal(chunked.fit["sigma"], tiny_result.fit["sigma"])
+    # Each repetition is its own: the Random baseline's rewards differ between repetitions.
+    rand = s.experiment.methods.index("Random")
+    assert not np.allclose(chunked.theta[:, rand, :, 0], chunked.theta[:, rand, :, 1])

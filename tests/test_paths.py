@@ -1,5 +1,6 @@
-"""Paths of the engine that a plain run does not take: ``experiment.max_batch``, the ``shard_map`` branch of
-``experiment.devices``, and a sweep over several goals, whose flattened rows must carry the right labels."""
+"""Paths of the engine that a plain run does not take: the ``shard_map`` branch of ``experiment.devices``, and a
+sweep over several goals, whose flattened rows must carry the right labels (``experiment.max_batch`` is checked in
+tests/test_experiment.py, against its plain batch)."""
 
 from __future__ import annotations
 
@@ -20,26 +21,6 @@ METHODS = ["Proposed", "Optimal", "Random"]
 # Results of the kernels (not REIRL's continuous diagnostics, which follow float32 reassociation).
 RESULTS = ("policy_loss_1e-2", "policy_loss_classic", "terminal_x", "terminal_y", "terminal_share",
            "constant_reward", "argmax_stable")
-
-
-def _run(**overrides):
-    s = config.load(tiny_grid_dict(**{"experiment.methods": METHODS, "experiment.n_reps": 3, **overrides}))
-    return s, experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
-
-
-def test_paths__max_batch_gives_the_numbers_of_the_plain_batch():
-    """``lax.map`` over chunks of 2 keys (3 repetitions: a full chunk and a remainder) = one vmapped batch."""
-    _, plain = _run()
-    _, chunked = _run(**{"experiment.max_batch": 2})
-    assert chunked.batch_shape == plain.batch_shape
-    for name in RESULTS:
-        np.testing.assert_allclose(chunked.metrics[name], plain.metrics[name], rtol=1e-5, atol=1e-5, err_msg=name)
-    scale = np.max(np.abs(plain.theta), axis=-1, keepdims=True) + 1e-12
-    np.testing.assert_allclose(chunked.theta / scale, plain.theta / scale, atol=1e-3)
-    np.testing.assert_array_equal(chunked.fit["sigma"], plain.fit["sigma"])
-    # Each repetition is its own: the Random baseline's rewards differ between repetitions.
-    rand = METHODS.index("Random")
-    assert not np.allclose(chunked.theta[:, rand, :, 0], chunked.theta[:, rand, :, 1])
 
 
 SHARD_SCRIPT = r"""
