@@ -190,9 +190,11 @@ def test_degenerate__sigma_far_too_large(degenerate, monkeypatch, tmp_path):
 def test_degenerate__lambda_at_the_edges_of_its_range(degenerate, monkeypatch, tmp_path, grid):
     out, _ = _run(degenerate, monkeypatch, tmp_path, **{"lscde.lambda_grid": grid})
     summary = out["summary"]
-    assert summary["lscde_all_alpha_zero"] <= N_REPS
-    if summary["lscde_all_alpha_zero"]:  # a failed factorisation is an empty model, and it is counted
-        assert summary["lscde_fallbacks"] > 0
+    # The count is the number of repetitions whose fit came out empty, per repetition in results.json.
+    empty = np.asarray(out["lscde"]["all_alpha_zero"], bool).ravel()
+    assert empty.size == N_REPS and summary["lscde_all_alpha_zero"] == int(empty.sum())
+    if empty.any():  # a failed factorisation is an empty model: every demonstration step of both modes falls back
+        assert summary["lscde_fallbacks"] >= int(empty.sum()) * N_CONDITIONS * 2 * N_STEPS
     if grid[0] >= 1e10:  # a huge ridge shrinks alpha but leaves it positive: no fallback
         assert summary["lscde_all_alpha_zero"] == 0 and summary["lscde_fallbacks"] == 0
 

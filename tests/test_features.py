@@ -148,7 +148,13 @@ def test_features__identity_density_equals_eq7_mean(x64):
     xq = rng.uniform(0, 3, (15, 2))
     w, _ = _weights_v(model, xq)
     dens = _expected_v("identity", _fmap(np.zeros((1, 3))), w, model.v, model.sigma)
-    np.testing.assert_allclose(dens, _cond_mean_v(model, xq), rtol=1e-13, atol=1e-13)
+    # Against the literal eq. 7 of the reference (weights alpha_j k(x, u_j) / sum_k alpha_k k(x, u_k)), not against
+    # w @ v of the same weights: a kernel that dropped alpha from the weights would agree with itself.
+    alpha = np.asarray(model.alpha)
+    assert np.ptp(alpha[alpha > 0]) > 0.1 * alpha.max()  # unequal alphas, so dropping them shows
+    ref = lscde_ref.conditional_mean(xq, np.asarray(model.u), np.asarray(model.v), alpha, float(model.sigma))
+    np.testing.assert_allclose(dens, ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(_cond_mean_v(model, xq), ref, rtol=1e-10, atol=1e-10)
 
 
 # ---------------------------------------------------------------- discounted feature counts

@@ -108,6 +108,10 @@ def test_linkarms__dense_counts_option():
     dense = dom.trajectory_features(dom.params, obs, jnp.float32(0.5))
     assert dense.shape == (1, 3344)
     np.testing.assert_allclose(float(dense.sum()), (1 - 0.5**48) / 0.5, rtol=1e-6)
+    want = np.zeros(3344)
+    for t, state in enumerate(np.asarray(obs)[0]):
+        want[state] += 0.5**t
+    np.testing.assert_allclose(np.asarray(dense)[0], want, rtol=1e-6, atol=1e-30)
 
 
 def _evaluate(dom, c, theta):

@@ -138,8 +138,15 @@ def test_mapping__lscde_psi_modes(x64):
     # identity: the density mode is eq. 7 itself
     id_mean, _ = _lscde_psi_v("identity", fmap, lm, xq, "mean")
     id_dens, _ = _lscde_psi_v("identity", fmap, lm, xq, "density")
-    np.testing.assert_allclose(id_mean, m, rtol=1e-13)
-    np.testing.assert_allclose(id_dens, m, rtol=1e-13)
+    # Both against the literal eq. 7 of the reference, in standardised units and mapped back (not against m,
+    # which shares the kernel's weights: weights that ignored alpha would agree with themselves).
+    u = lm.units
+    m_ref = lscde_ref.conditional_mean((xq - u.x_mean) / u.x_scale, lm.model.u, lm.model.v,
+                                       np.asarray(lm.model.alpha), float(lm.model.sigma))
+    m_ref = m_ref * np.asarray(u.y_scale) + np.asarray(u.y_mean)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(id_mean, m_ref, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(id_dens, m_ref, rtol=1e-10, atol=1e-10)
     # onehot density: the LSCDE density at each state normalised over the states, which is the same in standardised
     # units (the Jacobian of the units change is one constant, cancelled by the normalisation)
     dens, fb = _lscde_psi_v("onehot", fmap, lm, xq, "density")

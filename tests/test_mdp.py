@@ -230,6 +230,9 @@ def test_mdp__sample_trajectories_respects_the_action_mask():
     # different keys give different trajectories, the same key the same
     again = np.asarray(_sample(jax.random.key(0), jnp.asarray(ns), jnp.asarray(mask), jnp.asarray(starts), H))
     np.testing.assert_array_equal(again, traj)
+    other = np.asarray(_sample(jax.random.key(7), jnp.asarray(ns), jnp.asarray(mask), jnp.asarray(starts), H))
+    np.testing.assert_array_equal(other[:, 0], starts)
+    assert np.mean(other[:, 1:] != traj[:, 1:]) > 0.2  # same starts, other walks
 
 
 # ---------------------------------------------------------------- visit counts

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxal.core import features, lscde, mapping, mdp, reirl
-from tests.reference import reirl_ref
+from tests.reference import lscde_ref, reirl_ref
 
 N, DX, B = 30, 2, 12
 SETTINGS = settings(max_examples=8, deadline=None, derandomize=True)
@@ -85,6 +85,19 @@ def test_properties__eq7_weights_sum_to_one_and_the_mean_is_in_the_hull_over_the
     w, fb, m = (np.asarray(a) for a in _weights_and_mean(model, xq))
     assert np.all(np.isfinite(w)) and np.all(w >= 0)
     np.testing.assert_allclose(w.sum(1), 1.0, atol=1e-5)
+    # The weights themselves: alpha_j k(x, u_j) / sum_k alpha_k k(x, u_k), in float64 log space so that the
+    # formula has its limit (the nearest centre with alpha > 0) where every kernel underflows; with all alpha 0,
+    # the nearest centre (DESIGN's fallback). Any softmax would pass the checks above, not this one.
+    u64, xq64 = x[ci].astype(np.float64), np.asarray(xq, np.float64)
+    d2 = ((xq64[:, None, :] - u64[None]) ** 2).sum(-1)
+    if n_zero < B:
+        with np.errstate(divide="ignore"):
+            logw = np.log(alpha.astype(np.float64))[None, :] - d2 / (2.0 * (10.0**log_sigma) ** 2)
+        w_ref = np.exp(logw - logw.max(1, keepdims=True))
+        w_ref /= w_ref.sum(1, keepdims=True)
+    else:
+        w_ref = np.eye(B)[np.argmin(d2, axis=1)]
+    np.testing.assert_allclose(w, w_ref, atol=1e-4)
     assert bool(np.all(fb)) == (n_zero == B) and not (n_zero < B and np.any(fb))
     if n_zero < B:
         assert np.all(w[:, alpha == 0] == 0)
@@ -167,3 +180,10 @@ def test_properties__identity_features_give_the_same_expectation_in_density_and_
     scale = float(np.abs(np.asarray(mean)).max()) + 1.0
     np.testing.assert_allclose(np.asarray(dens), np.asarray(mean), atol=2e-5 * scale)
     assert int(fb_mean) == int(fb_dens)
+    # And both are eq. 7's f_hat by the reference's literal formula (not only equal to each other).
+    flat = (np.asarray(demos, np.float64).reshape(-1, DX) - np.asarray(units.x_mean)) / np.asarray(units.x_scale)
+    m_ref = lscde_ref.conditional_mean(flat, np.asarray(model.u, np.float64), np.asarray(model.v, np.float64),
+                                       np.asarray(model.alpha, np.float64), float(model.sigma))
+    m_ref = (m_ref * np.asarray(units.y_scale) + np.asarray(units.y_mean)).reshape(3, 7, -1)
+    f_ref = np.einsum("t,mtk->k", float(np.float32(gamma)) ** np.arange(7), m_ref) / 3
+    np.testing.assert_allclose(np.asarray(mean), f_ref, atol=2e-4 * scale)
