@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint bench reproduce clean
+.PHONY: install run test lint bench reproduce mutate clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,5 +29,14 @@ bench: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/python -m jaxal.reproduce
 
+# Mutation testing of the engine and domain modules (not part of `make test`): random mutants (seed
+# MUTATE_SEED) tried against a fast subset of the tests until MUTATE_BUDGET seconds have passed; the survivors are
+# listed. See scripts/mutate.py.
+MUTATE_BUDGET ?= 900
+MUTATE_SEED ?= 0
+mutate: $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[mutate]"
+	$(BIN)/python scripts/mutate.py --budget-s $(MUTATE_BUDGET) --seed $(MUTATE_SEED) --out mutate-latest.json
+
 clean:
-	rm -rf outputs multirun reproduce bench/latest.* .pytest_cache
+	rm -rf outputs multirun reproduce bench/latest.* .pytest_cache mutate-latest.json

@@ -74,13 +74,15 @@ def sweep_run(tmp_path_factory):
     """A two-goal Table III sweep through the CLI, and the same batch in-process (same seed, same numbers)."""
     run_dir = tmp_path_factory.mktemp("sweep") / "run"
     args = [a for a in TINY_GRID if not a.startswith("experiment.n_reps")]
+    # One REIRL iteration: theta_half is then REIRL's start, theta = 0, so argmax_stable has a known value.
+    args = [a for a in args if not a.startswith("reirl.n_iters")]
     args += ["experiment=table3", "experiment.n_reps=2", f"experiment.methods=[{','.join(METHODS)}]",
-             f"experiment.sweep.n_paired=[{','.join(map(str, SWEEP))}]"]
+             f"experiment.sweep.n_paired=[{','.join(map(str, SWEEP))}]", "reirl.n_iters=1"]
     proc = run_cli(args, run_dir)
     assert proc.returncode == 0, proc.stderr[-3000:]
     results = json.loads((run_dir / "results.json").read_text())
     s = config.load(tiny_grid_dict(**{"experiment.name": "table3", "experiment.methods": METHODS,
-                                      "experiment.sweep": {"n_paired": SWEEP}}))
+                                      "experiment.sweep": {"n_paired": SWEEP}, "reirl.n_iters": 1}))
     res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
     return results, res, run_dir
 
@@ -114,3 +116,12 @@ def test_paths__multi_goal_sweep_rows_carry_their_labels(sweep_run):
         seen.add((row["condition"], row["method"]))
     assert seen == {(lab, m) for lab in labels for m in METHODS}
 
+
+
+def test_paths__argmax_stability_compares_with_the_half_way_iterate(sweep_run):
+    """After one iteration the half-way iterate is theta = 0, whose R_hat ties every state: argmax R_hat is
+    "stable" exactly where the final reward is constant too, and nowhere else."""
+    _, res, _ = sweep_run
+    stable, constant = res.metrics["argmax_stable"].astype(bool), res.metrics["constant_reward"].astype(bool)
+    np.testing.assert_array_equal(stable, constant)
+    assert not constant.all()
