@@ -173,3 +173,12 @@ def test_experiment__max_batch_gives_the_numbers_of_the_plain_batch(tiny, tiny_r
     # Each repetition is its own: the Random baseline's rewards differ between repetitions.
     rand = s.experiment.methods.index("Random")
     assert not np.allclose(chunked.theta[:, rand, :, 0], chunked.theta[:, rand, :, 1])
+
+
+def test_experiment__proposed_loses_less_than_random(tiny, tiny_result):
+    """The paper's outcome (Table I) at this size: Proposed's policy loss is below the Random baseline's, on
+    average over the repetitions, in every condition."""
+    s, _ = tiny
+    loss = tiny_result.metrics["policy_loss_1e-2"][:, :, 0]
+    P, R = s.experiment.methods.index("Proposed"), s.experiment.methods.index("Random")
+    assert np.all(loss[:, P].mean(axis=-1) < loss[:, R].mean(axis=-1)), loss[:, [P, R]]
