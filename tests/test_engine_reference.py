@@ -192,9 +192,9 @@ def test_engine_reference__reirl_solutions_and_metrics(engine, reference):
             want = reference_metrics(s, theta_r, s.domain.goals[c])
             for key in ("policy_loss_1e-2", "terminal_x", "terminal_y", "constant_reward"):
                 assert res.metrics[key][c, m, 0, 0] == pytest.approx(want[key], abs=1e-6), (where, key)
-    # The checks above must have covered something of both kinds (seed 0 of this grid: 2 bounded instances,
-    # and argmax comparisons for most of the 10).
-    assert n_bounded >= 1 and n_argmax >= 7, (n_bounded, n_argmax)
+    # The checks above must have covered both kinds (seed 0 of this grid: the two density instances are bounded,
+    # and all 10 have a settled argmax with a margin of at least 0.05).
+    assert n_bounded >= 1 and n_argmax >= 8, (n_bounded, n_argmax)
 
 
 def test_engine_reference__metrics_recomputed_from_the_engines_theta(engine):
