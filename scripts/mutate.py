@@ -147,7 +147,7 @@ def main(argv=None) -> int:
             with open(os.path.join(copy, path), "w") as fh:
                 fh.write(new)
             try:
-                status, secs = run_tests(copy, args.tests, timeout=max(60.0, 3.0 * base_s))
+                status, secs = run_tests(copy, args.tests, timeout=max(120.0, 4.0 * base_s))
             finally:
                 with open(os.path.join(copy, path), "w") as fh:
                     fh.write(original)
@@ -158,8 +158,9 @@ def main(argv=None) -> int:
     n = len(results)
     survived = [r for r in results if r["status"] == "survived"]
     share = len(survived) / n if n else float("nan")
-    print(f"[mutate] {n} mutants run (of {len(pool)} candidates, seed {args.seed}): {n - len(survived)} killed or "
-          f"timed out, {len(survived)} survived ({100 * share:.0f} %)")
+    n_timeout = sum(r["status"] == "timeout" for r in results)
+    print(f"[mutate] {n} mutants run (of {len(pool)} candidates, seed {args.seed}): {n - len(survived) - n_timeout} "
+          f"killed, {n_timeout} timed out (not counted as killed), {len(survived)} survived ({100 * share:.0f} %)")
     for r in survived:
         print(f"  survived {r['module']}:{r['line']}: {r['change']}")
     if args.out:
