@@ -115,6 +115,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budget-s", type=float, default=900.0, help="stop starting mutants after this many seconds")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-mutants", type=int, default=None)
+    ap.add_argument("--start", type=int, default=0, help="skip the first START mutants of the shuffled pool")
     ap.add_argument("--modules", nargs="+", default=list(MODULES))
     ap.add_argument("--tests", nargs="+", default=list(TESTS), help="pytest arguments: the fast subset")
     ap.add_argument("--repo", default=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -123,6 +124,7 @@ def main(argv=None) -> int:
 
     pool = candidates(args.repo, args.modules)
     random.Random(args.seed).shuffle(pool)
+    pool = pool[args.start:]
     if args.max_mutants is not None:
         pool = pool[: args.max_mutants]
     start = time.perf_counter()

@@ -238,3 +238,19 @@ def test_engine_reference__demonstrations_follow_their_policies(engine):
         # The horizon (10) exceeds the largest distance to a goal (4): every expert demonstration ends there.
         np.testing.assert_array_equal(inputs["expert"][c][:, -1], np.broadcast_to(goal, (len(states), 3)))
         np.testing.assert_array_equal(inputs["optimal"][c][:, -1], g_ag)
+
+
+def test_engine_reference__paired_samples_follow_the_domains_definition():
+    """y^c uniform over the agent states, x^c = (y^c, z) with z uniform on 1..n (sec. IV-A): 5000 draws of the
+    Domain's own sampler, the one the engine calls."""
+    s = config.load(tiny_grid_dict())
+    dom = grid3d2d.build(s)
+    x, y = (np.asarray(a) for a in jax.jit(dom.paired_samples, static_argnums=2)(dom.params, jax.random.key(3), 5000))
+    np.testing.assert_array_equal(x[:, :2], y)
+    n = s.domain.expert_shape[2]
+    z = x[:, 2].astype(int)
+    assert set(np.unique(z)) == set(range(1, n + 1))
+    counts = np.bincount(z, minlength=n + 1)[1:]
+    assert np.all(np.abs(counts - 5000 / n) < 5 * np.sqrt(5000 / n)), counts  # 5 sd of a binomial count
+    cells = np.bincount(mdp_ref.grid_index(s.domain.agent_shape, y.astype(int)), minlength=25)
+    assert np.all(np.abs(cells - 200) < 5 * np.sqrt(200)), cells
