@@ -87,7 +87,7 @@ def test_properties__eq7_weights_sum_to_one_and_the_mean_is_in_the_hull_over_the
     np.testing.assert_allclose(w.sum(1), 1.0, atol=1e-5)
     # The weights themselves: alpha_j k(x, u_j) / sum_k alpha_k k(x, u_k), in float64 log space so that the
     # formula has its limit (the nearest centre with alpha > 0) where every kernel underflows; with all alpha 0,
-    # the nearest centre (DESIGN's fallback). Any softmax would pass the checks above, not this one.
+    # the nearest centre (the engine's fallback). Any softmax would pass the checks above, not this one.
     u64, xq64 = x[ci].astype(np.float64), np.asarray(xq, np.float64)
     d2 = ((xq64[:, None, :] - u64[None]) ** 2).sum(-1)
     if n_zero < B:
