@@ -26,7 +26,9 @@ import time
 
 MODULES = ("jaxal/experiment.py", "jaxal/core/metrics.py", "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py",
            "jaxal/domains/linkarms.py", "jaxal/domains/mc2pendulum.py")
-TESTS = ("tests/test_engine_reference.py", "tests/test_dpg_episode.py",
+TESTS = ("tests/test_engine_reference.py", "tests/test_dpg_episode.py", "tests/test_dpg.py",
+         "tests/test_devices.py::test_devices__cpu_shards_run_in_turn_where_cores_are_too_few",
+         "tests/test_cli.py::test_cli__tables_are_the_per_repetition_mean_and_sample_sd",
          "tests/test_experiment.py::test_experiment__methods_are_what_their_names_say",
          "tests/test_experiment.py::test_experiment__linear_regression_reaches_each_conditions_goal",
          "tests/test_experiment.py::test_experiment__random_baseline_does_not_find_the_goal",
