@@ -228,7 +228,8 @@ def test_sweep__multirun_jobs_and_collect(tmp_path):
     assert sorted(p.name for p in sweep_dir.iterdir() if p.is_dir()) == ["0", "1"]
     assert collect.main([str(sweep_dir)]) == 0
     rows = _read_csv(sweep_dir / collect.DEFAULT_NAME)
-    t3 = [r for r in rows if r["table"] == "table3"]
+    t3 = [r for r in rows if r["table"] == "table3" and r["method"] == "Proposed"]
     assert [(r["job"], r["experiment.seed"], r["condition"]) for r in t3] == [
         ("0", "0", "6"), ("0", "0", "12"), ("1", "3", "6"), ("1", "3", "12")]
-    assert len(rows) == 8  # table3 and table3_classic of two jobs
+    assert {r["method"] for r in rows} == {"Proposed", "Proposed (per-dim)"}
+    assert len(rows) == 16  # table3 and table3_classic of two jobs, two methods each
