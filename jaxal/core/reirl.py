@@ -66,15 +66,29 @@ def mean_counts(F, n_features: int) -> jax.Array:
     return apply_transpose(F, jnp.full((n,), 1.0 / n, counts_dtype(F)), n_features)
 
 
+# Why an instance stopped (``REIRLResult.stop_reason``).
+STOP_CAP = 0  # it ran n_iters iterations (the cap)
+STOP_GRADIENT = 1  # the proximal-gradient mapping norm fell below tol |f_hat| (a bounded dual's maximiser)
+STOP_DIRECTION = 2  # theta / |theta| moved less than direction_tol over a window (an unbounded dual's ray)
+STOP_REASONS = ("cap", "gradient", "direction")
+
+# Defaults of the stopping rules (reirl.tol, reirl.direction_tol, reirl.window; measured in docs/convergence.md).
+TOL = 1e-5
+DIRECTION_TOL = 1e-4
+WINDOW = 25
+
+
 class REIRLResult(NamedTuple):
     """Outcome of one REIRL run."""
 
     theta: jax.Array  # [K] reward weights, R_hat(s) = theta^T psi(y(s))
-    theta_half: jax.Array  # [K] theta after half the iterations (for the stability of argmax R_hat)
+    theta_half: jax.Array  # [K] theta at the largest power of two <= half the iterations used (argmax stability)
     grad_norm: jax.Array  # [] final proximal-gradient norm |theta - prox(theta + t grad)| / t
     step: jax.Array  # [] step accepted at the last iteration
     nonfinite_steps: jax.Array  # [] int32 iterations whose candidate was not finite (the step was refused)
     ladder_chunks: jax.Array  # [] mean number of candidate chunks evaluated per iteration (line-search cost)
+    n_iters: jax.Array  # [] int32 iterations used
+    stop_reason: jax.Array  # [] int32 index into STOP_REASONS
 
 
 def smooth_dual(theta: jax.Array, f_hat: jax.Array, F) -> jax.Array:
@@ -100,31 +114,51 @@ def reirl(
     n_iters: int,
     max_backtracks: int,
     chunk: int = LADDER_CHUNK,
+    tol: float = TOL,
+    direction_tol: float = DIRECTION_TOL,
+    window: int = WINDOW,
+    accelerate: bool = True,
 ) -> REIRLResult:
-    """Proximal gradient ascent on the REIRL dual from theta_0 = 0 (DESIGN 3.3).
+    """Accelerated proximal gradient ascent on the REIRL dual from theta_0 = 0, run until converged (DESIGN 3.3).
+
+    FISTA (Beck and Teboulle 2009) with the function-value adaptive restart of O'Donoghue and Candes (2015): each
+    iteration takes the prox step from the extrapolated point y = theta + beta (theta - theta_prev), and the
+    momentum is reset whenever the dual g decreased. ``accelerate=False`` is plain proximal gradient (y = theta).
+    F is linear, so F y is the same combination of the carried F theta and F theta_prev: momentum costs no product.
+
+    Each iteration tries t = step_size, step_size/2, ... (at most ``max_backtracks`` halvings) and takes the
+    first t whose prox step from y satisfies the sufficient-increase condition of the smooth part
+    s(theta+) >= s(y) + grad^T d - |d|^2 / 2t, d = theta+ - y; if none does, the smallest t. The step never
+    grows past t0 (a growing step overflows where the dual is unbounded). The candidates are evaluated ``chunk``
+    at a time (one [chunk, K] x [K, N] product) until one passes; the accepted step is the same as evaluating the
+    ladder one halving at a time.
+
+    Stopping rules, per instance (the first that holds; ``n_iters`` is the cap):
+      * gradient: |theta+ - y| / t <= tol |f_hat|, the proximal-gradient mapping relative to the scale of the
+        dual's gradient (a bounded dual's maximiser);
+      * direction: every ``window`` iterations, |u - u_prev| <= direction_tol for u = theta / |theta| and u_prev
+        its value a window before. Where the dual is unbounded (f_hat farther than eps outside the samples' hull)
+        theta grows along a ray and only its direction has a limit; every quantity computed from R_hat (argmax,
+        greedy policy, a max-normalised reward) is invariant to theta's scale, so the direction is the result.
 
     Written for one f_hat. Under ``jax.vmap`` a batching rule lays the batch out for the machine: vmapped
     f_hats that share one F (conditions and methods of a repetition) become one [B, K] x [K, N] product per
     step, and vmapped feature matrices (repetitions) are looped over with ``lax.map``, so each F stays in
-    cache for all its iterations instead of streaming every F through memory at every iteration (twice as
-    fast on a 2-core CPU, measured). The numbers are those of the plain vmap.
-
-    Each iteration tries t = step_size, step_size/2, ... (at most ``max_backtracks`` halvings) and takes the
-    first t whose prox step satisfies the sufficient-increase condition of the smooth part
-    s(theta+) >= s(theta) + grad^T d - |d|^2 / 2t, d = theta+ - theta; if none does, the smallest t.
-    The candidates are evaluated ``chunk`` at a time (one [chunk, K] x [K, N] product) until one passes, so
-    an iteration that accepts an early step costs one chunk instead of the whole ladder; the accepted step
-    is the same as evaluating the ladder one halving at a time.
+    cache and each repetition's loop stops when its own instances have, instead of all repetitions waiting
+    for the slowest (measured in docs/bench.md). The numbers are those of the plain vmap.
 
     Args:
       f_hat: [K] feature expectation of the demonstrations (discounted counts, sec. II).
       F: [N, K] discounted feature counts of the N sampled trajectories (dense, or ``VisitCounts``).
       epsilon: [] margin eps of eq. (1). step_size: [] initial step t0. (Dynamic: traced.)
-      n_iters, max_backtracks: static loop lengths; chunk: static candidates per product.
+      n_iters: static cap on the iterations; max_backtracks: static halvings; chunk: static candidates per product.
+      tol, direction_tol: static tolerances (> 0) of the two stopping rules; window: static iterations between
+        direction checks; accelerate: static, FISTA with restart (True) or plain proximal gradient.
     Returns:
       REIRLResult.
     """
-    multi = _multi_fn(int(n_iters), int(max_backtracks), int(chunk))
+    multi = _multi_fn(int(n_iters), int(max_backtracks), int(chunk), float(tol), float(direction_tol), int(window),
+                      bool(accelerate))
     out = multi(f_hat[None], F, jnp.asarray(epsilon), jnp.asarray(step_size))
     return jax.tree.map(lambda a: a[0], out)
 
@@ -134,9 +168,11 @@ def _true_like(tree):
 
 
 @functools.cache
-def _multi_fn(n_iters: int, max_backtracks: int, chunk: int):
+def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, direction_tol: float, window: int,
+              accelerate: bool):
     """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
-    single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk)
+    single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk, tol=tol,
+                               direction_tol=direction_tol, window=window, accelerate=accelerate)
 
     def plain(f_hats, F, epsilon, step_size):
         return jax.vmap(single, in_axes=(0, None, None, None))(f_hats, F, epsilon, step_size)
@@ -166,6 +202,10 @@ def _multi_fn(n_iters: int, max_backtracks: int, chunk: int):
     return multi
 
 
+def _is_power_of_two(n):
+    return (n & (n - 1)) == 0
+
+
 def _reirl_single(
     f_hat: jax.Array,
     F,
@@ -174,6 +214,10 @@ def _reirl_single(
     n_iters: int,
     max_backtracks: int,
     chunk: int = LADDER_CHUNK,
+    tol: float = TOL,
+    direction_tol: float = DIRECTION_TOL,
+    window: int = WINDOW,
+    accelerate: bool = True,
 ) -> REIRLResult:
     dtype = counts_dtype(F)
     n_features = f_hat.shape[0]
@@ -182,6 +226,7 @@ def _reirl_single(
     n_chunks = -(-n_cand // chunk)
     ladder = jnp.arange(n_chunks * chunk)
     ts_all = step_size * 0.5 ** jnp.minimum(ladder, max_backtracks).astype(dtype)  # [n_chunks * chunk]
+    grad_tol = jnp.asarray(tol, dtype) * jnp.linalg.norm(f_hat)
 
     eps32 = jnp.finfo(dtype).eps
 
@@ -190,23 +235,27 @@ def _reirl_single(
         # this slack the test fails on rounding alone and every iteration runs the whole ladder.
         return 16.0 * eps32 * (jnp.abs(theta @ f_hat) + jnp.abs(lse) + log_n)
 
-    def iteration(carry, _):
-        # The carry holds the accepted candidate's logits F theta and their logsumexp, so the gradient's
-        # softmax is one exp and the dual at theta is never recomputed.
-        theta, logits, lse, s0 = carry
-        grad = f_hat - apply_transpose(F, jnp.exp(logits - lse), n_features)
-        slack = rounding(theta, lse)
+    def direction(theta):
+        norm = jnp.linalg.norm(theta)
+        return theta / jnp.where(norm > 0, norm, 1.0)
+
+    def prox_step(y, logits_y):
+        """The line search from y: (theta+, F theta+, its logsumexp, s(theta+)), t, finite, chunks tried."""
+        lse_y = jax.nn.logsumexp(logits_y)
+        s_y = y @ f_hat - lse_y + log_n
+        grad = f_hat - apply_transpose(F, jnp.exp(logits_y - lse_y), n_features)
+        slack = rounding(y, lse_y)
 
         def try_chunk(state):
             i = state[0]
             js = i * chunk + jnp.arange(chunk)
             ts = jax.lax.dynamic_slice(ts_all, (i * chunk,), (chunk,))
-            cand = soft_threshold(theta[None, :] + ts[:, None] * grad[None, :], (ts * epsilon)[:, None])
+            cand = soft_threshold(y[None, :] + ts[:, None] * grad[None, :], (ts * epsilon)[:, None])
             cand_logits = apply(F, cand)  # [chunk, N]
             cand_lse = jax.nn.logsumexp(cand_logits, axis=-1)
             s_cand = cand @ f_hat - cand_lse + log_n
-            d = cand - theta[None, :]
-            bound = s0 + d @ grad - jnp.sum(d * d, axis=1) / (2.0 * ts) - slack
+            d = cand - y[None, :]
+            bound = s_y + d @ grad - jnp.sum(d * d, axis=1) / (2.0 * ts) - slack
             finite = jnp.isfinite(s_cand) & jnp.all(jnp.isfinite(cand_logits), axis=1)
             ok = ((s_cand >= bound) & finite) | (js == max_backtracks)
             ok = ok & (js <= max_backtracks)
@@ -214,26 +263,72 @@ def _reirl_single(
             picked = (cand[pick], cand_logits[pick], cand_lse[pick], s_cand[pick])
             return (i + 1, jnp.any(ok), picked, (ts[pick], finite[pick]))
 
-        def not_done(state):
-            return ~state[1]
+        init = (jnp.int32(0), jnp.bool_(False), (y, logits_y, lse_y, s_y), (step_size, jnp.bool_(True)))
+        n_tried, _, picked, (t, finite) = jax.lax.while_loop(lambda st: ~st[1], try_chunk, init)
+        return picked, t, finite, n_tried
 
-        init = (jnp.int32(0), jnp.bool_(False), (theta, logits, lse, s0), (step_size, jnp.bool_(True)))
-        n_tried, _, picked, (t, finite) = jax.lax.while_loop(not_done, try_chunk, init)
+    class Carry(NamedTuple):
+        it: jax.Array  # iterations done
+        theta: jax.Array
+        logits: jax.Array  # F theta
+        lse: jax.Array  # logsumexp(F theta)
+        s: jax.Array  # s(theta)
+        theta_prev: jax.Array
+        logits_prev: jax.Array
+        momentum: jax.Array  # FISTA's t_k (1 = no momentum)
+        u_window: jax.Array  # theta / |theta| at the last direction check
+        snap: jax.Array  # theta at the last power-of-two iteration count
+        snap_prev: jax.Array  # theta at the power of two before it
+        t_last: jax.Array
+        nonfinite: jax.Array
+        chunks: jax.Array
+        reason: jax.Array  # -1 while running
+
+    def iteration(c: Carry) -> Carry:
+        if accelerate:
+            momentum = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * c.momentum * c.momentum))
+            beta = (c.momentum - 1.0) / momentum
+            y = c.theta + beta * (c.theta - c.theta_prev)
+            logits_y = c.logits + beta * (c.logits - c.logits_prev)
+        else:
+            momentum, y, logits_y = c.momentum, c.theta, c.logits
+        picked, t, finite, n_tried = prox_step(y, logits_y)
         # A candidate that overflowed is refused: keep the iterate (and count it).
-        new = jax.tree.map(lambda a, b: jnp.where(finite, a, b), picked, (theta, logits, lse, s0))
-        return new, (t, ~finite, n_tried)
+        theta, logits, lse, s = jax.tree.map(lambda a, b: jnp.where(finite, a, b), picked,
+                                             (c.theta, c.logits, c.lse, c.s))
+        gmap = jnp.linalg.norm(picked[0] - y) / t
+        # Restart where the full dual g = s - eps |theta|_1 went down: momentum would carry on past the maximum.
+        went_down = s - epsilon * jnp.sum(jnp.abs(theta)) < c.s - epsilon * jnp.sum(jnp.abs(c.theta))
+        restart = went_down | ~finite
+        momentum = jnp.where(restart, jnp.ones_like(momentum), momentum)
+        it = c.it + 1
+        u = direction(theta)
+        check = (it % window) == 0
+        stalled = check & (c.it >= window) & (jnp.linalg.norm(u - c.u_window) <= direction_tol)
+        converged = finite & (gmap <= grad_tol)
+        reason = jnp.where(converged, STOP_GRADIENT, jnp.where(stalled, STOP_DIRECTION,
+                                                                jnp.where(it >= n_iters, STOP_CAP, -1)))
+        pow2 = _is_power_of_two(it)
+        return Carry(
+            it, theta, logits, lse, s,
+            jnp.where(restart, theta, c.theta), jnp.where(restart, logits, c.logits), momentum,
+            jnp.where(check, u, c.u_window),
+            jnp.where(pow2, theta, c.snap), jnp.where(pow2, c.snap, c.snap_prev),
+            t, c.nonfinite + (~finite).astype(jnp.int32), c.chunks + n_tried, reason.astype(jnp.int32),
+        )
 
     theta0 = jnp.zeros_like(f_hat)
     logits0 = jnp.zeros(n_rows(F), dtype)
     lse0 = jax.nn.logsumexp(logits0)
-    carry0 = (theta0, logits0, lse0, theta0 @ f_hat - lse0 + log_n)
-    half = n_iters // 2
-    carry_half, (_, bad1, tried1) = jax.lax.scan(iteration, carry0, None, length=half)
-    (theta, _, _, _), (steps, bad2, tried2) = jax.lax.scan(iteration, carry_half, None, length=n_iters - half)
-    t_last = steps[-1]
+    carry0 = Carry(jnp.int32(0), theta0, logits0, lse0, theta0 @ f_hat - lse0 + log_n, theta0, logits0,
+                   jnp.ones((), dtype), theta0, theta0, theta0, jnp.asarray(step_size, dtype), jnp.int32(0),
+                   jnp.int32(0), jnp.int32(-1))
+    out = jax.lax.while_loop(lambda c: c.reason < 0, iteration, carry0)
+    theta, t_last = out.theta, out.t_last
     grad = smooth_grad(theta, f_hat, F)
     prox = soft_threshold(theta + t_last * grad, t_last * epsilon)
     grad_norm = jnp.linalg.norm(prox - theta) / t_last
-    nonfinite = (jnp.sum(bad1) + jnp.sum(bad2)).astype(jnp.int32)
-    chunks = (jnp.sum(tried1) + jnp.sum(tried2)) / n_iters
-    return REIRLResult(theta, carry_half[0], grad_norm, t_last, nonfinite, chunks)
+    # theta_half: n in [2^j, 2^(j+1)) leaves snap = theta_(2^j) and snap_prev = theta_(2^(j-1)), in (n/4, n/2].
+    half = jnp.where(out.it >= 2, out.snap_prev, theta)
+    chunks = out.chunks / jnp.maximum(out.it, 1)
+    return REIRLResult(theta, half, grad_norm, t_last, out.nonfinite, chunks.astype(dtype), out.it, out.reason)
