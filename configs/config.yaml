@@ -20,17 +20,22 @@ reirl:
   gamma: 0.98               # discount rate (sec. IV-A)
   epsilon: 0.05             # feature-matching margin (sec. IV-A)
   n_samples: 1000           # sampled trajectories in the agent MDP (decided, DESIGN 3.3)
-  n_iters: 1000             # proximal gradient iterations (decided)
+  n_iters: 1000             # cap on the (accelerated) proximal gradient iterations
   step_size: 1.0            # initial step t0 of the backtracking line search
   max_backtracks: 12        # halvings of t0 at most per iteration
   ladder_chunk: 4           # line-search candidates evaluated per product (speed only; same ladder)
+  tol: 1.0e-5               # stop when the proximal-gradient norm <= tol |f_hat| (bounded dual)
+  direction_tol: 1.0e-4     # ... or when theta/|theta| moved <= this over a window (unbounded dual)
+  window: 25                # iterations between direction checks
+  accelerate: true          # FISTA with adaptive restart; false = plain proximal gradient
 mapping:
   expectation: mean         # mean: psi(E[y|x]) (Algorithm 1) | density: E_{p(y|x)} psi(y)
 features:
   kind: onehot              # reward features psi: onehot | identity | rbf
   rbf_width: 1.0            # width of rbf bumps (grid and arms)
 vi:
-  n_sweeps: 1000            # value-iteration sweeps (fixed trip count; residual reported)
+  n_sweeps: 1000            # cap on the value-iteration sweeps
+  tol: 1.0e-6               # stop when max|V_n - V_n-1| <= tol max|V_n| (sweeps used reported)
 
 hydra:
   job:

@@ -96,6 +96,10 @@ class REIRLSettings:
     step_size: float = 1.0
     max_backtracks: int = 12
     ladder_chunk: int = 4
+    tol: float = 1e-5  # stop: proximal-gradient mapping norm <= tol |f_hat| (bounded dual)
+    direction_tol: float = 1e-4  # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
+    window: int = 25  # iterations between direction checks
+    accelerate: bool = True  # FISTA with adaptive restart; false = plain proximal gradient
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,8 @@ class FeatureSettings:
 
 @dataclass(frozen=True)
 class VISettings:
-    n_sweeps: int = 1000
+    n_sweeps: int = 1000  # the cap
+    tol: float = 1e-6  # stop: max|V_n - V_(n-1)| <= tol max|V_n|
 
 
 @dataclass(frozen=True)
@@ -353,7 +358,7 @@ def validate_sections(s: Settings) -> None:
     _check(0.0 <= r.gamma < 1.0, "reirl.gamma", r.gamma, "a discount rate in [0, 1)")
     _check(_real_in(r.epsilon, 0.0, FLOAT32_SAFE), "reirl.epsilon", r.epsilon, f"a margin in [0, {FLOAT32_SAFE:g}]")
     _check(r.n_samples >= 1, "reirl.n_samples", r.n_samples, "an integer >= 1")
-    _check(r.n_iters >= 1, "reirl.n_iters", r.n_iters, "an integer >= 1")
+    _check(r.n_iters >= 1, "reirl.n_iters", r.n_iters, "an integer >= 1 (the cap)")
     _check(
         _real_in(r.step_size, 0.0, FLOAT32_SAFE) and r.step_size > 0,
         "reirl.step_size",
@@ -362,6 +367,9 @@ def validate_sections(s: Settings) -> None:
     )
     _check(0 <= r.max_backtracks <= 60, "reirl.max_backtracks", r.max_backtracks, "an integer in [0, 60]")
     _check(1 <= r.ladder_chunk <= 61, "reirl.ladder_chunk", r.ladder_chunk, "an integer in [1, 61]")
+    for key, v in (("reirl.tol", r.tol), ("reirl.direction_tol", r.direction_tol), ("vi.tol", s.vi.tol)):
+        _check(_real_in(v, 0.0, 1.0) and v > 0, key, v, "a tolerance in (0, 1]")
+    _check(r.window >= 1, "reirl.window", r.window, "an integer >= 1")
     _check(
         s.mapping.expectation in EXPECTATIONS,
         "mapping.expectation",
@@ -377,7 +385,7 @@ def validate_sections(s: Settings) -> None:
         s.features.rbf_width,
         f"a width in [{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}]",
     )
-    _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1")
+    _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1 (the cap)")
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:

@@ -159,7 +159,8 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
             f_hat, fallbacks = jax.vmap(method_features)(x_demos, f_opt, f_rand)  # [C, M, K], [C, M]
 
             def solve(f):
-                return reirl.reirl(f, F, dyn.epsilon, dyn.step_size, rc.n_iters, rc.max_backtracks, rc.ladder_chunk)
+                return reirl.reirl(f, F, dyn.epsilon, dyn.step_size, rc.n_iters, rc.max_backtracks, rc.ladder_chunk,
+                                   rc.tol, rc.direction_tol, rc.window, rc.accelerate)
 
             res = jax.vmap(jax.vmap(solve))(f_hat)
 
@@ -175,6 +176,8 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 reirl_nonfinite_steps=res.nonfinite_steps,
                 reirl_step=res.step,
                 reirl_ladder_chunks=res.ladder_chunks,
+                reirl_iters=res.n_iters,
+                reirl_stop_reason=res.stop_reason,
             )
             fit = {
                 "sigma": lmap.model.sigma,

@@ -16,6 +16,7 @@ import jax
 import numpy as np
 
 from jaxal import config, experiment, report
+from jaxal.core import reirl
 
 
 class TableSpec(NamedTuple):
@@ -86,9 +87,40 @@ def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
         "argmax_unstable": int(np.sum(~m["argmax_stable"].astype(bool))) if "argmax_stable" in m else 0,
         "vi_residual_max": float(np.max(m["vi_residual"])) if "vi_residual" in m else 0.0,
         "reirl_grad_norm_median": grad,
+        **convergence(m),
         "sigma_at_edge": int(np.sum(res.fit["sigma_at_edge"])),
         "lambda_at_edge": int(np.sum(res.fit["lambda_at_edge"])),
     }
+
+
+def convergence(m: dict) -> dict:
+    """How many iterations REIRL and value iteration used and why REIRL stopped, over the whole batch."""
+    out = {}
+    if "reirl_iters" in m:
+        iters = np.asarray(m["reirl_iters"]).ravel()
+        reasons = np.asarray(m["reirl_stop_reason"]).ravel()
+        out["reirl_iters"] = _distribution(iters)
+        out["reirl_stop_reasons"] = {name: int(np.sum(reasons == i)) for i, name in enumerate(reirl.STOP_REASONS)}
+    if "vi_sweeps" in m:
+        out["vi_sweeps"] = _distribution(np.asarray(m["vi_sweeps"]).ravel())
+    return out
+
+
+def convergence_line(c: dict) -> str:
+    """One console line of ``convergence``."""
+    parts = []
+    if "reirl_iters" in c:
+        it, why = c["reirl_iters"], c["reirl_stop_reasons"]
+        stops = ", ".join(f"{k} {v}" for k, v in why.items())
+        parts.append(f"REIRL iterations median {it['median']:g} (max {it['max']}); stopped by {stops}")
+    if "vi_sweeps" in c:
+        parts.append(f"value-iteration sweeps median {c['vi_sweeps']['median']:g} (max {c['vi_sweeps']['max']})")
+    return "; ".join(parts) or "no convergence counts"
+
+
+def _distribution(v: np.ndarray) -> dict:
+    q = np.percentile(v, [0, 50, 90, 100])
+    return {"min": int(q[0]), "median": float(q[1]), "p90": float(q[2]), "max": int(q[3]), "mean": float(np.mean(v))}
 
 
 def per_repetition(res: experiment.BatchResult, labels: list[str], methods) -> dict:
@@ -116,6 +148,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
     res = experiment.run_batch(domain, settings, config.dynamic(settings, dtype))
     stage(f"batch {res.batch_shape} [conditions, methods, sweep, reps]: compile {res.compile_s:.2f} s, "
           f"run {res.run_s:.2f} s")
+    stage(convergence_line(convergence(res.metrics)))
 
     labels = condition_labels(domain, settings)
     methods = list(settings.experiment.methods)

@@ -16,7 +16,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.reference import reirl_ref  # noqa: E402
 
 N, K = 60, 6
-_reirl = jax.jit(reirl.reirl, static_argnames=("n_iters", "max_backtracks", "chunk"))
+_reirl = jax.jit(reirl.reirl, static_argnames=("n_iters", "max_backtracks", "chunk", "tol", "direction_tol", "window",
+                                              "accelerate"))
+# The stopping rules switched off: exactly n_iters iterations (the fixed-count algorithm).
+OFF = dict(tol=1e-30, direction_tol=1e-30)
+PROBLEMS = [(1.0, True, 0.05), (1.0, False, 0.05), (10.0, True, 0.05), (10.0, False, 0.5), (1.0, True, 0.0)]
 
 
 @pytest.fixture
@@ -45,24 +49,25 @@ def _visits(seed=0, n=N, horizon=12, n_states=9, gamma=0.9):
 # ---------------------------------------------------------------- against the float64 oracle
 
 
-@pytest.mark.parametrize(
-    "scale,bounded,eps",
-    [(1.0, True, 0.05), (1.0, False, 0.05), (10.0, True, 0.05), (10.0, False, 0.5), (1.0, True, 0.0)],
-)
-def test_reirl__matches_reference(x64, scale, bounded, eps):
-    """Same f_hat and F, float64, 300 iterations: the same iterates. scale 10 makes the curvature ~100, so every
-    iteration backtracks from t0 = 1; unbounded duals grow linearly and still agree."""
+@pytest.mark.parametrize("accelerate", [False, True])
+@pytest.mark.parametrize("scale,bounded,eps", PROBLEMS)
+def test_reirl__matches_reference(x64, scale, bounded, eps, accelerate):
+    """Same f_hat and F, float64, 300 iterations (stopping rules off), plain and accelerated: the same iterates.
+    scale 10 makes the curvature ~100, so every iteration backtracks from t0 = 1; unbounded duals grow and still
+    agree."""
     f_hat, F = _problem(scale=scale, bounded=bounded)
-    res = _reirl(f_hat, F, eps, 1.0, n_iters=300, max_backtracks=12)
-    theta_ref, info = reirl_ref.reirl(f_hat, F, eps, 1.0, 300, 12, return_info=True)
+    res = _reirl(f_hat, F, eps, 1.0, n_iters=300, max_backtracks=12, accelerate=accelerate, **OFF)
+    theta_ref, info = reirl_ref.reirl(f_hat, F, eps, 1.0, 300, 12, return_info=True, accelerate=accelerate)
     assert res.theta.dtype == jnp.float64
-    # Near a bounded optimum the sufficient-increase test is decided by rounding: the oracle then exhausts its
-    # ladder and takes the smallest step, the kernel allows a rounding slack and takes a larger one, so both hover
-    # within ~1e-8 of the optimum without being the same iterate.
-    tol = 1e-6 if (bounded and scale > 1) else 1e-9
-    np.testing.assert_allclose(res.theta, theta_ref, rtol=tol, atol=tol * max(1.0, np.abs(theta_ref).max()))
-    theta_half_ref = reirl_ref.reirl(f_hat, F, eps, 1.0, 150, 12)
-    np.testing.assert_allclose(res.theta_half, theta_half_ref, rtol=tol, atol=tol * max(1.0, np.abs(theta_ref).max()))
+    assert int(res.n_iters) == 300 and int(res.stop_reason) == reirl.STOP_CAP and info["n_iters"] == 300
+    # Near a bounded optimum the sufficient-increase test (and the restart test) is decided by rounding: the
+    # oracle then exhausts its ladder and takes the smallest step, the kernel allows a rounding slack and takes a
+    # larger one, so both hover within ~1e-8 of the optimum without being the same iterate.
+    tol = 1e-6 if (bounded and (scale > 1 or accelerate)) else 1e-9
+    scale_theta = max(1.0, np.abs(theta_ref).max())
+    np.testing.assert_allclose(res.theta, theta_ref, rtol=tol, atol=tol * scale_theta)
+    theta_half_ref = reirl_ref.reirl(f_hat, F, eps, 1.0, 128, 12, accelerate=accelerate)  # 128 <= 300/2 < 256
+    np.testing.assert_allclose(res.theta_half, theta_half_ref, rtol=tol, atol=tol * scale_theta)
     assert int(res.nonfinite_steps) == 0
     np.testing.assert_allclose(
         res.grad_norm, reirl_ref.prox_grad_norm(res.theta, f_hat, F, eps, float(res.step)), rtol=1e-6, atol=1e-12
@@ -75,14 +80,69 @@ def test_reirl__matches_reference(x64, scale, bounded, eps):
         assert np.linalg.norm(theta_ref) > 10.0 and float(res.grad_norm) > 0.1
 
 
+@pytest.mark.parametrize("accelerate", [False, True])
+@pytest.mark.parametrize("scale,bounded,eps", PROBLEMS)
+def test_reirl__stopping_rules_match_reference(x64, scale, bounded, eps, accelerate):
+    """The default stopping rules stop at the oracle's iteration for the oracle's reason: the gradient mapping on a
+    bounded dual, the direction on an unbounded one."""
+    f_hat, F = _problem(scale=scale, bounded=bounded)
+    rules = dict(tol=reirl.TOL, direction_tol=reirl.DIRECTION_TOL, window=reirl.WINDOW)
+    res = _reirl(f_hat, F, eps, 1.0, n_iters=5000, max_backtracks=12, accelerate=accelerate, **rules)
+    theta_ref, info = reirl_ref.reirl(f_hat, F, eps, 1.0, 5000, 12, return_info=True, accelerate=accelerate, **rules)
+    assert int(res.n_iters) == info["n_iters"] < 5000
+    assert reirl.STOP_REASONS[int(res.stop_reason)] == info["stop_reason"]
+    assert info["stop_reason"] == ("gradient" if bounded else "direction")
+    np.testing.assert_allclose(res.theta, theta_ref, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(theta_ref).max()))
+
+
+@pytest.mark.parametrize("scale,bounded,eps", PROBLEMS)
+def test_reirl__stopped_result_is_close_to_a_tight_solve(x64, scale, bounded, eps):
+    """At the default tolerances the result is that of a solve to a 1e-10 gradient tolerance (bounded) or of 20x as
+    many iterations (unbounded: the direction), with the same argmax."""
+    f_hat, F = _problem(scale=scale, bounded=bounded)
+    res = _reirl(f_hat, F, eps, 1.0, n_iters=5000, max_backtracks=12)
+    if bounded:
+        tight = reirl_ref.reirl(f_hat, F, eps, 1.0, 20000, 12, tol=1e-10, accelerate=True)
+        np.testing.assert_allclose(res.theta, tight, atol=1e-3 * max(1.0, np.abs(tight).max()))
+    else:
+        tight = reirl_ref.reirl(f_hat, F, eps, 1.0, 20 * int(res.n_iters), 12, accelerate=True)
+        u = np.asarray(res.theta) / np.linalg.norm(res.theta)
+        np.testing.assert_allclose(u, tight / np.linalg.norm(tight), atol=2e-3)
+    assert int(np.argmax(res.theta)) == int(np.argmax(tight))
+
+
+def test_reirl__acceleration_needs_fewer_iterations_where_conditioning_is_poor(x64):
+    """Features on scales from 0.1 to 10 (curvatures 1e4 apart), a bounded dual: plain proximal gradient reaches the
+    gradient tolerance after ~1500 iterations, FISTA with restart after ~140, at the same maximiser."""
+    rng = np.random.default_rng(0)
+    F = rng.uniform(0, 3, (N, K)) * np.array([10, 10, 3, 1, 0.3, 0.1])
+    f_hat = F[: N // 4].mean(0)
+    fast = _reirl(f_hat, F, 0.05, 1.0, n_iters=5000, max_backtracks=12)
+    slow = _reirl(f_hat, F, 0.05, 1.0, n_iters=5000, max_backtracks=12, accelerate=False)
+    assert int(fast.stop_reason) == int(slow.stop_reason) == reirl.STOP_GRADIENT
+    assert int(slow.n_iters) > 5 * int(fast.n_iters)
+    # The same maximiser up to what a gradient tolerance leaves along the flattest direction (curvature ~0.01 here).
+    np.testing.assert_allclose(fast.theta, slow.theta, atol=5e-2 * np.abs(slow.theta).max())
+
+
+def test_reirl__cap_and_theta_half(x64):
+    """n_iters caps the iterations; theta_half is the iterate at the largest power of two <= half of them."""
+    f_hat, F = _problem(scale=10.0, bounded=False)
+    for n in (1, 2, 3, 40, 64):
+        res = _reirl(f_hat, F, 0.5, 1.0, n_iters=n, max_backtracks=12)
+        assert int(res.n_iters) == n and int(res.stop_reason) == reirl.STOP_CAP
+        half = reirl_ref.reirl(f_hat, F, 0.5, 1.0, {1: 1, 2: 1, 3: 1, 40: 16, 64: 32}[n], 12, accelerate=True)
+        np.testing.assert_allclose(res.theta_half, half, rtol=1e-9, atol=1e-9)
+
+
 @pytest.mark.parametrize("chunk", [3, 16])
 def test_reirl__chunked_line_search_is_the_same_ladder(x64, chunk):
     """Away from the optimum, evaluating the halvings `chunk` at a time accepts the same steps bit for bit. (Near a
     bounded optimum the acceptance is decided by rounding, and a [chunk, K] product rounds differently from a
     [1, K] one: after 300 iterations here the two differ by ~1e-8, both at the optimum.)"""
     f_hat, F = _problem(seed=1, scale=10.0)
-    base = _reirl(f_hat, F, 0.05, 1.0, n_iters=8, max_backtracks=12, chunk=1)
-    res = _reirl(f_hat, F, 0.05, 1.0, n_iters=8, max_backtracks=12, chunk=chunk)
+    base = _reirl(f_hat, F, 0.05, 1.0, n_iters=8, max_backtracks=12, chunk=1, **OFF)
+    res = _reirl(f_hat, F, 0.05, 1.0, n_iters=8, max_backtracks=12, chunk=chunk, **OFF)
     assert float(base.step) < 0.1  # it backtracked
     np.testing.assert_array_equal(res.theta, base.theta)
     np.testing.assert_array_equal(res.step, base.step)
@@ -91,9 +151,15 @@ def test_reirl__chunked_line_search_is_the_same_ladder(x64, chunk):
 def test_reirl__float32_close_to_reference():
     f_hat, F = _problem(seed=2)
     res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), np.float32(0.05), np.float32(1.0), n_iters=300,
-                 max_backtracks=12)
+                 max_backtracks=12, accelerate=False, **OFF)
     assert res.theta.dtype == jnp.float32
     theta_ref = reirl_ref.reirl(f_hat.astype(np.float32), F.astype(np.float32), 0.05, 1.0, 300, 12)
+    np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-3 * max(1.0, np.abs(theta_ref).max()))
+    # with the default stopping rules, accelerated: close to the converged float64 solution
+    res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), np.float32(0.05), np.float32(1.0), n_iters=1000,
+                 max_backtracks=12)
+    assert int(res.n_iters) < 1000
+    theta_ref = reirl_ref.reirl(f_hat, F, 0.05, 1.0, 20000, 12, tol=1e-10, accelerate=True)
     np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-3 * max(1.0, np.abs(theta_ref).max()))
 
 
@@ -155,21 +221,23 @@ def test_reirl__visit_counts_equal_the_dense_path(x64):
         r_dense = _reirl(f_hat, dense, 0.05, 1.0, n_iters=200, max_backtracks=12)
         for a, b in zip(r_vc, r_dense, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(r_vc.theta, reirl_ref.reirl(f_hat, dense, 0.05, 1.0, 200, 12), rtol=1e-8,
-                                   atol=1e-9)
+        ref, info = reirl_ref.reirl(f_hat, dense, 0.05, 1.0, 200, 12, return_info=True, tol=reirl.TOL,
+                                    direction_tol=reirl.DIRECTION_TOL, accelerate=True)
+        assert int(r_vc.n_iters) == info["n_iters"]
+        np.testing.assert_allclose(r_vc.theta, ref, rtol=1e-8, atol=1e-9)
 
 
 # ---------------------------------------------------------------- the dual's behaviour
 
 
 def test_reirl__dual_increases_along_iterations(x64):
-    """Prox-gradient ascent with a sufficient-increase line search never decreases the full dual g = s - eps|theta|_1,
-    and on a bounded case it converges to a point where the prox-gradient residual vanishes."""
+    """Plain prox-gradient ascent with a sufficient-increase line search never decreases the full dual
+    g = s - eps|theta|_1, and on a bounded case it converges to a point where the prox-gradient residual vanishes."""
     f_hat, F = _problem(seed=7, scale=4.0)
     eps = 0.05
     duals = [reirl_ref.dual(np.zeros(K), f_hat, F, eps)]
-    for n_iters in (8, 300):  # theta_half gives the iterates 4 and 150 too
-        res = _reirl(f_hat, F, eps, 1.0, n_iters=n_iters, max_backtracks=12)
+    for n_iters in (8, 300):  # theta_half gives the iterates 4 and 128 too
+        res = _reirl(f_hat, F, eps, 1.0, n_iters=n_iters, max_backtracks=12, accelerate=False, **OFF)
         duals.append(reirl_ref.dual(np.asarray(res.theta_half), f_hat, F, eps))
         duals.append(reirl_ref.dual(np.asarray(res.theta), f_hat, F, eps))
     assert duals[1] > duals[0]

@@ -1,14 +1,15 @@
 """Deterministic tabular MDPs as next-state tables (DESIGN 3.4).
 
 An MDP is ``next_state: int32[S, A]`` (sparse by construction; never a dense S x A x S tensor) with a reward
-on states received in the current state: V(s) = R(s) + gamma max_a V(next_state[s, a]). Loops have fixed
-trip counts (``lax.scan``), so everything vmaps without running to the slowest member.
+on states received in the current state: V(s) = R(s) + gamma max_a V(next_state[s, a]). Value iteration runs
+until converged (a while loop; vmapped, until the slowest member has); the other loops have fixed trip counts.
 """
 
 from __future__ import annotations
 
 import functools
 import itertools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -39,68 +40,94 @@ def bellman_q(next_state: jax.Array, reward: jax.Array, V: jax.Array, gamma: jax
     return reward[:, None] + gamma * V[next_state]
 
 
+# Default relative tolerance of value iteration (vi.tol): stop at max|V_n - V_(n-1)| <= tol max|V_n|.
+VI_TOL = 1e-6
+
+
+class VIResult(NamedTuple):
+    """Value iteration's outcome for one reward."""
+
+    values: jax.Array  # [S] V after the sweeps used
+    residual: jax.Array  # [] max |V_n - V_(n-1)| of the last sweep
+    sweeps: jax.Array  # [] int32 sweeps used
+
+
 def value_iteration(
-    next_state: jax.Array, reward: jax.Array, gamma: jax.Array, n_sweeps: int
+    next_state: jax.Array, reward: jax.Array, gamma: jax.Array, n_sweeps: int, tol: float = 0.0
 ) -> tuple[jax.Array, jax.Array]:
-    """Value iteration V <- max_a R + gamma V[next] for a fixed number of sweeps (classical VI, sec. III-D).
+    """(V, residual) of ``solve_values``: value iteration until converged, at most ``n_sweeps`` sweeps."""
+    out = solve_values(next_state, reward, gamma, n_sweeps, tol)
+    return out.values, out.residual
+
+
+def solve_values(next_state: jax.Array, reward: jax.Array, gamma: jax.Array, n_sweeps: int,
+                 tol: float = VI_TOL) -> VIResult:
+    """Value iteration V <- max_a R + gamma V[next] from V = 0 until converged (classical VI, sec. III-D).
+
+    Stops at the first sweep whose residual max|V_n - V_(n-1)| is at most ``tol`` max|V_n| (then
+    |V_n - V*| <= gamma / (1 - gamma) times the residual), or after ``n_sweeps`` sweeps (the cap). tol = 0 stops
+    only at an exact fixed point, where more sweeps change nothing: the fixed-count answer.
 
     Written for one reward; under ``jax.vmap`` over rewards (the experiment's methods, conditions and
     repetitions) a batching rule runs all of them with the values laid out [S, B], so each gather along the
-    next-state table moves B contiguous values instead of one scattered value per batch member.
+    next-state table moves B contiguous values instead of one scattered value per batch member; a column that
+    has stopped is frozen, so every member gets the values it gets alone.
 
     Args:
-      next_state: int32[S, A]; reward: [S]; gamma: []; n_sweeps: static.
+      next_state: int32[S, A]; reward: [S]; gamma: []; n_sweeps: static cap; tol: static relative tolerance.
     Returns:
-      (V [S], residual [] = max |V_n - V_{n-1}| of the last sweep).
+      VIResult.
     """
-    return _value_iteration_fn(int(n_sweeps))(next_state, reward, gamma)
+    return _value_iteration_fn(int(n_sweeps), float(tol))(next_state, reward, gamma)
 
 
-def _value_iteration_single(next_state, reward, gamma, n_sweeps):
-    # max_a (R + gamma V') = R + gamma max_a V' (rounding is monotone), written as the batched rule writes it.
-    def sweep(V, _):
-        return reward + gamma * jnp.max(V[next_state], axis=1), None
-
-    V_prev, _ = jax.lax.scan(sweep, jnp.zeros_like(reward), None, length=max(n_sweeps - 1, 0))
-    V, _ = sweep(V_prev, None)
-    return V, jnp.max(jnp.abs(V - V_prev))
-
-
-def _value_iteration_columns(next_state, reward_cols, gamma_row, n_sweeps):
-    """Value iteration for B rewards at once: reward_cols [S, B], gamma_row [B] -> (V [S, B], residual [B])."""
+def _value_iteration_columns(next_state, reward_cols, gamma_row, n_sweeps, tol):
+    """Value iteration for B rewards at once: reward_cols [S, B], gamma_row [B] -> VIResult of [S, B], [B], [B]."""
 
     # A running maximum over actions: each step gathers whole rows V[next_state[:, a]] ([S, B]) and no
-    # [S, A, B] intermediate is formed.
+    # [S, A, B] intermediate is formed. The single-reward case runs the same code (B = 1): the same rounding.
     columns = [next_state[:, a] for a in range(next_state.shape[1])]
+    n_cols = reward_cols.shape[1]
 
-    def sweep(V, _):
+    def sweep(carry):
+        V, _, sweeps, done = carry
         best = V[columns[0]]
         for col in columns[1:]:
             best = jnp.maximum(best, V[col])
-        return reward_cols + gamma_row[None, :] * best, None
+        V_new = reward_cols + gamma_row[None, :] * best
+        residual = jnp.max(jnp.abs(V_new - V), axis=0)
+        stop = (residual <= tol * jnp.max(jnp.abs(V_new), axis=0)) | (sweeps + 1 >= n_sweeps)
+        keep = done[None, :]
+        return (jnp.where(keep, V, V_new), jnp.where(done, carry[1], residual), sweeps + (~done).astype(jnp.int32),
+                done | stop)
 
-    V_prev, _ = jax.lax.scan(sweep, jnp.zeros_like(reward_cols), None, length=max(n_sweeps - 1, 0))
-    V, _ = sweep(V_prev, None)
-    return V, jnp.max(jnp.abs(V - V_prev), axis=0)
+    init = (jnp.zeros_like(reward_cols), jnp.full((n_cols,), jnp.inf, reward_cols.dtype),
+            jnp.zeros((n_cols,), jnp.int32), jnp.zeros((n_cols,), bool))
+    V, residual, sweeps, _ = jax.lax.while_loop(lambda c: ~jnp.all(c[3]), sweep, init)
+    return VIResult(V, residual, sweeps)
 
 
 @functools.cache
-def _value_iteration_fn(n_sweeps: int):
+def _value_iteration_fn(n_sweeps: int, tol: float):
+    def single(next_state, reward, gamma):
+        out = _value_iteration_columns(next_state, reward[:, None], jnp.asarray(gamma, reward.dtype)[None],
+                                       n_sweeps, tol)
+        return VIResult(out.values[:, 0], out.residual[0], out.sweeps[0])
+
     @jax.custom_batching.custom_vmap
     def vi(next_state, reward, gamma):
-        return _value_iteration_single(next_state, reward, gamma, n_sweeps)
+        return single(next_state, reward, gamma)
 
     @vi.def_vmap
     def vi_batched(axis_size, in_batched, next_state, reward, gamma):
         table_batched, reward_batched, gamma_batched = in_batched
         if table_batched:  # one table per batch member: no shared layout to exploit
             axes = tuple(0 if b else None for b in in_batched)
-            single = functools.partial(_value_iteration_single, n_sweeps=n_sweeps)
-            return jax.vmap(single, in_axes=axes)(next_state, reward, gamma), (True, True)
+            return jax.vmap(single, in_axes=axes)(next_state, reward, gamma), VIResult(True, True, True)
         rewards = reward if reward_batched else jnp.broadcast_to(reward, (axis_size,) + reward.shape)
         gammas = gamma if gamma_batched else jnp.broadcast_to(gamma, (axis_size,))
-        V, residual = _value_iteration_columns(next_state, rewards.T, gammas.astype(rewards.dtype), n_sweeps)
-        return (V.T, residual), (True, True)
+        out = _value_iteration_columns(next_state, rewards.T, gammas.astype(rewards.dtype), n_sweeps, tol)
+        return VIResult(out.values.T, out.residual, out.sweeps), VIResult(True, True, True)
 
     return vi
 

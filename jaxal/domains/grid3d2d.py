@@ -224,7 +224,7 @@ def build(s: Settings) -> Domain:
         reward = p.psi_table @ theta
         ties = metrics.argmax_ties(reward)
         terminal = metrics.tied_mean(p.agent_features, reward)
-        V, residual = mdp.value_iteration(p.agent_next, reward, gamma, n_sweeps)
+        V, residual, vi_sweeps = mdp.solve_values(p.agent_next, reward, gamma, n_sweeps, s.vi.tol)
         policy = mdp.greedy_policy(mdp.bellman_q(p.agent_next, reward, V, gamma), stay)
         true_reward = jax.nn.one_hot(p.agent_goal[c], n_agent, dtype=reward.dtype)
         classic = metrics.policy_loss_classic(p.agent_next, true_reward, p.v_star[c], policy, gamma)
@@ -236,6 +236,7 @@ def build(s: Settings) -> Domain:
             "constant_reward": jnp.all(ties),
             "argmax_stable": jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
             "vi_residual": residual,
+            "vi_sweeps": vi_sweeps,
         }
         for i, axis in enumerate("xyzw"[:n_agent_dims]):
             out[f"terminal_{axis}"] = terminal[i]

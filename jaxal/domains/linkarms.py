@@ -630,7 +630,7 @@ def build(s: Settings) -> Domain:
         reward = theta if kind == "onehot" else p.psi_table @ theta
         reward_half = theta_half if kind == "onehot" else p.psi_table @ theta_half
         ties = metrics.argmax_ties(reward)
-        V, residual = mdp.value_iteration(a.agent_next, reward, gamma, n_sweeps)
+        V, residual, vi_sweeps = mdp.solve_values(a.agent_next, reward, gamma, n_sweeps, s.vi.tol)
         policy = mdp.greedy_policy(mdp.bellman_q(a.agent_next, reward, V, gamma), AGENT_STAY)
         successor = mdp.policy_successor(a.agent_next, policy)
         final = mdp.rollout(successor, a.agent_init, eval_steps)
@@ -647,6 +647,7 @@ def build(s: Settings) -> Domain:
             constant_reward=jnp.all(ties),
             argmax_stable=jnp.all(ties == metrics.argmax_ties(reward_half)),
             vi_residual=residual,
+            vi_sweeps=vi_sweeps,
         )
         return out
 

@@ -57,6 +57,9 @@ def prox_grad_norm(theta, f_hat, F, epsilon, t: float = 1.0) -> float:
     return float(np.linalg.norm(step - theta) / t)
 
 
+STOP_REASONS = ("cap", "gradient", "direction")
+
+
 def reirl(
     f_hat,
     F,
@@ -65,46 +68,91 @@ def reirl(
     n_iters: int = 1000,
     max_backtracks: int = 12,
     return_info: bool = False,
+    tol: float = 0.0,
+    direction_tol: float = 0.0,
+    window: int = 25,
+    accelerate: bool = False,
 ):
-    """Maximise the REIRL dual by proximal gradient ascent from theta_0 = 0 (DESIGN 3.3).
+    """Maximise the REIRL dual by (accelerated) proximal gradient ascent from theta_0 = 0 (DESIGN 3.3).
 
-    Each iteration tries t = step_size, step_size/2, ..., step_size/2^max_backtracks and takes the first prox
-    step theta+ = soft_threshold(theta + t grad, t eps) that satisfies the sufficient condition of the
-    smooth part,
-        s(theta+) >= s(theta) + grad . (theta+ - theta) - |theta+ - theta|^2 / (2 t);
-    if none does, the step at the smallest t is taken. With return_info, also returns a dict with the final
-    prox-gradient norm (at t = step_size), |theta|, the number of iterations that hit the backtracking limit
-    and the argmax of theta at every iteration (to judge whether g_hat was stable over the last half).
+    Each iteration tries t = step_size, step_size/2, ..., step_size/2^max_backtracks from the point y and takes
+    the first prox step theta+ = soft_threshold(y + t grad(y), t eps) that satisfies the sufficient condition of
+    the smooth part,
+        s(theta+) >= s(y) + grad(y) . (theta+ - y) - |theta+ - y|^2 / (2 t);
+    if none does, the step at the smallest t is taken. Plain proximal gradient has y = theta; accelerate=True is
+    FISTA (Beck and Teboulle 2009), y = theta + (m_k - 1) / m_(k+1) (theta - theta_prev) with
+    m_(k+1) = (1 + sqrt(1 + 4 m_k^2)) / 2, and the momentum restarts (m = 1, theta_prev = theta) whenever the full
+    dual g went down (O'Donoghue and Candes 2015).
+
+    Stops after n_iters iterations, or at the first iteration where |theta+ - y| / t <= tol |f_hat| ("gradient"),
+    or where, at a multiple of ``window`` iterations (from the second on), theta / |theta| differs by at most
+    direction_tol from its value at the previous multiple ("direction"); a tolerance of 0 switches its rule off.
+
+    With return_info, also returns a dict with the final prox-gradient norm (at the last accepted t, and at
+    t = step_size), |theta|, the iterations used, the stop reason, the number of iterations that hit the
+    backtracking limit and the argmax of theta at every iteration.
     """
     f_hat = np.asarray(f_hat, dtype=np.float64)
     F = np.asarray(F, dtype=np.float64)
     log_n = np.log(F.shape[0])
     theta = np.zeros(F.shape[1])
-    z = F @ theta  # carried over from the accepted candidate: one matrix-vector product per trial step
+    theta_prev = theta.copy()
+    m = 1.0
+    grad_tol = tol * np.linalg.norm(f_hat)
+    u_window = np.zeros_like(theta)
     n_exhausted = 0
-    argmax_trace = np.empty(n_iters, dtype=np.int64)
-    for it in range(n_iters):
-        s0 = theta @ f_hat - logsumexp(z) + log_n
+    argmax_trace = []
+    reason, t = "cap", step_size
+
+    def g_of(th):
+        return dual(th, f_hat, F, epsilon)
+
+    for it in range(1, n_iters + 1):
+        if accelerate:
+            m_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * m * m))
+            y = theta + (m - 1.0) / m_next * (theta - theta_prev)
+            m = m_next
+        else:
+            y = theta
+        z = F @ y
+        s0 = y @ f_hat - logsumexp(z) + log_n
         g = f_hat - softmax(z) @ F
         t = step_size
         for j in range(max_backtracks + 1):
-            cand = soft_threshold(theta + t * g, t * epsilon)
-            z_cand = F @ cand
-            d = cand - theta
-            if cand @ f_hat - logsumexp(z_cand) + log_n >= s0 + g @ d - (d @ d) / (2.0 * t):
+            cand = soft_threshold(y + t * g, t * epsilon)
+            d = cand - y
+            if cand @ f_hat - logsumexp(F @ cand) + log_n >= s0 + g @ d - (d @ d) / (2.0 * t):
                 break
             if j < max_backtracks:
                 t *= 0.5
         else:
             n_exhausted += 1
-        theta, z = cand, z_cand
-        argmax_trace[it] = int(np.argmax(theta))
+        gmap = float(np.linalg.norm(cand - y) / t)
+        if g_of(cand) < g_of(theta):
+            m, theta_prev = 1.0, cand
+        else:
+            theta_prev = theta
+        theta = cand
+        argmax_trace.append(int(np.argmax(theta)))
+        norm = np.linalg.norm(theta)
+        u = theta / norm if norm > 0 else theta
+        if tol > 0 and gmap <= grad_tol:
+            reason = "gradient"
+            break
+        if it % window == 0:
+            if direction_tol > 0 and it >= 2 * window and np.linalg.norm(u - u_window) <= direction_tol:
+                reason = "direction"
+                break
+            u_window = u
     if not return_info:
         return theta
     info = dict(
         prox_grad_norm=prox_grad_norm(theta, f_hat, F, epsilon, step_size),
+        prox_grad_norm_last_step=prox_grad_norm(theta, f_hat, F, epsilon, t),
         theta_norm=float(np.linalg.norm(theta)),
+        n_iters=it,
+        stop_reason=reason,
         n_backtrack_exhausted=n_exhausted,
-        argmax_trace=argmax_trace,
+        argmax_trace=np.asarray(argmax_trace, dtype=np.int64),
     )
     return theta, info
