@@ -25,7 +25,7 @@ reirl:
   max_backtracks: 12        # halvings of t0 at most per iteration
   ladder_chunk: 4           # line-search candidates evaluated per product (speed only; same ladder)
   tol: 1.0e-5               # stop when the proximal-gradient norm <= tol |f_hat| (bounded dual)
-  direction_tol: 1.0e-4     # ... or when theta/|theta| moved <= this over a window (unbounded dual)
+  direction_tol: 1.0e-3     # ... or when theta/|theta| moved <= this over a window (unbounded dual)
   window: 25                # iterations between direction checks
   accelerate: true          # FISTA with adaptive restart; false = plain proximal gradient
 mapping:

@@ -97,7 +97,7 @@ class REIRLSettings:
     max_backtracks: int = 12
     ladder_chunk: int = 4
     tol: float = 1e-5  # stop: proximal-gradient mapping norm <= tol |f_hat| (bounded dual)
-    direction_tol: float = 1e-4  # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
+    direction_tol: float = 1e-3  # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
     window: int = 25  # iterations between direction checks
     accelerate: bool = True  # FISTA with adaptive restart; false = plain proximal gradient
 

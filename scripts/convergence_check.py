@@ -45,9 +45,13 @@ PARTS = {  # part -> (Hydra overrides, {table: (metrics, kind)}); kind: exact (r
 VARIANTS = {
     "fixed": ["reirl.accelerate=false", "reirl.tol=1e-30", "reirl.direction_tol=1e-30", "vi.tol=1e-30"],
     "default": [],
+    "direction_1e-3": ["reirl.direction_tol=1e-3"],
     "reference": ["experiment.x64=true", "reirl.tol=1e-9", "reirl.direction_tol=1e-8", "reirl.n_iters=20000",
                   "vi.tol=1e-12", "vi.n_sweeps=5000"],
 }
+# The link arms' 3344-state duals cost ~10x the grid's per iteration: their reference is capped at 3000 iterations.
+VARIANTS["reference_3000"] = [v if not v.startswith("reirl.n_iters") else "reirl.n_iters=3000"
+                              for v in VARIANTS["reference"]]
 
 
 def run(part: str, variant: str, out: str) -> None:

@@ -1,4 +1,5 @@
-"""REIRL's vmap batching rule (shared-F folding, lax.map over feature matrices) equals the plain vmap."""
+"""REIRL's vmap batching rule (shared-F folding, lax.map over feature matrices) equals the plain vmap, with every
+instance stopping at its own iteration."""
 
 from __future__ import annotations
 
@@ -36,17 +37,20 @@ def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts):
             Fs = counts
 
         def rule(F, f_r):
-            return jax.vmap(jax.vmap(lambda fi: reirl.reirl(fi, F, 0.05, 1.0, 80, 12)))(f_r)
+            return jax.vmap(jax.vmap(lambda fi: reirl.reirl(fi, F, 0.05, 1.0, 400, 12)))(f_r)
 
         def plain(F, f_r):
-            return jax.vmap(jax.vmap(lambda fi: reirl._reirl_single(fi, F, 0.05, 1.0, 80, 12)))(f_r)
+            return jax.vmap(jax.vmap(lambda fi: reirl._reirl_single(fi, F, 0.05, 1.0, 400, 12)))(f_r)
 
         ours = jax.jit(jax.vmap(rule))(Fs, f)
         theirs = jax.jit(jax.vmap(plain))(Fs, f)
+        # the instances stop at different iterations, for both reasons: each keeps its own stopping point
+        assert len(np.unique(np.asarray(ours.n_iters))) > 2
+        assert {reirl.STOP_GRADIENT, reirl.STOP_DIRECTION} <= set(np.asarray(ours.stop_reason).ravel().tolist())
         for a, b in zip(ours, theirs, strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-10)
         F1 = jax.tree.map(lambda a: a[1], Fs)
-        single = reirl.reirl(f[1, 0, 1], F1, 0.05, 1.0, 80, 12)
+        single = reirl.reirl(f[1, 0, 1], F1, 0.05, 1.0, 400, 12)
         np.testing.assert_allclose(single.theta, ours.theta[1, 0, 1], rtol=1e-10, atol=1e-10)
 
 

@@ -74,7 +74,7 @@ STOP_REASONS = ("cap", "gradient", "direction")
 
 # Defaults of the stopping rules (reirl.tol, reirl.direction_tol, reirl.window; measured in docs/convergence.md).
 TOL = 1e-5
-DIRECTION_TOL = 1e-4
+DIRECTION_TOL = 1e-3
 WINDOW = 25
 
 
@@ -134,8 +134,10 @@ def reirl(
     ladder one halving at a time.
 
     Stopping rules, per instance (the first that holds; ``n_iters`` is the cap):
-      * gradient: |theta+ - y| / t <= tol |f_hat|, the proximal-gradient mapping relative to the scale of the
-        dual's gradient (a bounded dual's maximiser);
+      * gradient: G = |theta+ - y| / t <= tol |f_hat|, the proximal-gradient mapping relative to the scale of the
+        dual's gradient (a bounded dual's maximiser), or G <= sqrt(2 r / t) with r the rounding slack of the
+        sufficient-increase test: the step's guaranteed increase t G^2 / 2 is then below the float resolution of
+        the dual, and further iterations move theta by rounding noise (float32 reaches this first);
       * direction: every ``window`` iterations, |u - u_prev| <= direction_tol for u = theta / |theta| and u_prev
         its value a window before. Where the dual is unbounded (f_hat farther than eps outside the samples' hull)
         theta grows along a ray and only its direction has a limit; every quantity computed from R_hat (argmax,
@@ -240,7 +242,7 @@ def _reirl_single(
         return theta / jnp.where(norm > 0, norm, 1.0)
 
     def prox_step(y, logits_y):
-        """The line search from y: (theta+, F theta+, its logsumexp, s(theta+)), t, finite, chunks tried."""
+        """The line search from y: (theta+, F theta+, its logsumexp, s(theta+)), t, finite, chunks tried, slack."""
         lse_y = jax.nn.logsumexp(logits_y)
         s_y = y @ f_hat - lse_y + log_n
         grad = f_hat - apply_transpose(F, jnp.exp(logits_y - lse_y), n_features)
@@ -265,7 +267,7 @@ def _reirl_single(
 
         init = (jnp.int32(0), jnp.bool_(False), (y, logits_y, lse_y, s_y), (step_size, jnp.bool_(True)))
         n_tried, _, picked, (t, finite) = jax.lax.while_loop(lambda st: ~st[1], try_chunk, init)
-        return picked, t, finite, n_tried
+        return picked, t, finite, n_tried, slack
 
     class Carry(NamedTuple):
         it: jax.Array  # iterations done
@@ -292,7 +294,7 @@ def _reirl_single(
             logits_y = c.logits + beta * (c.logits - c.logits_prev)
         else:
             momentum, y, logits_y = c.momentum, c.theta, c.logits
-        picked, t, finite, n_tried = prox_step(y, logits_y)
+        picked, t, finite, n_tried, slack = prox_step(y, logits_y)
         # A candidate that overflowed is refused: keep the iterate (and count it).
         theta, logits, lse, s = jax.tree.map(lambda a, b: jnp.where(finite, a, b), picked,
                                              (c.theta, c.logits, c.lse, c.s))
@@ -305,7 +307,9 @@ def _reirl_single(
         u = direction(theta)
         check = (it % window) == 0
         stalled = check & (c.it >= window) & (jnp.linalg.norm(u - c.u_window) <= direction_tol)
-        converged = finite & (gmap <= grad_tol)
+        # A step of length t G raises s by at least t G^2 / 2: once that is within the rounding of s, the line
+        # search cannot tell progress from noise (float32: G ~ 1e-2 on the grid), so that G also counts as converged.
+        converged = finite & (gmap <= jnp.maximum(grad_tol, jnp.sqrt(2.0 * slack / t)))
         reason = jnp.where(converged, STOP_GRADIENT, jnp.where(stalled, STOP_DIRECTION,
                                                                 jnp.where(it >= n_iters, STOP_CAP, -1)))
         pow2 = _is_power_of_two(it)

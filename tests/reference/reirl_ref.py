@@ -84,7 +84,8 @@ def reirl(
     m_(k+1) = (1 + sqrt(1 + 4 m_k^2)) / 2, and the momentum restarts (m = 1, theta_prev = theta) whenever the full
     dual g went down (O'Donoghue and Candes 2015).
 
-    Stops after n_iters iterations, or at the first iteration where |theta+ - y| / t <= tol |f_hat| ("gradient"),
+    Stops after n_iters iterations, or at the first iteration where |theta+ - y| / t <= tol |f_hat| ("gradient";
+    in float64 the kernel's rounding floor sqrt(2 r / t), r ~ 16 eps |s|, is ~1e-7 and below every tolerance here),
     or where, at a multiple of ``window`` iterations (from the second on), theta / |theta| differs by at most
     direction_tol from its value at the previous multiple ("direction"); a tolerance of 0 switches its rule off.
 
