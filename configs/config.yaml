@@ -28,6 +28,7 @@ reirl:
   direction_tol: 1.0e-3     # ... or when theta/|theta| moved <= this over a window (unbounded dual)
   window: 25                # iterations between direction checks
   accelerate: true          # FISTA with adaptive restart; false = plain proximal gradient
+  until_converged: true     # false: exactly n_iters iterations (the fixed-count algorithm)
 mapping:
   expectation: mean         # mean: psi(E[y|x]) (Algorithm 1) | density: E_{p(y|x)} psi(y)
 features:

@@ -418,40 +418,51 @@ def grid_mdp(shape: tuple[int, ...]) -> TabularMDP:
 class MDPSolution(NamedTuple):
     """Value iteration's outcome for one reward."""
 
-    values: jax.Array  # [S] V after n_sweeps sweeps
+    values: jax.Array  # [S] V when value iteration stopped
     q: jax.Array  # [S, A] Q(s, a) = R(s) + gamma V(next_state[s, a])
     policy: jax.Array  # int32[S] greedy policy (stay wins ties, then the lowest index)
     residual: jax.Array  # [] max |V_n - V_{n-1}| of the last sweep
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000):
-    """Classical value iteration V <- max_a R + gamma V[next] for a fixed number of sweeps (paper sec. III-D).
+@functools.partial(jax.jit, static_argnames=("n_sweeps", "tol"))
+def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
+                    tol: float = _mdp.VI_TOL):
+    """Classical value iteration V <- max_a R + gamma V[next] until converged (paper sec. III-D).
 
     Args:
       next_state: int32[S, A] successor table; reward: [S] reward received in each state; gamma: [] discount.
-      n_sweeps: static number of sweeps (1000 leaves a residual below float32 resolution at gamma 0.98).
+      n_sweeps: static cap on the sweeps; tol: static relative tolerance, stop at max|V_n - V_(n-1)| <= tol max|V_n|
+        (> 0; a tiny value runs to the cap or an exact fixed point, the fixed-count algorithm).
     Returns:
       (V [S], residual []).
     """
-    return _mdp.value_iteration(jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma), n_sweeps)
+    _check_tolerance("tol", tol)
+    return _mdp.value_iteration(jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma), n_sweeps, tol)
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000) -> MDPSolution:
+def _check_tolerance(name: str, tol) -> None:
+    if not (isinstance(tol, int | float) and 0 < float(tol) <= 1):
+        raise ValueError(f"{name}={tol!r}: a tolerance in (0, 1]")
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps", "tol"))
+def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
+          tol: float = _mdp.VI_TOL) -> MDPSolution:
     """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
 
     Ties among actions (within a relative 1e-5 of the best) go to the stay action, then the lowest index, so a
     constant reward leaves the agent still (DESIGN 3.4).
 
     Args:
-      agent_mdp: the MDP; reward: [S]; gamma: [] discount; n_sweeps: static number of sweeps.
+      agent_mdp: the MDP; reward: [S]; gamma: [] discount; n_sweeps: static cap on the sweeps; tol: static relative
+        tolerance (see ``value_iteration``).
     Returns:
       ``MDPSolution``.
     """
+    _check_tolerance("tol", tol)
     reward = _float(reward)
     gamma = _float(gamma)
-    V, residual = _mdp.value_iteration(agent_mdp.next_state, reward, gamma, n_sweeps)
+    V, residual = _mdp.value_iteration(agent_mdp.next_state, reward, gamma, n_sweeps, tol)
     q = _mdp.bellman_q(agent_mdp.next_state, reward, V, gamma)
     stay = agent_mdp.stay_action
     policy = _mdp.greedy_policy(q, jnp.maximum(stay, 0))
@@ -515,7 +526,8 @@ def trajectory_features(
 # REIRL and Algorithm 1 end to end
 
 
-@functools.partial(jax.jit, static_argnames=("n_iters", "max_backtracks", "ladder_chunk"))
+@functools.partial(jax.jit, static_argnames=("n_iters", "max_backtracks", "ladder_chunk", "tol", "direction_tol",
+                                             "window", "accelerate", "until_converged"))
 def reirl(
     f_hat: jax.Array,
     F,
@@ -525,26 +537,39 @@ def reirl(
     n_iters: int = 1000,
     max_backtracks: int = 12,
     ladder_chunk: int = _reirl.LADDER_CHUNK,
+    tol: float = _reirl.TOL,
+    direction_tol: float = _reirl.DIRECTION_TOL,
+    window: int = _reirl.WINDOW,
+    accelerate: bool = True,
+    until_converged: bool = True,
 ) -> REIRLResult:
     """Relative-entropy IRL (Boularias, Kober, Peters 2011; Algorithm 1, line 5; DESIGN 3.3).
 
     Maximises the dual g(theta) = theta^T f_hat - log((1/N) sum_i exp(theta^T f_i)) - eps |theta|_1 (the margin
-    of eq. 1) by proximal gradient ascent from theta = 0, with a bounded backtracking line search that restarts
-    at ``step_size`` every iteration. Where the dual is unbounded (f_hat farther than eps outside the hull of the
-    samples) |theta| grows with the iterations while argmax theta^T psi settles early: expected.
+    of eq. 1) by accelerated proximal gradient ascent (FISTA with adaptive restart) from theta = 0, with a bounded
+    backtracking line search that restarts at ``step_size`` every iteration, until converged: the proximal-gradient
+    norm <= tol |f_hat| (a bounded dual), or theta / |theta| moved <= direction_tol over ``window`` iterations.
+    Where the dual is unbounded (f_hat farther than eps outside the hull of the samples) |theta| grows with the
+    iterations while its direction, and argmax theta^T psi, settle: expected.
 
     Args:
       f_hat: [K] the demonstrations' feature expectation (``LSCDEMap.feature_expectation``).
       F: [N, K] feature counts of N trajectories of a uniform random policy in the agent MDP
         (``trajectory_features``), dense or ``VisitCounts``.
       epsilon: [] margin eps; step_size: [] initial step t0.
-      n_iters: static number of iterations; max_backtracks: static halvings of t0 at most per iteration;
-      ladder_chunk: static line-search candidates per product (speed only).
+      n_iters: static cap on the iterations; max_backtracks: static halvings of t0 at most per iteration;
+      ladder_chunk: static line-search candidates per product (speed only); tol, direction_tol (> 0), window,
+      accelerate, until_converged: static stopping rules and method (``jaxal.core.reirl.reirl``; until_converged=False
+      runs exactly n_iters iterations).
     Returns:
-      ``REIRLResult`` (theta [K], theta_half [K], grad_norm [], step [], nonfinite_steps [], ladder_chunks []).
+      ``REIRLResult`` (theta [K], theta_half [K], grad_norm [], step [], nonfinite_steps [], ladder_chunks [],
+      n_iters [] used, stop_reason [] an index into ``jaxal.core.reirl.STOP_REASONS``).
     """
+    _check_tolerance("tol", tol)
+    _check_tolerance("direction_tol", direction_tol)
     f_hat = _float(f_hat)
-    return _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks, ladder_chunk)
+    return _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks, ladder_chunk, tol,
+                        direction_tol, window, accelerate, until_converged)
 
 
 class ApprenticeshipResult(NamedTuple):

@@ -100,6 +100,7 @@ class REIRLSettings:
     direction_tol: float = 1e-3  # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
     window: int = 25  # iterations between direction checks
     accelerate: bool = True  # FISTA with adaptive restart; false = plain proximal gradient
+    until_converged: bool = True  # false: exactly n_iters iterations (the fixed-count algorithm)
 
 
 @dataclass(frozen=True)

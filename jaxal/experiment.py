@@ -160,7 +160,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
 
             def solve(f):
                 return reirl.reirl(f, F, dyn.epsilon, dyn.step_size, rc.n_iters, rc.max_backtracks, rc.ladder_chunk,
-                                   rc.tol, rc.direction_tol, rc.window, rc.accelerate)
+                                   rc.tol, rc.direction_tol, rc.window, rc.accelerate, rc.until_converged)
 
             res = jax.vmap(jax.vmap(solve))(f_hat)
 

@@ -11,7 +11,7 @@ minutes):
     python scripts/convergence_check.py compare grid out/grid_reference.npz out/grid_fixed.npz out/grid_default.npz
 
 Variants: ``fixed`` = plain proximal gradient for the full reirl.n_iters and value iteration for the full
-vi.n_sweeps (the tolerances so small that only the caps stop them: the fixed counts); ``default`` = the configured
+vi.n_sweeps (a tolerance so small that only the cap or an exact fixed point stops it: the fixed counts); ``default`` = the configured
 stopping rules; ``reference`` = float64, FISTA to a gradient tolerance of 1e-9 (direction 1e-8, cap 20000) and value
 iteration to 1e-12 (cap 5000).
 """
@@ -43,7 +43,7 @@ PARTS = {  # part -> (Hydra overrides, {table: (metrics, kind)}); kind: exact (r
     }),
 }
 VARIANTS = {
-    "fixed": ["reirl.accelerate=false", "reirl.tol=1e-30", "reirl.direction_tol=1e-30", "vi.tol=1e-30"],
+    "fixed": ["reirl.accelerate=false", "reirl.until_converged=false", "vi.tol=1e-30"],
     "default": [],
     "direction_1e-3": ["reirl.direction_tol=1e-3"],
     "reference": ["experiment.x64=true", "reirl.tol=1e-9", "reirl.direction_tol=1e-8", "reirl.n_iters=20000",

@@ -172,6 +172,7 @@ LOAD_CASES = [
     (G, {"reirl.direction_tol": -1.0}, "reirl.direction_tol"),
     (G, {"reirl.window": 0}, "reirl.window"),
     (G, {"reirl.accelerate": "fast"}, "reirl.accelerate"),
+    (G, {"reirl.until_converged": 2}, "reirl.until_converged"),
     (G, {"solver": {"x": 1}}, "solver"),
     (A, {"domain.n_paired": 49}, "domain.n_paired"),
     (A, {"experiment.sweep": {"n_paired": [10, 49]}}, "experiment.sweep.n_paired"),

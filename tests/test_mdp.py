@@ -130,6 +130,46 @@ def test_mdp__value_iteration_under_vmap_equals_one_at_a_time(x64):
     np.testing.assert_allclose(V1, expect, rtol=1e-12, atol=1e-12)
 
 
+def test_mdp__value_iteration_to_tolerance_matches_reference(x64):
+    """solve_values stops at the reference's sweep, with its values; the stopped V is within gamma / (1 - gamma)
+    times the residual of the closed form; tol = 0 is the fixed count (until an exact fixed point)."""
+    shape = (9, 8)
+    ns, _, _ = mdp.grid_next_state(shape)
+    solve = jax.jit(mdp.solve_values, static_argnums=(3, 4))
+    g = int(mdp_ref.grid_index(shape, (2, 5)))
+    rng = np.random.default_rng(5)
+    for r in (_onehot(ns.shape[0], g, np.float64), rng.normal(size=ns.shape[0])):
+        for tol in (1e-3, 1e-6, 1e-10):
+            out = solve(ns, r, GAMMA, 5000, tol)
+            V_ref, res_ref, n_ref = mdp_ref.value_iteration(ns, r, GAMMA, 5000, True, tol=tol, return_sweeps=True)
+            assert int(out.sweeps) == n_ref < 5000
+            np.testing.assert_allclose(out.values, V_ref, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(out.residual, res_ref, rtol=1e-9)
+    for tol in (1e-3, 1e-6):
+        out = solve(ns, _onehot(ns.shape[0], g, np.float64), GAMMA, 5000, tol)
+        exact = mdp_ref.grid_value_closed_form(shape, (2, 5), GAMMA)
+        assert np.abs(np.asarray(out.values) - exact).max() <= GAMMA / (1 - GAMMA) * float(out.residual)
+    out = solve(ns, _onehot(ns.shape[0], g, np.float64), GAMMA, 40, 0.0)
+    assert int(out.sweeps) == 40
+    np.testing.assert_allclose(out.values, mdp_ref.value_iteration(ns, _onehot(ns.shape[0], g, np.float64), GAMMA, 40))
+
+
+def test_mdp__value_iteration_to_tolerance_under_vmap_stops_each_member_on_its_own(x64):
+    """Rewards whose discounts converge at different rates: each member's sweeps and values are those it gets alone
+    (a member that has stopped is frozen while the others sweep on)."""
+    ns, _, _ = mdp.grid_next_state((5, 4))
+    rng = np.random.default_rng(4)
+    rewards = rng.normal(size=(5, 20))
+    gammas = np.array([0.5, 0.9, 0.98, 0.0, 0.95])
+    out = jax.jit(jax.vmap(lambda r, gi: mdp.solve_values(ns, r, gi, 3000, 1e-8)))(rewards, gammas)
+    for i in range(5):
+        V_ref, res_ref, n_ref = mdp_ref.value_iteration(ns, rewards[i], gammas[i], 3000, True, tol=1e-8,
+                                                         return_sweeps=True)
+        assert int(out.sweeps[i]) == n_ref
+        np.testing.assert_allclose(out.values[i], V_ref, rtol=1e-12, atol=1e-12)
+    assert len(set(np.asarray(out.sweeps).tolist())) == 5
+
+
 # ---------------------------------------------------------------- greedy policy and tie-breaking
 
 

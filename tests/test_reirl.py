@@ -17,9 +17,9 @@ from tests.reference import reirl_ref  # noqa: E402
 
 N, K = 60, 6
 _reirl = jax.jit(reirl.reirl, static_argnames=("n_iters", "max_backtracks", "chunk", "tol", "direction_tol", "window",
-                                              "accelerate"))
+                                              "accelerate", "until_converged"))
 # The stopping rules switched off: exactly n_iters iterations (the fixed-count algorithm).
-OFF = dict(tol=1e-30, direction_tol=1e-30)
+OFF = dict(until_converged=False)
 PROBLEMS = [(1.0, True, 0.05), (1.0, False, 0.05), (10.0, True, 0.05), (10.0, False, 0.5), (1.0, True, 0.0)]
 
 
@@ -155,12 +155,16 @@ def test_reirl__float32_close_to_reference():
     assert res.theta.dtype == jnp.float32
     theta_ref = reirl_ref.reirl(f_hat.astype(np.float32), F.astype(np.float32), 0.05, 1.0, 300, 12)
     np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-3 * max(1.0, np.abs(theta_ref).max()))
-    # with the default stopping rules, accelerated: close to the converged float64 solution
+    # With the default stopping rules, accelerated, it stops at the float32 rounding floor of the dual (the gradient
+    # mapping G where t G^2 / 2 is the rounding of s, G ~ 3e-3 here): theta is within G / curvature of the float64
+    # maximiser, with its signs and its argmax.
     res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), np.float32(0.05), np.float32(1.0), n_iters=1000,
                  max_backtracks=12)
-    assert int(res.n_iters) < 1000
+    assert int(res.n_iters) < 300 and int(res.stop_reason) == reirl.STOP_GRADIENT
     theta_ref = reirl_ref.reirl(f_hat, F, 0.05, 1.0, 20000, 12, tol=1e-10, accelerate=True)
-    np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-3 * max(1.0, np.abs(theta_ref).max()))
+    np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-2 * max(1.0, np.abs(theta_ref).max()))
+    assert int(np.argmax(res.theta)) == int(np.argmax(theta_ref))
+    np.testing.assert_array_equal(np.sign(res.theta), np.sign(theta_ref))
 
 
 def test_reirl__smooth_dual_and_grad(x64):
@@ -263,9 +267,12 @@ def test_reirl__overflowing_candidates_are_refused_and_counted():
     the iterate stays finite, and the refusals are counted."""
     f_hat, F = _problem(seed=9, bounded=False)
     f_hat, F = f_hat.astype(np.float32), F.astype(np.float32)
-    res = _reirl(f_hat, F, np.float32(0.05), np.float32(3e38), n_iters=300, max_backtracks=12)
+    res = _reirl(f_hat, F, np.float32(0.05), np.float32(3e38), n_iters=300, max_backtracks=12, **OFF)
     assert np.all(np.isfinite(np.asarray(res.theta)))
     assert int(res.nonfinite_steps) > 0
     # a sane t0 on the same problem never overflows
-    res = _reirl(f_hat, F, np.float32(0.05), np.float32(1.0), n_iters=300, max_backtracks=12)
+    res = _reirl(f_hat, F, np.float32(0.05), np.float32(1.0), n_iters=300, max_backtracks=12, **OFF)
     assert int(res.nonfinite_steps) == 0 and np.isfinite(float(res.grad_norm))
+    # with the stopping rules an unbounded dual ends on its direction (not on the rounding of its growing dual)
+    res = _reirl(f_hat, F, np.float32(0.05), np.float32(1.0), n_iters=1000, max_backtracks=12)
+    assert int(res.stop_reason) == reirl.STOP_DIRECTION

@@ -76,6 +76,8 @@ STOP_REASONS = ("cap", "gradient", "direction")
 TOL = 1e-5
 DIRECTION_TOL = 1e-3
 WINDOW = 25
+# The rounding floor of the gradient rule applies where G <= FLOOR_SCOPE |f_hat| (near a bounded dual's maximiser).
+FLOOR_SCOPE = 1e-2
 
 
 class REIRLResult(NamedTuple):
@@ -118,6 +120,7 @@ def reirl(
     direction_tol: float = DIRECTION_TOL,
     window: int = WINDOW,
     accelerate: bool = True,
+    until_converged: bool = True,
 ) -> REIRLResult:
     """Accelerated proximal gradient ascent on the REIRL dual from theta_0 = 0, run until converged (DESIGN 3.3).
 
@@ -136,8 +139,8 @@ def reirl(
     Stopping rules, per instance (the first that holds; ``n_iters`` is the cap):
       * gradient: G = |theta+ - y| / t <= tol |f_hat|, the proximal-gradient mapping relative to the scale of the
         dual's gradient (a bounded dual's maximiser), or G <= sqrt(2 r / t) with r the rounding slack of the
-        sufficient-increase test: the step's guaranteed increase t G^2 / 2 is then below the float resolution of
-        the dual, and further iterations move theta by rounding noise (float32 reaches this first);
+        sufficient-increase test and G <= 1e-2 |f_hat|: the step's guaranteed increase t G^2 / 2 is then below the
+        float resolution of the dual, and further iterations move theta by rounding noise (float32 reaches this);
       * direction: every ``window`` iterations, |u - u_prev| <= direction_tol for u = theta / |theta| and u_prev
         its value a window before. Where the dual is unbounded (f_hat farther than eps outside the samples' hull)
         theta grows along a ray and only its direction has a limit; every quantity computed from R_hat (argmax,
@@ -155,12 +158,13 @@ def reirl(
       epsilon: [] margin eps of eq. (1). step_size: [] initial step t0. (Dynamic: traced.)
       n_iters: static cap on the iterations; max_backtracks: static halvings; chunk: static candidates per product.
       tol, direction_tol: static tolerances (> 0) of the two stopping rules; window: static iterations between
-        direction checks; accelerate: static, FISTA with restart (True) or plain proximal gradient.
+        direction checks; accelerate: static, FISTA with restart (True) or plain proximal gradient;
+        until_converged: static, False runs exactly n_iters iterations (the fixed-count algorithm).
     Returns:
       REIRLResult.
     """
     multi = _multi_fn(int(n_iters), int(max_backtracks), int(chunk), float(tol), float(direction_tol), int(window),
-                      bool(accelerate))
+                      bool(accelerate), bool(until_converged))
     out = multi(f_hat[None], F, jnp.asarray(epsilon), jnp.asarray(step_size))
     return jax.tree.map(lambda a: a[0], out)
 
@@ -171,10 +175,11 @@ def _true_like(tree):
 
 @functools.cache
 def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, direction_tol: float, window: int,
-              accelerate: bool):
+              accelerate: bool, until_converged: bool):
     """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
     single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk, tol=tol,
-                               direction_tol=direction_tol, window=window, accelerate=accelerate)
+                               direction_tol=direction_tol, window=window, accelerate=accelerate,
+                               until_converged=until_converged)
 
     def plain(f_hats, F, epsilon, step_size):
         return jax.vmap(single, in_axes=(0, None, None, None))(f_hats, F, epsilon, step_size)
@@ -220,6 +225,7 @@ def _reirl_single(
     direction_tol: float = DIRECTION_TOL,
     window: int = WINDOW,
     accelerate: bool = True,
+    until_converged: bool = True,
 ) -> REIRLResult:
     dtype = counts_dtype(F)
     n_features = f_hat.shape[0]
@@ -306,10 +312,13 @@ def _reirl_single(
         it = c.it + 1
         u = direction(theta)
         check = (it % window) == 0
-        stalled = check & (c.it >= window) & (jnp.linalg.norm(u - c.u_window) <= direction_tol)
+        stalled = check & (c.it >= window) & (jnp.linalg.norm(u - c.u_window) <= direction_tol) & until_converged
         # A step of length t G raises s by at least t G^2 / 2: once that is within the rounding of s, the line
-        # search cannot tell progress from noise (float32: G ~ 1e-2 on the grid), so that G also counts as converged.
-        converged = finite & (gmap <= jnp.maximum(grad_tol, jnp.sqrt(2.0 * slack / t)))
+        # search cannot tell progress from noise (float32: G ~ 1e-2 on the grid), so that G also counts as converged,
+        # but only where G is small beside |f_hat|: an unbounded dual's G stays at f_hat's distance from the hull
+        # while its rounding grows with |theta|, and its ray is for the direction rule to end.
+        floor = jnp.where(gmap <= FLOOR_SCOPE * jnp.linalg.norm(f_hat), jnp.sqrt(2.0 * slack / t), 0.0)
+        converged = finite & (gmap <= jnp.maximum(grad_tol, floor)) & until_converged
         reason = jnp.where(converged, STOP_GRADIENT, jnp.where(stalled, STOP_DIRECTION,
                                                                 jnp.where(it >= n_iters, STOP_CAP, -1)))
         pow2 = _is_power_of_two(it)

@@ -42,20 +42,26 @@ def grid_next_state(shape) -> tuple[np.ndarray, int]:
     return grid_index(shape, nxt), stay
 
 
-def value_iteration(next_state, reward, gamma: float, n_sweeps: int, return_residual: bool = False):
-    """V <- R + gamma max_a V[next_state] from V = 0 for a fixed number of sweeps (DESIGN 3.4).
+def value_iteration(next_state, reward, gamma: float, n_sweeps: int, return_residual: bool = False, tol: float = 0.0,
+                    return_sweeps: bool = False):
+    """V <- R + gamma max_a V[next_state] from V = 0 for n_sweeps sweeps, or until the first sweep whose residual
+    max |V_n - V_{n-1}| is at most tol max |V_n| when tol > 0 (DESIGN 3.4).
 
-    With return_residual, also returns max |V_n - V_{n-1}| of the last sweep.
+    With return_residual, also returns the last sweep's residual; with return_sweeps, the number of sweeps run.
     """
     next_state = np.asarray(next_state)
     reward = np.asarray(reward, dtype=np.float64)
     V = np.zeros(next_state.shape[0])
     res = np.inf
-    for _ in range(n_sweeps):
+    sweeps = 0
+    for sweeps in range(1, n_sweeps + 1):
         V_new = reward + gamma * V[next_state].max(axis=1)
         res = float(np.abs(V_new - V).max())
         V = V_new
-    return (V, res) if return_residual else V
+        if tol > 0 and res <= tol * np.abs(V).max():
+            break
+    out = (V,) + ((res,) if return_residual else ()) + ((sweeps,) if return_sweeps else ())
+    return out if len(out) > 1 else V
 
 
 def tied_actions(next_state, V, rtol: float = 1e-5) -> np.ndarray:
