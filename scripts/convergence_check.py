@@ -11,9 +11,9 @@ minutes):
     python scripts/convergence_check.py compare grid out/grid_reference.npz out/grid_fixed.npz out/grid_default.npz
 
 Variants: ``fixed`` = plain proximal gradient for the full reirl.n_iters and value iteration for the full
-vi.n_sweeps (a tolerance so small that only the cap or an exact fixed point stops it: the fixed counts); ``default`` = the configured
-stopping rules; ``reference`` = float64, FISTA to a gradient tolerance of 1e-9 (direction 1e-8, cap 20000) and value
-iteration to 1e-12 (cap 5000).
+vi.n_sweeps (a tolerance so small that only the cap or an exact fixed point stops it: the fixed counts);
+``default`` = the configured stopping rules; ``reference`` = float64, FISTA to a gradient tolerance of 1e-9
+(direction 1e-8, cap 20000; ``reference_3000``: cap 3000) and value iteration to 1e-12 (cap 5000).
 """
 
 from __future__ import annotations

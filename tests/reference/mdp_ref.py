@@ -54,10 +54,11 @@ def value_iteration(next_state, reward, gamma: float, n_sweeps: int, return_resi
     V = np.zeros(next_state.shape[0])
     res = np.inf
     sweeps = 0
-    for sweeps in range(1, n_sweeps + 1):
+    while sweeps < n_sweeps:
         V_new = reward + gamma * V[next_state].max(axis=1)
         res = float(np.abs(V_new - V).max())
         V = V_new
+        sweeps += 1
         if tol > 0 and res <= tol * np.abs(V).max():
             break
     out = (V,) + ((res,) if return_residual else ()) + ((sweeps,) if return_sweeps else ())
