@@ -29,8 +29,10 @@ def _problem(dtype):
     return Fs, f, reirl.VisitCounts(trajs, discount)
 
 
+@pytest.mark.parametrize("layout", ["fold", "map"])
 @pytest.mark.parametrize("visit_counts", [False, True])
-def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts):
+def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout, monkeypatch):
+    monkeypatch.setattr(reirl, "BATCH_LAYOUT", layout)
     with jax.enable_x64(True):
         Fs, f, counts = _problem(jnp.float64)
         if visit_counts:

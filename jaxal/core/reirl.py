@@ -25,6 +25,11 @@ import jax.numpy as jnp
 LADDER_CHUNK = 4
 
 
+# How vmapped instances that share F run: "fold" (one loop over a [B, K] x [K, N] product per step, until the
+# slowest of the B has stopped) or "map" (lax.map: each instance its own loop of [chunk, K] x [K, N] products).
+BATCH_LAYOUT = "fold"
+
+
 class VisitCounts(NamedTuple):
     """The feature matrix F of one-hot features, kept implicit as the trajectories themselves.
 
@@ -164,7 +169,7 @@ def reirl(
       REIRLResult.
     """
     multi = _multi_fn(int(n_iters), int(max_backtracks), int(chunk), float(tol), float(direction_tol), int(window),
-                      bool(accelerate), bool(until_converged))
+                      bool(accelerate), bool(until_converged), BATCH_LAYOUT)
     out = multi(f_hat[None], F, jnp.asarray(epsilon), jnp.asarray(step_size))
     return jax.tree.map(lambda a: a[0], out)
 
@@ -175,7 +180,7 @@ def _true_like(tree):
 
 @functools.cache
 def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, direction_tol: float, window: int,
-              accelerate: bool, until_converged: bool):
+              accelerate: bool, until_converged: bool, layout: str = "fold"):
     """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
     single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk, tol=tol,
                                direction_tol=direction_tol, window=window, accelerate=accelerate,
@@ -195,6 +200,10 @@ def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, directi
         if eps_b or step_b:  # swept hyperparameters: nothing shared to exploit
             axes = (0, jax.tree.map(lambda b: 0 if b else None, F_b), 0 if eps_b else None, 0 if step_b else None)
             out = jax.vmap(plain, in_axes=axes)(f_hats, F, epsilon, step_size)
+            return out, _true_like(out)
+        if not any(jax.tree.leaves(F_b)) and layout == "map":
+            # Each instance its own loop (no waiting, no shared product).
+            out = jax.lax.map(lambda f: multi(f, F, epsilon, step_size), f_hats)
             return out, _true_like(out)
         if not any(jax.tree.leaves(F_b)):
             # Fold the new axis into the instance axis (and call ``multi`` again, so outer vmaps fold too).
