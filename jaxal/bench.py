@@ -671,10 +671,10 @@ def _converged_vs_fixed(b: Bench, id_: str, s: config.Settings, build, n_reps: i
     """The batch with the configured stopping rules against the fixed counts: compiled apart, timed alternately."""
     fixed = dataclasses.replace(s, reirl=dataclasses.replace(s.reirl, accelerate=False, until_converged=False),
                                 vi=dataclasses.replace(s.vi, tol=FIXED_COUNTS["vi.tol"]))
-    dom = build(s)
-    jax.block_until_ready(dom.params)
+    dom, dom_fixed = build(s), build(fixed)  # a domain's evaluation reads vi.* when it is built
+    jax.block_until_ready((dom.params, dom_fixed.params))
     run_new, compile_new = compile_batch(dom, s, n_reps)
-    run_fixed, compile_fixed = compile_batch(dom, fixed, n_reps)
+    run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
     t = alternate({"new": run_new, "fixed": run_fixed}, max(1, b.plan.runs // 2))
     counts = _counts(run_new()[0])
     fixed_counts = _counts(run_fixed()[0])

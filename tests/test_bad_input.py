@@ -309,3 +309,23 @@ def test_bad_input__load_never_mutates_its_input():
     with pytest.raises(config.ConfigError):
         config.load(cfg)
     assert cfg == before
+
+
+@pytest.mark.parametrize("kwargs", [{"tol": 0.0}, {"tol": float("nan")}, {"direction_tol": -1e-3}])
+def test_bad_input__api_reirl_rejects_a_bad_tolerance(kwargs):
+    import numpy as np
+
+    import jaxal
+
+    with pytest.raises(ValueError, match=f"{next(iter(kwargs))}="):
+        jaxal.reirl(np.ones(3, np.float32), np.ones((4, 3), np.float32), **kwargs)
+
+
+@pytest.mark.parametrize("tol", [0.0, -1.0, float("inf")])
+def test_bad_input__api_value_iteration_rejects_a_bad_tolerance(tol):
+    import numpy as np
+
+    import jaxal
+
+    with pytest.raises(ValueError, match="tol="):
+        jaxal.value_iteration(np.zeros((2, 1), np.int32), np.ones(2, np.float32), tol=tol)
