@@ -41,6 +41,8 @@ CLI_CASES = [
     (["lscde.n_folds=1"], ["lscde.n_folds=1", ">= 2"]),
     (["reirl.epsilon=-0.1"], ["reirl.epsilon=-0.1", "[0, 1e+30]"]),
     (["reirl.step_size=0"], ["reirl.step_size=0.0", "(0, 1e+30]"]),
+    (["reirl.tol=0"], ["reirl.tol=0.0", "a tolerance in (0, 1]"]),
+    (["vi.tol=nan"], ["vi.tol=nan", "a tolerance in (0, 1]"]),
     (["features.rbf_width=0"], ["features.rbf_width=0.0", "[1e-06, 1e+06]"]),
     (["domain.goals=[[7,7,7],[7,7,7]]"], ["domain.goals=[[7, 7, 7], [7, 7, 7]]", "no repeated goal"]),
     (["domain.agent_shape=[15,14]"], ["domain.expert_shape=[15, 15, 15]", "domain.agent_shape=[15, 14]"]),
@@ -170,6 +172,16 @@ LOAD_CASES = [
     (G, {"features.kind": "poly"}, "features.kind"),
     (G, {"features.rbf_width": 1e7}, "features.rbf_width"),
     (G, {"vi.n_sweeps": 0}, "vi.n_sweeps"),
+    (G, {"vi.tol": -1e-6}, "vi.tol"),
+    (G, {"vi.tol": 2.0}, "vi.tol"),
+    (G, {"vi.tol": "small"}, "vi.tol"),
+    (G, {"reirl.tol": "nan"}, "reirl.tol"),
+    (G, {"reirl.tol": "inf"}, "reirl.tol"),
+    (G, {"reirl.direction_tol": 0.0}, "reirl.direction_tol"),
+    (G, {"reirl.direction_tol": -1.0}, "reirl.direction_tol"),
+    (G, {"reirl.window": 0}, "reirl.window"),
+    (G, {"reirl.accelerate": "fast"}, "reirl.accelerate"),
+    (G, {"reirl.until_converged": 2}, "reirl.until_converged"),
     (G, {"solver": {"x": 1}}, "solver"),
     (A, {"domain.n_paired": 49}, "domain.n_paired"),
     (A, {"experiment.sweep": {"n_paired": [10, 49]}}, "experiment.sweep.n_paired"),
@@ -229,6 +241,7 @@ def test_bad_input__load_rejects_and_names_the_key(domain, overrides, key):
         (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.scale_grid": [1e-6, 1e6]}),  # widths clipped to the range
         (G, {"experiment.seed": 2**32 - 1, "reirl.gamma": 0.0, "reirl.epsilon": 0.0, "reirl.max_backtracks": 0}),
         (G, {"lscde.n_folds": 20, "domain.n_paired": 20}),
+        (G, {"reirl.tol": 1.0, "reirl.direction_tol": 1e-30, "vi.tol": 1e-30, "reirl.window": 1}),
         (G, {"experiment.name": "my-run_1.b", "experiment.devices": "auto"}),
         (A, {"domain.expert_goals": [[90, 90], [0, 22.5]], "domain.agent_goals": [None, None]}),
         (P, {"domain.dpg": {"n_episodes": 10, "window": 10, "sigma_b": 0.0}}),
@@ -310,3 +323,23 @@ def test_bad_input__load_never_mutates_its_input():
     with pytest.raises(config.ConfigError):
         config.load(cfg)
     assert cfg == before
+
+
+@pytest.mark.parametrize("kwargs", [{"tol": 0.0}, {"tol": float("nan")}, {"direction_tol": -1e-3}])
+def test_bad_input__api_reirl_rejects_a_bad_tolerance(kwargs):
+    import numpy as np
+
+    import jaxal
+
+    with pytest.raises(ValueError, match=f"{next(iter(kwargs))}="):
+        jaxal.reirl(np.ones(3, np.float32), np.ones((4, 3), np.float32), **kwargs)
+
+
+@pytest.mark.parametrize("tol", [0.0, -1.0, float("inf")])
+def test_bad_input__api_value_iteration_rejects_a_bad_tolerance(tol):
+    import numpy as np
+
+    import jaxal
+
+    with pytest.raises(ValueError, match="tol="):
+        jaxal.value_iteration(np.zeros((2, 1), np.int32), np.ones(2, np.float32), tol=tol)
