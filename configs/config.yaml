@@ -11,7 +11,7 @@ experiment:                 # base values; configs/experiment/<name>.yaml sets t
 lscde:
   n_kernels: 100            # b = min(n_kernels, n_paired) Gaussian kernels (paper sec. IV-A)
   n_folds: 5                # five-fold cross-validation (sec. IV-A)
-  sigma_grid: ${logspace:-1.5,1.5,9}    # Gaussian width candidates (DESIGN 3.1)
+  sigma_grid: ${logspace:-1.5,1.5,9}    # Gaussian width candidates (docs/design.md 3.1)
   lambda_grid: ${logspace:-3,1,9}       # ridge regulariser candidates
   score: nll                # held-out -mean log p(y|x) (reference code default) | squared
   cv_mask_heldout_centres: false        # reference behaviour: centres drawn once from all samples
@@ -22,7 +22,7 @@ lscde:
 reirl:
   gamma: 0.98               # discount rate (sec. IV-A)
   epsilon: 0.05             # feature-matching margin (sec. IV-A)
-  n_samples: 1000           # sampled trajectories in the agent MDP (decided, DESIGN 3.3)
+  n_samples: 1000           # sampled trajectories in the agent MDP (decided, docs/design.md 3.3)
   n_iters: 1000             # cap on the (accelerated) proximal gradient iterations
   step_size: 1.0            # initial step t0 of the backtracking line search
   max_backtracks: 12        # halvings of t0 at most per iteration

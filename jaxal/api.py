@@ -68,7 +68,7 @@ __all__ = [
     "value_iteration",
 ]
 
-# The paper's cross-validation grids (DESIGN 3.1), in the units the fit works in.
+# The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in.
 DEFAULT_SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
 DEFAULT_LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
 DEFAULT_SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))  # per-dimension multiples of the shared sigma
@@ -218,7 +218,7 @@ class LSCDEMap(NamedTuple):
     def feature_expectation(
         self, demos_x: jax.Array, features: Features, gamma=0.98, expectation: str = "mean"
     ) -> jax.Array:
-        """The demonstrations' feature expectation in the agent space (eq. 7, generalised to psi; DESIGN 3.2).
+        """The demonstrations' feature expectation in the agent space (eq. 7, generalised to psi; docs/design.md 3.2).
 
         f_hat = (1/M) sum_m sum_{t<H} gamma^t psi_hat(x_{m,t}), discounted and not normalised (sec. II), with
         psi_hat(x) = psi(m(x)) for ``expectation="mean"`` (Algorithm 1 read literally) or E_{p(y|x)} psi(y) in
@@ -308,7 +308,7 @@ def fit_mapping(
 ) -> LSCDEMap:
     """Fit LSCDE p(y|x) on paired samples, with (sigma, lambda) chosen by K-fold cross-validation (eq. 3-5).
 
-    Algorithm 1, line 3 (Sugiyama et al. 2010; DESIGN 3.1). b = min(n_kernels, n) kernel centres are drawn
+    Algorithm 1, line 3 (Sugiyama et al. 2010; docs/design.md 3.1). b = min(n_kernels, n) kernel centres are drawn
     uniformly without replacement from the paired samples with ``key``; the whole folds x sigma x lambda grid is
     one vmapped computation, then the model is refitted on all samples at the best point.
 
@@ -393,7 +393,7 @@ def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=Non
 
 
 class TabularMDP(NamedTuple):
-    """A deterministic tabular MDP as a next-state table (DESIGN 3.4), with the agent features of its states.
+    """A deterministic tabular MDP as a next-state table (docs/design.md 3.4), with the agent features of its states.
 
     Fields:
       next_state: int32[S, A] the successor of each state under each action (a move into a wall: stay).
@@ -484,7 +484,7 @@ def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int
     """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
 
     Ties among actions (within a relative 1e-5 of the best) go to the stay action, then the lowest index, so a
-    constant reward leaves the agent still (DESIGN 3.4).
+    constant reward leaves the agent still (docs/design.md 3.4).
 
     Args:
       agent_mdp: the MDP; reward: [S]; gamma: [] discount; n_sweeps: static cap on the sweeps; tol: static relative
@@ -534,7 +534,7 @@ def sample_trajectories(
 def trajectory_features(
     agent_mdp: TabularMDP, features: Features, trajectories: jax.Array, gamma=0.98, implicit: bool = False
 ):
-    """Discounted reward-feature counts f^tau = sum_{t<H} gamma^t psi(y(s_t)) of each trajectory (DESIGN 3.3).
+    """Discounted reward-feature counts f^tau = sum_{t<H} gamma^t psi(y(s_t)) of each trajectory (docs/design.md 3.3).
 
     Args:
       agent_mdp: the MDP (its ``state_features`` give y(s)).
@@ -576,7 +576,7 @@ def reirl(
     accelerate: bool = True,
     until_converged: bool = True,
 ) -> REIRLResult:
-    """Relative-entropy IRL (Boularias, Kober, Peters 2011; Algorithm 1, line 5; DESIGN 3.3).
+    """Relative-entropy IRL (Boularias, Kober, Peters 2011; Algorithm 1, line 5; docs/design.md 3.3).
 
     Maximises the dual g(theta) = theta^T f_hat - log((1/N) sum_i exp(theta^T f_i)) - eps |theta|_1 (the margin
     of eq. 1) by accelerated proximal gradient ascent (FISTA with adaptive restart) from theta = 0, with a bounded
@@ -664,7 +664,7 @@ def apprenticeship(
     1. (line 3) ``fit_mapping`` on the paired samples (or ``fit_linear_mapping`` with ``mapping="linear"``);
     2. (line 4) f_hat of the demonstrations in the agent space (eq. 7, generalised to psi; ``expectation``);
     3. (line 5) REIRL against ``n_samples`` trajectories of a uniform random policy from ``agent_mdp.initial``,
-       of the demonstrations' horizon (DESIGN 3.3: the same H, or the reward's level drifts);
+       of the demonstrations' horizon (docs/design.md 3.3: the same H, or the reward's level drifts);
     4. (line 6) value iteration on R_hat(s) = theta^T psi(y(s)) and the greedy policy.
 
     Args:

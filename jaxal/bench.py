@@ -313,7 +313,7 @@ def reirl_bytes(n: int, k: int, instances: int) -> float:
 
 
 def lscde_flops(n: int, b: int, dx: int, dy: int, n_sigma: int, n_folds: int, n_lambda: int) -> float:
-    """LSCDE 5-fold CV over sigma x lambda and the refit, for n samples and b kernels (DESIGN 3.1).
+    """LSCDE 5-fold CV over sigma x lambda and the refit, for n samples and b kernels (docs/design.md 3.1).
 
     Per (sigma, fold): the kernels k(x, u) [n, b] (3 dx + 2 each) and k(y, v) (3 dy + 2), k(v, v') [b, b]
     (3 dy + 2); H = kvv * (K_train^T K_train) (2 n_train b^2 + 2 b^2), h (2 n_train b); one symmetric
@@ -341,7 +341,7 @@ def vi_bytes(n_states: int, n_actions: int, goals: int) -> float:
 
 
 def grid_flops(s: config.Settings, n_reps: int, candidates_per_iter: float, n_conditions: int = 3) -> dict:
-    """The grid experiment's floor, by component, for n_reps repetitions (DESIGN 4.1; shapes from ``s``).
+    """The grid experiment's floor, by component, for n_reps repetitions (docs/design.md 4.1; shapes from ``s``).
 
     Per repetition and sweep point: one LSCDE CV fit (``lscde_flops``); C x M REIRL instances (``reirl_flops``,
     with the line-search candidates per iteration that the NumPy reference evaluated); per instance the

@@ -151,7 +151,7 @@ SECTIONS = {
 
 
 class Dynamic(NamedTuple):
-    """Hyperparameters that are traced arrays: changing them does not recompile (DESIGN 2)."""
+    """Hyperparameters that are traced arrays: changing them does not recompile (docs/design.md 2)."""
 
     sigma_grid: Any  # [n_sigma]
     lambda_grid: Any  # [n_lambda]

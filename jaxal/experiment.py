@@ -1,4 +1,4 @@
-"""Algorithm 1 for ONE repetition, and the batch over every axis in one jitted call (DESIGN 2, "Batch layout").
+"""Algorithm 1 for ONE repetition, and the batch over every axis in one jitted call (docs/design.md 2, "Batch layout").
 
 Per repetition, what does not depend on the goal or the method is computed once and shared: the paired
 samples, the LSCDE fit and its cross-validation, the linear map, and REIRL's sampled trajectories with their

@@ -164,7 +164,7 @@ def test_greedy_episode_length__counts_steps_to_terminal():
 
 
 # ----------------------------------------------------------------------------------------------------------
-# The control test of DESIGN 3.6: the hand-made reward (cos th - 1) / 2 with the default hyperparameters.
+# The control test of docs/design.md 3.6: the hand-made reward (cos th - 1) / 2 with the default hyperparameters.
 
 N_TRIALS = 3
 N_EPISODES = 1000

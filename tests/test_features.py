@@ -1,4 +1,4 @@
-"""Reward feature maps psi and their expectation under the LSCDE model (jaxal/core/features.py; DESIGN 3.2):
+"""Reward feature maps psi and their expectation under the LSCDE model (jaxal/core/features.py; docs/design.md 3.2):
 closed forms against numerical integration and the float64 oracle tests/reference/lscde_ref.py."""
 
 import sys

@@ -1,4 +1,4 @@
-"""Tests of the link-arms domain internals (paper sec. IV-B; DESIGN 4.2)."""
+"""Tests of the link-arms domain internals (paper sec. IV-B; docs/design.md 4.2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The link-arms domain through the engine (paper sec. IV-B, Table IV, Fig. 4; DESIGN 4.2).
+"""The link-arms domain through the engine (paper sec. IV-B, Table IV, Fig. 4; docs/design.md 4.2).
 
 Three parts: the Domain's functions on hand-made inputs (fast, in-process), the config rules (in-process, and
 the CLI's exit code 2 with one line), and ONE small run of ``python -m jaxal domain=linkarms`` in a subprocess

@@ -1,5 +1,5 @@
 """LSCDE kernels (jaxal/core/lscde.py) against the float64 NumPy oracle tests/reference/lscde_ref.py, the literal
-formulas of eq. 5-7, numerical integrals, and a known conditional density (DESIGN 3.1-3.2)."""
+formulas of eq. 5-7, numerical integrals, and a known conditional density (docs/design.md 3.1-3.2)."""
 
 import sys
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Expert -> agent feature mappings (jaxal/core/mapping.py; DESIGN 3.1 "Units", 3.2): standardisation, the LSCDE
+"""Expert -> agent feature mappings (jaxal/core/mapping.py; docs/design.md 3.1 "Units", 3.2): standardisation, the LSCDE
 mapping in both expectation modes, and linear regression."""
 
 import sys

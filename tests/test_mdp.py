@@ -1,5 +1,5 @@
-"""Tabular MDP kernels (jaxal/core/mdp.py; DESIGN 3.4) against tests/reference/mdp_ref.py, the closed form of the
-king-move grid, pymdptoolbox, and NumPy loops."""
+"""Tabular MDP kernels (jaxal/core/mdp.py; docs/design.md 3.4) against tests/reference/mdp_ref.py, the closed
+form of the king-move grid, pymdptoolbox, and NumPy loops."""
 
 import sys
 import warnings

@@ -1,5 +1,5 @@
-"""Metrics (jaxal/core/metrics.py; DESIGN 3.5): the paper's policy loss with ties, the classical policy loss, tied
-maxima, and the moving average, against tests/reference/mdp_ref.py and NumPy."""
+"""Metrics (jaxal/core/metrics.py; docs/design.md 3.5): the paper's policy loss with ties, the classical policy
+loss, tied maxima, and the moving average, against tests/reference/mdp_ref.py and NumPy."""
 
 import sys
 from pathlib import Path

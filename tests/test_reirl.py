@@ -1,5 +1,5 @@
-"""REIRL (jaxal/core/reirl.py; DESIGN 3.3) against the float64 NumPy oracle tests/reference/reirl_ref.py, autodiff,
-and the implicit one-hot feature matrix (VisitCounts) against the dense one."""
+"""REIRL (jaxal/core/reirl.py; docs/design.md 3.3) against the float64 NumPy oracle tests/reference/reirl_ref.py,
+autodiff, and the implicit one-hot feature matrix (VisitCounts) against the dense one."""
 
 import sys
 from pathlib import Path

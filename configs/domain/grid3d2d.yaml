@@ -1,5 +1,5 @@
 # @package _global_
-# 3D -> 2D grid world, paper sec. IV-A (DESIGN 4.1).
+# 3D -> 2D grid world, paper sec. IV-A (docs/design.md 4.1).
 domain:
   name: grid3d2d
   expert_shape: [15, 15, 15]

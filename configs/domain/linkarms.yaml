@@ -1,5 +1,5 @@
 # @package _global_
-# 2-link expert -> 3-link agent planar arms, paper sec. IV-B (DESIGN 4.2; decisions in docs/linkarms.md).
+# 2-link expert -> 3-link agent planar arms, paper sec. IV-B (docs/design.md 4.2; decisions in docs/linkarms.md).
 # Angles are absolute link orientations in degrees, on the 16-bin lattice (multiples of 22.5).
 domain:
   name: linkarms

@@ -1,5 +1,5 @@
 # @package _global_
-# Mountain car -> pendulum swing-up, paper sec. IV-C and Fig. 5 (DESIGN 4.3; decisions in docs/mc2pendulum.md).
+# Mountain car -> pendulum swing-up, paper sec. IV-C and Fig. 5 (docs/design.md 4.3; decisions in docs/mc2pendulum.md).
 domain:
   name: mc2pendulum
   n_paired: 100             # K corresponding points from one expert demo and one exploration trajectory
@@ -27,11 +27,11 @@ domain:
     chunk: 50               # episodes per jitted call; progress after each
     window: 50              # moving average of the learning curves (paper: 50)
     threshold: 200.0        # first_below_episode: first episode whose moving average is below this
-    project_actor: true     # projected actor step (DESIGN 3.6); false = the literal update
+    project_actor: true     # projected actor step (docs/design.md 3.6); false = the literal update
     reward_norm: maxabs     # maxabs: R / max|R| on the lattice | shifted: (R - max) / (max - min)
     eval_starts: 16         # starts_success_share: final greedy policy from this many angles at rest
 lscde:
-  standardize: true         # p spans 1.8, v spans 0.14: fit LSCDE on standardised features (DESIGN 3.1)
+  standardize: true         # p spans 1.8, v spans 0.14: fit LSCDE on standardised features (docs/design.md 3.1)
 features:
   kind: rbf                 # reward features: the RBF lattice in the pendulum's (phi, phi_dot)
 experiment:

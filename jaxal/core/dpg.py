@@ -1,6 +1,6 @@
 """COPDAC-Q, compatible off-policy deterministic actor-critic with a Q critic (Silver et al. 2014, sec. 4.3).
 
-Linear function approximation over features psi(s) [K] (DESIGN 3.6):
+Linear function approximation over features psi(s) [K] (docs/design.md 3.6):
 
 * actor        mu(s) = clip(theta^T psi(s), -u_max, u_max)
 * behaviour    a = clip(mu(s) + sigma_b * N(0, 1), -u_max, u_max), fixed sigma_b
@@ -60,7 +60,7 @@ def default_hyper(
     gamma: float = 0.98,
     u_max: float = 2.0,
 ) -> DPGHyper:
-    """DESIGN 3.6's defaults (for rewards normalised to max |r| = 1), as float32 arrays."""
+    """docs/design.md 3.6's defaults (for rewards normalised to max |r| = 1), as float32 arrays."""
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return DPGHyper(f(sigma_b), f(a_theta), f(a_w), f(a_v), f(gamma), f(u_max))
 

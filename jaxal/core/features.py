@@ -2,7 +2,7 @@
 
 The paper's reward is linear in features, R_hat(s) = theta^T psi(y(s)) (sec. II). With psi(y) = y a reward
 can only peak at a border, yet the grid rewards of Fig. 2 peak at interior goals, so three maps are offered
-(DESIGN 3.2):
+(docs/design.md 3.2):
 
 * ``onehot``   the indicator of the nearest agent state (``centres`` = the agent states' features);
 * ``identity`` psi(y) = y;
@@ -55,7 +55,7 @@ def psi(kind: str, fmap: FeatureMap, y: jax.Array) -> jax.Array:
 def expected_psi_gaussian_mixture(
     kind: str, fmap: FeatureMap, weights: jax.Array, v: jax.Array, sigma: jax.Array
 ) -> jax.Array:
-    """E[psi(y)] for y ~ sum_j w_j N(v_j, sigma^2 I), the LSCDE model p(y|x) (DESIGN 3.2 ``density``).
+    """E[psi(y)] for y ~ sum_j w_j N(v_j, sigma^2 I), the LSCDE model p(y|x) (docs/design.md 3.2 ``density``).
 
     Args:
       weights: [b] mixture weights w_j(x) of eq. (7) (sum to 1; 0 on masked kernels).
@@ -96,7 +96,7 @@ def discounted_sum(psi_traj: jax.Array, gamma: jax.Array) -> jax.Array:
 
 
 def feature_expectation(psi_demos: jax.Array, gamma: jax.Array) -> jax.Array:
-    """Empirical feature expectation f_hat = (1/M) sum_m sum_{t<H} gamma^t psi(y_{m,t}) (sec. II, DESIGN 3.2).
+    """Empirical feature expectation f_hat = (1/M) sum_m sum_{t<H} gamma^t psi(y_{m,t}) (sec. II, docs/design.md 3.2).
 
     Args:
       psi_demos: [M, H, K] reward features along M demonstrations of horizon H.

@@ -1,4 +1,4 @@
-"""Least-Squares Conditional Density Estimation (Sugiyama et al. 2010; paper eq. 3-5, 7; DESIGN 3.1).
+"""Least-Squares Conditional Density Estimation (Sugiyama et al. 2010; paper eq. 3-5, 7; docs/design.md 3.1).
 
 p(y|x) is modelled as alpha^T phi(x, y) / Z(x) with Gaussian product kernels (eq. 5)
 
@@ -129,7 +129,7 @@ def design_matrices(
     kernel_mask: jax.Array,
     sigma: jax.Array,
 ) -> tuple[jax.Array, jax.Array]:
-    """H and h of the LSCDE least-squares problem (Sugiyama et al. 2010, eq. 9-10; DESIGN 3.1).
+    """H and h of the LSCDE least-squares problem (Sugiyama et al. 2010, eq. 9-10; docs/design.md 3.1).
 
     H_ll' = (sqrt(pi) sigma)^dy exp(-|v_l - v_l'|^2 / 4 sigma^2) mean_i k(x_i,u_l) k(x_i,u_l'),
     h_l = mean_i phi_l(x_i, y_i); means weighted by ``sample_weight``; padded kernels get zero rows.
@@ -229,7 +229,7 @@ def density(model: LSCDEModel, x: jax.Array, y: jax.Array) -> jax.Array:
 def mixture_weights(model: LSCDEModel, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Eq. (7)'s soft-max weights w_j(x) = alpha_j k(x, u_j) / sum_k alpha_k k(x, u_k), in log space.
 
-    Where every alpha_j k(x, u_j) is 0 (all alpha 0), fall back to the nearest real centre (DESIGN 3.1); with
+    Where every alpha_j k(x, u_j) is 0 (all alpha 0), fall back to the nearest real centre (docs/design.md 3.1); with
     per-dimension widths "nearest" is measured in those widths (a switched-off dimension hardly counts).
 
     Returns:
@@ -334,7 +334,7 @@ def cross_validate(
     score: str = "nll",
     fold_size: int | None = None,
 ) -> tuple[LSCDEModel, CVResult]:
-    """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; DESIGN 3.1).
+    """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; docs/design.md 3.1).
 
     The folds x sigma x lambda grid is one vmapped computation: H and h are built once per (sigma, fold) and
     solved by one Cholesky factorisation per lambda. Centres are fixed across folds (drawn once from all

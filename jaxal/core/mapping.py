@@ -3,7 +3,7 @@
 Both turn an expert feature vector x into agent reward features psi_hat(x) [K]:
 
 * LSCDE, ``mean`` mode (the literal reading of Algorithm 1): psi(m(x)) with m(x) = E[y|x] of eq. (7);
-* LSCDE, ``density`` mode: E_{p(y|x)}[psi(y)] under the LSCDE model in closed form (DESIGN 3.2);
+* LSCDE, ``density`` mode: E_{p(y|x)}[psi(y)] under the LSCDE model in closed form (docs/design.md 3.2);
   both modes with eq. 5's shared width or with per-dimension widths (``bandwidth="per_dim"``);
 * linear regression (sec. IV-C baseline): psi(A x + b), least squares on the paired samples.
 
@@ -49,7 +49,7 @@ class LinearMapping(NamedTuple):
 
 
 def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, standardize: bool) -> Standardizer:
-    """Mean and sd of each dimension over the valid paired samples (DESIGN 3.1, "Units")."""
+    """Mean and sd of each dimension over the valid paired samples (docs/design.md 3.1, "Units")."""
     if not standardize:
         return Standardizer(
             jnp.zeros(x.shape[-1], x.dtype),

@@ -1,4 +1,4 @@
-"""Deterministic tabular MDPs as next-state tables (DESIGN 3.4).
+"""Deterministic tabular MDPs as next-state tables (docs/design.md 3.4).
 
 An MDP is ``next_state: int32[S, A]`` (sparse by construction; never a dense S x A x S tensor) with a reward
 on states received in the current state: V(s) = R(s) + gamma max_a V(next_state[s, a]). Value iteration runs
@@ -139,7 +139,7 @@ def near_optimal_actions(Q: jax.Array, rtol: float = TIE_RTOL) -> jax.Array:
 
 
 def greedy_policy(Q: jax.Array, stay_action: int, rtol: float = TIE_RTOL) -> jax.Array:
-    """Deterministic greedy policy int32[S]: the stay action wins ties, then the lowest index (DESIGN 3.4).
+    """Deterministic greedy policy int32[S]: the stay action wins ties, then the lowest index (docs/design.md 3.4).
 
     Letting "stay" win keeps an agent still under a constant reward instead of wandering (or an arm spinning).
     """

@@ -1,4 +1,4 @@
-"""Evaluation metrics (paper sec. IV-A-2, DESIGN 3.5): policy loss, terminal state, learning curves."""
+"""Evaluation metrics (paper sec. IV-A-2, docs/design.md 3.5): policy loss, terminal state, learning curves."""
 
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ def tied_mean(values: jax.Array, reward: jax.Array) -> jax.Array:
 def policy_loss_classic(
     next_state: jax.Array, true_reward: jax.Array, v_star: jax.Array, policy: jax.Array, gamma: jax.Array
 ) -> jax.Array:
-    """Classical policy loss mean_s |V*(s) - V^pi_hat(s)| / max_s V*(s) under the TRUE reward (DESIGN 3.5)."""
+    """Classical policy loss mean_s |V*(s) - V^pi_hat(s)| / max_s V*(s) under the TRUE reward (docs/design.md 3.5)."""
     v_pi = mdp.evaluate_policy(next_state, policy, true_reward, gamma)
     return jnp.mean(jnp.abs(v_star - v_pi)) / jnp.max(v_star)
 

@@ -1,4 +1,4 @@
-"""Relative Entropy IRL (Boularias, Kober, Peters 2011; paper sec. III-D; DESIGN 3.3).
+"""Relative Entropy IRL (Boularias, Kober, Peters 2011; paper sec. III-D; docs/design.md 3.3).
 
 REIRL maximises the dual
 
@@ -127,7 +127,7 @@ def reirl(
     accelerate: bool = True,
     until_converged: bool = True,
 ) -> REIRLResult:
-    """Accelerated proximal gradient ascent on the REIRL dual from theta_0 = 0, run until converged (DESIGN 3.3).
+    """Accelerated proximal gradient ascent on the REIRL dual from theta_0 = 0, until converged (docs/design.md 3.3).
 
     FISTA (Beck and Teboulle 2009) with the function-value adaptive restart of O'Donoghue and Candes (2015): each
     iteration takes the prox step from the extrapolated point y = theta + beta (theta - theta_prev), and the

@@ -1,4 +1,4 @@
-"""3D -> 2D grid world (paper sec. IV-A; DESIGN 4.1).
+"""3D -> 2D grid world (paper sec. IV-A; docs/design.md 4.1).
 
 Expert: states (x, y, z) in {1..15}^3, 27 actions {-1,0,1}^3 clipped at the border, reward 1 at the goal x^g.
 Agent: (x, y) in {1..15}^2, 9 actions. Features are the coordinates; the agent's true goal is (x^g_1, x^g_2).
@@ -102,7 +102,7 @@ def _goals(s: Settings) -> tuple[tuple[int, ...], ...]:
 
 
 def feature_map(kind: str, agent_features: np.ndarray, rbf_width: float) -> features.FeatureMap:
-    """psi over the agent grid: onehot/rbf centres on the agent states (DESIGN 3.2)."""
+    """psi over the agent grid: onehot/rbf centres on the agent states (docs/design.md 3.2)."""
     return features.FeatureMap(jnp.asarray(agent_features, jnp.float32), jnp.asarray(rbf_width, jnp.float32))
 
 
@@ -173,7 +173,7 @@ def build_params(s: Settings) -> GridParams:
 
 
 def build(s: Settings) -> Domain:
-    """The grid world as a ``Domain`` (DESIGN 4.1)."""
+    """The grid world as a ``Domain`` (docs/design.md 4.1)."""
     d = s.domain
     kind = s.features.kind
     params = build_params(s)

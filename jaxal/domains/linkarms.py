@@ -1,11 +1,11 @@
 """Link-arms domain internals: 2-link expert, 3-link agent (paper sec. IV-B, Table IV, Figs. 3-4).
 
-Everything here is built once, in float64 NumPy, when the domain is built (DESIGN 4.2): state enumeration,
+Everything here is built once, in float64 NumPy, when the domain is built (docs/design.md 4.2): state enumeration,
 forward kinematics, the forbidden-state test, the next-state tables over allowed states, the 48 paired
 samples and the goal conditions. The result is a ``LinkArmsParams`` pytree of jnp arrays that the engine
 wraps into a ``jaxal.domains.base.Domain``. Plot helpers for Figs. 3 and 4 take plain NumPy arrays.
 
-Conventions (DESIGN 4.2):
+Conventions (docs/design.md 4.2):
 - Angles are ABSOLUTE link orientations (not joint angles), in ``N_BINS`` = 16 bins of 2 pi / 16, wrapping.
 - A state is a tuple of bin indices, link 1 (at the base) first; its full index is the mixed-radix-16
   number with link 1 most significant (``np.ravel_multi_index``). The MDP tables use only allowed states,
@@ -37,7 +37,7 @@ BIN_WIDTH = 2.0 * np.pi / N_BINS
 EXPERT_LINKS = 2
 AGENT_LINKS = 3
 # Closed segments with a tolerance, so touching counts as a conflict and the count does not depend on
-# rounding (DESIGN 4.2: 721 vs 723 forbidden in float64 vs float32 without it).
+# rounding (docs/design.md 4.2: 721 vs 723 forbidden in float64 vs float32 without it).
 INTERSECT_TOL = 1e-6
 FOLD_BINS = N_BINS // 2
 
@@ -195,7 +195,7 @@ def segments_intersect(p1, p2, q1, q2, tol: float = INTERSECT_TOL) -> np.ndarray
 
     The distance between two segments is 0 when they cross properly, and otherwise the smallest distance from
     an end point of one to the other segment; touching at an end point or collinear overlap gives 0, so it
-    counts as a conflict (DESIGN 4.2).
+    counts as a conflict (docs/design.md 4.2).
     """
     p1, p2, q1, q2 = (np.asarray(v, dtype=np.float64) for v in (p1, p2, q1, q2))
 
@@ -450,7 +450,7 @@ def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, age
 # The Domain (jaxal.domains.base): Config, validate, build, tables, figures
 
 LATTICE_DEG = 360.0 / N_BINS  # 22.5 degrees between neighbouring angles
-HALF_BIN = BIN_WIDTH / 2.0  # 11.25 degrees: "points where the expert does" (DESIGN 4.2)
+HALF_BIN = BIN_WIDTH / 2.0  # 11.25 degrees: "points where the expert does" (docs/design.md 4.2)
 # A float32 direction error exactly at half a bin still counts as within it.
 DIRECTION_TOL = 1e-5
 END_METRICS = ("end1_x", "end1_y", "end2_x", "end2_y", "end3_x", "end3_y")
@@ -578,12 +578,12 @@ def build_domain_params(s: Settings) -> ArmsParams:
 
 
 def feature_map(arms: LinkArmsParams, rbf_width: float) -> features.FeatureMap:
-    """psi over the agent arm: onehot over the 3344 allowed states (DESIGN 3.2), rbf bumps centred on them."""
+    """psi over the agent arm: onehot over the 3344 allowed states (docs/design.md 3.2), rbf bumps centred on them."""
     return features.FeatureMap(arms.agent_features, jnp.asarray(rbf_width, jnp.float32))
 
 
 def build(s: Settings) -> Domain:
-    """The link arms as a ``Domain`` (sec. IV-B; DESIGN 4.2)."""
+    """The link arms as a ``Domain`` (sec. IV-B; docs/design.md 4.2)."""
     d = s.domain
     kind = s.features.kind
     params = build_domain_params(s)

@@ -1,4 +1,4 @@
-"""Mountain car -> pendulum swing-up: continuous states and actions (paper sec. IV-C, Fig. 5; DESIGN 4.3).
+"""Mountain car -> pendulum swing-up: continuous states and actions (paper sec. IV-C, Fig. 5; docs/design.md 4.3).
 
 Expert: the continuous mountain car of gymnasium's ``MountainCarContinuous-v0`` (Moore 1990; gymnasium
 ``envs/classic_control/continuous_mountain_car.py``), expert features x = (p, v).
@@ -15,9 +15,9 @@ Conventions:
   max_speed * dt = 0.4 rad, less than the 0.5 rad upright window, so no trajectory jumps over the window).
 - Reward features (REIRL) and DPG features live on 11 x 11 lattices over phi in [-pi, pi] (the whole circle,
   so states near upright on either side are covered) and phi_dot in [-8, 8] (the speed clip), Gaussian
-  widths equal to the lattice spacing per dimension (DESIGN 3.6).
+  widths equal to the lattice spacing per dimension (docs/design.md 3.6).
 - Trajectory arrays hold states at t = 0 (the start) .. H - 1; a trajectory that reaches its goal stays
-  there (goal absorbing, padded with its final state; DESIGN 3.3).
+  there (goal absorbing, padded with its final state; docs/design.md 3.3).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import dpg, features, metrics
 from jaxal.domains.base import Domain
 
-# Decided settings of DESIGN 4.3; all are keyword arguments below, these are the defaults.
+# Decided settings of docs/design.md 4.3; all are keyword arguments below, these are the defaults.
 N_DEMOS = 30
 DEMO_HORIZON = 200
 N_PAIRS = 100  # K corresponding points
@@ -149,7 +149,7 @@ def mountain_car_features(state: MountainCarState) -> jax.Array:
 
 
 def mountain_car_at_goal(params: MountainCarParams, state: MountainCarState) -> jax.Array:
-    """Goal p >= 0.45 (DESIGN 4.3; gymnasium also asks v >= 0, which the expert satisfies on arrival)."""
+    """Goal p >= 0.45 (docs/design.md 4.3; gymnasium also asks v >= 0, which the expert satisfies on arrival)."""
     return state.position >= params.goal_position
 
 
@@ -234,7 +234,7 @@ def rbf_features(y: jax.Array, centres: jax.Array, widths: jax.Array) -> jax.Arr
 
 
 def dpg_features(params: MC2PendulumParams, y: jax.Array) -> jax.Array:
-    """DPG features psi(s) [..., K + 1]: normalised Gaussian RBFs on the lattice plus a bias (DESIGN 3.6)."""
+    """DPG features psi(s) [..., K + 1]: normalised Gaussian RBFs on the lattice plus a bias (docs/design.md 3.6)."""
     phi = rbf_features(y, params.dpg_centres, params.dpg_widths)
     phi = phi / jnp.sum(phi, axis=-1, keepdims=True)
     return jnp.concatenate([phi, jnp.ones_like(phi[..., :1])], axis=-1)
@@ -340,7 +340,7 @@ def expert_demos(
 ) -> jax.Array:
     """Expert demonstrations x [M, H, 2] from the standard start distribution p ~ U[-0.6, -0.4], v = 0.
 
-    Each runs until the goal p >= 0.45, then stays at its goal state up to H (DESIGN 3.3, 4.3). ``c`` is the
+    Each runs until the goal p >= 0.45, then stays at its goal state up to H (docs/design.md 3.3, 4.3). ``c`` is the
     condition index, unused: there is one task.
     """
     del c
@@ -530,9 +530,9 @@ def reirl_samples(
 ) -> jax.Array:
     """REIRL's sampled trajectories obs [N, H, 2]: uniform random torques on [-2, 2].
 
-    ``start="hanging"`` (the task's own d_0, DESIGN 3.3): from hanging at rest; ``"uniform"`` (the literal
+    ``start="hanging"`` (the task's own d_0, docs/design.md 3.3): from hanging at rest; ``"uniform"`` (the literal
     variant a prototype found to fail): theta uniform on the circle and theta_dot uniform on the speed range.
-    Upright is absorbing, as the goal is in the demonstrations (DESIGN 3.3); from rest, uniform torques
+    Upright is absorbing, as the goal is in the demonstrations (docs/design.md 3.3); from rest, uniform torques
     reach upright within 200 steps almost never.
     """
     tmax = params.pendulum.max_torque
@@ -560,8 +560,8 @@ class PendulumTaskParams(NamedTuple):
     """What the DPG task functions read: the domain, the reward weights and the start angle."""
 
     domain: MC2PendulumParams
-    reward_theta: jax.Array  # [121] weights of the reward features (normalised by the caller, DESIGN 3.6)
-    reward_offset: jax.Array | float = 0.0  # [] added to the reward (the shifted normalisation of DESIGN 3.6)
+    reward_theta: jax.Array  # [121] weights of the reward features (normalised by the caller, docs/design.md 3.6)
+    reward_offset: jax.Array | float = 0.0  # [] added to the reward (the shifted normalisation of docs/design.md 3.6)
     start_phi: jax.Array | float = 0.0  # [] start angle from hanging, at rest (0: the task's start)
 
 
@@ -598,7 +598,7 @@ def estimated_reward(tp: PendulumTaskParams, state: PendulumState) -> jax.Array:
 
 
 def handmade_reward(tp: PendulumTaskParams, state: PendulumState) -> jax.Array:
-    """The control test's reward (cos th - 1) / 2 in [-1, 0], th from upright (DESIGN 3.6)."""
+    """The control test's reward (cos th - 1) / 2 in [-1, 0], th from upright (docs/design.md 3.6)."""
     del tp
     return 0.5 * (jnp.cos(state.theta) - 1.0)
 
@@ -648,7 +648,7 @@ SHARED_PAIRS_STREAM = 0xC0FFEE  # fold_in constant of the corresponding points w
 
 @dataclass(frozen=True)
 class DPGConfig:
-    """``domain.dpg.*``: COPDAC-Q on each estimated reward (DESIGN 3.6)."""
+    """``domain.dpg.*``: COPDAC-Q on each estimated reward (docs/design.md 3.6)."""
 
     n_episodes: int = 1000
     max_steps: int = 500  # episode limit; also the greedy evaluation's limit
@@ -660,7 +660,7 @@ class DPGConfig:
     chunk: int = 50  # episodes per jitted call (progress is printed after each)
     window: int = 50  # moving-average window of the learning curves (paper: 50)
     threshold: float = 200.0  # first_below_episode: first episode whose moving average is below this
-    project_actor: bool = True  # DESIGN 3.6's projected actor step; false = the literal update
+    project_actor: bool = True  # docs/design.md 3.6's projected actor step; false = the literal update
     reward_norm: str = "maxabs"  # maxabs: R / max|R| over the lattice | shifted: (R - max) / (max - min)
     eval_starts: int = 16  # starts_success_share: the final greedy policy from this many angles at rest
 
@@ -766,7 +766,7 @@ def lattice_rewards(params: MC2PendulumParams, theta: jax.Array) -> jax.Array:
 
 
 def normalise_reward(params: MC2PendulumParams, theta: jax.Array, mode: str) -> tuple[jax.Array, jax.Array]:
-    """(reward_theta, reward_offset) of the reward DPG learns from (DESIGN 3.6), for theta [..., K].
+    """(reward_theta, reward_offset) of the reward DPG learns from (docs/design.md 3.6), for theta [..., K].
 
     ``maxabs``: r = R_hat / max over the lattice centres of |R_hat| (the REIRL dual is unbounded here, so the
     scale of R_hat is arbitrary and would act as a hidden step size); ``shifted``: (R_hat - max) / (max - min).
@@ -783,7 +783,7 @@ def normalise_reward(params: MC2PendulumParams, theta: jax.Array, mode: str) -> 
 
 
 def build(s: Settings) -> Domain:
-    """Mountain car -> pendulum as a ``Domain`` (DESIGN 4.3); forward RL (DPG) runs after the batch, in ``run``."""
+    """Mountain car -> pendulum as a ``Domain`` (docs/design.md 4.3); DPG runs after the batch, in ``run``."""
     d = s.domain
     params = params_from_settings(s)
     fmap = features.FeatureMap(params.reward_centres, params.reward_widths)

@@ -1,7 +1,7 @@
-"""The 3D -> 2D grid experiment (paper sec. IV-A; DESIGN 4.1) in sequential float64 NumPy.
+"""The 3D -> 2D grid experiment (paper sec. IV-A; docs/design.md 4.1) in sequential float64 NumPy.
 
 One repetition and one goal condition at a time, written as a researcher would: Algorithm 1 with LSCDE
-(lscde_ref), the onehot feature expectation (DESIGN 3.2), REIRL (reirl_ref) and value iteration (mdp_ref).
+(lscde_ref), the onehot feature expectation (docs/design.md 3.2), REIRL (reirl_ref) and value iteration (mdp_ref).
 This is the statistical cross-check of jaxal's batched experiment (random streams differ, so compare means
 against sds) and the baseline that the benchmark times. Run ``python -m tests.reference.grid_ref --reps 20``
 from the repository root for Table I.
@@ -30,7 +30,7 @@ METHODS = ("Proposed", "Proposed (density)", "LinearRegression", "Optimal", "Ran
 
 @dataclass(frozen=True)
 class Settings:
-    """The paper's settings and DESIGN's decided ones (sec. IV-A; DESIGN 3.1-3.5, 4.1)."""
+    """The paper's settings and the decided ones (sec. IV-A; docs/design.md 3.1-3.5, 4.1)."""
 
     gamma: float = 0.98
     epsilon: float = 0.05
@@ -83,7 +83,7 @@ def rollout(rng: np.random.Generator, next_state, starts, horizon: int, tied=Non
 
 
 def discounted_counts(states, n_states: int, gamma: float) -> np.ndarray:
-    """Per trajectory sum_t gamma^t onehot(s_t), [M, n_states] (DESIGN 3.2-3.3, unnormalised)."""
+    """Per trajectory sum_t gamma^t onehot(s_t), [M, n_states] (docs/design.md 3.2-3.3, unnormalised)."""
     M, H = states.shape
     out = np.zeros((M, n_states))
     np.add.at(out, (np.repeat(np.arange(M), H), states.ravel()), np.tile(gamma ** np.arange(H), M))
@@ -103,7 +103,7 @@ def _f_hat_from_states(idx, gamma: float, M: int, H: int) -> np.ndarray:
 
 
 def paired_samples(rng: np.random.Generator, n_paired: int) -> tuple[np.ndarray, np.ndarray]:
-    """y^c uniform over agent states (with replacement), x^c = (y^c, z), z uniform on 1..15 (DESIGN 4.1)."""
+    """y^c uniform over agent states (with replacement), x^c = (y^c, z), z uniform on 1..15 (docs/design.md 4.1)."""
     _, _, agent_coords = _grid(AGENT_SHAPE)
     y = agent_coords[rng.integers(agent_coords.shape[0], size=n_paired)]
     z = rng.integers(1, EXPERT_SHAPE[2] + 1, size=n_paired).astype(np.float64)
@@ -136,7 +136,7 @@ def prepare_repetition(
 def feature_expectations(
     rng: np.random.Generator, goal, shared: dict, settings: Settings, methods=METHODS
 ) -> tuple[dict, dict]:
-    """f_hat [225] per method (DESIGN 3.2, 4.1), and diagnostics (LSCDE fallbacks)."""
+    """f_hat [225] per method (docs/design.md 3.2, 4.1), and diagnostics (LSCDE fallbacks)."""
     st = settings
     M, H, g = st.n_demos, st.horizon, st.gamma
     out, diag = {}, {}
@@ -173,7 +173,7 @@ _VBAR_CACHE: dict = {}
 
 
 def evaluate_reward(theta, goal, settings: Settings) -> dict:
-    """Metrics of one estimated reward R_hat(s) = theta_s (onehot features; DESIGN 3.5). Losses in 1e-2."""
+    """Metrics of one estimated reward R_hat(s) = theta_s (onehot features; docs/design.md 3.5). Losses in 1e-2."""
     st = settings
     agent_ns, stay, agent_coords = _grid(AGENT_SHAPE)
     g_idx = int(mdp_ref.grid_index(AGENT_SHAPE, goal[:2]))
@@ -206,12 +206,12 @@ def run_one(
     shared: dict | None = None,
     methods=METHODS,
 ) -> dict:
-    """One repetition of Algorithm 1 for one goal condition (sec. IV-A; DESIGN 4.1).
+    """One repetition of Algorithm 1 for one goal condition (sec. IV-A; docs/design.md 4.1).
 
-    Returns dict(policy_loss, terminal=(x, y), sigma, lam) for Proposed (the `mean` mapping of DESIGN 3.2),
+    Returns dict(policy_loss, terminal=(x, y), sigma, lam) for Proposed (the `mean` mapping of docs/design.md 3.2),
     with the per-method metrics under "methods" and timings under "seconds". shared (from prepare_repetition)
     lets the goal conditions of one repetition share the paired samples, LSCDE fit and REIRL samples, as
-    DESIGN 4.1 does.
+    docs/design.md 4.1 does.
     """
     st = settings or Settings()
     t0 = time.perf_counter()
@@ -262,7 +262,7 @@ def run_one(
 def run_table1(seed: int, n_reps: int = 20, settings: Settings | None = None, methods=METHODS, n_paired=100):
     """Table I/II: n_reps repetitions x the three goals, sequentially. Returns dict(results, summary).
 
-    Each repetition's paired samples, LSCDE fit and REIRL samples are shared by the three goals (DESIGN 4.1);
+    Each repetition's paired samples, LSCDE fit and REIRL samples are shared by the three goals (docs/design.md 4.1);
     demonstrations come from per-goal streams. summary[goal][method] = dict(mean, sd) of the policy loss
     [1e-2] and the terminal state.
     """

@@ -1,4 +1,4 @@
-"""Float64 NumPy oracle for LSCDE (Sugiyama et al. 2010; paper eq. 3-7; DESIGN 3.1-3.2).
+"""Float64 NumPy oracle for LSCDE (Sugiyama et al. 2010; paper eq. 3-7; docs/design.md 3.1-3.2).
 
 Shapes: x [n, dx] expert features, y [n, dy] agent features, u [b, dx] and v [b, dy] kernel centres,
 alpha [b]. Everything is computed literally (not in log space), so a log-space kernel is checked against the
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: The reference code's density floor, a fixed constant (not the dtype's epsilon, DESIGN 3.1).
+#: The reference code's density floor, a fixed constant (not the dtype's epsilon, docs/design.md 3.1).
 DENSITY_FLOOR = 2.2e-16
 
 
@@ -38,7 +38,7 @@ def basis(x, y, u, v, sigma) -> np.ndarray:
 
 
 def design(x, y, u, v, sigma) -> tuple[np.ndarray, np.ndarray]:
-    """LSCDE's quadratic problem (Sugiyama et al. 2010, eq. 9-10; DESIGN 3.1).
+    """LSCDE's quadratic problem (Sugiyama et al. 2010, eq. 9-10; docs/design.md 3.1).
 
     H_ll' = (sqrt(pi) sigma)^dy exp(-|v_l - v_l'|^2 / 4 sigma^2) * mean_i k(x_i,u_l) k(x_i,u_l'),
     h_l   = mean_i phi_l(x_i, y_i).
@@ -59,7 +59,7 @@ def design(x, y, u, v, sigma) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fit(x, y, u, v, sigma, lam) -> np.ndarray:
-    """alpha = max(0, (H + lambda I)^-1 h) (Sugiyama et al. 2010, eq. 11-12; DESIGN 3.1)."""
+    """alpha = max(0, (H + lambda I)^-1 h) (Sugiyama et al. 2010, eq. 11-12; docs/design.md 3.1)."""
     H, h = design(x, y, u, v, sigma)
     alpha = np.linalg.solve(H + lam * np.eye(H.shape[0]), h)
     return np.maximum(alpha, 0.0)
@@ -86,7 +86,7 @@ def density(x, y, u, v, alpha, sigma) -> np.ndarray:
 
 
 def _nearest_centre(x, u, alpha) -> np.ndarray:
-    """Nearest centre to each x, among those with alpha > 0 when there are any (the fallback of DESIGN 3.1).
+    """Nearest centre to each x, among those with alpha > 0 when there are any (the fallback of docs/design.md 3.1).
 
     Restricting to alpha > 0 is the limit of the eq. 7 weights as the kernels shrink, so the fallback is the
     continuous extension of the formula; with all alpha 0 every centre is a candidate.
@@ -103,7 +103,7 @@ def conditional_mean(x, u, v, alpha, sigma, return_fallback: bool = False):
 
     Eq. 7 is the average of m over the demonstration samples. Computed by the literal formula; where the
     denominator is 0 (all alpha 0, or Z(x) underflows) m falls back to the v of the nearest centre
-    (DESIGN 3.1). With return_fallback, also returns the boolean mask [n] of samples that fell back.
+    (docs/design.md 3.1). With return_fallback, also returns the boolean mask [n] of samples that fell back.
     """
     x = _as_2d(x)
     v = _as_2d(v)
@@ -122,10 +122,10 @@ def density_over_states(x, u, v, alpha, sigma, states) -> np.ndarray:
     """q_s(x) = p(y_s | x) / sum_s' p(y_s' | x): the LSCDE density at each agent state, normalised
     over the states.
 
-    The `density` expectation of onehot features (DESIGN 3.2): the expected indicator of each agent state
+    The `density` expectation of onehot features (docs/design.md 3.2): the expected indicator of each agent state
     under the model restricted to the finite set of states. Z(x) cancels in the normalisation. x may be one
     sample [dx] (returns [n_states]) or [n, dx] (returns [n, n_states]). Where every term underflows, q is
-    onehot at the state nearest to the v of the nearest centre (the fallback of DESIGN 3.1).
+    onehot at the state nearest to the v of the nearest centre (the fallback of docs/design.md 3.1).
     """
     single = np.asarray(x).ndim == 1
     x = np.atleast_2d(np.asarray(x, dtype=np.float64))
@@ -147,7 +147,7 @@ def density_over_states(x, u, v, alpha, sigma, states) -> np.ndarray:
 
 
 def cv_score(x, y, u, v, alpha, sigma) -> float:
-    """Held-out score: -mean_i log(max(p(y_i|x_i), 2.2e-16)) (the reference code's default; DESIGN 3.1)."""
+    """Held-out score: -mean_i log(max(p(y_i|x_i), 2.2e-16)) (the reference code's default; docs/design.md 3.1)."""
     p = density(x, y, u, v, alpha, sigma)
     return float(-np.mean(np.log(np.maximum(p, DENSITY_FLOOR))))
 
@@ -162,7 +162,7 @@ def cross_validate(
     n_folds: int,
     mask_heldout_centres: bool = False,
 ) -> tuple[float, float, np.ndarray]:
-    """K-fold cross-validation of (sigma, lambda) for LSCDE (DESIGN 3.1).
+    """K-fold cross-validation of (sigma, lambda) for LSCDE (docs/design.md 3.1).
 
     Centres (u, v) = (x, y)[centre_idx] are fixed across folds. For each sigma, fold k and lambda, alpha is
     fitted on the samples with fold_ids != k and scored on the rest; scores [n_sigma, n_lambda] are the mean

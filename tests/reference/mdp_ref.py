@@ -1,4 +1,4 @@
-"""Float64 NumPy oracle for deterministic tabular MDPs and the policy-loss metrics (DESIGN 3.4-3.5).
+"""Float64 NumPy oracle for deterministic tabular MDPs and the policy-loss metrics (docs/design.md 3.4-3.5).
 
 An MDP is a next-state table next_state [S, A] (int); rewards are per state and received in the current state,
 so V(s) = R(s) + gamma max_a V(next_state[s, a]) and the greedy action only depends on V at the successors.
@@ -32,7 +32,7 @@ def grid_index(shape, coords) -> np.ndarray:
 
 def grid_next_state(shape) -> tuple[np.ndarray, int]:
     """Deterministic grid world: next_state [S, A] with moves in {-1,0,1}^d clipped at the border, and the
-    index of the all-stay action (sec. IV-A; DESIGN 4.1).
+    index of the all-stay action (sec. IV-A; docs/design.md 4.1).
     """
     shape = tuple(int(n) for n in shape)
     acts = grid_actions(len(shape))
@@ -45,7 +45,7 @@ def grid_next_state(shape) -> tuple[np.ndarray, int]:
 def value_iteration(next_state, reward, gamma: float, n_sweeps: int, return_residual: bool = False, tol: float = 0.0,
                     return_sweeps: bool = False):
     """V <- R + gamma max_a V[next_state] from V = 0 for n_sweeps sweeps, or until the first sweep whose residual
-    max |V_n - V_{n-1}| is at most tol max |V_n| when tol > 0 (DESIGN 3.4).
+    max |V_n - V_{n-1}| is at most tol max |V_n| when tol > 0 (docs/design.md 3.4).
 
     With return_residual, also returns the last sweep's residual; with return_sweeps, the number of sweeps run.
     """
@@ -74,7 +74,7 @@ def tied_actions(next_state, V, rtol: float = 1e-5) -> np.ndarray:
 
 def greedy_policy(next_state, V, stay_action: int, rtol: float = 1e-5) -> np.ndarray:
     """argmax_a V[next_state[s, a]], deterministic ties: the stay action wins, then the lowest index
-    (DESIGN 3.4).
+    (docs/design.md 3.4).
 
     Stay first because under a constant or flat reward any other tie-break keeps the agent moving.
     """
@@ -84,7 +84,7 @@ def greedy_policy(next_state, V, stay_action: int, rtol: float = 1e-5) -> np.nda
 
 
 def sample_tied_action(rng: np.random.Generator, tied_row) -> int:
-    """Uniform choice among the tied actions of one state (the expert's tie-breaking, DESIGN 3.4)."""
+    """Uniform choice among the tied actions of one state (the expert's tie-breaking, docs/design.md 3.4)."""
     return int(rng.choice(np.flatnonzero(tied_row)))
 
 
@@ -105,7 +105,7 @@ def onehot_reward(S: int, goal: int) -> np.ndarray:
 
 
 def normalised_optimal_value(next_state, goal: int, gamma: float, n_sweeps: int) -> np.ndarray:
-    """Vbar_g = V_g / max_s V_g, V_g the optimal value with reward 1 at state g (DESIGN 3.5)."""
+    """Vbar_g = V_g / max_s V_g, V_g the optimal value with reward 1 at state g (docs/design.md 3.5)."""
     S = np.asarray(next_state).shape[0]
     V = value_iteration(next_state, onehot_reward(S, goal), gamma, n_sweeps)
     return V / V.max()
@@ -114,7 +114,7 @@ def normalised_optimal_value(next_state, goal: int, gamma: float, n_sweeps: int)
 def policy_loss(
     next_state, goal: int, goal_hat, gamma: float, n_sweeps: int, cache: dict | None = None
 ) -> float:
-    """The paper's policy loss (sec. IV-A 2; DESIGN 3.5): L = mean_s |Vbar_g(s) - Vbar_ghat(s)|.
+    """The paper's policy loss (sec. IV-A 2; docs/design.md 3.5): L = mean_s |Vbar_g(s) - Vbar_ghat(s)|.
 
     V_g is the optimal value with reward 1 at state g, Vbar = V / max_s V. goal_hat may be a list of states
     that tie for the maximum of R_hat; L is then the mean of L over them (a uniform tie-break's expected
@@ -139,7 +139,7 @@ def policy_loss(
 def policy_loss_classic(
     next_state, goal: int, reward_hat, stay_action: int, gamma: float, n_sweeps: int
 ) -> float:
-    """Classical policy loss (Ramachandran & Amir; DESIGN 3.5): mean_s |V*(s) - V^pi_hat(s)| / max_s V*(s).
+    """Classical policy loss (Ramachandran & Amir; docs/design.md 3.5): mean_s |V*(s) - V^pi_hat(s)| / max_s V*(s).
 
     V* and V^pi_hat are both under the true reward (1 at goal); pi_hat is greedy (stay-first ties) for the
     optimal value of reward_hat.
@@ -167,7 +167,7 @@ def grid_value_closed_form(shape, goal, gamma: float) -> np.ndarray:
 
 
 def mdptoolbox_check(shape=(15, 15), goal=(7, 7), gamma: float = 0.98, n_sweeps: int = 1000) -> dict:
-    """Compare value_iteration with pymdptoolbox's ValueIteration on a grid (DESIGN 6, peer check).
+    """Compare value_iteration with pymdptoolbox's ValueIteration on a grid (docs/design.md 6, peer check).
 
     pymdptoolbox 4.0b3 maximises R[s, a] + gamma P[a] V. Found on the 15x15 grid: its span stopping rule
     (span(V_n - V_{n-1}) < eps (1 - gamma) / gamma) fires as soon as the value wave has reached every state (9

@@ -1,4 +1,4 @@
-"""Float64 NumPy oracle for Relative Entropy IRL (Boularias, Kober, Peters 2011; DESIGN 3.3).
+"""Float64 NumPy oracle for Relative Entropy IRL (Boularias, Kober, Peters 2011; docs/design.md 3.3).
 
 f_hat [K] is the demonstrations' discounted feature expectation, F [N, K] the discounted feature counts of N
 trajectories sampled by a uniform random policy (all importance weights 1). The dual to maximise is
@@ -73,7 +73,7 @@ def reirl(
     window: int = 25,
     accelerate: bool = False,
 ):
-    """Maximise the REIRL dual by (accelerated) proximal gradient ascent from theta_0 = 0 (DESIGN 3.3).
+    """Maximise the REIRL dual by (accelerated) proximal gradient ascent from theta_0 = 0 (docs/design.md 3.3).
 
     Each iteration tries t = step_size, step_size/2, ..., step_size/2^max_backtracks from the point y and takes
     the first prox step theta+ = soft_threshold(y + t grad(y), t eps) that satisfies the sufficient condition of
