@@ -17,6 +17,7 @@ __version__ = "0.1.0"
 # same names on first use.
 if TYPE_CHECKING:
     from jaxal.api import DEFAULT_LAMBDA_GRID as DEFAULT_LAMBDA_GRID
+    from jaxal.api import DEFAULT_SCALE_GRID as DEFAULT_SCALE_GRID
     from jaxal.api import DEFAULT_SIGMA_GRID as DEFAULT_SIGMA_GRID
     from jaxal.api import ApprenticeshipResult as ApprenticeshipResult
     from jaxal.api import Features as Features

@@ -41,6 +41,11 @@ VI_SWEEPS = 2000
 # REIRL iterations of the engine: enough for the bounded instances to reach rounding level and for the
 # unbounded ones to have settled on their direction (|theta| in the thousands).
 ENGINE_ITERS = 1000
+# The engine's stopping tolerances: tight, so bounded duals run to rounding level (neither the gradient rule nor
+# the direction rule stops them early) and theta can be compared with the reference's. At the defaults the dual's
+# value agrees to 1e-9 but theta, on a dual flat to second order, only to ~1e-4; tests/test_reirl.py holds the
+# default stopping rules against the float64 reference.
+ENGINE_TOL = 1e-12
 REF_ITERS = 4000
 TIE_RTOL = 1e-6  # jaxal.core.metrics.ARGMAX_RTOL: states within this of max R_hat tie
 
@@ -50,7 +55,8 @@ def engine():
     """One float64 repetition of the tiny grid through ``run_batch``, with the engine's inputs re-drawn."""
     with jax.enable_x64(True):
         s = config.load(tiny_grid_dict(**{"experiment.n_reps": 1, "experiment.x64": True,
-                                          "reirl.n_iters": ENGINE_ITERS, "vi.n_sweeps": VI_SWEEPS}))
+                                          "reirl.n_iters": ENGINE_ITERS, "reirl.tol": ENGINE_TOL,
+                                          "reirl.direction_tol": ENGINE_TOL, "vi.n_sweeps": VI_SWEEPS}))
         dom = grid3d2d.build(s)
         res = experiment.run_batch(dom, s, config.dynamic(s, np.float64))
         k = experiment.repetition_subkeys(experiment.repetition_keys(s.experiment.seed, 1)[0])

@@ -126,12 +126,13 @@ def test_reirl__acceleration_needs_fewer_iterations_where_conditioning_is_poor(x
 
 
 def test_reirl__cap_and_theta_half(x64):
-    """n_iters caps the iterations; theta_half is the iterate at the largest power of two <= half of them."""
+    """n_iters caps the iterations; theta_half is the iterate at the largest power of two <= half of them (theta_0
+    after one iteration)."""
     f_hat, F = _problem(scale=10.0, bounded=False)
     for n in (1, 2, 3, 40, 64):
         res = _reirl(f_hat, F, 0.5, 1.0, n_iters=n, max_backtracks=12)
         assert int(res.n_iters) == n and int(res.stop_reason) == reirl.STOP_CAP
-        half = reirl_ref.reirl(f_hat, F, 0.5, 1.0, {1: 1, 2: 1, 3: 1, 40: 16, 64: 32}[n], 12, accelerate=True)
+        half = reirl_ref.reirl(f_hat, F, 0.5, 1.0, {1: 0, 2: 1, 3: 1, 40: 16, 64: 32}[n], 12, accelerate=True)
         np.testing.assert_allclose(res.theta_half, half, rtol=1e-9, atol=1e-9)
 
 

@@ -89,7 +89,7 @@ class REIRLResult(NamedTuple):
     """Outcome of one REIRL run."""
 
     theta: jax.Array  # [K] reward weights, R_hat(s) = theta^T psi(y(s))
-    theta_half: jax.Array  # [K] theta at the largest power of two <= half the iterations used (argmax stability)
+    theta_half: jax.Array  # [K] theta at the largest power of two <= half the iterations used; theta_0 below 2
     grad_norm: jax.Array  # [] final proximal-gradient norm |theta - prox(theta + t grad)| / t
     step: jax.Array  # [] step accepted at the last iteration
     nonfinite_steps: jax.Array  # [] int32 iterations whose candidate was not finite (the step was refused)
@@ -350,7 +350,9 @@ def _reirl_single(
     grad = smooth_grad(theta, f_hat, F)
     prox = soft_threshold(theta + t_last * grad, t_last * epsilon)
     grad_norm = jnp.linalg.norm(prox - theta) / t_last
-    # theta_half: n in [2^j, 2^(j+1)) leaves snap = theta_(2^j) and snap_prev = theta_(2^(j-1)), in (n/4, n/2].
-    half = jnp.where(out.it >= 2, out.snap_prev, theta)
+    # theta_half: n in [2^j, 2^(j+1)) leaves snap = theta_(2^j) and snap_prev = theta_(2^(j-1)), in (n/4, n/2]; for
+    # n = 1 snap_prev is theta_0 (as the fixed-count iterate n // 2 was), so a one-step run is never "stable" by
+    # comparing theta with itself.
+    half = out.snap_prev
     chunks = out.chunks / jnp.maximum(out.it, 1)
     return REIRLResult(theta, half, grad_norm, t_last, out.nonfinite, chunks.astype(dtype), out.it, out.reason)
