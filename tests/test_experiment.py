@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxal import config, experiment
+from jaxal.core import reirl
 from jaxal.domains import grid3d2d
 from tests.conftest import run_cli, tiny_grid_dict
 
@@ -109,12 +110,19 @@ def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkey
         monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, level)
         out[level] = experiment.run_batch(dom, s, config.dynamic(s))
     # Where a rounding difference moves an instance across a stopping threshold, the iterations used and the last
-    # residual differ (not the results): those diagnostics are compared against the tolerance they stop at.
+    # residual differ (not the results): those diagnostics are held to what a valid stop is at either level, the
+    # residual to the other level's within its tolerance scale.
     stops = {"vi_residual", "vi_sweeps", "reirl_iters", "reirl_stop_reason", "reirl_grad_norm", "reirl_step",
              "reirl_ladder_chunks"}
     for k, v in out["1"].metrics.items():
         if k not in stops:
             np.testing.assert_allclose(v, out["default"].metrics[k], rtol=1e-4, atol=1e-5, err_msg=k)
+    for m in out.values():
+        iters, reason = np.asarray(m.metrics["reirl_iters"]), np.asarray(m.metrics["reirl_stop_reason"])
+        assert np.all((iters >= 1) & (iters <= s.reirl.n_iters)), iters
+        assert np.all(iters[reason == reirl.STOP_CAP] == s.reirl.n_iters), (reason, iters)
+        assert set(np.unique(reason)) <= {reirl.STOP_CAP, reirl.STOP_GRADIENT, reirl.STOP_DIRECTION}
+        assert np.all(np.asarray(m.metrics["vi_sweeps"]) <= s.vi.n_sweeps)
     scale = 1e-5 * np.abs(out["default"].metrics["vi_residual"]).max()
     np.testing.assert_allclose(out["1"].metrics["vi_residual"], out["default"].metrics["vi_residual"], rtol=0.1,
                                atol=scale)
