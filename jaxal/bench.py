@@ -1116,22 +1116,21 @@ def bench_floors(b: Bench, rates: dict) -> None:
                    f"{nbytes:.3g} bytes; ratio = achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts)
     elif "grid" in b.groups:
         b.skip("floor_grid_batch", "no grid row")
-    if "floor_lscde" in b.shared:
-        seconds, flops, nbytes, xla, reps = b.shared["floor_lscde"]
+    for key, row, what, counted in (
+        ("floor_lscde", "floor_lscde20", "LSCDE CV, {reps} repetitions (lscde20_vs_numpy)",
+         "per (sigma, fold) one (4/3) b^3 tridiagonal reduction serving every lambda"),
+        ("floor_lscde_per_dim", "floor_lscde20_per_dim",
+         "LSCDE CV and the per-dimension search, {reps} repetitions (lscde20_per_dim)",
+         "lscde_flops with every candidate width of the search as one more sigma"),
+    ):
+        if key not in b.shared:
+            continue
+        seconds, flops, nbytes, xla, reps = b.shared[key]
         floor = floor_seconds(flops, nbytes, rates)
-        b.add("floor_lscde20", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
-              what=f"LSCDE CV, {reps} repetitions (lscde20_vs_numpy) against its floor",
-              note=f"{flops:.3g} flops (per (sigma, fold) one (4/3) b^3 tridiagonal reduction serving every lambda), "
-                   f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls (eigh, Cholesky) not included; "
-                   "ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
-    if "floor_lscde_per_dim" in b.shared:
-        seconds, flops, nbytes, xla, reps = b.shared["floor_lscde_per_dim"]
-        floor = floor_seconds(flops, nbytes, rates)
-        b.add("floor_lscde20_per_dim", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
-              what=f"LSCDE CV and the per-dimension search, {reps} repetitions (lscde20_per_dim) against its floor",
-              note=f"{flops:.3g} flops (lscde_flops with every candidate width of the search as one more sigma), "
-                   f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls not included; "
-                   "ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
+        b.add(row, seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
+              what=what.format(reps=reps) + " against its floor",
+              note=f"{flops:.3g} flops ({counted}), {nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls "
+                   "(eigh, Cholesky) not included; ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
     if "floor_reirl" in b.shared:
         seconds, flops, nbytes, xla, cand, T, ours_cand = b.shared["floor_reirl"]
         floor = floor_seconds(flops, nbytes, rates)
