@@ -507,6 +507,7 @@ def test_lscde__per_dim_with_equal_widths_equals_shared(x64):
     m1, pd = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv, sg, LAMBDA_GRID, np.array([1.0]), n_folds=5)
     np.testing.assert_array_equal(m1.sigma, np.full(DX + DY, float(m0.sigma)))
     assert float(m1.lam) == float(m0.lam) and float(pd.score) == float(pd.shared_score)
+    assert not np.any(pd.off)  # a grid that never widens switches no dimension off
     np.testing.assert_allclose(m1.alpha, m0.alpha, rtol=1e-10, atol=1e-14)
 
 

@@ -443,5 +443,7 @@ def refine_per_dim(
     scales, li, best = jax.lax.fori_loop(0, n_passes * n_dims, step, start)
     model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, _widths(sigma0, scales),
                 lambda_grid[li])
-    off = scales >= jnp.max(scale_grid)
+    # "Off" means widened to the grid's top; a grid that never widens (top <= 1) switches nothing off.
+    top = jnp.max(scale_grid)
+    off = (scales >= top) & (top > 1)
     return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score)
