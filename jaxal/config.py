@@ -8,7 +8,6 @@ enters jit. Every rule a user can break raises ``ConfigError`` naming the key, t
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import re
 import typing
 from collections.abc import Sequence
@@ -19,11 +18,8 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-DOMAIN_MODULES = {
-    "grid3d2d": "jaxal.domains.grid3d2d",
-    "linkarms": "jaxal.domains.linkarms",
-    "mc2pendulum": "jaxal.domains.mc2pendulum",
-}
+from jaxal import rules
+
 METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random")
 EXPECTATIONS = ("mean", "density")
 FEATURE_KINDS = ("onehot", "identity", "rbf")
@@ -58,73 +54,117 @@ if not OmegaConf.has_resolver("logspace"):
     OmegaConf.register_new_resolver("logspace", logspace)
 
 
+# Each section's per-field rules sit beside their fields (``jaxal.rules``); ``validate_sections`` checks them and
+# holds the sections' cross-field rules in one place.
+_SIGMA = f"Gaussian widths in [{SIGMA_RANGE[0]:g}, {SIGMA_RANGE[1]:g}] (in the units the fit works in)"
+_LAMBDA = f"ridge regularisers in [{LAMBDA_RANGE[0]:g}, {LAMBDA_RANGE[1]:g}]"
+_SCALES = f"a non-empty list of scales in [{SCALE_RANGE[0]:g}, {SCALE_RANGE[1]:g}] (multiples of the shared sigma)"
+_TOLERANCE = rules.Rule(lambda v: rules.real_in(v, 0.0, 1.0) and v > 0, "a tolerance in (0, 1]")
+_NAME = "a file-name stem: letters, digits, '_', '.', '-', not starting with '.' (it names output files)"
+
+
 @dataclass(frozen=True)
 class SweepSettings:
     """Values swept inside ONE batch (padded and masked to one shape); None = no sweep."""
 
-    n_paired: tuple[int, ...] | None = None
+    n_paired: tuple[int, ...] | None = rules.field(
+        None,
+        rules.non_empty("a non-empty list of integers >= 2", skip_none=True),
+        rules.Rule(lambda n: n >= 2, "integers >= 2", each=True, skip_none=True),
+        rules.no_repeats("no repeats (each value is a table column)", skip_none=True),
+    )
 
 
 @dataclass(frozen=True)
 class ExperimentSettings:
-    name: str = "tables"
-    n_reps: int = 20
-    seed: int = 0
+    name: str = rules.field("tables", rules.Rule(lambda v: re.fullmatch(NAME_PATTERN, v) is not None, _NAME))
+    n_reps: int = rules.field(20, rules.at_least(1))
+    seed: int = rules.field(0, rules.Rule(lambda v: 0 <= v <= SEED_MAX, f"an integer in [0, {SEED_MAX}] (32-bit seed)"))
     x64: bool = False
-    methods: tuple[str, ...] = METHODS
+    methods: tuple[str, ...] = rules.field(
+        METHODS,
+        rules.one_of(METHODS, f"each one of {list(METHODS)}", each=True),
+        rules.non_empty("a non-empty list"),
+        rules.no_repeats(),
+    )
     sweep: SweepSettings = field(default_factory=SweepSettings)
-    max_batch: int | None = None
-    devices: str = "1"
+    max_batch: int | None = rules.field(None, rules.Rule(lambda v: v is None or v >= 1, "null or >= 1"))
+    devices: str = rules.field(
+        "1", rules.Rule(lambda v: v == "auto" or (v.isdigit() and int(v) >= 1), "'auto' or an integer >= 1")
+    )
     figures: bool = True
 
 
 @dataclass(frozen=True)
 class LSCDESettings:
-    n_kernels: int = 100  # b = min(n_kernels, n_paired): more kernels than samples is capped, not an error
-    n_folds: int = 5
-    sigma_grid: tuple[float, ...] = tuple(logspace(-1.5, 1.5, 9))
-    lambda_grid: tuple[float, ...] = tuple(logspace(-3, 1, 9))
-    score: str = "nll"
+    # b = min(n_kernels, n_paired): more kernels than samples is capped, not an error
+    n_kernels: int = rules.field(100, rules.at_least(1))
+    n_folds: int = rules.field(5, rules.at_least(2))  # and at most n_paired: validate_common
+    sigma_grid: tuple[float, ...] = rules.field(
+        tuple(logspace(-1.5, 1.5, 9)),
+        rules.non_empty("a non-empty list of values > 0"),
+        rules.Rule(lambda v: rules.real_in(v, *SIGMA_RANGE), _SIGMA, each=True),
+    )
+    lambda_grid: tuple[float, ...] = rules.field(
+        tuple(logspace(-3, 1, 9)),
+        rules.non_empty("a non-empty list of values > 0"),
+        rules.Rule(lambda v: rules.real_in(v, *LAMBDA_RANGE), _LAMBDA, each=True),
+    )
+    score: str = rules.field("nll", rules.one_of(LSCDE_SCORES))
     cv_mask_heldout_centres: bool = False
     standardize: bool = False
-    bandwidth: str = "shared"  # Proposed / Proposed (density): eq. 5's one sigma, or per-dimension widths
+    # Proposed / Proposed (density): eq. 5's one sigma, or per-dimension widths
+    bandwidth: str = rules.field("shared", rules.one_of(BANDWIDTHS))
     # Per-dimension multiples of the shared optimum's sigma (Proposed (per-dim), bandwidth=per_dim): half-decade
     # steps from a tenth (sharper) to a hundred (the top: "off", a factor above 0.99 over 14 shared widths).
-    scale_grid: tuple[float, ...] = tuple(logspace(-1, 2, 7))
-    per_dim_passes: int = 2
+    # The widths they give are clipped to SIGMA_RANGE by the search.
+    scale_grid: tuple[float, ...] = rules.field(
+        tuple(logspace(-1, 2, 7)),
+        rules.non_empty(_SCALES),
+        rules.Rule(lambda v: rules.real_in(v, *SCALE_RANGE), _SCALES, each=True),
+    )
+    per_dim_passes: int = rules.field(2, rules.at_least(1))
 
 
 @dataclass(frozen=True)
 class REIRLSettings:
-    gamma: float = 0.98
-    epsilon: float = 0.05
-    n_samples: int = 1000
-    n_iters: int = 1000
-    step_size: float = 1.0
-    max_backtracks: int = 12
-    ladder_chunk: int = 4
-    tol: float = 1e-5  # stop: proximal-gradient mapping norm <= tol |f_hat| (bounded dual)
-    direction_tol: float = 1e-3  # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
-    window: int = 25  # iterations between direction checks
+    gamma: float = rules.field(0.98, rules.Rule(lambda v: 0.0 <= v < 1.0, "a discount rate in [0, 1)"))
+    epsilon: float = rules.field(
+        0.05, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE), f"a margin in [0, {FLOAT32_SAFE:g}]")
+    )
+    n_samples: int = rules.field(1000, rules.at_least(1))
+    n_iters: int = rules.field(1000, rules.at_least(1, "an integer >= 1 (the cap)"))
+    step_size: float = rules.field(
+        1.0, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE) and v > 0, f"a step in (0, {FLOAT32_SAFE:g}]")
+    )
+    max_backtracks: int = rules.field(12, rules.Rule(lambda v: 0 <= v <= 60, "an integer in [0, 60]"))
+    ladder_chunk: int = rules.field(4, rules.Rule(lambda v: 1 <= v <= 61, "an integer in [1, 61]"))
+    tol: float = rules.field(1e-5, _TOLERANCE)  # stop: proximal-gradient mapping norm <= tol |f_hat| (bounded dual)
+    # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
+    direction_tol: float = rules.field(1e-3, _TOLERANCE)
+    window: int = rules.field(25, rules.at_least(1))  # iterations between direction checks
     accelerate: bool = True  # FISTA with adaptive restart; false = plain proximal gradient
     until_converged: bool = True  # false: exactly n_iters iterations (the fixed-count algorithm)
 
 
 @dataclass(frozen=True)
 class MappingSettings:
-    expectation: str = "mean"
+    expectation: str = rules.field("mean", rules.one_of(EXPECTATIONS))
 
 
 @dataclass(frozen=True)
 class FeatureSettings:
-    kind: str = "onehot"
-    rbf_width: float = 1.0
+    kind: str = rules.field("onehot", rules.one_of(FEATURE_KINDS))
+    rbf_width: float = rules.field(
+        1.0,
+        rules.Rule(lambda v: rules.real_in(v, *WIDTH_RANGE), f"a width in [{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}]"),
+    )
 
 
 @dataclass(frozen=True)
 class VISettings:
-    n_sweeps: int = 1000  # the cap
-    tol: float = 1e-6  # stop: max|V_n - V_(n-1)| <= tol max|V_n|
+    n_sweeps: int = rules.field(1000, rules.at_least(1, "an integer >= 1 (the cap)"))  # the cap
+    tol: float = rules.field(1e-6, _TOLERANCE)  # stop: max|V_n - V_(n-1)| <= tol max|V_n|
 
 
 @dataclass(frozen=True)
@@ -278,10 +318,11 @@ def _build(cls, plain: dict):
 
 
 def domain_module(name: str):
-    """The module of a domain (lazy import), or a ConfigError listing the known domains."""
-    if name not in DOMAIN_MODULES:
-        raise ConfigError("domain", name, f"allowed: {', '.join(DOMAIN_MODULES)}")
-    return importlib.import_module(DOMAIN_MODULES[name])
+    """The ``DomainSpec`` of a registered domain (``jaxal.registry.get``), or a ConfigError listing the registered
+    names. Its attributes carry the names the domain modules' attributes had (Config, validate, build, ...)."""
+    from jaxal import registry
+
+    return registry.get(name)
 
 
 def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
@@ -289,14 +330,13 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
         raise ConfigError(key, value, allowed)
 
 
-def _real_in(v: Any, lo: float, hi: float) -> bool:
-    """A finite real number (not a bool) in [lo, hi]."""
-    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v)) and lo <= v <= hi
-
-
 def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) -> None:
-    """Rules shared by every domain (the domain adds its own, e.g. goals on the grid)."""
+    """Rules shared by every domain (the domain adds its own, e.g. goals on the grid): the sections, the field
+    rules of the domain's Config (``jaxal.rules``), and the sizes every domain has, given in its own terms
+    (``n_paired_max``: the most paired samples of the run, a sweep's largest)."""
     validate_sections(s)
+    if dataclasses.is_dataclass(s.domain):
+        rules.check_fields(s.domain, "domain")
     e, lc = s.experiment, s.lscde
     _check(n_paired_max >= 2, "domain.n_paired", n_paired_max, "an integer >= 2")
     _check(n_demos >= 1, "domain.n_demos", n_demos, "an integer >= 1")
@@ -308,116 +348,22 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
 
 
 def validate_sections(s: Settings) -> None:
-    """The rules that need nothing of the domain (``load`` checks them before importing the domain and JAX)."""
-    e, lc, r = s.experiment, s.lscde, s.reirl
-    _check(
-        re.fullmatch(NAME_PATTERN, e.name) is not None,
-        "experiment.name",
-        e.name,
-        "a file-name stem: letters, digits, '_', '.', '-', not starting with '.' (it names output files)",
-    )
-    _check(e.n_reps >= 1, "experiment.n_reps", e.n_reps, "an integer >= 1")
-    _check(0 <= e.seed <= SEED_MAX, "experiment.seed", e.seed, f"an integer in [0, {SEED_MAX}] (32-bit seed)")
-    for m in e.methods:
-        _check(m in METHODS, "experiment.methods", m, f"each one of {list(METHODS)}")
-    _check(len(e.methods) >= 1, "experiment.methods", list(e.methods), "a non-empty list")
-    _check(len(set(e.methods)) == len(e.methods), "experiment.methods", list(e.methods), "no repeats")
-    _check(e.max_batch is None or e.max_batch >= 1, "experiment.max_batch", e.max_batch, "null or >= 1")
-    _check(
-        e.devices == "auto" or (e.devices.isdigit() and int(e.devices) >= 1),
-        "experiment.devices",
-        e.devices,
-        "'auto' or an integer >= 1",
-    )
-    if e.sweep.n_paired is not None:
-        _check(
-            len(e.sweep.n_paired) >= 1,
-            "experiment.sweep.n_paired",
-            list(e.sweep.n_paired),
-            "a non-empty list of integers >= 2",
-        )
-        for n in e.sweep.n_paired:
-            _check(n >= 2, "experiment.sweep.n_paired", n, "integers >= 2")
-        _check(
-            len(set(e.sweep.n_paired)) == len(e.sweep.n_paired),
-            "experiment.sweep.n_paired",
-            list(e.sweep.n_paired),
-            "no repeats (each value is a table column)",
-        )
-    _check(lc.n_kernels >= 1, "lscde.n_kernels", lc.n_kernels, "an integer >= 1")
-    _check(lc.n_folds >= 2, "lscde.n_folds", lc.n_folds, "an integer >= 2")
-    _check(len(lc.sigma_grid) >= 1, "lscde.sigma_grid", list(lc.sigma_grid), "a non-empty list of values > 0")
-    for v in lc.sigma_grid:
-        _check(
-            _real_in(v, *SIGMA_RANGE),
-            "lscde.sigma_grid",
-            v,
-            f"Gaussian widths in [{SIGMA_RANGE[0]:g}, {SIGMA_RANGE[1]:g}] (in the units the fit works in)",
-        )
-    _check(
-        len(lc.lambda_grid) >= 1, "lscde.lambda_grid", list(lc.lambda_grid), "a non-empty list of values > 0"
-    )
-    for v in lc.lambda_grid:
-        _check(
-            _real_in(v, *LAMBDA_RANGE),
-            "lscde.lambda_grid",
-            v,
-            f"ridge regularisers in [{LAMBDA_RANGE[0]:g}, {LAMBDA_RANGE[1]:g}]",
-        )
-    _check(lc.score in LSCDE_SCORES, "lscde.score", lc.score, f"one of {list(LSCDE_SCORES)}")
-    _check(lc.bandwidth in BANDWIDTHS, "lscde.bandwidth", lc.bandwidth, f"one of {list(BANDWIDTHS)}")
-    validate_scale_grid(lc.scale_grid, "lscde.scale_grid")
-    _check(lc.per_dim_passes >= 1, "lscde.per_dim_passes", lc.per_dim_passes, "an integer >= 1")
-    _check(0.0 <= r.gamma < 1.0, "reirl.gamma", r.gamma, "a discount rate in [0, 1)")
-    _check(_real_in(r.epsilon, 0.0, FLOAT32_SAFE), "reirl.epsilon", r.epsilon, f"a margin in [0, {FLOAT32_SAFE:g}]")
-    _check(r.n_samples >= 1, "reirl.n_samples", r.n_samples, "an integer >= 1")
-    _check(r.n_iters >= 1, "reirl.n_iters", r.n_iters, "an integer >= 1 (the cap)")
-    _check(
-        _real_in(r.step_size, 0.0, FLOAT32_SAFE) and r.step_size > 0,
-        "reirl.step_size",
-        r.step_size,
-        f"a step in (0, {FLOAT32_SAFE:g}]",
-    )
-    _check(0 <= r.max_backtracks <= 60, "reirl.max_backtracks", r.max_backtracks, "an integer in [0, 60]")
-    _check(1 <= r.ladder_chunk <= 61, "reirl.ladder_chunk", r.ladder_chunk, "an integer in [1, 61]")
-    for key, v in (("reirl.tol", r.tol), ("reirl.direction_tol", r.direction_tol), ("vi.tol", s.vi.tol)):
-        _check(_real_in(v, 0.0, 1.0) and v > 0, key, v, "a tolerance in (0, 1]")
-    _check(r.window >= 1, "reirl.window", r.window, "an integer >= 1")
-    _check(
-        s.mapping.expectation in EXPECTATIONS,
-        "mapping.expectation",
-        s.mapping.expectation,
-        f"one of {list(EXPECTATIONS)}",
-    )
-    _check(
-        s.features.kind in FEATURE_KINDS, "features.kind", s.features.kind, f"one of {list(FEATURE_KINDS)}"
-    )
-    _check(
-        _real_in(s.features.rbf_width, *WIDTH_RANGE),
-        "features.rbf_width",
-        s.features.rbf_width,
-        f"a width in [{WIDTH_RANGE[0]:g}, {WIDTH_RANGE[1]:g}]",
-    )
-    _check(s.vi.n_sweeps >= 1, "vi.n_sweeps", s.vi.n_sweeps, "an integer >= 1 (the cap)")
-
-
-def validate_scale_grid(scale_grid: Sequence, key: str) -> None:
-    """Per-dimension scales: a non-empty list of reals in ``SCALE_RANGE`` (the widths they give are clipped to
-    ``SIGMA_RANGE`` by the search)."""
-    lo, hi = SCALE_RANGE
-    allowed = f"a non-empty list of scales in [{lo:g}, {hi:g}] (multiples of the shared sigma)"
-    _check(len(scale_grid) >= 1, key, list(scale_grid), allowed)
-    for v in scale_grid:
-        _check(_real_in(v, lo, hi), key, v, allowed)
+    """The rules that need nothing of the domain (``load`` checks them before importing the domain and JAX): each
+    section's field rules (declared beside its fields), then the cross-field rules of the sections (none yet:
+    ``lscde.n_folds`` against the paired samples needs the domain, see ``validate_common``)."""
+    for name in SECTIONS:
+        rules.check_fields(getattr(s, name), name)
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:
     """None when dotted ``key`` names a config key, section or nested mapping (of at least one of ``domains``);
     otherwise what is allowed where it goes wrong (the CLI checks overrides with it before Hydra does)."""
+    from jaxal import registry
+
     parts = key.split(".")
     if parts[0] != "domain" and parts[0] not in SECTIONS:
         return f"not a config key; allowed: domain, {', '.join(SECTIONS)}"
-    classes = [domain_module(d).Config for d in domains] if parts[0] == "domain" else [SECTIONS[parts[0]]]
+    classes = [registry.get(d).Config for d in domains] if parts[0] == "domain" else [SECTIONS[parts[0]]]
     errors = []
     for cls in classes:
         hint, where = cls, parts[0]
@@ -437,8 +383,10 @@ def load(cfg: DictConfig | dict) -> Settings:
     data = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
     dom = data.get("domain") or {}
     name = dom.get("name") if isinstance(dom, dict) else dom
-    if str(name) not in DOMAIN_MODULES:
-        raise ConfigError("domain", name, f"allowed: {', '.join(DOMAIN_MODULES)}")
+    from jaxal import registry
+
+    if str(name) not in registry.names():  # the name alone: no domain (and no JAX) is imported yet
+        raise ConfigError("domain", name, f"allowed: {', '.join(registry.names())}")
     sections = SECTIONS
     unknown = set(data) - set(sections) - {"domain", "hydra"}
     if unknown:
@@ -449,7 +397,7 @@ def load(cfg: DictConfig | dict) -> Settings:
     if isinstance(exp.devices, int):
         kwargs["experiment"] = dataclasses.replace(exp, devices=str(exp.devices))
     validate_sections(Settings(domain=None, **kwargs))  # fails fast: the domain module imports JAX
-    module = domain_module(str(name))
-    settings = Settings(domain=_freeze(module.Config, dom, "domain"), **kwargs)
-    module.validate(settings)
+    spec = registry.get(str(name))
+    settings = Settings(domain=_freeze(spec.Config, dom, "domain"), **kwargs)
+    spec.validate(settings)
     return settings

@@ -63,12 +63,12 @@ def run(part: str, variant: str, out: str) -> None:
         cfg = compose(config_name="config", overrides=overrides)
     import jax
 
-    from jaxal import config, experiment
+    from jaxal import config, experiment, registry
 
     s = config.load(cfg)
     if s.experiment.x64:
         jax.config.update("jax_enable_x64", True)
-    domain = config.domain_module(s.domain.name).build(s)
+    domain = registry.get(s.domain.name).build(s)
     t = time.perf_counter()
     res = experiment.run_batch(domain, s, config.dynamic(s, np.float64 if s.experiment.x64 else np.float32))
     wall = time.perf_counter() - t

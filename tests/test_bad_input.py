@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from jaxal import config
+from jaxal import config, registry
 from tests.conftest import REPO, run_cli, tiny_grid_dict
 
 # (CLI arguments, fragments that the one error line must contain: key=value, then what is allowed)
@@ -114,6 +114,7 @@ def _config(domain: str, overrides: dict) -> dict:
 
 
 G, A, P = "grid3d2d", "linkarms", "mc2pendulum"
+BUILT_IN = (G, A, P)  # the README documents these; a plug-in installed beside them documents its own keys
 # (domain, overrides, the key the error must name)
 LOAD_CASES = [
     (G, {"domain.name": "gridworld"}, "domain"),
@@ -287,8 +288,8 @@ def test_bad_input__readme_table_lists_every_settable_key():
     settable = set()
     for section, cls in config.SECTIONS.items():
         settable |= _leaf_keys(cls, section)
-    for name in config.DOMAIN_MODULES:
-        settable |= _leaf_keys(config.domain_module(name).Config, "domain")
+    for name in BUILT_IN:
+        settable |= _leaf_keys(registry.get(name).Config, "domain")
     missing = settable - _readme_keys()
     assert not missing, f"README 'Bad input' table lacks {sorted(missing)}"
 
@@ -305,7 +306,7 @@ def test_bad_input__every_rule_key_is_tried():
 def _is_bool_key(key: str) -> bool:
     section, *rest = key.split(".")
     if section == "domain":
-        classes = [config.domain_module(n).Config for n in config.DOMAIN_MODULES]
+        classes = [registry.get(n).Config for n in BUILT_IN]
     else:
         classes = [config.SECTIONS[section]]
     for cls in classes:

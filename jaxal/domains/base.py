@@ -1,4 +1,5 @@
-"""The Domain interface: what Algorithm 1 needs from a domain, and nothing domain-specific beyond it.
+"""The Domain interface: what Algorithm 1 needs from a domain, and nothing domain-specific beyond it; and the
+``DomainSpec`` through which a domain plugs into jaxal by name (docs/domains.md).
 
 A domain is a NamedTuple of pure functions plus a params pytree of arrays. The pipeline in
 ``jaxal.experiment`` calls these functions for ONE repetition and ONE condition (condition index ``c`` is
@@ -14,11 +15,14 @@ discounted reward-feature counts sum_t gamma^t psi(y(s_t)), so the pipeline neve
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 
 from jaxal.core.features import FeatureMap
+
+if TYPE_CHECKING:
+    from jaxal.config import Settings
 
 
 class Domain(NamedTuple):
@@ -60,3 +64,35 @@ class Domain(NamedTuple):
     reirl_samples: Callable[[Any, jax.Array], jax.Array]
     trajectory_features: Callable[[Any, jax.Array, jax.Array], jax.Array]
     evaluate: Callable[[Any, jax.Array, jax.Array, jax.Array, jax.Array], dict]
+
+
+class DomainSpec(NamedTuple):
+    """A domain as a plug-in: what jaxal needs to configure, validate, build and report it.
+
+    Each domain module ends with ``SPEC = DomainSpec(...)``, registered by name in the entry-point group
+    ``jaxal.domains`` (jaxal.registry; the built-in domains in jaxal's own pyproject.toml, exactly like a
+    third-party package). Everything but ``name`` is only imported when the domain is used.
+
+    Fields:
+      name: the domain's config name (``domain=<name>``; the entry point's name and ``Config.name``'s default).
+      Config: frozen dataclass of the ``domain.*`` keys, its per-field rules beside its fields (``jaxal.rules``).
+      validate(settings): raises ``ConfigError``; calls ``config.validate_common`` (the sections, the Config's
+        field rules, the shared sizes), then the domain's cross-field rules.
+      build(settings) -> Domain: the domain's arrays and pure functions (the ``Domain`` above).
+      tables(settings) -> list of table specs: which metrics of ``Domain.evaluate`` go in which output table.
+      figures(result, domain, settings, out_dir): optional figures after the batch; None: no figures.
+      forward_rl: None: forward RL (value iteration) runs inside ``Domain.evaluate``; else a host stage after the
+        batch (COPDAC-Q).
+      config_dir: where the domain's YAML lives (``<config_dir>/domain/<name>.yaml``, e.g.
+        ``'pkg://my_pkg.configs'``), added to Hydra's search path; None: a built-in domain whose YAML is in
+        jaxal's configs/ (a plug-in without one starts from its Config's defaults).
+    """
+
+    name: str
+    Config: type
+    validate: Callable[[Settings], None]
+    build: Callable[[Settings], Domain]
+    tables: Callable[[Settings], list]
+    figures: Callable | None = None
+    forward_rl: Callable | None = None  # None: value iteration inside Domain.evaluate; else a host stage (COPDAC-Q)
+    config_dir: str | None = None  # where domain/<name>.yaml lives (e.g. 'pkg://my_pkg.configs'): Hydra's search path

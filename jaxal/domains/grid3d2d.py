@@ -15,9 +15,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics
-from jaxal.domains.base import Domain
+from jaxal.domains.base import Domain, DomainSpec
+
+_SHAPE = rules.Rule(lambda shape: len(shape) >= 1 and all(isinstance(n, int) and n >= 1 for n in shape),
+                    "a non-empty list of positive integers")
 
 
 @dataclass(frozen=True)
@@ -25,10 +29,12 @@ class Config:
     """``domain.*`` keys of the grid world (configs/domain/grid3d2d.yaml)."""
 
     name: str = "grid3d2d"
-    expert_shape: tuple[int, ...] = (15, 15, 15)
-    agent_shape: tuple[int, ...] = (15, 15)
-    goals: tuple[Any, ...] = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
-    n_paired: int = 100
+    expert_shape: tuple[int, ...] = rules.field((15, 15, 15), _SHAPE)  # and one more axis than agent_shape
+    agent_shape: tuple[int, ...] = rules.field((15, 15), _SHAPE)
+    goals: tuple[Any, ...] = rules.field(  # each on the expert grid, no repeats: validate
+        ((7, 7, 7), (12, 12, 3), (12, 12, 12)), rules.non_empty("a non-empty list of goals")
+    )
+    n_paired: int = 100  # n_paired, n_demos, horizon: config.validate_common, shared by every domain
     n_demos: int = 30
     horizon: int = 50
 
@@ -49,7 +55,7 @@ class GridParams(NamedTuple):
 
 
 def validate(s: Settings) -> None:
-    """Grid-specific rules on top of ``validate_common``."""
+    """The grid's cross-field rules on top of ``validate_common`` (which checks its Config's field rules)."""
     d = s.domain
     validate_common(
         s,
@@ -57,9 +63,6 @@ def validate(s: Settings) -> None:
         d.n_demos,
         d.horizon,
     )
-    for key, shape in (("domain.expert_shape", d.expert_shape), ("domain.agent_shape", d.agent_shape)):
-        if len(shape) < 1 or any((not isinstance(n, int)) or n < 1 for n in shape):
-            raise ConfigError(key, list(shape), "a non-empty list of positive integers")
     if len(d.expert_shape) <= len(d.agent_shape) or tuple(d.expert_shape[: len(d.agent_shape)]) != tuple(
         d.agent_shape
     ):
@@ -69,8 +72,6 @@ def validate(s: Settings) -> None:
             f"one more axis than domain.agent_shape={list(d.agent_shape)}, sharing its first axes",
         )
     goals = d.goals
-    if len(goals) < 1:
-        raise ConfigError("domain.goals", [], "a non-empty list of goals")
     for g in goals:
         if (
             (not isinstance(g, tuple | list))
@@ -346,3 +347,6 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     ax.legend(fontsize=8)
     save_figure(fig, os.path.join(out_dir, "fig_table3.png"))
     plt.close(fig)
+
+
+SPEC = DomainSpec(name="grid3d2d", Config=Config, validate=validate, build=build, tables=tables, figures=figures)

@@ -28,9 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics, reirl
-from jaxal.domains.base import Domain
+from jaxal.domains.base import Domain, DomainSpec
 
 N_BINS = 16
 BIN_WIDTH = 2.0 * np.pi / N_BINS
@@ -463,13 +464,20 @@ class Config:
     orientations on the 16-bin lattice (multiples of 22.5)."""
 
     name: str = "linkarms"
-    expert_goals: tuple[Any, ...] = ((90.0, 90.0), (45.0, 90.0))  # expert reward 1 there, per condition
+    # expert reward 1 there, per condition (each an allowed posture on the lattice: validate)
+    expert_goals: tuple[Any, ...] = rules.field(
+        ((90.0, 90.0), (45.0, 90.0)),
+        rules.Rule(lambda v: isinstance(v, tuple | list) and len(v) >= 1, "a non-empty list of expert goals",
+                   show=lambda v: v),
+        rules.Rule(lambda v: len(v) <= len(string.ascii_lowercase), "at most 26 conditions (a-z)", show=len),
+    )
     agent_goals: tuple[Any, ...] = ((90.0, 90.0, 90.0), None)  # true agent goal, null = no ground truth
     agent_init: tuple[float, ...] = (-90.0, -90.0, -90.0)  # start of the evaluation rollout (Table IV)
     n_paired: int = 48  # paired samples, a random subset of the 48 of Fig. 3 when fewer
     n_demos: int = 30
     horizon: int = 50
-    eval_steps: int = 100  # greedy rollout length from agent_init (2 x horizon; the terminal state is checked)
+    # greedy rollout length from agent_init (2 x horizon; the terminal state is checked)
+    eval_steps: int = rules.field(100, rules.at_least(1))
     visit_counts: bool = True  # REIRL's F as implicit one-hot visit counts (reirl.VisitCounts), else dense
 
 
@@ -515,7 +523,8 @@ def _check_posture(key: str, angles, n_links: int, tables: ArmTables, none_ok: b
 
 
 def validate(s: Settings) -> None:
-    """Link-arms rules on top of ``validate_common``: at most 48 pairs, goals on the angle lattice."""
+    """Link-arms cross-field rules on top of ``validate_common`` (which checks its Config's field rules): at most
+    48 pairs, one agent goal per expert goal, goals and the initial posture allowed postures on the angle lattice."""
     d = s.domain
     sweep = s.experiment.sweep.n_paired
     validate_common(s, max(sweep) if sweep else d.n_paired, d.n_demos, d.horizon)
@@ -523,13 +532,7 @@ def validate(s: Settings) -> None:
         if n > N_PAIRS:
             key = "experiment.sweep.n_paired" if sweep else "domain.n_paired"
             raise ConfigError(key, n, f"at most {N_PAIRS} (3 basic postures x 16 base angles, Fig. 3)")
-    if d.eval_steps < 1:
-        raise ConfigError("domain.eval_steps", d.eval_steps, "an integer >= 1")
     ex, ag = build_tables()
-    if not isinstance(d.expert_goals, tuple | list) or len(d.expert_goals) < 1:
-        raise ConfigError("domain.expert_goals", d.expert_goals, "a non-empty list of expert goals")
-    if len(d.expert_goals) > len(string.ascii_lowercase):
-        raise ConfigError("domain.expert_goals", len(d.expert_goals), "at most 26 conditions (a-z)")
     if not isinstance(d.agent_goals, tuple | list) or len(d.agent_goals) != len(d.expert_goals):
         raise ConfigError(
             "domain.agent_goals",
@@ -742,3 +745,6 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     _atomic_plot(os.path.join(out_dir, "fig4_posture.png"), plot_postures, np.deg2rad(np.asarray(goal, float)),
                  np.deg2rad(np.asarray(s.domain.agent_init, float)), circular_mean(angles, axis=0),
                  agent_all_angles=angles, title=title)
+
+
+SPEC = DomainSpec(name="linkarms", Config=Config, validate=validate, build=build, tables=tables, figures=figures)

@@ -1,0 +1,114 @@
+"""Validation rules declared beside their fields: ``n_reps: int = rules.field(20, rules.at_least(1))``.
+
+A ``Rule`` knows its check and its allowed-text; ``check_fields`` walks a config dataclass (nested ones too) and
+raises ``ConfigError(key, value, allowed)`` for the first rule a value breaks, in field order and, within a field,
+in the order its rules are declared. Rules that relate several fields (n_folds <= n_paired, goals on the grid)
+are not field rules: each config section keeps them in one explicit function.
+
+Imports nothing heavy (NumPy, no JAX): ``config.load`` checks the sections' rules before any domain is imported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+RULES = "rules"  # the dataclass field metadata key
+
+
+class Rule(NamedTuple):
+    """One rule of one field.
+
+    check: value -> bool, True when allowed (for ``each``, called on every item).
+    allowed: the 'allowed' text of the ConfigError.
+    each: check every item of a list; the error names the first bad item.
+    show: what the error shows as the value (default: the value itself, a tuple as a list).
+    skip_none: a null value passes (an optional field, e.g. ``experiment.sweep.n_paired``).
+    """
+
+    check: Callable[[Any], bool]
+    allowed: str
+    each: bool = False
+    show: Callable[[Any], Any] | None = None
+    skip_none: bool = False
+
+    def error(self, value: Any) -> tuple[Any, str] | None:
+        """None when ``value`` passes, else (the value to show, the allowed text)."""
+        if value is None and self.skip_none:
+            return None
+        if self.each:
+            for item in value:
+                if not self.check(item):
+                    return item, self.allowed
+            return None
+        if self.check(value):
+            return None
+        shown = self.show(value) if self.show is not None else list(value) if isinstance(value, tuple) else value
+        return shown, self.allowed
+
+
+def field(default: Any = dataclasses.MISSING, *rules: Rule, default_factory: Any = dataclasses.MISSING):
+    """A dataclass field with its rules (``dataclasses.field`` with the rules in its metadata)."""
+    return dataclasses.field(default=default, default_factory=default_factory, metadata={RULES: tuple(rules)})
+
+
+def field_rules(f: dataclasses.Field) -> tuple[Rule, ...]:
+    return tuple(f.metadata.get(RULES, ()))
+
+
+def declared(cls, prefix: str) -> dict[str, tuple[Rule, ...]]:
+    """Every dotted key of dataclass ``cls`` (nested ones included) that declares rules -> its rules."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}"
+        nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if nested is not None and dataclasses.is_dataclass(nested):
+            out.update(declared(nested, key))
+        if field_rules(f):
+            out[key] = field_rules(f)
+    return out
+
+
+def check_fields(obj: Any, prefix: str) -> None:
+    """Raise ``ConfigError`` for the first declared rule a field of dataclass instance ``obj`` breaks."""
+    from jaxal.config import ConfigError
+
+    for f in dataclasses.fields(obj):
+        value, key = getattr(obj, f.name), f"{prefix}.{f.name}"
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            check_fields(value, key)
+        for rule in field_rules(f):
+            problem = rule.error(value)
+            if problem is not None:
+                raise ConfigError(key, problem[0], problem[1])
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The rules jaxal uses, by kind
+
+
+def real_in(v: Any, lo: float, hi: float) -> bool:
+    """A finite real number (not a bool) in [lo, hi]."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v)) and lo <= v <= hi
+
+
+def at_least(n: int, allowed: str | None = None) -> Rule:
+    """An integer >= n."""
+    return Rule(lambda v: v >= n, allowed or f"an integer >= {n}")
+
+
+def one_of(choices: Sequence[str], allowed: str | None = None, each: bool = False) -> Rule:
+    """One of ``choices`` ('each one of' for every item of a list)."""
+    return Rule(lambda v: v in choices, allowed or f"one of {list(choices)}", each=each)
+
+
+def non_empty(allowed: str, skip_none: bool = False) -> Rule:
+    """A list with at least one item (the error shows the whole list)."""
+    return Rule(lambda v: len(v) >= 1, allowed, skip_none=skip_none)
+
+
+def no_repeats(allowed: str = "no repeats", skip_none: bool = False) -> Rule:
+    return Rule(lambda v: len(set(v)) == len(v), allowed, skip_none=skip_none)
