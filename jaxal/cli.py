@@ -12,7 +12,9 @@ import threading
 import time
 
 import hydra
+from hydra.core.config_search_path import ConfigSearchPath
 from hydra.core.config_store import ConfigStore
+from hydra.plugins.search_path_plugin import SearchPathPlugin
 from omegaconf import DictConfig, OmegaConf
 
 from jaxal import config
@@ -45,8 +47,15 @@ def _fail(message: str) -> None:
 
 
 def _group_options(group: str) -> list[str]:
+    """The names a config group accepts: its YAML files, and for ``domain`` every registered domain too (a plug-in
+    brings its YAML on its own search path, see ``add_domain_configs``)."""
     folder = SWEEPS_DIR if group == "sweep" else os.path.join(CONFIG_DIR, group)
-    return sorted(f[:-5] for f in os.listdir(folder) if f.endswith(".yaml"))
+    found = {f[:-5] for f in os.listdir(folder) if f.endswith(".yaml")} if os.path.isdir(folder) else set()
+    if group == "domain":
+        from jaxal import registry  # names only: no domain is imported
+
+        found |= set(registry.names())
+    return sorted(found)
 
 
 def precheck_groups(argv: list[str]) -> None:
@@ -59,6 +68,55 @@ def precheck_groups(argv: list[str]) -> None:
                 for value in values:
                     if value not in allowed:
                         _fail(f"{group}={value!r}: allowed: {', '.join(allowed)}")
+
+
+class DomainConfigs(SearchPathPlugin):
+    """Appends the config folders of the chosen plug-in domains (``DomainSpec.config_dir``) to Hydra's search
+    path, after jaxal's own configs (which therefore win on a clash). Registered by ``add_domain_configs``, so
+    it changes jaxal's search path only, not that of every Hydra application in the environment."""
+
+    paths: tuple[str, ...] = ()
+
+    def manipulate_search_path(self, search_path: ConfigSearchPath) -> None:
+        for path in self.paths:
+            search_path.append(provider="jaxal-domain", path=path)
+
+
+def add_domain_configs(domains: list[str]) -> list[str]:
+    """Put the YAML of each chosen domain that jaxal's configs/domain/ lacks (a plug-in) where Hydra finds it:
+    its spec's ``config_dir`` on the search path, or, without one, a ``domain/<name>`` node of just its name (the
+    Config's defaults). Imports those plug-ins; returns the folders added."""
+    from hydra.core.plugins import Plugins
+
+    from jaxal import registry
+
+    folder = os.path.join(CONFIG_DIR, "domain")
+    built_in = {f[:-5] for f in os.listdir(folder) if f.endswith(".yaml")}
+    paths = []
+    for name in dict.fromkeys(domains):
+        if name in built_in:
+            continue
+        try:
+            spec = registry.get(name)
+        except config.ConfigError as err:
+            _fail(str(err))
+        if spec.config_dir is None:
+            ConfigStore.instance().store(group="domain", name=name, node={"domain": {"name": name}},
+                                         package="_global_", provider="jaxal")
+        elif spec.config_dir not in paths:
+            paths.append(spec.config_dir)
+    DomainConfigs.paths = tuple(paths)
+    Plugins.instance().register(DomainConfigs)
+    return paths
+
+
+def chosen_domains(argv: list[str]) -> list[str]:
+    """The domains a command line runs: those of its last ``domain=`` (``a,b`` in a multirun), else the default."""
+    domains = [_default_domain()]
+    for arg in argv:
+        if arg.startswith("domain="):
+            domains = arg.split("=", 1)[1].strip("[]").split(",")
+    return domains
 
 
 def _default_domain() -> str:
@@ -183,6 +241,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 def main() -> None:
     precheck_groups(sys.argv[1:])
     precheck_overrides(sys.argv[1:])
+    add_domain_configs(chosen_domains(sys.argv[1:]))
     _watch_interrupts()
     try:
         _hydra_main()
