@@ -319,10 +319,18 @@ def _build(cls, plain: dict):
 
 def domain_module(name: str):
     """The ``DomainSpec`` of a registered domain (``jaxal.registry.get``), or a ConfigError listing the registered
-    names. Its attributes carry the names the domain modules' attributes had (Config, validate, build, ...)."""
+    names, as the runner reads it: its attributes carry the names the domain modules' attributes had (Config,
+    validate, build, tables, figures), and ``figures`` is always callable (a no-op where the spec has none)."""
     from jaxal import registry
 
-    return registry.get(name)
+    spec = registry.get(name)
+    if getattr(spec, "figures", True) is None:
+        return spec._replace(figures=_no_figures)
+    return spec
+
+
+def _no_figures(*_args) -> None:
+    """The figures of a domain that draws none."""
 
 
 def _check(cond: bool, key: str, value: Any, allowed: str) -> None:

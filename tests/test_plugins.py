@@ -25,8 +25,8 @@ from tests.conftest import REPO
 
 EXAMPLE = os.path.join(REPO, "examples", "jaxal-example-domain")
 BUILT_IN = ("grid3d2d", "linkarms", "mc2pendulum")
-# Small sizes: two conditions x two methods x two repetitions on a 9-state corridor.
-SMALL = ["experiment.n_reps=2", "experiment.methods=[Proposed,Random]", "experiment.figures=false",
+# Small sizes: two conditions x two methods x two repetitions on a 9-state corridor (figures on: it draws none).
+SMALL = ["experiment.n_reps=2", "experiment.methods=[Proposed,Random]",
          "lscde.sigma_grid=[0.3,1.0,3.0]", "lscde.lambda_grid=[0.01,0.1]", "reirl.n_samples=50", "reirl.n_iters=40",
          "vi.n_sweeps=100"]
 
@@ -128,8 +128,7 @@ def test_plugin__example_runs_by_name_and_writes_its_tables(plugin_site, tmp_pat
     run_dir = tmp_path / "run"
     proc = _jaxal(plugin_site, ["domain=corridor", *SMALL], run_dir)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    for name in ("results.json", "corridor.csv", "corridor.md"):
-        assert (run_dir / name).exists(), name
+    assert set(os.listdir(run_dir)) == {"results.json", "corridor.csv", "corridor.md", ".hydra", "jaxal.log"}
     res = json.loads((run_dir / "results.json").read_text())
     assert res["domain"] == "corridor" and res["conditions"] == ["y=2", "y=7"]  # the plug-in's YAML: goals [2, 7]
     assert res["methods"] == ["Proposed", "Random"] and res["batch_shape"] == [2, 2, 1, 2]
