@@ -103,6 +103,28 @@ def test_registry__names_and_bad_input_import_no_domain():
     assert proc.stdout.splitlines() == ["invalid config: reirl.gamma=2.0: a discount rate in [0, 1)", "[]"]
 
 
+# Two specs the CLI test below registers under fake entry points (the grid's functions, other names).
+NO_YAML = grid3d2d.SPEC._replace(name="noyaml")
+WITH_YAML = grid3d2d.SPEC._replace(name="withyaml", config_dir="pkg://some_package.configs")
+
+
+def test_cli__a_plugins_config_dir_goes_on_the_search_path_and_no_dir_means_its_defaults(fake_entry_points):
+    from hydra.core.config_store import ConfigStore
+
+    from jaxal import cli
+
+    ep = metadata.EntryPoint
+    fake_entry_points(*(ep(n, f"jaxal.domains.{n}:SPEC", registry.GROUP) for n in BUILT_IN),
+                      ep("noyaml", "tests.test_plugins:NO_YAML", registry.GROUP),
+                      ep("withyaml", "tests.test_plugins:WITH_YAML", registry.GROUP))
+    assert cli.add_domain_configs(["grid3d2d", "noyaml", "withyaml", "withyaml"]) == ["pkg://some_package.configs"]
+    assert cli.DomainConfigs.paths == ("pkg://some_package.configs",)
+    node = ConfigStore.instance().repo["domain"]["noyaml.yaml"]
+    assert node.node == {"domain": {"name": "noyaml"}} and node.package == "_global_"
+    assert "grid3d2d.yaml" not in ConfigStore.instance().repo.get("domain", {})  # a built-in keeps its own YAML
+    assert cli.add_domain_configs(["grid3d2d"]) == [] and cli.DomainConfigs.paths == ()
+
+
 # ---------------------------------------------------------------------------------------------------------
 # The example plug-in, installed into a temporary folder
 
