@@ -17,7 +17,8 @@ import sys
 
 import yaml
 
-from jaxal.report import CSV_HEADER, atomic_write
+from jaxal.io import atomic_write
+from jaxal.report import CSV_HEADER
 
 DEFAULT_NAME = "collected.csv"
 

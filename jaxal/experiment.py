@@ -35,6 +35,7 @@ from jax.sharding import PartitionSpec as P
 
 from jaxal.config import ConfigError, Dynamic, Settings
 from jaxal.core import features, lscde, mapping, reirl
+from jaxal.core.keys import RepetitionKeys, repetition_keys, repetition_subkeys  # noqa: F401  (re-exported)
 from jaxal.domains.base import Domain
 
 
@@ -54,27 +55,6 @@ class BatchResult(NamedTuple):
 def sweep_values(s: Settings) -> tuple[int, ...]:
     """Numbers of paired samples swept inside the batch (one value when there is no sweep)."""
     return tuple(s.experiment.sweep.n_paired) if s.experiment.sweep.n_paired else (s.domain.n_paired,)
-
-
-def repetition_keys(seed: int, n_reps: int) -> jax.Array:
-    """Per-repetition keys, reused across conditions, methods and sweep points (common random numbers)."""
-    return jax.random.split(jax.random.key(seed), n_reps)
-
-
-class RepetitionKeys(NamedTuple):
-    """The named, never reused keys of one repetition (a domain that redraws, e.g. for a figure, what the
-    batch drew uses these)."""
-
-    pairs: jax.Array  # paired samples
-    centres: jax.Array  # LSCDE kernel centres
-    samples: jax.Array  # REIRL's sampled trajectories
-    demos: jax.Array  # expert demonstrations
-    baselines: jax.Array  # agent-space demonstrations of the Optimal and Random baselines
-
-
-def repetition_subkeys(key: jax.Array) -> RepetitionKeys:
-    """Split one repetition key into its named keys."""
-    return RepetitionKeys(*jax.random.split(key, 5))
 
 
 def mean_features(F, n_features: int) -> jax.Array:

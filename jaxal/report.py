@@ -1,7 +1,7 @@
 """Outputs: long-form tables (CSV and Markdown), results.json, and the paper-layout console tables.
 
-Every file is written atomically (a temporary file in the same folder, then ``os.replace``), so a run killed
-at any point leaves the previous complete file or none, never a truncated one.
+Every file is written atomically (``jaxal.io``: a temporary file in the same folder, then ``os.replace``), so a
+run killed at any point leaves the previous complete file or none, never a truncated one.
 """
 
 from __future__ import annotations
@@ -11,41 +11,14 @@ import io
 import json
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
+from jaxal.io import atomic_write, save_figure  # noqa: F401  (re-exported: the writers of every output)
+
 CSV_HEADER = ("method", "condition", "metric", "mean", "sd", "n")
-
-
-def atomic_write(path: str, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename (atomic on POSIX)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        # mkstemp creates 0600 files; give results the permissions an ordinary open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def save_figure(fig, path: str) -> None:
-    """Save a matplotlib figure as PNG atomically."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    atomic_write(path, buf.getvalue())
 
 
 def _finite(x: float) -> float | None:

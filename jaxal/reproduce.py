@@ -37,8 +37,8 @@ import traceback
 from typing import NamedTuple
 
 from jaxal import __version__
+from jaxal.io import atomic_write
 from jaxal.paths import CHECKOUT_DIR, CONFIG_DIR
-from jaxal.report import atomic_write
 
 DEFAULT_OUT = "reproduce"  # under the current directory, never next to the package
 BUDGET_S = 15 * 60  # the promise: the whole paper within 15 minutes on a 2-core laptop

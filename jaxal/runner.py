@@ -1,8 +1,13 @@
-"""One run of a domain's experiment: build, one batched call, then results.json, tables and figures.
+"""One run of a domain's experiment: build, one batched call, the host forward-RL stage if any, then results.json,
+tables and figures.
 
-Knows nothing domain-specific: a domain module provides ``build(settings) -> Domain``, ``tables(settings)``
-(which metrics go in which table) and ``figures(...)``; a domain whose forward RL cannot run inside one jitted
-call (DPG with progress reporting) provides its own ``run`` instead.
+Knows nothing domain-specific: a domain provides ``build(settings) -> Domain``, ``tables(settings)`` (which
+metrics go in which table), ``figures(...)`` and ``forward_rl``. Forward RL is a stage with two implementations:
+inside ``Domain.evaluate`` (value iteration, within the batch's jitted call; ``forward_rl`` is None) or a host
+stage after the batch, ``forward_rl(res, domain, settings, stage) -> ForwardRLResult`` (COPDAC-Q in chunks with
+progress), whose per-repetition metrics join the batch's. Every domain writes one results.json schema
+(``RESULT_KEYS``): the per-repetition metrics as condition -> method -> metric -> [n_reps], and the domain's own
+fields under ``domain_results``.
 """
 
 from __future__ import annotations
@@ -10,23 +15,18 @@ from __future__ import annotations
 import os
 import platform
 import time
-from typing import NamedTuple
 
 import jax
 import numpy as np
 
 from jaxal import config, experiment, report
 from jaxal.core import reirl
+from jaxal.domains.base import ForwardRLResult, TableSpec  # noqa: F401  (TableSpec re-exported)
 
-
-class TableSpec(NamedTuple):
-    """One output table: its file name, title, metrics, column labels and printed digits."""
-
-    name: str
-    title: str
-    metrics: tuple[str, ...]
-    labels: dict
-    digits: int = 2
+# The top-level keys of results.json, the same for every domain.
+RESULT_KEYS = ("domain", "experiment", "settings", "conditions", "methods", "sweep", "batch_shape", "batch_axes",
+               "per_repetition", "lscde", "summary", "timing", "sharding", "environment", "domain_results")
+BATCH_AXES = ("condition", "method", "sweep", "repetition")
 
 
 def stage(message: str) -> float:
@@ -85,7 +85,7 @@ def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
         "reirl_nonfinite_steps": int(np.sum(m["reirl_nonfinite_steps"])),
         "constant_rewards": int(np.sum(m["constant_reward"])) if "constant_reward" in m else 0,
         "argmax_unstable": int(np.sum(~m["argmax_stable"].astype(bool))) if "argmax_stable" in m else 0,
-        "vi_residual_max": float(np.max(m["vi_residual"])) if "vi_residual" in m else 0.0,
+        **({"vi_residual_max": float(np.max(m["vi_residual"]))} if "vi_residual" in m else {}),
         "reirl_grad_norm_median": grad,
         **convergence(m),
         "sigma_at_edge": int(np.sum(res.fit["sigma_at_edge"])),
@@ -132,14 +132,24 @@ def per_repetition(res: experiment.BatchResult, labels: list[str], methods) -> d
     }
 
 
+def merge_metrics(res: experiment.BatchResult, extra: dict) -> experiment.BatchResult:
+    """The batch with a host stage's per-repetition metrics [C, M, n_sweep, n_reps] beside its own."""
+    clash = sorted(set(extra) & set(res.metrics))
+    if clash:
+        raise ValueError(f"forward_rl metrics {clash} already exist in the batch's metrics")
+    for name, v in extra.items():
+        if np.shape(v)[:4] != tuple(res.batch_shape):
+            raise ValueError(f"forward_rl metric {name!r} has shape {np.shape(v)}, not the batch's {res.batch_shape}")
+    return res._replace(metrics={**res.metrics, **extra})
+
+
 def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float) -> dict:
     experiment.request_cpu_devices(settings)
     experiment.device_count(settings)  # more devices than JAX sees: a ConfigError before any work
     module = config.domain_module(settings.domain.name)
-    if hasattr(module, "run"):
-        return module.run(settings, resolved, out_dir, t_start)
+    forward_rl = getattr(module, "forward_rl", None)
     os.makedirs(out_dir, exist_ok=True)
-    t = stage(f"domain {settings.domain.name}: building tables and optimal policies")
+    t = stage(f"domain {settings.domain.name}: building")
     domain = module.build(settings)
     jax.block_until_ready(domain.params)
     build_s = time.perf_counter() - t
@@ -149,6 +159,11 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
     stage(f"batch {res.batch_shape} [conditions, methods, sweep, reps]: compile {res.compile_s:.2f} s, "
           f"run {res.run_s:.2f} s")
     stage(convergence_line(convergence(res.metrics)))
+    batch_compile_s, batch_run_s = res.compile_s, res.run_s
+    forward: ForwardRLResult | None = None
+    if forward_rl is not None:
+        forward = forward_rl(res, domain, settings, stage)
+        res = merge_metrics(res, forward.metrics)
 
     labels = condition_labels(domain, settings)
     methods = list(settings.experiment.methods)
@@ -156,10 +171,16 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
     console = []
     for spec in module.tables(settings):
-        rows = report.long_rows(flat, methods, labels, spec.metrics, include)
+        names = [spec.method_labels.get(m, m) for m in methods] if spec.method_labels else methods
+        rows = report.long_rows(flat, names, labels, spec.metrics, include)
         console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits))
     if settings.experiment.figures:
-        module.figures(res, domain, settings, out_dir)
+        if forward is None:
+            module.figures(res, domain, settings, out_dir)
+        else:  # a host stage's figures read its outputs too
+            module.figures(res, domain, settings, out_dir, forward)
+    compile_s = batch_compile_s + (forward.compile_s if forward is not None else 0.0)
+    run_s = batch_run_s + (forward.run_s if forward is not None else 0.0)
     total_s = time.perf_counter() - t_start
     results = {
         "domain": settings.domain.name,
@@ -169,14 +190,17 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         "methods": methods,
         "sweep": {"n_paired": list(experiment.sweep_values(settings))},
         "batch_shape": list(res.batch_shape),
-        "batch_axes": ["condition", "method", "sweep", "repetition"],
+        "batch_axes": list(BATCH_AXES),
         "per_repetition": per_repetition(res, labels, methods),
         "lscde": {k: v for k, v in res.fit.items()},
-        "summary": summary(res, settings),
-        "timing": {"build_s": build_s, "compile_s": res.compile_s, "run_s": res.run_s, "total_s": total_s},
+        "summary": {**summary(res, settings), **(forward.summary if forward is not None else {})},
+        "timing": {"build_s": build_s, "batch_compile_s": batch_compile_s, "batch_run_s": batch_run_s,
+                   "compile_s": compile_s, "run_s": run_s, "total_s": total_s},
         "sharding": {"devices": res.n_devices, "mode": res.sharding},
         "environment": environment(),
+        "domain_results": forward.domain_results if forward is not None else {},
     }
+    assert tuple(results) == RESULT_KEYS
     report.write_json(os.path.join(out_dir, "results.json"), results)
     print("\n".join(console), flush=True)
     stage(f"wrote results to {out_dir} (total {total_s:.1f} s)")

@@ -134,7 +134,7 @@ def test_experiment__cli_rejects_a_bad_opt_level_before_building(tmp_path, tiny_
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert lines == ["jaxal: error: invalid config: JAXAL_XLA_CPU_OPT_LEVEL='fast': 0, 1, 2, 3 or default"], lines
-    assert "building tables" not in proc.stdout  # refused before the domain is built
+    assert "domain grid3d2d: building" not in proc.stdout  # refused before the domain is built
 
 
 # --- every method and condition is what its name says -------------------------------------------------------

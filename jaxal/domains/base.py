@@ -21,6 +21,41 @@ import jax
 from jaxal.core.features import FeatureMap
 
 
+class TableSpec(NamedTuple):
+    """One output table: its file name, title, metrics, column labels and printed digits.
+
+    ``method_labels`` maps a method to the name its rows carry (e.g. ``Proposed`` -> ``LSCDE``); None keeps the
+    methods' own names.
+    """
+
+    name: str
+    title: str
+    metrics: tuple[str, ...]
+    labels: dict
+    digits: int = 2
+    method_labels: dict | None = None
+
+
+class ForwardRLResult(NamedTuple):
+    """What a host forward-RL stage returns (a domain's ``forward_rl``, run after the batch; docs/design.md 2).
+
+    Fields:
+      metrics: name -> [C, M, n_sweep, n_reps] per-repetition metrics, merged into the batch's metrics (so the
+        tables and results.json's ``per_repetition`` hold them like any other metric).
+      summary: entries added to results.json's ``summary``.
+      domain_results: results.json's ``domain_results`` (the domain's own extra fields).
+      compile_s, run_s: the stage's compile and run seconds (added to the batch's in results.json's ``timing``).
+      data: host arrays the domain's figures read besides the batch (not written to results.json).
+    """
+
+    metrics: dict
+    summary: dict
+    domain_results: dict
+    compile_s: float
+    run_s: float
+    data: Any = None
+
+
 class Domain(NamedTuple):
     """One domain of the paper (sec. IV), as pure functions over ``params``.
 

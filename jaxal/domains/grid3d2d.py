@@ -17,7 +17,8 @@ import numpy as np
 
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics
-from jaxal.domains.base import Domain
+from jaxal.domains.base import Domain, TableSpec
+from jaxal.io import save_figure
 
 
 @dataclass(frozen=True)
@@ -260,8 +261,6 @@ def build(s: Settings) -> Domain:
 
 def tables(s: Settings) -> list:
     """Table I (policy loss) and Table II (terminal state); a sweep writes its own table (Table III)."""
-    from jaxal.runner import TableSpec
-
     loss = ("policy_loss_1e-2", "policy_loss_classic")
     axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
     if s.experiment.sweep.n_paired is not None:
@@ -289,8 +288,6 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from jaxal.report import save_figure
 
     if len(s.domain.agent_shape) != 2:
         return
@@ -326,8 +323,6 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     import os
 
     import matplotlib.pyplot as plt
-
-    from jaxal.report import save_figure
 
     sweep = np.asarray(s.experiment.sweep.n_paired)
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]

@@ -20,7 +20,6 @@ from __future__ import annotations
 import functools
 import os
 import string
-import tempfile
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -30,7 +29,8 @@ import numpy as np
 
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics, reirl
-from jaxal.domains.base import Domain
+from jaxal.domains.base import Domain, TableSpec
+from jaxal.io import atomic_plot
 
 N_BINS = 16
 BIN_WIDTH = 2.0 * np.pi / N_BINS
@@ -676,8 +676,6 @@ def _conditions_text(s: Settings) -> str:
 
 def tables(s: Settings) -> list:
     """Table IV (end points of each link after the greedy rollout) and the direction share of condition b."""
-    from jaxal.runner import TableSpec
-
     init = _degrees_text(s.domain.agent_init)
     return [
         TableSpec(
@@ -698,18 +696,6 @@ def tables(s: Settings) -> list:
     ]
 
 
-def _atomic_plot(path: str, plot, *args, **kwargs) -> None:
-    """Run a plot helper that saves to a path, through a temporary file and a rename (like report.py)."""
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
-        plot(tmp, *args, **kwargs)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def figure_condition(domain: Domain) -> int:
     """Fig. 4 shows the first condition without an agent ground truth (b), else the last one."""
     missing = [i for i, t in enumerate(domain.condition_has_truth) if not t]
@@ -726,8 +712,8 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     """Fig. 3 (the paired samples) and Fig. 4 (condition b: expert terminal posture black, agent initial red,
     agent mean terminal posture blue, the circular mean of each link's angle over the repetitions)."""
     arms = domain.params.arms
-    _atomic_plot(os.path.join(out_dir, "fig3_pairs.png"), plot_pairs,
-                 (np.asarray(arms.pair_x), np.asarray(arms.pair_y)), np.asarray(arms.pair_posture))
+    atomic_plot(os.path.join(out_dir, "fig3_pairs.png"), plot_pairs,
+                (np.asarray(arms.pair_x), np.asarray(arms.pair_y)), np.asarray(arms.pair_posture))
     methods = list(s.experiment.methods)
     mi = methods.index("Proposed") if "Proposed" in methods else 0
     ci = figure_condition(domain)
@@ -739,6 +725,6 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
         f"{methods[mi]}: circular mean of {angles.shape[0]} repetitions (faint: each)\n"
         f"tip direction within {np.rad2deg(HALF_BIN):g} deg of the expert's: {share:.0%}"
     )
-    _atomic_plot(os.path.join(out_dir, "fig4_posture.png"), plot_postures, np.deg2rad(np.asarray(goal, float)),
-                 np.deg2rad(np.asarray(s.domain.agent_init, float)), circular_mean(angles, axis=0),
-                 agent_all_angles=angles, title=title)
+    atomic_plot(os.path.join(out_dir, "fig4_posture.png"), plot_postures, np.deg2rad(np.asarray(goal, float)),
+                np.deg2rad(np.asarray(s.domain.agent_init, float)), circular_mean(angles, axis=0),
+                agent_all_angles=angles, title=title)

@@ -1,0 +1,142 @@
+"""Fig. 5 and its companions: the learning curves, one trial's corresponding points, the estimated rewards.
+
+matplotlib is imported inside the functions (with the Agg backend), so importing the domain never needs it.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxal.config import Settings
+from jaxal.domains.base import Domain, ForwardRLResult
+from jaxal.domains.mc2pendulum.config import METHOD_LABELS
+from jaxal.domains.mc2pendulum.lattices import MC2PendulumParams, agent_psi, lattice_rewards
+from jaxal.io import save_figure
+
+METHOD_COLOURS = {
+    "Proposed": "tab:blue",
+    "LinearRegression": "tab:red",
+    "Proposed (density)": "tab:cyan",
+    "Proposed (per-dim)": "tab:purple",
+    "Random": "tab:gray",
+}
+
+
+def figure_learning(path: str, moving: np.ndarray, s: Settings, methods, labels) -> None:
+    """Fig. 5: steps per episode (moving average), mean line and a +-1 sd band over trials, per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = s.domain.dpg
+    episodes = np.arange(1, moving.shape[-1] + 1)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for mi, (method, label) in enumerate(zip(methods, labels, strict=True)):
+        colour = METHOD_COLOURS.get(method, None)
+        mean = moving[mi].mean(axis=0)
+        sd = moving[mi].std(axis=0, ddof=1) if moving.shape[1] > 1 else np.zeros_like(mean)
+        for trial in moving[mi]:  # thin per-trial lines: with few trials the spread is often bimodal
+            ax.plot(episodes, trial, color=colour, lw=0.5, alpha=0.35)
+        ax.plot(episodes, mean, color=colour, label=f"{label} (mean, band +-1 sd)", lw=1.8)
+        lo, hi = np.clip(mean - sd, 0, g.max_steps), np.clip(mean + sd, 0, g.max_steps)
+        ax.fill_between(episodes, lo, hi, color=colour, alpha=0.18, lw=0)
+    ax.axhline(g.threshold, color="0.4", ls="--", lw=0.8, label=f"threshold {g.threshold:g}")
+    ax.set_xlim(1, episodes[-1])
+    ax.set_ylim(0, g.max_steps * 1.04)
+    ax.set_xlabel("episode")
+    ax.set_ylabel(f"steps per episode (moving average {g.window})")
+    ax.set_title(f"Fig. 5: pendulum swing-up, mean and sd over {moving.shape[1]} trials")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
+    """The two time-normalised trajectories of one trial and its corresponding points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = s.domain.n_paired
+    tau = np.linspace(0.0, 1.0, k)
+    panels = [
+        ("expert", "x", ("position p", "velocity v"), "mountain car (expert demonstration)"),
+        ("agent", "y", ("angle phi from hanging [rad]", "angular velocity [rad/s]"),
+         f"pendulum ({s.domain.explore_policy} exploration)"),
+    ]
+    fig, axes = plt.subplots(2, 3, figsize=(13.0, 6.4))
+    for col, (traj_key, pts_key, names, title) in enumerate(panels):
+        feats = data[traj_key].features[trial]
+        last = int(data[traj_key].last[trial])
+        t_norm = np.arange(last + 1) / max(last, 1)
+        pts = data[pts_key][trial]
+        for row in range(2):
+            ax = axes[row, col]
+            ax.plot(t_norm, feats[: last + 1, row], color="0.3", lw=1.2, label=f"trajectory ({last} steps)")
+            ax.scatter(tau, pts[:, row], c=tau, cmap="viridis", s=12, zorder=3, label=f"{k} corresponding points")
+            ax.set_ylabel(names[row])
+            if row == 0:
+                reached = bool(data[traj_key].reached[trial])
+                ax.set_title(title + ("" if reached else " - goal NOT reached"))
+                ax.legend(fontsize=7, loc="best")
+            else:
+                ax.set_xlabel("normalised time")
+        ax = axes[col, 2]
+        ax.plot(feats[: last + 1, 0], feats[: last + 1, 1], color="0.3", lw=1.0)
+        ax.scatter(pts[:, 0], pts[:, 1], c=tau, cmap="viridis", s=12, zorder=3)
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+        ax.set_title(("mountain car" if col == 0 else "pendulum") + " phase plane (colour: normalised time)")
+    mode = "drawn once for all trials" if s.domain.pairs == "shared" else "drawn per trial"
+    fig.suptitle(f"Corresponding points of trial {trial + 1} ({mode}; exploration policy "
+                 f"{s.domain.explore_policy})")
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def figure_reward(path: str, params: MC2PendulumParams, theta: np.ndarray, data: dict, methods, labels) -> None:
+    """Mean over trials of the normalised estimated reward theta^T psi / max|.| on the pendulum's plane."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    phis = np.linspace(-np.pi, np.pi, 91)
+    dots = np.linspace(-8.0, 8.0, 81)
+    grid = np.stack(np.meshgrid(phis, dots, indexing="xy"), axis=-1)  # [81, 91, 2]
+    psi = np.asarray(agent_psi(params, jnp.asarray(grid, jnp.float32)), np.float64)  # [81, 91, K]
+    scale = np.max(np.abs(np.asarray(lattice_rewards(params, jnp.asarray(theta, jnp.float32)))), axis=-1)
+    fig, axes = plt.subplots(1, len(methods), figsize=(5.2 * len(methods), 3.9), squeeze=False,
+                             layout="constrained")
+    for mi, ax in enumerate(axes[0]):
+        sc = np.where(scale[mi] > 0, scale[mi], 1.0)
+        reward = np.mean(np.einsum("abk,rk->rab", psi, theta[mi]) / sc[:, None, None], axis=0)
+        im = ax.imshow(reward, origin="lower", extent=(phis[0], phis[-1], dots[0], dots[-1]), aspect="auto",
+                       cmap="viridis")
+        last = int(data["agent"].last[0])
+        y = data["agent"].features[0][: last + 1]
+        ax.plot(y[:, 0], y[:, 1], color="white", lw=0.6, alpha=0.7, label="exploration trajectory (trial 1)")
+        ax.set_title(f"{labels[mi]}: mean normalised R_hat")
+        ax.set_xlabel("angle phi from hanging [rad]")
+        ax.set_ylabel("angular velocity [rad/s]")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def figures(res, domain: Domain, s: Settings, out_dir: str, forward: ForwardRLResult) -> None:
+    """fig5_learning.png, fig5_pairs.png and fig5_reward.png from the batch ``res`` and the forward-RL stage."""
+    methods = list(s.experiment.methods)
+    labels = [METHOD_LABELS[m] for m in methods]
+    theta = np.asarray(res.theta[0, :, 0])  # [M, R, K]
+    pairs = forward.data["pairs"]
+    figure_learning(os.path.join(out_dir, "fig5_learning.png"), forward.data["moving"], s, methods, labels)
+    figure_pairs(os.path.join(out_dir, "fig5_pairs.png"), pairs, s)
+    figure_reward(os.path.join(out_dir, "fig5_reward.png"), domain.params, theta, pairs, methods, labels)
