@@ -174,11 +174,12 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         names = [spec.method_labels.get(m, m) for m in methods] if spec.method_labels else methods
         rows = report.long_rows(flat, names, labels, spec.metrics, include)
         console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits))
-    if settings.experiment.figures:
+    figures = getattr(module, "figures", None)
+    if settings.experiment.figures and figures is not None:
         if forward is None:
-            module.figures(res, domain, settings, out_dir)
+            figures(res, domain, settings, out_dir)
         else:  # a host stage's figures read its outputs too
-            module.figures(res, domain, settings, out_dir, forward)
+            figures(res, domain, settings, out_dir, forward)
     compile_s = batch_compile_s + (forward.compile_s if forward is not None else 0.0)
     run_s = batch_run_s + (forward.run_s if forward is not None else 0.0)
     total_s = time.perf_counter() - t_start

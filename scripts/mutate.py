@@ -25,7 +25,9 @@ import tempfile
 import time
 
 MODULES = ("jaxal/experiment.py", "jaxal/core/metrics.py", "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py",
-           "jaxal/domains/linkarms.py", "jaxal/domains/mc2pendulum.py")
+           "jaxal/domains/linkarms.py",
+           *(f"jaxal/domains/mc2pendulum/{m}.py" for m in ("dynamics", "lattices", "trajectories", "pairs", "task",
+                                                             "copdac", "domain")))
 TESTS = ("tests/test_engine_reference.py", "tests/test_dpg_episode.py", "tests/test_dpg.py",
          "tests/test_devices.py::test_devices__cpu_shards_run_in_turn_where_cores_are_too_few",
          "tests/test_cli.py::test_cli__tables_are_the_per_repetition_mean_and_sample_sd",

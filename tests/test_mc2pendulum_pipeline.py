@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config, experiment, runner
 from jaxal.core import dpg
 from jaxal.domains import mc2pendulum as mp
 
@@ -75,33 +75,43 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
     assert (tmp_path / "table_mc2pendulum.md").read_text().startswith("**")
 
     res = json.loads((tmp_path / "results.json").read_text())
-    for key in ("settings", "per_trial", "learning_curves", "timing", "environment", "lscde", "pairs", "summary"):
-        assert key in res, key
-    assert res["labels"] == ["LSCDE", "LSCDE (per-dim)", "LinearRegression"]
-    assert res["methods"] == ["Proposed", "Proposed (per-dim)", "LinearRegression"]
-    for key in ("irl_compile_s", "irl_run_s", "dpg_compile_s", "dpg_run_s", "total_s"):
+    assert tuple(res) == runner.RESULT_KEYS  # the schema of every domain
+    extra = res["domain_results"]
+    methods = ["Proposed", "Proposed (per-dim)", "LinearRegression"]
+    assert res["methods"] == methods and res["conditions"] == ["swing-up"]
+    assert extra["labels"] == dict(zip(methods, ["LSCDE", "LSCDE (per-dim)", "LinearRegression"], strict=True))
+    assert res["batch_shape"] == [1, 3, 1, N_TRIALS]
+    for key in ("batch_compile_s", "batch_run_s", "compile_s", "run_s", "total_s"):
         assert res["timing"][key] >= 0.0
+    for key in ("dpg_compile_s", "dpg_run_s"):
+        assert extra["timing"][key] >= 0.0
+    timing = res["timing"]
+    assert timing["compile_s"] == pytest.approx(timing["batch_compile_s"] + extra["timing"]["dpg_compile_s"])
     assert "jax" in res["environment"]
     assert res["settings"]["domain"]["dpg"]["n_episodes"] == N_EPISODES
-    for lab in res["labels"]:
-        curves = res["learning_curves"][lab]
+    per_rep = res["per_repetition"]["swing-up"]
+    for method in methods:
+        curves = extra["learning_curves"][method]
         assert np.asarray(curves["steps"]).shape == (N_TRIALS, N_EPISODES)
         assert np.asarray(curves["moving_average"]).shape == (N_TRIALS, N_EPISODES)
         assert len(curves["moving_average_mean"]) == N_EPISODES
         assert np.asarray(curves["greedy_steps_by_chunk"]).shape == (N_TRIALS, 3)
         steps = np.asarray(curves["steps"])
         assert np.all((steps >= 1) & (steps <= 60))
-        trial = res["per_trial"][lab]
+        trial = per_rep[method]
         assert len(trial["mean_steps"]) == N_TRIALS
         np.testing.assert_allclose(trial["mean_steps"], steps.mean(axis=1), rtol=1e-6)
-    assert res["episodes_by_chunk"] == [5, 10, 12]
-    assert all(res["pairs"]["agent_reached"]) and all(res["pairs"]["expert_reached"])
-    assert res["pairs"]["explore_policy"] == "pump"
-    for lab in res["labels"]:  # the success measures beside the final snapshot
-        trial = res["per_trial"][lab]
-        ma = np.asarray(res["learning_curves"][lab]["moving_average"])[:, -1]
+        assert len(trial["reirl_iters"]) == N_TRIALS  # the batch's metrics beside the forward-RL stage's
+    assert extra["episodes_by_chunk"] == [5, 10, 12]
+    assert all(extra["pairs"]["agent_reached"]) and all(extra["pairs"]["expert_reached"])
+    assert extra["pairs"]["explore_policy"] == "pump"
+    for method in methods:  # the success measures beside the final snapshot
+        trial = per_rep[method]
+        ma = np.asarray(extra["learning_curves"][method]["moving_average"])[:, -1]
         np.testing.assert_array_equal(trial["final_ma_below"], (ma < 200.0).astype(float))
         assert all(v in [k / 16 for k in range(17)] for v in trial["starts_success_share"])
+    for lab in extra["labels"].values():
+        assert res["summary"]["success"][lab].endswith(f"/{N_TRIALS}")
     for name in ("fig5_learning.png", "fig5_pairs.png", "fig5_reward.png"):
         assert (tmp_path / name).stat().st_size > 1000, name
 
