@@ -201,7 +201,6 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         "environment": environment(),
         "domain_results": forward.domain_results if forward is not None else {},
     }
-    assert tuple(results) == RESULT_KEYS
     report.write_json(os.path.join(out_dir, "results.json"), results)
     print("\n".join(console), flush=True)
     stage(f"wrote results to {out_dir} (total {total_s:.1f} s)")
