@@ -22,6 +22,8 @@ from jaxal.domains.mc2pendulum.dynamics import PendulumParams, PendulumState, _n
 from jaxal.domains.mc2pendulum.lattices import MC2PendulumParams
 from jaxal.domains.mc2pendulum.trajectories import Trajectory, _pendulum_rollout, expert_rollout
 
+SHARED_PAIRS_STREAM = 0xC0FFEE  # fold_in constant of the corresponding points when drawn once for all trials
+
 
 def pump_torque(params: PendulumParams, state: PendulumState, noise_t: jax.Array) -> jax.Array:
     """The energy-pumping exploration policy u = u_max sign(phi_dot) + noise_t, sign(0) = +1 (clipped by the step):
@@ -166,9 +168,6 @@ def paired_samples(
     x, y = corresponding_points(expert, agent, n_max)
     order = jax.random.permutation(k_perm, jnp.arange(n_max, dtype=jnp.int32))
     return x[order], y[order]
-
-
-SHARED_PAIRS_STREAM = 0xC0FFEE  # fold_in constant of the corresponding points when drawn once for all trials
 
 
 def pairs_key(s: Settings, rep_key: jax.Array) -> jax.Array:
