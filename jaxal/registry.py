@@ -63,14 +63,9 @@ def _load(ep: metadata.EntryPoint) -> Any:
 
     module = importlib.import_module(ep.module)
     spec = getattr(module, ep.attr, None) if ep.attr else module
-    if spec is None:
-        # A domain module without its SPEC yet serves as its own spec: its attributes carry the spec's field
-        # names (Config, validate, tables, and build or its own run).
-        spec = module
-    for needed in ("Config", "validate", "tables"):
-        if not hasattr(spec, needed):
-            raise TypeError(f"jaxal: the domain entry point {ep.name} = {ep.value!r} is not a {DomainSpec.__name__}"
-                            f" (it has no {needed})")
+    if not isinstance(spec, DomainSpec):
+        raise TypeError(f"jaxal: the domain entry point {ep.name} = {ep.value!r} is not a {DomainSpec.__name__}"
+                        f" (it is a {type(spec).__name__})")
     return spec
 
 

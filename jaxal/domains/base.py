@@ -25,6 +25,41 @@ if TYPE_CHECKING:
     from jaxal.config import Settings
 
 
+class TableSpec(NamedTuple):
+    """One output table: its file name, title, metrics, column labels and printed digits.
+
+    ``method_labels`` maps a method to the name its rows carry (e.g. ``Proposed`` -> ``LSCDE``); None keeps the
+    methods' own names.
+    """
+
+    name: str
+    title: str
+    metrics: tuple[str, ...]
+    labels: dict
+    digits: int = 2
+    method_labels: dict | None = None
+
+
+class ForwardRLResult(NamedTuple):
+    """What a host forward-RL stage returns (a domain's ``forward_rl``, run after the batch; docs/design.md 2).
+
+    Fields:
+      metrics: name -> [C, M, n_sweep, n_reps] per-repetition metrics, merged into the batch's metrics (so the
+        tables and results.json's ``per_repetition`` hold them like any other metric).
+      summary: entries added to results.json's ``summary``.
+      domain_results: results.json's ``domain_results`` (the domain's own extra fields).
+      compile_s, run_s: the stage's compile and run seconds (added to the batch's in results.json's ``timing``).
+      data: host arrays the domain's figures read besides the batch (not written to results.json).
+    """
+
+    metrics: dict
+    summary: dict
+    domain_results: dict
+    compile_s: float
+    run_s: float
+    data: Any = None
+
+
 class Domain(NamedTuple):
     """One domain of the paper (sec. IV), as pure functions over ``params``.
 
@@ -80,7 +115,9 @@ class DomainSpec(NamedTuple):
         field rules, the shared sizes), then the domain's cross-field rules.
       build(settings) -> Domain: the domain's arrays and pure functions (the ``Domain`` above).
       tables(settings) -> list of table specs: which metrics of ``Domain.evaluate`` go in which output table.
-      figures(result, domain, settings, out_dir): optional figures after the batch; None: no figures.
+      figures(result, domain, settings, out_dir): optional figures after the batch; None: no figures. With a
+        ``forward_rl`` stage they are called as figures(result, domain, settings, out_dir, forward), ``forward``
+        being its ``ForwardRLResult``.
       forward_rl: None: forward RL (value iteration) runs inside ``Domain.evaluate``; else a host stage after the
         batch (COPDAC-Q).
       config_dir: where the domain's YAML lives (``<config_dir>/domain/<name>.yaml``, e.g.

@@ -24,7 +24,7 @@ import numpy as np
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics
-from jaxal.domains.base import Domain, DomainSpec
+from jaxal.domains.base import Domain, DomainSpec, TableSpec
 
 
 @dataclass(frozen=True)
@@ -163,8 +163,6 @@ def build(s: Settings) -> Domain:
 
 def tables(s: Settings) -> list:
     """One table: the share of starts that reach the goal, and where the estimated reward peaks."""
-    from jaxal.runner import TableSpec
-
     return [
         TableSpec("corridor", "Corridor: greedy rollouts reaching the true goal (share of starts) and the position "
                   "of the highest estimated reward", ("goal_reached", "terminal_position"),
