@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 
 # Decided settings of docs/design.md 4.3: the defaults of ``Config`` and of the kernels' keyword arguments.
@@ -39,23 +40,41 @@ METHOD_LABELS = {
 }
 
 
+def _finite(v) -> bool:
+    # finite in float32 too: the values become float32 arrays
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e30
+
+
+def _real(check, allowed: str) -> rules.Rule:
+    """A finite real number (not a bool) for which ``check`` holds."""
+    return rules.Rule(lambda v: _finite(v) and check(v), allowed)
+
+
+_POSITIVE_INT = rules.at_least(1)
+_RATE = _real(lambda v: v >= 0, "a finite value >= 0")
+
+
 @dataclass(frozen=True)
 class DPGConfig:
     """``domain.dpg.*``: COPDAC-Q on each estimated reward (docs/design.md 3.6)."""
 
-    n_episodes: int = 1000
-    max_steps: int = 500  # episode limit; also the greedy evaluation's limit
-    sigma_b: float = 1.0  # behaviour noise sd (fixed)
-    a_theta: float = 0.1
-    a_w: float = 0.03
-    a_v: float = 0.03
-    gamma: float = 0.98
-    chunk: int = 50  # episodes per jitted call (progress is printed after each)
-    window: int = 50  # moving-average window of the learning curves (paper: 50)
-    threshold: float = 200.0  # first_below_episode: first episode whose moving average is below this
+    n_episodes: int = rules.field(1000, _POSITIVE_INT)
+    max_steps: int = rules.field(500, _POSITIVE_INT)  # episode limit; also the greedy evaluation's limit
+    sigma_b: float = rules.field(1.0, _RATE)  # behaviour noise sd (fixed)
+    a_theta: float = rules.field(0.1, _RATE)
+    a_w: float = rules.field(0.03, _RATE)
+    a_v: float = rules.field(0.03, _RATE)
+    gamma: float = rules.field(0.98, _real(lambda v: 0 <= v < 1, "a discount rate in [0, 1)"))
+    chunk: int = rules.field(50, _POSITIVE_INT)  # episodes per jitted call (progress is printed after each)
+    # moving-average window of the learning curves (paper: 50); at most n_episodes: validate
+    window: int = rules.field(50, _POSITIVE_INT)
+    # first_below_episode: first episode whose moving average is below this
+    threshold: float = rules.field(200.0, _real(lambda v: v > 0, "a step count > 0"))
     project_actor: bool = True  # docs/design.md 3.6's projected actor step; false = the literal update
-    reward_norm: str = "maxabs"  # maxabs: R / max|R| over the lattice | shifted: (R - max) / (max - min)
-    eval_starts: int = 16  # starts_success_share: the final greedy policy from this many angles at rest
+    # maxabs: R / max|R| over the lattice | shifted: (R - max) / (max - min)
+    reward_norm: str = rules.field("maxabs", rules.one_of(REWARD_NORMS))
+    # starts_success_share: the final greedy policy from this many angles at rest
+    eval_starts: int = rules.field(16, _POSITIVE_INT)
 
 
 @dataclass(frozen=True)
@@ -65,18 +84,25 @@ class Config:
     name: str = "mc2pendulum"
     n_paired: int = N_PAIRS  # K corresponding points
     n_demos: int = N_DEMOS  # expert demonstrations
-    horizon: int = DEMO_HORIZON  # demonstration and REIRL-sample horizon H
-    pairs: str = "per_trial"  # per_trial: each trial draws its own two trajectories | shared: drawn once
-    explore_policy: str = "pump"  # pump: u_max sign(phi_dot) + noise | gaussian: i.i.d. (or AR(1)) torques
-    explore_pump_sd: float = 1.0  # sd of the pumping policy's torque noise
-    explore_sigma: float = 2.0  # sd of the Gaussian exploration torque
-    explore_corr: float = 0.0  # AR(1) correlation of the exploration noise (0 = i.i.d.)
-    explore_candidates: int = N_CANDIDATES
-    explore_max_steps: int = MAX_STEPS
-    explore_select: str = "first"  # first | shortest candidate that reaches upright
-    reirl_start: str = "hanging"  # REIRL samples' start: hanging (the task's d_0) | uniform (literal variant)
-    upright_tol: float = 0.25  # rad; the episode ends within this of upright
-    lattice: int = LATTICE  # n x n RBF lattice of the reward and DPG features
+    horizon: int = DEMO_HORIZON  # demonstration and REIRL-sample horizon H (>= 2: validate)
+    # per_trial: each trial draws its own two trajectories | shared: drawn once
+    pairs: str = rules.field("per_trial", rules.one_of(PAIRS_MODES))
+    # pump: u_max sign(phi_dot) + noise | gaussian: i.i.d. (or AR(1)) torques
+    explore_policy: str = rules.field("pump", rules.one_of(EXPLORE_POLICIES))
+    # sd of the pumping policy's torque noise
+    explore_pump_sd: float = rules.field(1.0, _real(lambda v: v >= 0, "a sd >= 0"))
+    explore_sigma: float = rules.field(2.0, _real(lambda v: v > 0, "a sd > 0"))  # sd of the Gaussian torque
+    # AR(1) correlation of the exploration noise (0 = i.i.d.)
+    explore_corr: float = rules.field(0.0, _real(lambda v: 0 <= v < 1, "a correlation in [0, 1)"))
+    explore_candidates: int = rules.field(N_CANDIDATES, _POSITIVE_INT)
+    explore_max_steps: int = rules.field(MAX_STEPS, _POSITIVE_INT)
+    # first | shortest candidate that reaches upright
+    explore_select: str = rules.field("first", rules.one_of(EXPLORE_SELECT))
+    # REIRL samples' start: hanging (the task's d_0) | uniform (literal variant)
+    reirl_start: str = rules.field("hanging", rules.one_of(REIRL_STARTS))
+    # rad; the episode ends within this of upright
+    upright_tol: float = rules.field(0.25, _real(lambda v: 0 < v < np.pi, "an angle in (0, pi) rad"))
+    lattice: int = rules.field(LATTICE, rules.at_least(2))  # n x n RBF lattice of the reward and DPG features
     dpg: DPGConfig = field(default_factory=DPGConfig)
 
 
@@ -85,13 +111,9 @@ def _check(cond: bool, key: str, value: Any, allowed: str) -> None:
         raise ConfigError(key, value, allowed)
 
 
-def _finite(v) -> bool:
-    # finite in float32 too: the values become float32 arrays
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e30
-
-
 def validate(s: Settings) -> None:
-    """Rules of this domain on top of ``validate_common`` (ConfigError names the key, value and what is allowed)."""
+    """This domain's cross-field rules on top of ``validate_common`` (which checks the per-field rules declared
+    beside ``Config``'s fields); ConfigError names the key, value and what is allowed."""
     d, g = s.domain, s.domain.dpg
     validate_common(s, d.n_paired, d.n_demos, d.horizon)
     allowed = list(METHOD_LABELS)
@@ -102,32 +124,7 @@ def validate(s: Settings) -> None:
            "null (mc2pendulum has no sweep; set domain.n_paired)")
     _check(s.features.kind == "rbf", "features.kind", s.features.kind,
            "rbf (the pendulum's reward features are the RBF lattice of domain.lattice)")
+    # Not a field rule: validate_common's horizon >= 1 comes first, with its own message.
     _check(d.horizon >= 2, "domain.horizon", d.horizon, "an integer >= 2")
-    _check(d.pairs in PAIRS_MODES, "domain.pairs", d.pairs, f"one of {list(PAIRS_MODES)}")
-    _check(d.explore_policy in EXPLORE_POLICIES, "domain.explore_policy", d.explore_policy,
-           f"one of {list(EXPLORE_POLICIES)}")
-    _check(_finite(d.explore_pump_sd) and d.explore_pump_sd >= 0, "domain.explore_pump_sd", d.explore_pump_sd,
-           "a sd >= 0")
-    _check(_finite(d.explore_sigma) and d.explore_sigma > 0, "domain.explore_sigma", d.explore_sigma, "a sd > 0")
-    _check(_finite(d.explore_corr) and 0 <= d.explore_corr < 1, "domain.explore_corr", d.explore_corr,
-           "a correlation in [0, 1)")
-    _check(d.explore_candidates >= 1, "domain.explore_candidates", d.explore_candidates, "an integer >= 1")
-    _check(d.explore_max_steps >= 1, "domain.explore_max_steps", d.explore_max_steps, "an integer >= 1")
-    _check(d.explore_select in EXPLORE_SELECT, "domain.explore_select", d.explore_select,
-           f"one of {list(EXPLORE_SELECT)}")
-    _check(d.reirl_start in REIRL_STARTS, "domain.reirl_start", d.reirl_start, f"one of {list(REIRL_STARTS)}")
-    _check(_finite(d.upright_tol) and 0 < d.upright_tol < np.pi, "domain.upright_tol", d.upright_tol,
-           "an angle in (0, pi) rad")
-    _check(d.lattice >= 2, "domain.lattice", d.lattice, "an integer >= 2")
-    for key, v in (("n_episodes", g.n_episodes), ("max_steps", g.max_steps), ("chunk", g.chunk),
-                   ("window", g.window)):
-        _check(v >= 1, f"domain.dpg.{key}", v, "an integer >= 1")
-    _check(g.eval_starts >= 1, "domain.dpg.eval_starts", g.eval_starts, "an integer >= 1")
-    for key, v in (("sigma_b", g.sigma_b), ("a_theta", g.a_theta), ("a_w", g.a_w), ("a_v", g.a_v)):
-        _check(_finite(v) and v >= 0, f"domain.dpg.{key}", v, "a finite value >= 0")
     _check(g.window <= g.n_episodes, "domain.dpg.window", g.window,
            f"at most domain.dpg.n_episodes ({g.n_episodes}): the moving average needs one full window")
-    _check(_finite(g.gamma) and 0 <= g.gamma < 1, "domain.dpg.gamma", g.gamma, "a discount rate in [0, 1)")
-    _check(_finite(g.threshold) and g.threshold > 0, "domain.dpg.threshold", g.threshold, "a step count > 0")
-    _check(g.reward_norm in REWARD_NORMS, "domain.dpg.reward_norm", g.reward_norm,
-           f"one of {list(REWARD_NORMS)}")
