@@ -34,7 +34,8 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxal.config import ConfigError, Dynamic, Settings
-from jaxal.core import features, lscde, mapping, reirl
+from jaxal.core import features, lscde, pipeline, reirl
+from jaxal.core.pipeline import mean_features
 from jaxal.domains.base import Domain
 
 
@@ -77,22 +78,35 @@ def repetition_subkeys(key: jax.Array) -> RepetitionKeys:
     return RepetitionKeys(*jax.random.split(key, 5))
 
 
-def mean_features(F, n_features: int) -> jax.Array:
-    """(1/M) sum_m F_m of trajectory features: a dense [M, K] matrix or implicit ``reirl.VisitCounts``."""
-    if isinstance(F, reirl.VisitCounts):
-        return reirl.mean_counts(F, n_features)
-    return jnp.mean(F, axis=0)
+def stage_settings(s: Settings, n_max: int) -> tuple[lscde.LSCDEStatic, reirl.REIRLStatic]:
+    """The static settings of the LSCDE and REIRL stages for paired sample sets of at most ``n_max``."""
+    lc, rc = s.lscde, s.reirl
+    lscde_static = lscde.LSCDEStatic(
+        n_folds=lc.n_folds,
+        fold_size=-(-n_max // lc.n_folds),
+        standardize=lc.standardize,
+        mask_heldout_centres=lc.cv_mask_heldout_centres,
+        score=lc.score,
+        per_dim_passes=lc.per_dim_passes,
+    )
+    reirl_static = reirl.REIRLStatic(rc.n_iters, rc.max_backtracks, rc.ladder_chunk, rc.tol, rc.direction_tol,
+                                     rc.window, rc.accelerate, rc.until_converged)
+    return lscde_static, reirl_static
 
 
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], dict]:
-    """Algorithm 1 for one repetition over all conditions, methods and sweep points (no repetition axis)."""
+    """Algorithm 1 for one repetition over all conditions, methods and sweep points (no repetition axis): the
+    stages of ``jaxal.core.pipeline``, vmapped over the conditions, methods and sweep points."""
     methods = s.experiment.methods
-    kind, fmap = domain.feature_kind, domain.feature_map
+    feats = features.Features.of(domain.feature_kind, domain.feature_map)
     n_conditions = len(domain.condition_labels)
     sweep = sweep_values(s)
     n_max = max(sweep)
     n_kernels = min(s.lscde.n_kernels, n_max)
-    lc, rc = s.lscde, s.reirl
+    lscde_static, reirl_static = stage_settings(s, n_max)
+    bandwidth, expectation = s.lscde.bandwidth, s.mapping.expectation
+    # The per-dimension search runs where a method uses it.
+    per_dim = bandwidth == "per_dim" or "Proposed (per-dim)" in methods
 
     def one_repetition(params, dyn: Dynamic, key: jax.Array) -> dict:
         k_pairs, k_centres, k_samples, k_demos, k_base = repetition_subkeys(key)
@@ -100,7 +114,9 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
         F = domain.trajectory_features(params, domain.reirl_samples(params, k_samples), dyn.gamma)
         conditions = jnp.arange(n_conditions)
         k_opt, k_rand = jax.random.split(k_base)
-        n_psi = features.n_features(kind, fmap, y.shape[-1])
+        n_psi = features.n_features(feats.kind, feats.fmap, y.shape[-1])
+        lscde_hyper = lscde.LSCDEHyper(dyn.sigma_grid, dyn.lambda_grid, dyn.scale_grid)
+        reirl_hyper = reirl.REIRLHyper(dyn.epsilon, dyn.step_size)
 
         def baseline(k, c, kind_):
             # Only for the baselines that are run (None otherwise), so a domain need not offer the others.
@@ -121,56 +137,20 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
             centre_idx, kernel_mask = lscde.choose_centres(k_centres, weight, n_kernels)
             # Paired samples are i.i.d. (or shuffled by the domain), so folds by index are random folds,
             # and a prefix of the samples keeps its folds: the sweep's folds are nested like its samples.
-            fold_ids = jnp.arange(n_max) % lc.n_folds
-            lmap = mapping.fit_lscde_mapping(
-                x,
-                y,
-                weight,
-                fold_ids,
-                centre_idx,
-                kernel_mask,
-                dyn.sigma_grid,
-                dyn.lambda_grid,
-                lc.n_folds,
-                standardize=lc.standardize,
-                mask_heldout_centres=lc.cv_mask_heldout_centres,
-                score=lc.score,
-                fold_size=-(-n_max // lc.n_folds),
-            )
-            linmap = mapping.fit_linear(x, y, weight)
-            # The per-dimension search refines the shared fit of the same samples, folds and centres.
-            pd_map = None
-            if lc.bandwidth == "per_dim" or "Proposed (per-dim)" in methods:
-                pd_map = mapping.refine_per_dim(
-                    lmap, x, y, weight, fold_ids, centre_idx, kernel_mask, dyn.sigma_grid, dyn.lambda_grid,
-                    dyn.scale_grid, lc.n_folds, lc.per_dim_passes, mask_heldout_centres=lc.cv_mask_heldout_centres,
-                    score=lc.score, fold_size=-(-n_max // lc.n_folds),
-                )
-            proposed_map = pd_map if lc.bandwidth == "per_dim" else lmap
+            fold_ids = jnp.arange(n_max) % lscde_static.n_folds
+            maps = pipeline.fit_mappings(x, y, weight, fold_ids, centre_idx, kernel_mask, lscde_hyper, lscde_static,
+                                         per_dim=per_dim)
 
             def method_features(x_demo, f_opt_c, f_rand_c):
-                rows, fallbacks = [], []
-                for m in methods:
-                    fb = jnp.zeros((), jnp.int32)
-                    if m in ("Proposed", "Proposed (density)", "Proposed (per-dim)"):
-                        mode = "density" if m == "Proposed (density)" else s.mapping.expectation
-                        mp = pd_map if m == "Proposed (per-dim)" else proposed_map
-                        f, fb = mapping.lscde_feature_expectation(kind, fmap, mp, x_demo, dyn.gamma, mode)
-                    elif m == "LinearRegression":
-                        f = mapping.linear_feature_expectation(kind, fmap, linmap, x_demo, dyn.gamma)
-                    elif m == "Optimal":
-                        f = f_opt_c
-                    else:
-                        f = f_rand_c
-                    rows.append(f)
-                    fallbacks.append(fb)
-                return jnp.stack(rows), jnp.stack(fallbacks)
+                base = pipeline.Baselines(f_opt_c, f_rand_c)
+                rows = [pipeline.method_feature_expectation(m, maps, feats, x_demo, dyn.gamma, base, expectation,
+                                                            bandwidth) for m in methods]
+                return jnp.stack([f for f, _ in rows]), jnp.stack([fb for _, fb in rows])
 
             f_hat, fallbacks = jax.vmap(method_features)(x_demos, f_opt, f_rand)  # [C, M, K], [C, M]
 
             def solve(f):
-                return reirl.reirl(f, F, dyn.epsilon, dyn.step_size, rc.n_iters, rc.max_backtracks, rc.ladder_chunk,
-                                   rc.tol, rc.direction_tol, rc.window, rc.accelerate, rc.until_converged)
+                return pipeline.estimate_reward(f, F, reirl_hyper, reirl_static)
 
             res = jax.vmap(jax.vmap(solve))(f_hat)
 
@@ -189,25 +169,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 reirl_iters=res.n_iters,
                 reirl_stop_reason=res.stop_reason,
             )
-            fit = {
-                "sigma": lmap.model.sigma,
-                "lambda": lmap.model.lam,
-                "sigma_at_edge": lmap.cv.sigma_at_edge,
-                "lambda_at_edge": lmap.cv.lambda_at_edge,
-                "n_kernels": jnp.sum(kernel_mask).astype(jnp.int32),
-                "all_alpha_zero": ~jnp.any(lmap.model.alpha > 0),
-            }
-            if pd_map is not None:
-                fit.update(
-                    per_dim_sigma=pd_map.model.sigma,  # [dx + dy] expert dimensions first
-                    per_dim_scale=pd_map.per_dim.scales,
-                    per_dim_off=pd_map.per_dim.off,
-                    per_dim_lambda=pd_map.model.lam,
-                    per_dim_score=pd_map.per_dim.score,
-                    shared_score=pd_map.per_dim.shared_score,
-                    per_dim_all_alpha_zero=~jnp.any(pd_map.model.alpha > 0),
-                )
-            return out, fit, res.theta
+            return out, pipeline.fit_diagnostics(maps, kernel_mask), res.theta
 
         return jax.vmap(one_sweep_point)(jnp.asarray(sweep, jnp.int32))
 

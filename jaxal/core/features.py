@@ -8,17 +8,27 @@ can only peak at a border, yet the grid rewards of Fig. 2 peak at interior goals
 * ``identity`` psi(y) = y;
 * ``rbf``      Gaussian bumps exp(-|y - c|^2 / 2 s^2) on a lattice of ``centres`` with width ``width``.
 
-The kind is a static Python string (it sets shapes); the map's arrays are a ``FeatureMap`` pytree.
+The kind is a static Python string (it sets shapes); the map's arrays are a ``FeatureMap`` pytree. ``Features``
+holds both (the kind as static pytree metadata), for the public API and the pipeline's stages.
 """
 
 from __future__ import annotations
 
+import functools
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-KINDS = ("onehot", "identity", "rbf")
+from jaxal.core import defaults
+
+KINDS = defaults.FEATURE_KINDS
+
+
+def as_float(a) -> jax.Array:
+    """An array in the default float dtype (float32, or float64 under ``jax_enable_x64``)."""
+    return jnp.asarray(a, dtype=jnp.result_type(float))
 
 
 class FeatureMap(NamedTuple):
@@ -26,6 +36,44 @@ class FeatureMap(NamedTuple):
 
     centres: jax.Array  # [K, dy] agent state features (onehot) or lattice centres (rbf); unused for identity
     width: jax.Array  # [] or [dy] rbf width s; unused otherwise
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["centres", "width"], meta_fields=["kind"])
+@dataclass(frozen=True)
+class Features:
+    """Reward features psi(y) in the agent space; the reward is linear in them, R(s) = theta^T psi(y(s)).
+
+    A pytree whose ``kind`` is static (it sets shapes), so it can be passed into jitted and vmapped functions
+    (make one with ``jaxal.onehot_features``, ``rbf_features`` or ``identity_features``).
+
+    Fields:
+      kind: ``"onehot"`` (indicator of the nearest centre), ``"rbf"`` (Gaussian bumps) or ``"identity"``.
+      centres: [K, dy] the centres (agent states' features for onehot, a lattice for rbf; [0, dy] for identity).
+      width: [] or [dy] the rbf width s (unused otherwise).
+    """
+
+    kind: str
+    centres: jax.Array  # [K, dy]
+    width: jax.Array  # [] or [dy]
+
+    @classmethod
+    def of(cls, kind: str, fmap: FeatureMap) -> Features:
+        """The ``Features`` of a (kind, ``FeatureMap``) pair (a ``Domain``'s ``feature_kind``, ``feature_map``)."""
+        return cls(kind, fmap.centres, fmap.width)
+
+    @property
+    def n_features(self) -> int:
+        """K, the number of reward features."""
+        return n_features(self.kind, self.fmap, self.centres.shape[-1])
+
+    @property
+    def fmap(self) -> FeatureMap:
+        """The ``FeatureMap`` (arrays only)."""
+        return FeatureMap(self.centres, self.width)
+
+    def psi(self, y: jax.Array) -> jax.Array:
+        """psi(y): agent features y [..., dy] -> reward features [..., K]."""
+        return jnp.vectorize(lambda yi: psi(self.kind, self.fmap, yi), signature="(d)->(k)")(as_float(y))
 
 
 def n_features(kind: str, fmap: FeatureMap, dy: int) -> int:

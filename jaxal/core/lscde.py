@@ -17,18 +17,46 @@ the same cross-validation. A scalar ``sigma`` is computed exactly as before (eq.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jaxal.core import defaults
+
 # The reference code's density floor (MATLAB eps), a fixed constant so float32 and float64 choose alike.
 DENSITY_FLOOR = 2.2e-16
-SCORES = ("nll", "squared")
-BANDWIDTHS = ("shared", "per_dim")
+SCORES = defaults.LSCDE_SCORES
+BANDWIDTHS = defaults.BANDWIDTHS
 # Per-dimension widths s_d sigma* are kept in the range allowed for sigma itself (README "Bad input": beyond it the
 # kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale grid.
 WIDTH_RANGE = (1e-6, 1e6)
+
+
+@dataclasses.dataclass(frozen=True)
+class LSCDEStatic:
+    """Static settings of the LSCDE fit and its cross-validation (hashable: they set shapes and loop lengths, so
+    they are jit static arguments and changing one recompiles)."""
+
+    n_folds: int = 5  # cross-validation folds
+    # Bound on the samples of any one fold (padding included), or None. Given, each fold's held-out score runs
+    # over its own samples, gathered (n / n_folds of them), instead of over all n samples with weight 0 outside
+    # the fold: the same score, 1/n_folds of the work. Folds by index (i % n_folds, shuffled or not) hold at most
+    # ceil(n / n_folds); a fold larger than ``fold_size`` would lose samples.
+    fold_size: int | None = None
+    standardize: bool = False  # fit on per-dimension standardised features (``mapping``; docs/design.md 3.1)
+    mask_heldout_centres: bool = False  # drop, in each fold, the kernels whose centre is held out
+    score: str = "nll"  # held-out score: one of SCORES
+    per_dim_passes: int = 2  # passes over the dimensions of the per-dimension search (``refine_per_dim``)
+
+
+class LSCDEHyper(NamedTuple):
+    """Traced candidate values of the LSCDE fit (a pytree of arrays: changing them does not recompile)."""
+
+    sigma_grid: jax.Array  # [n_sigma] kernel widths (eq. 5)
+    lambda_grid: jax.Array  # [n_lambda] ridge regularisers
+    scale_grid: jax.Array | None = None  # [n_scale] per-dimension multiples of sigma* (``refine_per_dim`` only)
 
 
 class LSCDEModel(NamedTuple):
@@ -275,10 +303,7 @@ class _CVData(NamedTuple):
     fold_ids: jax.Array
     centre_idx: jax.Array
     kernel_mask: jax.Array
-    n_folds: int
-    mask_heldout_centres: bool
-    score: str
-    fold_size: int | None
+    static: LSCDEStatic
 
 
 def _fold_scores(d: _CVData, sigma: jax.Array, lambda_grid: jax.Array) -> jax.Array:
@@ -287,31 +312,32 @@ def _fold_scores(d: _CVData, sigma: jax.Array, lambda_grid: jax.Array) -> jax.Ar
     H and h are built once per fold and solved by one Cholesky factorisation per lambda.
     """
     u, v = d.x[d.centre_idx], d.y[d.centre_idx]
+    st = d.static
 
     def per_fold(fold):
         in_fold = d.fold_ids == fold
         train_w = d.sample_weight * (~in_fold)
         test_w = d.sample_weight * in_fold
         kmask = d.kernel_mask
-        if d.mask_heldout_centres:
+        if st.mask_heldout_centres:
             kmask = kmask * (~in_fold[d.centre_idx])
         H, h = design_matrices(d.x, d.y, train_w, u, v, kmask, sigma)
         Hm = _masked_system(H, kmask)
-        if d.fold_size is None:
+        if st.fold_size is None:
             x_te, y_te, w_te = d.x, d.y, test_w
         else:
-            idx = jnp.nonzero(in_fold, size=d.fold_size, fill_value=0)[0]
-            w_te = jnp.where(jnp.arange(d.fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
+            idx = jnp.nonzero(in_fold, size=st.fold_size, fill_value=0)[0]
+            w_te = jnp.where(jnp.arange(st.fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
             x_te, y_te = d.x[idx], d.y[idx]
 
         def per_lambda(lam):
             alpha = _alpha_from_system(Hm, h, lam, kmask)
             model = LSCDEModel(alpha, u, v, kmask, sigma, lam)
-            return _fold_score(model, x_te, y_te, w_te, d.score)
+            return _fold_score(model, x_te, y_te, w_te, st.score)
 
         return jax.vmap(per_lambda)(lambda_grid)
 
-    return jax.vmap(per_fold)(jnp.arange(d.n_folds))
+    return jax.vmap(per_fold)(jnp.arange(st.n_folds))
 
 
 def _grid_scores(d: _CVData, widths: jax.Array, lambda_grid: jax.Array) -> jax.Array:
@@ -327,37 +353,29 @@ def cross_validate(
     fold_ids: jax.Array,
     centre_idx: jax.Array,
     kernel_mask: jax.Array,
-    sigma_grid: jax.Array,
-    lambda_grid: jax.Array,
-    n_folds: int,
-    mask_heldout_centres: bool = False,
-    score: str = "nll",
-    fold_size: int | None = None,
+    hyper: LSCDEHyper,
+    static: LSCDEStatic,
 ) -> tuple[LSCDEModel, CVResult]:
     """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; docs/design.md 3.1).
 
     The folds x sigma x lambda grid is one vmapped computation: H and h are built once per (sigma, fold) and
     solved by one Cholesky factorisation per lambda. Centres are fixed across folds (drawn once from all
-    samples, as the reference code does); ``mask_heldout_centres`` drops, in each fold, the kernels whose
+    samples, as the reference code does); ``static.mask_heldout_centres`` drops, in each fold, the kernels whose
     centre is held out.
 
     Args:
       x: [n, dx], y: [n, dy] paired samples; sample_weight: [n] 1 valid / 0 padding.
       fold_ids: [n] int fold of each sample (only valid samples are ever used).
       centre_idx: [b] int indices of the centres among the samples; kernel_mask: [b].
-      sigma_grid: [n_sigma]; lambda_grid: [n_lambda] candidate values (Dynamic: traced, no recompile).
-      n_folds: static number of folds.
-      fold_size: static bound on the samples of any one fold (padding included), or None. Given, each fold's
-        held-out score runs over its own samples, gathered (n / n_folds of them), instead of over all n samples
-        with weight 0 outside the fold: the same score, 1/n_folds of the work. Folds by index (i % n_folds,
-        shuffled or not) hold at most ceil(n / n_folds); a fold larger than ``fold_size`` would lose samples.
+      hyper: the candidate grids ``sigma_grid`` [n_sigma] and ``lambda_grid`` [n_lambda] (traced: no recompile).
+      static: folds, fold size, held-out score and centre masking (``LSCDEStatic``; ``standardize`` and
+        ``per_dim_passes`` are not read here).
     Returns:
       (model refitted on all samples at the chosen (sigma, lambda), CVResult).
     """
-    if score not in SCORES:
-        raise ValueError(f"lscde.score={score!r} is not one of {SCORES}")
-    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, n_folds, mask_heldout_centres, score,
-                fold_size)
+    _check_score(static)
+    sigma_grid, lambda_grid = hyper.sigma_grid, hyper.lambda_grid
+    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, static)
     scores = _grid_scores(d, sigma_grid, lambda_grid)  # [n_sigma, n_lambda]
     flat = jnp.argmin(scores)
     si, li = jnp.divmod(flat, scores.shape[1])
@@ -373,6 +391,11 @@ def cross_validate(
     return model, cv
 
 
+def _check_score(static: LSCDEStatic) -> None:
+    if static.score not in SCORES:
+        raise ValueError(f"lscde.score={static.score!r} is not one of {SCORES}")
+
+
 def _widths(sigma0: jax.Array, scales: jax.Array) -> jax.Array:
     return jnp.clip(sigma0 * scales, *WIDTH_RANGE)
 
@@ -385,14 +408,8 @@ def refine_per_dim(
     centre_idx: jax.Array,
     kernel_mask: jax.Array,
     cv: CVResult,
-    sigma_grid: jax.Array,
-    lambda_grid: jax.Array,
-    scale_grid: jax.Array,
-    n_folds: int,
-    n_passes: int = 2,
-    mask_heldout_centres: bool = False,
-    score: str = "nll",
-    fold_size: int | None = None,
+    hyper: LSCDEHyper,
+    static: LSCDEStatic,
 ) -> tuple[LSCDEModel, PerDimResult]:
     """Per-dimension widths sigma_d = s_d sigma* by coordinate-wise cross-validation, from the shared optimum.
 
@@ -408,18 +425,18 @@ def refine_per_dim(
 
     Args:
       cv: the shared cross-validation of the same data (``cross_validate`` with the same folds and centres).
-      sigma_grid, lambda_grid: the grids ``cv`` was computed on.
-      scale_grid: [n_scale] positive multiples of sigma* tried per dimension (Dynamic); the widths are clipped
-        to ``WIDTH_RANGE``.
-      n_passes: static number of passes over the dimensions.
+      hyper: the grids ``cv`` was computed on, and ``scale_grid`` [n_scale], the positive multiples of sigma*
+        tried per dimension (traced); the widths are clipped to ``WIDTH_RANGE``.
+      static: as in ``cross_validate``; ``per_dim_passes`` is the number of passes over the dimensions.
       Other arguments as in ``cross_validate``.
     Returns:
       (model refitted on all samples at the chosen widths [dx + dy] and lambda, PerDimResult).
     """
-    if score not in SCORES:
-        raise ValueError(f"lscde.score={score!r} is not one of {SCORES}")
-    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, n_folds, mask_heldout_centres, score,
-                fold_size)
+    _check_score(static)
+    if hyper.scale_grid is None:
+        raise ValueError("the per-dimension search needs LSCDEHyper.scale_grid")
+    sigma_grid, lambda_grid, scale_grid = hyper
+    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, static)
     n_dims = x.shape[-1] + y.shape[-1]
     sigma0 = sigma_grid[cv.sigma_index]
     shared_score = cv.scores[cv.sigma_index, cv.lambda_index]
@@ -440,7 +457,7 @@ def refine_per_dim(
         )
 
     start = (jnp.ones((n_dims,), sigma0.dtype), jnp.asarray(cv.lambda_index, jnp.int32), shared_score)
-    scales, li, best = jax.lax.fori_loop(0, n_passes * n_dims, step, start)
+    scales, li, best = jax.lax.fori_loop(0, static.per_dim_passes * n_dims, step, start)
     model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, _widths(sigma0, scales),
                 lambda_grid[li])
     # "Off" means widened to the grid's top; a grid that never widens (top <= 1) switches nothing off.

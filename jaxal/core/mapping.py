@@ -12,15 +12,15 @@ The feature expectation of the demonstrations is then f_hat = (1/M) sum_m sum_t 
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxal.core import features, lscde
+from jaxal.core import defaults, features, lscde
 
-EXPECTATIONS = ("mean", "density")
-BANDWIDTHS = lscde.BANDWIDTHS
+EXPECTATIONS = defaults.EXPECTATIONS
 
 
 class Standardizer(NamedTuple):
@@ -33,19 +33,99 @@ class Standardizer(NamedTuple):
 
 
 class LSCDEMapping(NamedTuple):
-    """LSCDE fitted in standardised units, with the units change that maps its centres back."""
+    """A fitted LSCDE model of p(y|x) (paper eq. 3-5), with its cross-validation record and units change.
 
-    model: lscde.LSCDEModel  # in standardised units
-    cv: lscde.CVResult  # the shared (eq. 5) cross-validation
+    Fields:
+      model: ``lscde.LSCDEModel`` (alpha [b], centres u [b, dx] and v [b, dy], kernel_mask [b], sigma [] or
+        [dx + dy], lam []), in the (possibly standardised) units the fit worked in.
+      cv: ``lscde.CVResult``, the shared (eq. 5) cross-validation (scores [n_sigma, n_lambda], chosen indices,
+        whether each is at an edge).
+      units: ``Standardizer`` (per-dimension means and scales; identity without standardising).
+      per_dim: ``lscde.PerDimResult`` when the model's widths come from the per-dimension search, else None.
+    """
+
+    model: lscde.LSCDEModel
+    cv: lscde.CVResult
     units: Standardizer
-    per_dim: lscde.PerDimResult | None = None  # the per-dimension search, when the model's widths come from it
+    per_dim: lscde.PerDimResult | None = None
+
+    @property
+    def sigma(self) -> jax.Array:
+        """[] the chosen Gaussian width, or [dx + dy] per-dimension widths (in the fit's units)."""
+        return self.model.sigma
+
+    @property
+    def lam(self) -> jax.Array:
+        """[] the chosen ridge regulariser lambda."""
+        return self.model.lam
+
+    def conditional_mean(self, x: jax.Array) -> jax.Array:
+        """m(x) = E[y|x] = sum_j w_j(x) v_j (eq. 7 before the average over demonstration samples).
+
+        Args:
+          x: [..., dx] expert features.
+        Returns:
+          [..., dy] the conditional mean in the agent space's original units.
+        """
+        return _lscde_mean(self, features.as_float(x))[0]
+
+    def fallbacks(self, x: jax.Array) -> jax.Array:
+        """Whether the model has no mass near x, so eq. 7 falls back to the nearest centre: [..., dx] -> [...]."""
+        return _lscde_mean(self, features.as_float(x))[1]
+
+    def density(self, x: jax.Array, y: jax.Array) -> jax.Array:
+        """p(y|x) = alpha^T phi(x, y) / Z(x) (eq. 4-6), a density over y in the agent space's original units.
+
+        Args:
+          x: [..., dx] expert features; y: [..., dy] agent features (leading axes broadcast).
+        Returns:
+          [...] p(y|x) (0 where the model has no mass near x).
+        """
+        return _lscde_density(self, features.as_float(x), features.as_float(y))
+
+    def feature_expectation(
+        self, demos_x: jax.Array, feats: features.Features, gamma=0.98, expectation: str = "mean"
+    ) -> jax.Array:
+        """The demonstrations' feature expectation in the agent space (eq. 7, generalised to psi; docs/design.md 3.2).
+
+        f_hat = (1/M) sum_m sum_{t<H} gamma^t psi_hat(x_{m,t}), discounted and not normalised (sec. II), with
+        psi_hat(x) = psi(m(x)) for ``expectation="mean"`` (Algorithm 1 read literally) or E_{p(y|x)} psi(y) in
+        closed form for ``"density"``.
+
+        Args:
+          demos_x: [M, H, dx] expert demonstrations in the expert feature space.
+          feats: reward features psi of the agent space.
+          gamma: [] discount rate.
+          expectation: ``"mean"`` or ``"density"`` (static).
+        Returns:
+          [K] f_hat.
+        """
+        return _lscde_feature_expectation(self, features.as_float(demos_x), feats, features.as_float(gamma),
+                                          expectation)[0]
 
 
 class LinearMapping(NamedTuple):
-    """y = A x + b fitted by (weighted) least squares."""
+    """y = A x + b fitted by (weighted) least squares on the paired samples (the paper's sec. IV-C baseline).
 
-    A: jax.Array  # [dy, dx]
-    b: jax.Array  # [dy]
+    Fields:
+      A: [dy, dx]; b: [dy].
+    """
+
+    A: jax.Array
+    b: jax.Array
+
+    def conditional_mean(self, x: jax.Array) -> jax.Array:
+        """A x + b: [..., dx] -> [..., dy]."""
+        return features.as_float(x) @ self.A.T + self.b
+
+    def feature_expectation(
+        self, demos_x: jax.Array, feats: features.Features, gamma=0.98, expectation: str = "mean"
+    ) -> jax.Array:
+        """f_hat = (1/M) sum_m sum_t gamma^t psi(A x_{m,t} + b) -> [K] (``expectation`` must be ``"mean"``)."""
+        if expectation != "mean":
+            raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
+        return linear_feature_expectation(feats.kind, feats.fmap, self, features.as_float(demos_x),
+                                          features.as_float(gamma))
 
 
 def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, standardize: bool) -> Standardizer:
@@ -70,6 +150,10 @@ def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, stand
     return Standardizer(xm, xs, ym, ys)
 
 
+def _standardised(units: Standardizer, x: jax.Array, y: jax.Array) -> tuple[jax.Array, jax.Array]:
+    return (x - units.x_mean) / units.x_scale, (y - units.y_mean) / units.y_scale
+
+
 def fit_lscde_mapping(
     x: jax.Array,
     y: jax.Array,
@@ -77,51 +161,15 @@ def fit_lscde_mapping(
     fold_ids: jax.Array,
     centre_idx: jax.Array,
     kernel_mask: jax.Array,
-    sigma_grid: jax.Array,
-    lambda_grid: jax.Array,
-    n_folds: int,
-    standardize: bool = False,
-    mask_heldout_centres: bool = False,
-    score: str = "nll",
-    fold_size: int | None = None,
-    bandwidth: str = "shared",
-    scale_grid: jax.Array | None = None,
-    n_passes: int = 2,
+    hyper: lscde.LSCDEHyper,
+    static: lscde.LSCDEStatic,
 ) -> LSCDEMapping:
-    """Cross-validated LSCDE fit (Algorithm 1, line 3) on paired samples x [n, dx], y [n, dy].
-
-    ``fold_size``: static bound on any fold's size, so each held-out score runs over its fold only
-    (``lscde.cross_validate``). ``bandwidth``: ``shared`` (eq. 5's one sigma) or ``per_dim`` (then
-    ``refine_per_dim`` with ``scale_grid`` and ``n_passes``).
-    """
-    if bandwidth not in BANDWIDTHS:
-        raise ValueError(f"lscde.bandwidth={bandwidth!r} is not one of {BANDWIDTHS}")
-    units = fit_standardizer(x, y, sample_weight, standardize)
-    xs = (x - units.x_mean) / units.x_scale
-    ys = (y - units.y_mean) / units.y_scale
-    model, cv = lscde.cross_validate(
-        xs,
-        ys,
-        sample_weight,
-        fold_ids,
-        centre_idx,
-        kernel_mask,
-        sigma_grid,
-        lambda_grid,
-        n_folds,
-        mask_heldout_centres=mask_heldout_centres,
-        score=score,
-        fold_size=fold_size,
-    )
-    shared = LSCDEMapping(model, cv, units)
-    if bandwidth == "shared":
-        return shared
-    if scale_grid is None:
-        raise ValueError("bandwidth='per_dim' needs a scale_grid")
-    return refine_per_dim(
-        shared, x, y, sample_weight, fold_ids, centre_idx, kernel_mask, sigma_grid, lambda_grid, scale_grid,
-        n_folds, n_passes, mask_heldout_centres=mask_heldout_centres, score=score, fold_size=fold_size,
-    )
+    """Cross-validated LSCDE fit with eq. 5's shared width (Algorithm 1, line 3) on paired samples x [n, dx],
+    y [n, dy], in standardised units when ``static.standardize`` (``lscde.cross_validate``)."""
+    units = fit_standardizer(x, y, sample_weight, static.standardize)
+    xs, ys = _standardised(units, x, y)
+    model, cv = lscde.cross_validate(xs, ys, sample_weight, fold_ids, centre_idx, kernel_mask, hyper, static)
+    return LSCDEMapping(model, cv, units)
 
 
 def refine_per_dim(
@@ -132,28 +180,18 @@ def refine_per_dim(
     fold_ids: jax.Array,
     centre_idx: jax.Array,
     kernel_mask: jax.Array,
-    sigma_grid: jax.Array,
-    lambda_grid: jax.Array,
-    scale_grid: jax.Array,
-    n_folds: int,
-    n_passes: int = 2,
-    mask_heldout_centres: bool = False,
-    score: str = "nll",
-    fold_size: int | None = None,
+    hyper: lscde.LSCDEHyper,
+    static: lscde.LSCDEStatic,
 ) -> LSCDEMapping:
     """The per-dimension mapping from a shared fit of the same data (``lscde.refine_per_dim``), in its units.
 
-    The experiment fits the shared mapping once and refines it, so ``Proposed`` and ``Proposed (per-dim)`` see
-    the same samples, folds, centres and shared optimum.
+    The experiment fits the shared mapping once and refines it (``jaxal.core.pipeline.fit_mappings``), so
+    ``Proposed`` and ``Proposed (per-dim)`` see the same samples, folds, centres and shared optimum.
     """
-    units = shared.units
-    xs = (x - units.x_mean) / units.x_scale
-    ys = (y - units.y_mean) / units.y_scale
-    model, per_dim = lscde.refine_per_dim(
-        xs, ys, sample_weight, fold_ids, centre_idx, kernel_mask, shared.cv, sigma_grid, lambda_grid, scale_grid,
-        n_folds, n_passes, mask_heldout_centres=mask_heldout_centres, score=score, fold_size=fold_size,
-    )
-    return LSCDEMapping(model, shared.cv, units, per_dim)
+    xs, ys = _standardised(shared.units, x, y)
+    model, per_dim = lscde.refine_per_dim(xs, ys, sample_weight, fold_ids, centre_idx, kernel_mask, shared.cv,
+                                          hyper, static)
+    return LSCDEMapping(model, shared.cv, shared.units, per_dim)
 
 
 def _weights_and_centres(mapping: LSCDEMapping, x: jax.Array):
@@ -224,3 +262,28 @@ def linear_feature_expectation(
     flat = x_demos.reshape(-1, x_demos.shape[-1])
     psi_flat = jax.vmap(lambda xi: linear_psi(kind, fmap, mapping, xi))(flat)
     return features.feature_expectation(psi_flat.reshape(x_demos.shape[:2] + psi_flat.shape[-1:]), gamma)
+
+
+# The methods' jitted kernels (one compilation per shape).
+
+
+@jax.jit
+def _lscde_mean(m: LSCDEMapping, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    return jnp.vectorize(lambda xi: lscde_conditional_mean(m, xi), signature="(d)->(e),()")(x)
+
+
+@jax.jit
+def _lscde_density(m: LSCDEMapping, x: jax.Array, y: jax.Array) -> jax.Array:
+    u = m.units
+    log_jac = jnp.sum(jnp.log(u.y_scale))
+
+    def one(xi, yi):
+        logp = lscde.log_density(m.model, (xi - u.x_mean) / u.x_scale, (yi - u.y_mean) / u.y_scale)
+        return jnp.exp(logp - log_jac)
+
+    return jnp.vectorize(one, signature="(d),(e)->()")(x, y)
+
+
+@functools.partial(jax.jit, static_argnames=("expectation",))
+def _lscde_feature_expectation(m: LSCDEMapping, demos_x, feats: features.Features, gamma, expectation: str):
+    return lscde_feature_expectation(feats.kind, feats.fmap, m, demos_x, gamma, expectation)

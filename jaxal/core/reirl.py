@@ -13,13 +13,14 @@ unbounded; a fixed step oscillates where the curvature is large).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-# Line-search candidates per [chunk, K] x [K, N] product (``reirl``'s ``chunk``): on the grid's 15 vmapped
+# Line-search candidates per [chunk, K] x [K, N] product (``REIRLStatic.ladder_chunk``): on the grid's 15 vmapped
 # instances, 4 at a time took 1.07 products an iteration (the plain ladder, one halving per product, took 3.5, as
 # the vmapped loop waits for the slowest instance); measured in docs/bench.md.
 LADDER_CHUNK = 4
@@ -85,6 +86,28 @@ WINDOW = 25
 FLOOR_SCOPE = 1e-2
 
 
+@dataclasses.dataclass(frozen=True)
+class REIRLStatic:
+    """Static settings of REIRL (hashable: they set loop lengths and the program's structure, so they are jit
+    static arguments and changing one recompiles)."""
+
+    n_iters: int = 1000  # cap on the iterations
+    max_backtracks: int = 12  # halvings of the initial step per iteration at most
+    ladder_chunk: int = LADDER_CHUNK  # line-search candidates per [chunk, K] x [K, N] product (speed only)
+    tol: float = TOL  # gradient rule: proximal-gradient mapping norm <= tol |f_hat| (> 0)
+    direction_tol: float = DIRECTION_TOL  # direction rule: theta / |theta| moved <= this over a window (> 0)
+    window: int = WINDOW  # iterations between direction checks
+    accelerate: bool = True  # FISTA with adaptive restart (True) or plain proximal gradient
+    until_converged: bool = True  # False runs exactly n_iters iterations (the fixed-count algorithm)
+
+
+class REIRLHyper(NamedTuple):
+    """Traced settings of REIRL (a pytree of arrays: batchable, changing them does not recompile)."""
+
+    epsilon: jax.Array  # [] margin eps of eq. (1)
+    step_size: jax.Array  # [] initial step t0 of every iteration's line search
+
+
 class REIRLResult(NamedTuple):
     """Outcome of one REIRL run."""
 
@@ -113,20 +136,7 @@ def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
     return jnp.sign(z) * jnp.maximum(jnp.abs(z) - tau, 0.0)
 
 
-def reirl(
-    f_hat: jax.Array,
-    F,
-    epsilon: jax.Array,
-    step_size: jax.Array,
-    n_iters: int,
-    max_backtracks: int,
-    chunk: int = LADDER_CHUNK,
-    tol: float = TOL,
-    direction_tol: float = DIRECTION_TOL,
-    window: int = WINDOW,
-    accelerate: bool = True,
-    until_converged: bool = True,
-) -> REIRLResult:
+def reirl(f_hat: jax.Array, F, hyper: REIRLHyper, static: REIRLStatic = REIRLStatic()) -> REIRLResult:
     """Accelerated proximal gradient ascent on the REIRL dual from theta_0 = 0, until converged (docs/design.md 3.3).
 
     FISTA (Beck and Teboulle 2009) with the function-value adaptive restart of O'Donoghue and Candes (2015): each
@@ -160,17 +170,16 @@ def reirl(
     Args:
       f_hat: [K] feature expectation of the demonstrations (discounted counts, sec. II).
       F: [N, K] discounted feature counts of the N sampled trajectories (dense, or ``VisitCounts``).
-      epsilon: [] margin eps of eq. (1). step_size: [] initial step t0. (Dynamic: traced.)
-      n_iters: static cap on the iterations; max_backtracks: static halvings; chunk: static candidates per product.
-      tol, direction_tol: static tolerances (> 0) of the two stopping rules; window: static iterations between
-        direction checks; accelerate: static, FISTA with restart (True) or plain proximal gradient;
-        until_converged: static, False runs exactly n_iters iterations (the fixed-count algorithm).
+      hyper: the margin eps and the initial step t0 (``REIRLHyper``, traced).
+      static: the cap, the line search and the stopping rules (``REIRLStatic``).
     Returns:
       REIRLResult.
     """
-    multi = _multi_fn(int(n_iters), int(max_backtracks), int(chunk), float(tol), float(direction_tol), int(window),
-                      bool(accelerate), bool(until_converged), BATCH_LAYOUT)
-    out = multi(f_hat[None], F, jnp.asarray(epsilon), jnp.asarray(step_size))
+    st = static
+    multi = _multi_fn(int(st.n_iters), int(st.max_backtracks), int(st.ladder_chunk), float(st.tol),
+                      float(st.direction_tol), int(st.window), bool(st.accelerate), bool(st.until_converged),
+                      BATCH_LAYOUT)
+    out = multi(f_hat[None], F, jnp.asarray(hyper.epsilon), jnp.asarray(hyper.step_size))
     return jax.tree.map(lambda a: a[0], out)
 
 

@@ -1,0 +1,26 @@
+"""The defaults and choice lists of Algorithm 1's stages, defined once (no JAX import, so the config reads them
+at start-up without starting JAX).
+
+The config (``jaxal.config``), the public API (``jaxal.api``) and the stages themselves (``lscde``, ``mapping``,
+``features``, ``pipeline``) all read these.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in.
+SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
+LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
+# Per-dimension multiples of the shared optimum's sigma: half-decade steps from a tenth (sharper) to a hundred
+# (the top: "off", a factor above 0.99 over 14 shared widths).
+SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))
+
+# The methods of the paper's tables (sec. IV-C), in their row order: Algorithm 1 (eq. 7 as written, with the
+# closed-form density expectation, with per-dimension widths), the linear-regression mapping, and the two
+# agent-space baselines.
+METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random")
+EXPECTATIONS = ("mean", "density")  # psi_hat(x): psi(E[y|x]) (eq. 7) or E_{p(y|x)} psi(y) (docs/design.md 3.2)
+FEATURE_KINDS = ("onehot", "identity", "rbf")  # reward features psi (docs/design.md 3.2)
+LSCDE_SCORES = ("nll", "squared")  # held-out score of the cross-validation
+BANDWIDTHS = ("shared", "per_dim")  # eq. 5's one sigma, or a width per dimension

@@ -1,0 +1,176 @@
+"""The stages of Algorithm 1 (paper sec. III), each written once for ONE repetition.
+
+1. ``fit_mappings`` (line 3): the expert -> agent mappings of the paired samples: LSCDE with eq. 5's shared
+   width (cross-validated), optionally refined to per-dimension widths, and the linear-regression baseline;
+2. ``method_feature_expectation`` (line 4): the demonstrations' feature expectation f_hat (eq. 7, generalised
+   to psi) for one method of the tables (``METHODS``), from its mapping, or the agent-space baselines';
+3. ``estimate_reward`` (line 5): REIRL on f_hat against the sampled trajectories' features;
+4. forward RL and evaluation (line 6) are the domain's (``jaxal.domains.base.Domain.evaluate``).
+
+The experiment (``jaxal.experiment.make_repetition``) batches these stages with ``jax.vmap`` over conditions,
+methods, sweep points and repetitions; the public API (``jaxal.api``) composes the same functions for one problem.
+Static sizes and traced values come grouped per stage (``lscde.LSCDEStatic`` / ``LSCDEHyper``,
+``reirl.REIRLStatic`` / ``REIRLHyper``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxal.core import defaults, features, lscde, mapping, reirl
+
+METHODS = defaults.METHODS
+LSCDE_METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)")
+BASELINES = ("Optimal", "Random")
+
+
+class Mappings(NamedTuple):
+    """The mappings of one set of paired samples (Algorithm 1, line 3)."""
+
+    shared: mapping.LSCDEMapping  # LSCDE with eq. 5's one width
+    linear: mapping.LinearMapping | None  # least squares y = A x + b (sec. IV-C), when fitted
+    per_dim: mapping.LSCDEMapping | None = None  # the per-dimension refinement of ``shared``, when fitted
+
+
+class Baselines(NamedTuple):
+    """The agent-space baselines' feature expectations [K] (None where the method is not run)."""
+
+    optimal: jax.Array | None
+    random: jax.Array | None
+
+
+def fit_mappings(
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array,
+    fold_ids: jax.Array,
+    centre_idx: jax.Array,
+    kernel_mask: jax.Array,
+    hyper: lscde.LSCDEHyper,
+    static: lscde.LSCDEStatic,
+    *,
+    linear: bool = True,
+    per_dim: bool = False,
+) -> Mappings:
+    """Fit the mappings of paired samples x [n, dx], y [n, dy] (Algorithm 1, line 3; docs/design.md 3.1).
+
+    The per-dimension search refines the shared fit of the same samples, folds and centres, so the shared and
+    per-dimension mappings differ only in their widths.
+
+    Args:
+      sample_weight: [n] 1 valid / 0 padding; fold_ids: [n] fold of each sample; centre_idx [b], kernel_mask [b]:
+        the kernel centres (``lscde.choose_centres``).
+      hyper, static: the LSCDE fit's grids and static settings.
+      linear: static, also fit the linear-regression mapping; per_dim: static, also refine to per-dimension widths
+        (needs ``hyper.scale_grid``).
+    Returns:
+      ``Mappings``.
+    """
+    shared = mapping.fit_lscde_mapping(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, hyper, static)
+    lin = mapping.fit_linear(x, y, sample_weight) if linear else None
+    refined = None
+    if per_dim:
+        refined = mapping.refine_per_dim(shared, x, y, sample_weight, fold_ids, centre_idx, kernel_mask, hyper,
+                                         static)
+    return Mappings(shared, lin, refined)
+
+
+def proposed_mapping(mappings: Mappings, bandwidth: str) -> mapping.LSCDEMapping:
+    """The LSCDE mapping of ``Proposed`` and ``Proposed (density)``: eq. 5's shared width, or per-dimension
+    widths with ``bandwidth="per_dim"``."""
+    if bandwidth not in defaults.BANDWIDTHS:
+        raise ValueError(f"lscde.bandwidth={bandwidth!r} is not one of {defaults.BANDWIDTHS}")
+    return mappings.per_dim if bandwidth == "per_dim" else mappings.shared
+
+
+def demo_feature_expectation(
+    fitted: mapping.LSCDEMapping | mapping.LinearMapping,
+    feats: features.Features,
+    x_demos: jax.Array,
+    gamma: jax.Array,
+    expectation: str = "mean",
+) -> tuple[jax.Array, jax.Array]:
+    """f_hat of the demonstrations x_demos [M, H, dx] through one mapping (eq. 7, generalised to psi).
+
+    Returns:
+      (f_hat [K], fallbacks [] int32: demonstration samples where LSCDE fell back to the nearest centre; 0 for
+      the linear mapping, which maps every sample to psi(A x + b) whatever ``expectation`` says).
+    """
+    if isinstance(fitted, mapping.LinearMapping):
+        f = mapping.linear_feature_expectation(feats.kind, feats.fmap, fitted, x_demos, gamma)
+        return f, jnp.zeros((), jnp.int32)
+    return mapping.lscde_feature_expectation(feats.kind, feats.fmap, fitted, x_demos, gamma, expectation)
+
+
+def method_feature_expectation(
+    method: str,
+    mappings: Mappings,
+    feats: features.Features,
+    x_demos: jax.Array,
+    gamma: jax.Array,
+    baselines: Baselines,
+    expectation: str = "mean",
+    bandwidth: str = "shared",
+) -> tuple[jax.Array, jax.Array]:
+    """f_hat for one method of the tables (Algorithm 1, line 4; sec. IV-C): ``METHODS``.
+
+    ``Proposed`` maps the demonstrations through ``proposed_mapping`` in the ``expectation`` mode,
+    ``Proposed (density)`` through the same mapping in the density mode, ``Proposed (per-dim)`` through the
+    per-dimension mapping, ``LinearRegression`` through the linear one; ``Optimal`` and ``Random`` are the
+    agent-space demonstrations' own feature expectations (``baselines``).
+
+    Returns:
+      (f_hat [K], fallbacks [] int32), as ``demo_feature_expectation``.
+    """
+    if method in BASELINES:
+        f = baselines.optimal if method == "Optimal" else baselines.random
+        return f, jnp.zeros((), jnp.int32)
+    if method == "LinearRegression":
+        return demo_feature_expectation(mappings.linear, feats, x_demos, gamma)
+    if method not in LSCDE_METHODS:
+        raise ValueError(f"experiment.methods: {method!r} is not one of {METHODS}")
+    mode = "density" if method == "Proposed (density)" else expectation
+    fitted = mappings.per_dim if method == "Proposed (per-dim)" else proposed_mapping(mappings, bandwidth)
+    return demo_feature_expectation(fitted, feats, x_demos, gamma, mode)
+
+
+def mean_features(F, n_features: int) -> jax.Array:
+    """(1/M) sum_m F_m of trajectory features: a dense [M, K] matrix or implicit ``reirl.VisitCounts`` (the
+    agent-space baselines' f_hat, sec. II)."""
+    if isinstance(F, reirl.VisitCounts):
+        return reirl.mean_counts(F, n_features)
+    return jnp.mean(F, axis=0)
+
+
+def estimate_reward(f_hat: jax.Array, F, hyper: reirl.REIRLHyper, static: reirl.REIRLStatic) -> reirl.REIRLResult:
+    """R_hat = theta^T psi by REIRL on f_hat [K] against the sampled trajectories' features F (Algorithm 1, line 5;
+    ``reirl.reirl``)."""
+    return reirl.reirl(f_hat, F, hyper, static)
+
+
+def fit_diagnostics(mappings: Mappings, kernel_mask: jax.Array) -> dict:
+    """The LSCDE fits' record for the results: chosen sigma and lambda, edges of the grids, kernels, empty fits."""
+    shared = mappings.shared
+    fit = {
+        "sigma": shared.model.sigma,
+        "lambda": shared.model.lam,
+        "sigma_at_edge": shared.cv.sigma_at_edge,
+        "lambda_at_edge": shared.cv.lambda_at_edge,
+        "n_kernels": jnp.sum(kernel_mask).astype(jnp.int32),
+        "all_alpha_zero": ~jnp.any(shared.model.alpha > 0),
+    }
+    pd = mappings.per_dim
+    if pd is not None:
+        fit.update(
+            per_dim_sigma=pd.model.sigma,  # [dx + dy] expert dimensions first
+            per_dim_scale=pd.per_dim.scales,
+            per_dim_off=pd.per_dim.off,
+            per_dim_lambda=pd.model.lam,
+            per_dim_score=pd.per_dim.score,
+            shared_score=pd.per_dim.shared_score,
+            per_dim_all_alpha_zero=~jnp.any(pd.model.alpha > 0),
+        )
+    return fit
