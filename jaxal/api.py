@@ -27,7 +27,6 @@ Documentation with a worked example: ``docs/api.md``; a complete new domain: ``e
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -35,10 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal import config as _config
+from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
 from jaxal.core import lscde as _lscde
 from jaxal.core import mapping as _mapping
 from jaxal.core import mdp as _mdp
+from jaxal.core import pipeline as _pipeline
 from jaxal.core import reirl as _reirl
 
 __all__ = [
@@ -68,55 +69,23 @@ __all__ = [
     "value_iteration",
 ]
 
-# The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in.
-DEFAULT_SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
-DEFAULT_LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
-DEFAULT_SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))  # per-dimension multiples of the shared sigma
+# The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in: the engine's defaults.
+DEFAULT_SIGMA_GRID = _defaults.SIGMA_GRID
+DEFAULT_LAMBDA_GRID = _defaults.LAMBDA_GRID
+DEFAULT_SCALE_GRID = _defaults.SCALE_GRID  # per-dimension multiples of the shared sigma
 
+# The engine's own types (the API adds no parallel ones).
+Features = _features.Features  # reward features psi: kind (static), centres, width; .psi, .n_features
+LSCDEMap = _mapping.LSCDEMapping  # fit_mapping's result: .conditional_mean, .density, .feature_expectation, ...
+LinearMap = _mapping.LinearMapping  # fit_linear_mapping's result: .conditional_mean, .feature_expectation
 REIRLResult = _reirl.REIRLResult
 VisitCounts = _reirl.VisitCounts
 
-
-def _float(a) -> jax.Array:
-    """An array in the default float dtype (float32, or float64 under ``jax_enable_x64``)."""
-    return jnp.asarray(a, dtype=jnp.result_type(float))
+_float = _features.as_float
 
 
 # ---------------------------------------------------------------------------------------------------------
 # Reward features psi(y)
-
-
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["centres", "width"], meta_fields=["kind"])
-@dataclass(frozen=True)
-class Features:
-    """Reward features psi(y) in the agent space; the reward is linear in them, R(s) = theta^T psi(y(s)).
-
-    Make one with ``onehot_features``, ``rbf_features`` or ``identity_features``. A pytree whose ``kind`` is
-    static (it sets shapes), so it can be passed into jitted and vmapped functions.
-
-    Fields:
-      kind: ``"onehot"`` (indicator of the nearest centre), ``"rbf"`` (Gaussian bumps) or ``"identity"``.
-      centres: [K, dy] the centres (agent states' features for onehot, a lattice for rbf; [0, dy] for identity).
-      width: [] or [dy] the rbf width s (unused otherwise).
-    """
-
-    kind: str
-    centres: jax.Array  # [K, dy]
-    width: jax.Array  # [] or [dy]
-
-    @property
-    def n_features(self) -> int:
-        """K, the number of reward features."""
-        return _features.n_features(self.kind, self.fmap, self.centres.shape[-1])
-
-    @property
-    def fmap(self) -> _features.FeatureMap:
-        """The core ``FeatureMap`` (arrays only)."""
-        return _features.FeatureMap(self.centres, self.width)
-
-    def psi(self, y: jax.Array) -> jax.Array:
-        """psi(y): agent features y [..., dy] -> reward features [..., K]."""
-        return jnp.vectorize(lambda yi: _features.psi(self.kind, self.fmap, yi), signature="(d)->(k)")(_float(y))
 
 
 def onehot_features(state_features: jax.Array) -> Features:
@@ -158,129 +127,6 @@ def identity_features(dy: int) -> Features:
 
 # ---------------------------------------------------------------------------------------------------------
 # Mappings: LSCDE (the proposed method) and linear regression (the sec. IV-C baseline)
-
-
-class LSCDEMap(NamedTuple):
-    """A fitted LSCDE model of p(y|x) (paper eq. 3-5), with its cross-validation record and units change.
-
-    Fields:
-      model: ``jaxal.core.lscde.LSCDEModel`` (alpha [b], centres u [b, dx] and v [b, dy], kernel_mask [b],
-        sigma [], lam []), in the (possibly standardised) units the fit worked in.
-      cv: ``jaxal.core.lscde.CVResult`` (scores [n_sigma, n_lambda], chosen indices, whether each is at an edge).
-      units: ``jaxal.core.mapping.Standardizer`` (per-dimension means and scales; identity without
-        ``standardize``).
-      per_dim: ``jaxal.core.lscde.PerDimResult`` with ``bandwidth="per_dim"`` (chosen scales [dx + dy], which
-        dimensions are off, held-out scores), else None.
-    """
-
-    model: _lscde.LSCDEModel
-    cv: _lscde.CVResult
-    units: _mapping.Standardizer
-    per_dim: _lscde.PerDimResult | None = None
-
-    @property
-    def sigma(self) -> jax.Array:
-        """[] the chosen Gaussian width, or [dx + dy] per-dimension widths (in the fit's units)."""
-        return self.model.sigma
-
-    @property
-    def lam(self) -> jax.Array:
-        """[] the chosen ridge regulariser lambda."""
-        return self.model.lam
-
-    def _core(self) -> _mapping.LSCDEMapping:
-        return _mapping.LSCDEMapping(self.model, self.cv, self.units, self.per_dim)
-
-    def conditional_mean(self, x: jax.Array) -> jax.Array:
-        """m(x) = E[y|x] = sum_j w_j(x) v_j (eq. 7 before the average over demonstration samples).
-
-        Args:
-          x: [..., dx] expert features.
-        Returns:
-          [..., dy] the conditional mean in the agent space's original units.
-        """
-        return _lscde_mean(self, _float(x))[0]
-
-    def fallbacks(self, x: jax.Array) -> jax.Array:
-        """Whether the model has no mass near x, so eq. 7 falls back to the nearest centre: [..., dx] -> [...]."""
-        return _lscde_mean(self, _float(x))[1]
-
-    def density(self, x: jax.Array, y: jax.Array) -> jax.Array:
-        """p(y|x) = alpha^T phi(x, y) / Z(x) (eq. 4-6), a density over y in the agent space's original units.
-
-        Args:
-          x: [..., dx] expert features; y: [..., dy] agent features (leading axes broadcast).
-        Returns:
-          [...] p(y|x) (0 where the model has no mass near x).
-        """
-        return _lscde_density(self, _float(x), _float(y))
-
-    def feature_expectation(
-        self, demos_x: jax.Array, features: Features, gamma=0.98, expectation: str = "mean"
-    ) -> jax.Array:
-        """The demonstrations' feature expectation in the agent space (eq. 7, generalised to psi; docs/design.md 3.2).
-
-        f_hat = (1/M) sum_m sum_{t<H} gamma^t psi_hat(x_{m,t}), discounted and not normalised (sec. II), with
-        psi_hat(x) = psi(m(x)) for ``expectation="mean"`` (Algorithm 1 read literally) or E_{p(y|x)} psi(y) in
-        closed form for ``"density"``.
-
-        Args:
-          demos_x: [M, H, dx] expert demonstrations in the expert feature space.
-          features: reward features psi of the agent space.
-          gamma: [] discount rate.
-          expectation: ``"mean"`` or ``"density"`` (static).
-        Returns:
-          [K] f_hat.
-        """
-        return _lscde_feature_expectation(self, _float(demos_x), features, _float(gamma), expectation)[0]
-
-
-@jax.jit
-def _lscde_mean(m: LSCDEMap, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    core = m._core()
-    return jnp.vectorize(lambda xi: _mapping.lscde_conditional_mean(core, xi), signature="(d)->(e),()")(x)
-
-
-@jax.jit
-def _lscde_density(m: LSCDEMap, x: jax.Array, y: jax.Array) -> jax.Array:
-    u = m.units
-    log_jac = jnp.sum(jnp.log(u.y_scale))
-
-    def one(xi, yi):
-        logp = _lscde.log_density(m.model, (xi - u.x_mean) / u.x_scale, (yi - u.y_mean) / u.y_scale)
-        return jnp.exp(logp - log_jac)
-
-    return jnp.vectorize(one, signature="(d),(e)->()")(x, y)
-
-
-@functools.partial(jax.jit, static_argnames=("expectation",))
-def _lscde_feature_expectation(m: LSCDEMap, demos_x, features: Features, gamma, expectation: str):
-    return _mapping.lscde_feature_expectation(features.kind, features.fmap, m._core(), demos_x, gamma, expectation)
-
-
-class LinearMap(NamedTuple):
-    """y = A x + b fitted by least squares on the paired samples (the paper's sec. IV-C baseline).
-
-    Fields:
-      A: [dy, dx]; b: [dy].
-    """
-
-    A: jax.Array
-    b: jax.Array
-
-    def conditional_mean(self, x: jax.Array) -> jax.Array:
-        """A x + b: [..., dx] -> [..., dy]."""
-        return _float(x) @ self.A.T + self.b
-
-    def feature_expectation(
-        self, demos_x: jax.Array, features: Features, gamma=0.98, expectation: str = "mean"
-    ) -> jax.Array:
-        """f_hat = (1/M) sum_m sum_t gamma^t psi(A x_{m,t} + b) -> [K] (``expectation`` must be ``"mean"``)."""
-        if expectation != "mean":
-            raise ValueError(f"a LinearMap has no density: expectation={expectation!r}; use 'mean'")
-        return _mapping.linear_feature_expectation(
-            features.kind, features.fmap, _mapping.LinearMapping(self.A, self.b), _float(demos_x), _float(gamma)
-        )
 
 
 @functools.partial(
@@ -350,13 +196,18 @@ def fit_mapping(
     fold_ids = jnp.arange(n) % n_folds
     if shuffle_folds:
         fold_ids = fold_ids[jax.random.permutation(jax.random.fold_in(key, 1), n)]
-    core = _mapping.fit_lscde_mapping(
-        x, y, weight, fold_ids, centre_idx, kernel_mask, sigmas, lambdas, n_folds,
-        standardize=standardize, mask_heldout_centres=mask_heldout_centres, score=score,
+    hyper = _lscde.LSCDEHyper(sigmas, lambdas, scales)
+    static = _lscde.LSCDEStatic(
+        n_folds=n_folds,
         fold_size=-(-n // n_folds),  # folds by index (shuffled or not) hold at most ceil(n / n_folds)
-        bandwidth=bandwidth, scale_grid=scales, n_passes=n_passes,
+        standardize=standardize,
+        mask_heldout_centres=mask_heldout_centres,
+        score=score,
+        per_dim_passes=n_passes,
     )
-    return LSCDEMap(*core)
+    maps = _pipeline.fit_mappings(x, y, weight, fold_ids, centre_idx, kernel_mask, hyper, static, linear=False,
+                                  per_dim=bandwidth == "per_dim")
+    return _pipeline.proposed_mapping(maps, bandwidth)
 
 
 def _check_bandwidth(bandwidth: str, scale_grid, n_passes: int) -> jax.Array:
@@ -384,8 +235,7 @@ def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=Non
     """
     x, y = _float(x_pairs), _float(y_pairs)
     weight = jnp.ones((x.shape[0],), x.dtype) if sample_weight is None else _float(sample_weight)
-    lin = _mapping.fit_linear(x, y, weight)
-    return LinearMap(lin.A, lin.b)
+    return _mapping.fit_linear(x, y, weight)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -601,8 +451,10 @@ def reirl(
     _check_tolerance("tol", tol)
     _check_tolerance("direction_tol", direction_tol)
     f_hat = _float(f_hat)
-    return _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks, ladder_chunk, tol,
-                        direction_tol, window, accelerate, until_converged)
+    hyper = _reirl.REIRLHyper(_float(epsilon), _float(step_size))
+    static = _reirl.REIRLStatic(n_iters, max_backtracks, ladder_chunk, tol, direction_tol, window, accelerate,
+                                until_converged)
+    return _pipeline.estimate_reward(f_hat, F, hyper, static)
 
 
 class ApprenticeshipResult(NamedTuple):
@@ -687,6 +539,8 @@ def apprenticeship(
     """
     if mapping not in ("lscde", "linear"):
         raise ValueError(f"mapping={mapping!r}: 'lscde' or 'linear'")
+    if mapping == "linear" and expectation != "mean":
+        raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
     k_map, k_samples = jax.random.split(key)
     x_pairs, y_pairs = pairs
     demos_x = _float(demos_x)
@@ -698,15 +552,14 @@ def apprenticeship(
             mask_heldout_centres=mask_heldout_centres, shuffle_folds=shuffle_folds, bandwidth=bandwidth,
             scale_grid=scale_grid, n_passes=n_passes,
         )
-        f_hat, n_fallbacks = _lscde_feature_expectation(fitted, demos_x, features, gamma, expectation)
     else:
         fitted = fit_linear_mapping(x_pairs, y_pairs)
-        f_hat = fitted.feature_expectation(demos_x, features, gamma, expectation)
-        n_fallbacks = jnp.zeros((), jnp.int32)
+    f_hat, n_fallbacks = _pipeline.demo_feature_expectation(fitted, features, demos_x, gamma, expectation)
     traj = sample_trajectories(k_samples, agent_mdp, n=n_samples, horizon=demos_x.shape[1] if horizon is None
                                else horizon)
     F = trajectory_features(agent_mdp, features, traj, gamma, implicit=True)
-    res = _reirl.reirl(f_hat, F, _float(epsilon), _float(step_size), n_iters, max_backtracks, ladder_chunk)
+    hyper = _reirl.REIRLHyper(_float(epsilon), _float(step_size))
+    res = _pipeline.estimate_reward(f_hat, F, hyper, _reirl.REIRLStatic(n_iters, max_backtracks, ladder_chunk))
     reward = features.psi(agent_mdp.state_features) @ res.theta
     sol = solve(agent_mdp, reward, gamma=gamma, n_sweeps=n_sweeps)
     goal = jnp.argmax(reward).astype(jnp.int32)

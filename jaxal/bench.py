@@ -869,19 +869,19 @@ def bench_lscde(b: Bench) -> None:
     Xj, Yj, Cj = jnp.asarray(X, jnp.float32), jnp.asarray(Y, jnp.float32), jnp.asarray(Cidx, jnp.int32)
     sg, lg = jnp.asarray(sigma_grid, jnp.float32), jnp.asarray(lambda_grid, jnp.float32)
     w, kmask, folds = jnp.ones(n, jnp.float32), jnp.ones(b_, jnp.float32), jnp.asarray(fold_np, jnp.int32)
+    hyper = lscde.LSCDEHyper(sg, lg, jnp.asarray(s.scale_grid, jnp.float32))
+    static = lscde.LSCDEStatic(n_folds, fold_size=-(-n // n_folds), per_dim_passes=s.per_dim_passes)
 
     def fit(x, y, c):
-        model, cv = lscde.cross_validate(x, y, w, folds, c, kmask, sg, lg, n_folds, fold_size=-(-n // n_folds))
+        model, cv = lscde.cross_validate(x, y, w, folds, c, kmask, hyper, static)
         return model.alpha, cv.sigma_index, cv.lambda_index
 
     ours1 = jax.jit(fit).lower(Xj[0], Yj[0], Cj[0]).compile()
     oursR = jax.jit(jax.vmap(fit)).lower(Xj, Yj, Cj).compile()
-    scale_grid = jnp.asarray(s.scale_grid, jnp.float32)
 
     def fit_per_dim(x, y, c):  # the shared CV, then the per-dimension search from its optimum (Proposed (per-dim))
-        _, cv = lscde.cross_validate(x, y, w, folds, c, kmask, sg, lg, n_folds, fold_size=-(-n // n_folds))
-        model, pd = lscde.refine_per_dim(x, y, w, folds, c, kmask, cv, sg, lg, scale_grid, n_folds, s.per_dim_passes,
-                                         fold_size=-(-n // n_folds))
+        _, cv = lscde.cross_validate(x, y, w, folds, c, kmask, hyper, static)
+        model, pd = lscde.refine_per_dim(x, y, w, folds, c, kmask, cv, hyper, static)
         return model.alpha, pd.scales
 
     pdR = jax.jit(jax.vmap(fit_per_dim)).lower(Xj, Yj, Cj).compile()
@@ -943,7 +943,7 @@ def bench_reirl(b: Bench) -> None:
     T, bt, chunk = s.reirl.n_iters, s.reirl.max_backtracks, s.reirl.ladder_chunk
 
     def solve(f, F, e, t0):
-        res = reirl.reirl(f, F, e, t0, T, bt, chunk)
+        res = reirl.reirl(f, F, reirl.REIRLHyper(e, t0), reirl.REIRLStatic(T, bt, chunk))
         return res.theta, res.ladder_chunks
 
     ours = jax.jit(jax.vmap(solve, in_axes=(0, None, None, None))).lower(f32, F32, eps, step).compile()

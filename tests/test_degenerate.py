@@ -206,9 +206,9 @@ def test_degenerate__lambda_at_the_edges_of_its_range(degenerate, monkeypatch, t
 def _cv(x, y, sigma_grid, lambda_grid, n_folds=4):
     n = x.shape[0]
     centre_idx, mask = lscde.choose_centres(jax.random.key(0), jnp.ones(n), n)
+    hyper = lscde.LSCDEHyper(jnp.asarray(sigma_grid, jnp.float32), jnp.asarray(lambda_grid, jnp.float32))
     return mapping.fit_lscde_mapping(jnp.asarray(x), jnp.asarray(y), jnp.ones(n), jnp.arange(n) % n_folds,
-                                     centre_idx, mask, jnp.asarray(sigma_grid, jnp.float32),
-                                     jnp.asarray(lambda_grid, jnp.float32), n_folds)
+                                     centre_idx, mask, hyper, lscde.LSCDEStatic(n_folds))
 
 
 @jax.jit
@@ -232,7 +232,7 @@ def test_degenerate__lscde_kernels_on_identical_samples(sigma, lam):
     assert bool(jnp.all(fb)) == (not bool(jnp.any(fit.model.alpha > 0)))
 
 
-_reirl = jax.jit(reirl.reirl, static_argnums=(4, 5))
+_reirl = jax.jit(reirl.reirl, static_argnames=("static",))
 
 
 def test_degenerate__reirl_with_equal_rows_and_one_state_demonstrations():
@@ -241,10 +241,11 @@ def test_degenerate__reirl_with_equal_rows_and_one_state_demonstrations():
     F[:, 0] = 10.0  # every sample stays in state 0
     f_far = np.zeros(K, np.float32)
     f_far[3] = 10.0  # demonstrations that stay in state 3: unbounded dual
-    res = _reirl(jnp.asarray(f_far), jnp.asarray(F), 0.05, 1.0, 200, 12)
+    res = _reirl(jnp.asarray(f_far), jnp.asarray(F), reirl.REIRLHyper(0.05, 1.0), reirl.REIRLStatic(200, 12))
     assert np.all(np.isfinite(np.asarray(res.theta))) and int(res.nonfinite_steps) == 0
     assert int(np.argmax(res.theta)) == 3 and float(jnp.linalg.norm(res.theta)) > 100.0
-    same = _reirl(jnp.asarray(F[0]), jnp.asarray(F), 0.05, 1.0, 200, 12)  # f_hat equal to every sample
+    same = _reirl(jnp.asarray(F[0]), jnp.asarray(F), reirl.REIRLHyper(0.05, 1.0),
+                  reirl.REIRLStatic(200, 12))  # f_hat equal to every sample
     np.testing.assert_array_equal(np.asarray(same.theta), 0.0)
     ties = metrics.argmax_ties(jnp.asarray(same.theta))
     assert bool(jnp.all(ties))  # a constant reward: every state ties, counted as constant_reward

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal.core import features, lscde, mapping
+from jaxal.core import features, lscde, mapping, pipeline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -30,9 +30,7 @@ def x64():
         yield
 
 
-_fit_lscde = jax.jit(
-    mapping.fit_lscde_mapping, static_argnames=("n_folds", "standardize", "mask_heldout_centres", "score")
-)
+_fit_lscde = jax.jit(mapping.fit_lscde_mapping, static_argnames=("static",))
 _cond_mean_v = jax.jit(jax.vmap(mapping.lscde_conditional_mean, in_axes=(None, 0)))
 _lscde_psi_v = jax.jit(jax.vmap(mapping.lscde_psi, in_axes=(None, None, None, 0, None)), static_argnums=(0, 4))
 _lscde_fe = jax.jit(mapping.lscde_feature_expectation, static_argnums=(0, 5))
@@ -52,8 +50,8 @@ def _fit(x, y, ci, standardize, weight=None, folds=None):
     n = x.shape[0]
     weight = np.ones(n) if weight is None else weight
     folds = np.arange(n) % 5 if folds is None else folds
-    return _fit_lscde(x, y, weight, folds, ci, np.ones(ci.size), SIGMA_GRID, LAMBDA_GRID, n_folds=5,
-                      standardize=standardize)
+    return _fit_lscde(x, y, weight, folds, ci, np.ones(ci.size), lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID),
+                      static=lscde.LSCDEStatic(n_folds=5, standardize=standardize))
 
 
 def _fmap(centres, width=1.0):
@@ -267,9 +265,10 @@ def test_mapping__per_dim_mapping_in_both_modes(x64):
     against the float64 reference (the density of each state, normalised over the states, with each agent
     dimension's own width)."""
     x, y, ci = _data(seed=7)
-    fit = jax.jit(mapping.fit_lscde_mapping, static_argnames=("n_folds", "standardize", "bandwidth"))
-    lm = fit(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B), SIGMA_GRID, LAMBDA_GRID, n_folds=5,
-             standardize=True, bandwidth="per_dim", scale_grid=np.logspace(-1, 2, 7))
+    fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
+    lm = fit(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B),
+             lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID, np.logspace(-1, 2, 7)),
+             static=lscde.LSCDEStatic(n_folds=5, standardize=True), per_dim=True).per_dim
     widths = np.asarray(lm.model.sigma)
     assert widths.shape == (DX + DY,) and lm.per_dim is not None
     u = lm.units

@@ -133,7 +133,7 @@ def test_properties__value_iteration_is_monotone_in_the_reward_and_bounded(seed,
 
 
 NS, K = 40, 6
-_reirl_x64 = jax.jit(reirl.reirl, static_argnums=(4, 5))
+_reirl_x64 = jax.jit(reirl.reirl, static_argnames=("static",))
 
 
 @SETTINGS
@@ -148,7 +148,8 @@ def test_properties__reirl_dual_does_not_decrease_for_a_small_enough_step(seed, 
     with jax.enable_x64(True):
         duals = [reirl_ref.dual(np.zeros(K), f_hat, F, eps)]
         for n_iters in (2, 20):  # theta_half gives iterates 1 and 10 too
-            res = _reirl_x64(jnp.asarray(f_hat), jnp.asarray(F), jnp.float64(eps), jnp.float64(t), n_iters, 0)
+            res = _reirl_x64(jnp.asarray(f_hat), jnp.asarray(F), reirl.REIRLHyper(jnp.float64(eps), jnp.float64(t)),
+                             reirl.REIRLStatic(n_iters, 0))
             duals += [reirl_ref.dual(np.asarray(res.theta_half), f_hat, F, eps),
                       reirl_ref.dual(np.asarray(res.theta), f_hat, F, eps)]
     # duals of the iterates 0, 1, 2, 10, 20, in that order

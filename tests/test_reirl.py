@@ -16,8 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests.reference import reirl_ref  # noqa: E402
 
 N, K = 60, 6
-_reirl = jax.jit(reirl.reirl, static_argnames=("n_iters", "max_backtracks", "chunk", "tol", "direction_tol", "window",
-                                              "accelerate", "until_converged"))
+_reirl = jax.jit(reirl.reirl, static_argnames=("static",))
 # The stopping rules switched off: exactly n_iters iterations (the fixed-count algorithm).
 OFF = dict(until_converged=False)
 PROBLEMS = [(1.0, True, 0.05), (1.0, False, 0.05), (10.0, True, 0.05), (10.0, False, 0.5), (1.0, True, 0.0)]
@@ -56,7 +55,8 @@ def test_reirl__matches_reference(x64, scale, bounded, eps, accelerate):
     scale 10 makes the curvature ~100, so every iteration backtracks from t0 = 1; unbounded duals grow and still
     agree."""
     f_hat, F = _problem(scale=scale, bounded=bounded)
-    res = _reirl(f_hat, F, eps, 1.0, n_iters=300, max_backtracks=12, accelerate=accelerate, **OFF)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(eps, 1.0),
+                 reirl.REIRLStatic(n_iters=300, max_backtracks=12, accelerate=accelerate, **OFF))
     theta_ref, info = reirl_ref.reirl(f_hat, F, eps, 1.0, 300, 12, return_info=True, accelerate=accelerate)
     assert res.theta.dtype == jnp.float64
     assert int(res.n_iters) == 300 and int(res.stop_reason) == reirl.STOP_CAP and info["n_iters"] == 300
@@ -87,7 +87,8 @@ def test_reirl__stopping_rules_match_reference(x64, scale, bounded, eps, acceler
     bounded dual, the direction on an unbounded one."""
     f_hat, F = _problem(scale=scale, bounded=bounded)
     rules = dict(tol=reirl.TOL, direction_tol=reirl.DIRECTION_TOL, window=reirl.WINDOW)
-    res = _reirl(f_hat, F, eps, 1.0, n_iters=5000, max_backtracks=12, accelerate=accelerate, **rules)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(eps, 1.0),
+                 reirl.REIRLStatic(n_iters=5000, max_backtracks=12, accelerate=accelerate, **rules))
     theta_ref, info = reirl_ref.reirl(f_hat, F, eps, 1.0, 5000, 12, return_info=True, accelerate=accelerate, **rules)
     assert int(res.n_iters) == info["n_iters"] < 5000
     assert reirl.STOP_REASONS[int(res.stop_reason)] == info["stop_reason"]
@@ -100,7 +101,7 @@ def test_reirl__stopped_result_is_close_to_a_tight_solve(x64, scale, bounded, ep
     """At the default tolerances the result is that of a solve to a 1e-10 gradient tolerance (bounded) or of 20x as
     many iterations (unbounded: the direction), with the same argmax."""
     f_hat, F = _problem(scale=scale, bounded=bounded)
-    res = _reirl(f_hat, F, eps, 1.0, n_iters=5000, max_backtracks=12)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(eps, 1.0), reirl.REIRLStatic(n_iters=5000, max_backtracks=12))
     if bounded:
         tight = reirl_ref.reirl(f_hat, F, eps, 1.0, 20000, 12, tol=1e-10, accelerate=True)
         np.testing.assert_allclose(res.theta, tight, atol=1e-3 * max(1.0, np.abs(tight).max()))
@@ -117,8 +118,9 @@ def test_reirl__acceleration_needs_fewer_iterations_where_conditioning_is_poor(x
     rng = np.random.default_rng(0)
     F = rng.uniform(0, 3, (N, K)) * np.array([10, 10, 3, 1, 0.3, 0.1])
     f_hat = F[: N // 4].mean(0)
-    fast = _reirl(f_hat, F, 0.05, 1.0, n_iters=5000, max_backtracks=12)
-    slow = _reirl(f_hat, F, 0.05, 1.0, n_iters=5000, max_backtracks=12, accelerate=False)
+    fast = _reirl(f_hat, F, reirl.REIRLHyper(0.05, 1.0), reirl.REIRLStatic(n_iters=5000, max_backtracks=12))
+    slow = _reirl(f_hat, F, reirl.REIRLHyper(0.05, 1.0),
+                  reirl.REIRLStatic(n_iters=5000, max_backtracks=12, accelerate=False))
     assert int(fast.stop_reason) == int(slow.stop_reason) == reirl.STOP_GRADIENT
     assert int(slow.n_iters) > 5 * int(fast.n_iters)
     # The same maximiser up to what a gradient tolerance leaves along the flattest direction (curvature ~0.01 here).
@@ -130,7 +132,7 @@ def test_reirl__cap_and_theta_half(x64):
     after one iteration)."""
     f_hat, F = _problem(scale=10.0, bounded=False)
     for n in (1, 2, 3, 40, 64):
-        res = _reirl(f_hat, F, 0.5, 1.0, n_iters=n, max_backtracks=12)
+        res = _reirl(f_hat, F, reirl.REIRLHyper(0.5, 1.0), reirl.REIRLStatic(n_iters=n, max_backtracks=12))
         assert int(res.n_iters) == n and int(res.stop_reason) == reirl.STOP_CAP
         half = reirl_ref.reirl(f_hat, F, 0.5, 1.0, {1: 0, 2: 1, 3: 1, 40: 16, 64: 32}[n], 12, accelerate=True)
         np.testing.assert_allclose(res.theta_half, half, rtol=1e-9, atol=1e-9)
@@ -142,8 +144,10 @@ def test_reirl__chunked_line_search_is_the_same_ladder(x64, chunk):
     bounded optimum the acceptance is decided by rounding, and a [chunk, K] product rounds differently from a
     [1, K] one: after 300 iterations here the two differ by ~1e-8, both at the optimum.)"""
     f_hat, F = _problem(seed=1, scale=10.0)
-    base = _reirl(f_hat, F, 0.05, 1.0, n_iters=8, max_backtracks=12, chunk=1, **OFF)
-    res = _reirl(f_hat, F, 0.05, 1.0, n_iters=8, max_backtracks=12, chunk=chunk, **OFF)
+    base = _reirl(f_hat, F, reirl.REIRLHyper(0.05, 1.0),
+                  reirl.REIRLStatic(n_iters=8, max_backtracks=12, ladder_chunk=1, **OFF))
+    res = _reirl(f_hat, F, reirl.REIRLHyper(0.05, 1.0),
+                 reirl.REIRLStatic(n_iters=8, max_backtracks=12, ladder_chunk=chunk, **OFF))
     assert float(base.step) < 0.1  # it backtracked
     np.testing.assert_array_equal(res.theta, base.theta)
     np.testing.assert_array_equal(res.step, base.step)
@@ -151,16 +155,16 @@ def test_reirl__chunked_line_search_is_the_same_ladder(x64, chunk):
 
 def test_reirl__float32_close_to_reference():
     f_hat, F = _problem(seed=2)
-    res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), np.float32(0.05), np.float32(1.0), n_iters=300,
-                 max_backtracks=12, accelerate=False, **OFF)
+    res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), reirl.REIRLHyper(np.float32(0.05), np.float32(1.0)),
+                 reirl.REIRLStatic(n_iters=300, max_backtracks=12, accelerate=False, **OFF))
     assert res.theta.dtype == jnp.float32
     theta_ref = reirl_ref.reirl(f_hat.astype(np.float32), F.astype(np.float32), 0.05, 1.0, 300, 12)
     np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-3 * max(1.0, np.abs(theta_ref).max()))
     # With the default stopping rules, accelerated, it stops at the float32 rounding floor of the dual (the gradient
     # mapping G where t G^2 / 2 is the rounding of s, G ~ 3e-3 here): theta is within G / curvature of the float64
     # maximiser, with its signs and its argmax.
-    res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), np.float32(0.05), np.float32(1.0), n_iters=1000,
-                 max_backtracks=12)
+    res = _reirl(f_hat.astype(np.float32), F.astype(np.float32), reirl.REIRLHyper(np.float32(0.05), np.float32(1.0)),
+                 reirl.REIRLStatic(n_iters=1000, max_backtracks=12))
     assert int(res.n_iters) < 300 and int(res.stop_reason) == reirl.STOP_GRADIENT
     theta_ref = reirl_ref.reirl(f_hat, F, 0.05, 1.0, 20000, 12, tol=1e-10, accelerate=True)
     np.testing.assert_allclose(res.theta, theta_ref, rtol=0, atol=1e-2 * max(1.0, np.abs(theta_ref).max()))
@@ -222,8 +226,8 @@ def test_reirl__visit_counts_equal_the_dense_path(x64):
     np.testing.assert_allclose(reirl.mean_counts(dense, n_states), dense.mean(0), rtol=1e-12)
     # a whole REIRL run, bounded (f_hat inside the hull) and unbounded (mass on a state no sample visits)
     for f_hat in (dense[:15].mean(0), dense[:15].mean(0) + 0.3 * np.eye(n_states)[-1]):
-        r_vc = _reirl(f_hat, vc, 0.05, 1.0, n_iters=200, max_backtracks=12)
-        r_dense = _reirl(f_hat, dense, 0.05, 1.0, n_iters=200, max_backtracks=12)
+        r_vc = _reirl(f_hat, vc, reirl.REIRLHyper(0.05, 1.0), reirl.REIRLStatic(n_iters=200, max_backtracks=12))
+        r_dense = _reirl(f_hat, dense, reirl.REIRLHyper(0.05, 1.0), reirl.REIRLStatic(n_iters=200, max_backtracks=12))
         for a, b in zip(r_vc, r_dense, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
         ref, info = reirl_ref.reirl(f_hat, dense, 0.05, 1.0, 200, 12, return_info=True, tol=reirl.TOL,
@@ -242,7 +246,8 @@ def test_reirl__dual_increases_along_iterations(x64):
     eps = 0.05
     duals = [reirl_ref.dual(np.zeros(K), f_hat, F, eps)]
     for n_iters in (8, 300):  # theta_half gives the iterates 4 and 128 too
-        res = _reirl(f_hat, F, eps, 1.0, n_iters=n_iters, max_backtracks=12, accelerate=False, **OFF)
+        res = _reirl(f_hat, F, reirl.REIRLHyper(eps, 1.0),
+                     reirl.REIRLStatic(n_iters=n_iters, max_backtracks=12, accelerate=False, **OFF))
         duals.append(reirl_ref.dual(np.asarray(res.theta_half), f_hat, F, eps))
         duals.append(reirl_ref.dual(np.asarray(res.theta), f_hat, F, eps))
     assert duals[1] > duals[0]
@@ -254,12 +259,12 @@ def test_reirl__dual_increases_along_iterations(x64):
 def test_reirl__large_eps_gives_theta_zero(x64):
     f_hat, F = _problem(seed=8)
     g0 = float(np.abs(f_hat - F.mean(0)).max())  # the gradient at theta = 0
-    res = _reirl(f_hat, F, 1.01 * g0, 1.0, n_iters=300, max_backtracks=12)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(1.01 * g0, 1.0), reirl.REIRLStatic(n_iters=300, max_backtracks=12))
     np.testing.assert_array_equal(res.theta, 0.0)
     np.testing.assert_array_equal(res.theta_half, 0.0)
     assert float(res.grad_norm) == 0.0
     # just below the threshold theta moves off 0
-    res = _reirl(f_hat, F, 0.9 * g0, 1.0, n_iters=300, max_backtracks=12)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(0.9 * g0, 1.0), reirl.REIRLStatic(n_iters=300, max_backtracks=12))
     assert np.abs(np.asarray(res.theta)).max() > 0.0
 
 
@@ -268,12 +273,15 @@ def test_reirl__overflowing_candidates_are_refused_and_counted():
     the iterate stays finite, and the refusals are counted."""
     f_hat, F = _problem(seed=9, bounded=False)
     f_hat, F = f_hat.astype(np.float32), F.astype(np.float32)
-    res = _reirl(f_hat, F, np.float32(0.05), np.float32(3e38), n_iters=300, max_backtracks=12, **OFF)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(np.float32(0.05), np.float32(3e38)),
+                 reirl.REIRLStatic(n_iters=300, max_backtracks=12, **OFF))
     assert np.all(np.isfinite(np.asarray(res.theta)))
     assert int(res.nonfinite_steps) > 0
     # a sane t0 on the same problem never overflows
-    res = _reirl(f_hat, F, np.float32(0.05), np.float32(1.0), n_iters=300, max_backtracks=12, **OFF)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(np.float32(0.05), np.float32(1.0)),
+                 reirl.REIRLStatic(n_iters=300, max_backtracks=12, **OFF))
     assert int(res.nonfinite_steps) == 0 and np.isfinite(float(res.grad_norm))
     # with the stopping rules an unbounded dual ends on its direction (not on the rounding of its growing dual)
-    res = _reirl(f_hat, F, np.float32(0.05), np.float32(1.0), n_iters=1000, max_backtracks=12)
+    res = _reirl(f_hat, F, reirl.REIRLHyper(np.float32(0.05), np.float32(1.0)),
+                 reirl.REIRLStatic(n_iters=1000, max_backtracks=12))
     assert int(res.stop_reason) == reirl.STOP_DIRECTION

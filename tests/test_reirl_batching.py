@@ -39,7 +39,8 @@ def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout,
             Fs = counts
 
         def rule(F, f_r):
-            return jax.vmap(jax.vmap(lambda fi: reirl.reirl(fi, F, 0.05, 1.0, 400, 12)))(f_r)
+            return jax.vmap(jax.vmap(lambda fi: reirl.reirl(fi, F, reirl.REIRLHyper(0.05, 1.0),
+                                                            reirl.REIRLStatic(400, 12))))(f_r)
 
         def plain(F, f_r):
             return jax.vmap(jax.vmap(lambda fi: reirl._reirl_single(fi, F, 0.05, 1.0, 400, 12)))(f_r)
@@ -52,7 +53,7 @@ def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout,
         for a, b in zip(ours, theirs, strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-10)
         F1 = jax.tree.map(lambda a: a[1], Fs)
-        single = reirl.reirl(f[1, 0, 1], F1, 0.05, 1.0, 400, 12)
+        single = reirl.reirl(f[1, 0, 1], F1, reirl.REIRLHyper(0.05, 1.0), reirl.REIRLStatic(400, 12))
         np.testing.assert_allclose(single.theta, ours.theta[1, 0, 1], rtol=1e-10, atol=1e-10)
 
 
@@ -60,7 +61,8 @@ def test_reirl_batching__swept_epsilon_falls_back_to_plain_vmap():
     with jax.enable_x64(True):
         Fs, f, _ = _problem(jnp.float64)
         eps = jnp.asarray([0.01, 0.1, 1.0])
-        ours = jax.vmap(lambda e: reirl.reirl(f[0, 0, 0], Fs[0], e, 1.0, 50, 12))(eps)
+        ours = jax.vmap(lambda e: reirl.reirl(f[0, 0, 0], Fs[0], reirl.REIRLHyper(e, 1.0),
+                                              reirl.REIRLStatic(50, 12)))(eps)
         for i, e in enumerate(eps):
             one = reirl._reirl_single(f[0, 0, 0], Fs[0], e, 1.0, 50, 12)
             np.testing.assert_allclose(ours.theta[i], one.theta, rtol=1e-10, atol=1e-10)
