@@ -24,11 +24,9 @@ DOMAIN_MODULES = {
     "linkarms": "jaxal.domains.linkarms",
     "mc2pendulum": "jaxal.domains.mc2pendulum",
 }
-METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random")
-EXPECTATIONS = ("mean", "density")
-FEATURE_KINDS = ("onehot", "identity", "rbf")
-LSCDE_SCORES = ("nll", "squared")
-BANDWIDTHS = ("shared", "per_dim")
+# The stages' choice lists, defined once in the core (jaxal.core.defaults, which imports no JAX).
+from jaxal.core.defaults import BANDWIDTHS, EXPECTATIONS, FEATURE_KINDS, LSCDE_SCORES, METHODS  # noqa: E402
+
 # Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
 # already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
 # not representable in float32.

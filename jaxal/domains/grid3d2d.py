@@ -7,7 +7,6 @@ Paired samples: y^c uniform over agent states (with replacement), x^c = (y^c, z)
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -17,6 +16,7 @@ import numpy as np
 
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics
+from jaxal.domains import tabular
 from jaxal.domains.base import Domain
 
 
@@ -106,18 +106,6 @@ def feature_map(kind: str, agent_features: np.ndarray, rbf_width: float) -> feat
     return features.FeatureMap(jnp.asarray(agent_features, jnp.float32), jnp.asarray(rbf_width, jnp.float32))
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def _optimal_masks(next_state, goals, gamma, n_sweeps):
-    n_states = next_state.shape[0]
-
-    def one(g):
-        reward = jax.nn.one_hot(g, n_states)
-        V, _ = mdp.value_iteration(next_state, reward, gamma, n_sweeps)
-        return mdp.near_optimal_actions(mdp.bellman_q(next_state, reward, V, gamma)), V
-
-    return jax.lax.map(one, goals)
-
-
 def normalised_goal_values(coords: np.ndarray, gamma: float, n_sweeps: int) -> np.ndarray:
     """Vbar_g(s) = V_g(s) / max_s V_g for every goal g (V_g: n sweeps of value iteration, reward 1 at g), in closed
     form on this grid -> [S_goal, S] float64.
@@ -152,8 +140,8 @@ def build_params(s: Settings) -> GridParams:
     expert_goal = np.ravel_multi_index(tuple(goals.T), tuple(d.expert_shape)).astype(np.int32)
     agent_goal = np.ravel_multi_index(tuple(goals[:, : len(d.agent_shape)].T), tuple(d.agent_shape))
     agent_goal = agent_goal.astype(np.int32)
-    ex_mask, _ = _optimal_masks(jnp.asarray(ex_next), jnp.asarray(expert_goal), gamma, s.vi.n_sweeps)
-    ag_mask, v_star = _optimal_masks(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
+    ex_mask, _ = tabular.optimal_masks(jnp.asarray(ex_next), jnp.asarray(expert_goal), gamma, s.vi.n_sweeps)
+    ag_mask, v_star = tabular.optimal_masks(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
     loss_table = _loss_tables(ag_coords, jnp.asarray(agent_goal), s.reirl.gamma, s.vi.n_sweeps)
     agent_features = (ag_coords + 1).astype(np.float32)
     fmap = feature_map(s.features.kind, agent_features, s.features.rbf_width)
@@ -179,11 +167,10 @@ def build(s: Settings) -> Domain:
     params = build_params(s)
     fmap = feature_map(kind, np.asarray(params.agent_features), s.features.rbf_width)
     n_agent = params.agent_next.shape[0]
-    n_expert = params.expert_next.shape[0]
     n_agent_dims = len(d.agent_shape)
     z_sizes = tuple(d.expert_shape[n_agent_dims:])
     stay = mdp.grid_next_state(tuple(d.agent_shape))[2]
-    horizon, n_demos, n_samples, n_sweeps = d.horizon, d.n_demos, s.reirl.n_samples, s.vi.n_sweeps
+    horizon, n_sweeps = d.horizon, s.vi.n_sweeps
 
     def paired_samples(p: GridParams, key, n_max):
         k_y, k_z = jax.random.split(key)
@@ -198,34 +185,15 @@ def build(s: Settings) -> Domain:
         y = p.agent_features[y_idx]
         return jnp.concatenate([y, z.astype(y.dtype)], axis=1), y
 
-    def expert_demos(p: GridParams, key, c):
-        k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert, jnp.int32)
-        traj = mdp.sample_trajectories(k_walk, p.expert_next, p.expert_opt_mask[c], starts, horizon)
-        return p.expert_features[traj]
-
-    def agent_demos(p: GridParams, key, c, kind_: str):
-        k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent, jnp.int32)
-        mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
-        return mdp.sample_trajectories(k_walk, p.agent_next, mask, starts, horizon)
-
-    def reirl_samples(p: GridParams, key):
-        k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent, jnp.int32)
-        mask = jnp.ones(p.agent_next.shape, bool)
-        return mdp.sample_trajectories(k_walk, p.agent_next, mask, starts, horizon)
-
-    def trajectory_features(p: GridParams, obs, gamma):
-        counts = mdp.discounted_visit_counts(obs, n_agent, gamma)
-        return counts if kind == "onehot" else counts @ p.psi_table
+    def tables(p: GridParams) -> tabular.TabularTables:
+        return tabular.TabularTables(p.expert_next, p.expert_features, p.expert_opt_mask, p.agent_next,
+                                     p.agent_opt_mask, p.psi_table)
 
     def evaluate(p: GridParams, c, theta, theta_half, gamma):
         reward = p.psi_table @ theta
         ties = metrics.argmax_ties(reward)
         terminal = metrics.tied_mean(p.agent_features, reward)
-        V, residual, vi_sweeps = mdp.solve_values(p.agent_next, reward, gamma, n_sweeps, s.vi.tol)
-        policy = mdp.greedy_policy(mdp.bellman_q(p.agent_next, reward, V, gamma), stay)
+        policy, residual, vi_sweeps = tabular.greedy_solution(p.agent_next, reward, gamma, n_sweeps, s.vi.tol, stay)
         true_reward = jax.nn.one_hot(p.agent_goal[c], n_agent, dtype=reward.dtype)
         classic = metrics.policy_loss_classic(p.agent_next, true_reward, p.v_star[c], policy, gamma)
         final = mdp.rollout(mdp.policy_successor(p.agent_next, policy), jnp.arange(n_agent), horizon)
@@ -250,11 +218,9 @@ def build(s: Settings) -> Domain:
         feature_map=fmap,
         params=params,
         paired_samples=paired_samples,
-        expert_demos=expert_demos,
-        agent_demos=agent_demos,
-        reirl_samples=reirl_samples,
-        trajectory_features=trajectory_features,
         evaluate=evaluate,
+        **tabular.demonstration_functions(tables, n_demos=d.n_demos, horizon=horizon, n_samples=s.reirl.n_samples,
+                                          kind=kind),
     )
 
 

@@ -29,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal.config import ConfigError, Settings, validate_common
-from jaxal.core import features, mdp, metrics, reirl
+from jaxal.core import features, mdp, metrics
+from jaxal.domains import tabular
 from jaxal.domains.base import Domain
 
 N_BINS = 16
@@ -543,20 +544,6 @@ def validate(s: Settings) -> None:
     _check_posture("domain.agent_init", d.agent_init, AGENT_LINKS, ag)
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def _optimal_masks(next_state, goals, gamma, n_sweeps):
-    """Optimal actions (within ``mdp.TIE_RTOL``) for reward 1 at each goal; all actions where goal = -1."""
-    n_states = next_state.shape[0]
-
-    def one(g):
-        reward = jax.nn.one_hot(g, n_states)
-        V, _ = mdp.value_iteration(next_state, reward, gamma, n_sweeps)
-        mask = mdp.near_optimal_actions(mdp.bellman_q(next_state, reward, V, gamma))
-        return jnp.where(g >= 0, mask, True)
-
-    return jax.lax.map(one, goals)
-
-
 def build_domain_params(s: Settings) -> ArmsParams:
     """Tables (cached), optimal expert and agent policies per condition, and psi over the agent states."""
     d = s.domain
@@ -564,8 +551,9 @@ def build_domain_params(s: Settings) -> ArmsParams:
         tuple(_radians(g) for g in d.expert_goals), tuple(_radians(g) for g in d.agent_goals), _radians(d.agent_init)
     )
     gamma = jnp.asarray(s.reirl.gamma, jnp.float32)
-    ex_mask = _optimal_masks(arms.expert_next, arms.expert_goal, gamma, s.vi.n_sweeps)
-    ag_mask = _optimal_masks(arms.agent_next, arms.agent_goal, gamma, s.vi.n_sweeps)
+    # Optimal actions; where a condition has no agent ground truth (agent_goal = -1) every action.
+    ex_mask, _ = tabular.optimal_masks(arms.expert_next, arms.expert_goal, gamma, s.vi.n_sweeps)
+    ag_mask, _ = tabular.optimal_masks(arms.agent_next, arms.agent_goal, gamma, s.vi.n_sweeps)
     tips = features_from_bins(angle_to_bin(np.deg2rad(np.asarray(d.expert_goals, np.float64))))
     direction = jnp.asarray(end_effector_direction(tips), jnp.float32)
     kind = s.features.kind
@@ -588,50 +576,27 @@ def build(s: Settings) -> Domain:
     kind = s.features.kind
     params = build_domain_params(s)
     fmap = feature_map(params.arms, s.features.rbf_width)
-    n_agent = params.arms.agent_next.shape[0]
-    n_expert = params.arms.expert_next.shape[0]
-    horizon, n_demos, n_samples = d.horizon, d.n_demos, s.reirl.n_samples
-    n_sweeps, eval_steps, sparse = s.vi.n_sweeps, d.eval_steps, d.visit_counts
+    n_sweeps, eval_steps = s.vi.n_sweeps, d.eval_steps
 
     def _paired_samples(p: ArmsParams, key, n_max):
         return paired_samples(p.arms, key, n_max)
 
-    def expert_demos(p: ArmsParams, key, c):
-        # Optimal expert, uniform tie-breaking, uniform allowed starts; the goal is absorbing (only "stay"
-        # and moves blocked back onto the goal are optimal there), so the demonstrations pad themselves.
-        k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_expert, jnp.int32)
-        traj = mdp.sample_trajectories(k_walk, p.arms.expert_next, p.expert_opt_mask[c], starts, horizon)
-        return p.arms.expert_features[traj]
-
-    def agent_demos(p: ArmsParams, key, c, kind_: str):
-        # "optimal" where a condition has no agent ground truth (b) is the uniform random policy: harmless,
-        # and the report leaves Optimal out of such conditions (condition_has_truth).
-        k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_demos,), 0, n_agent, jnp.int32)
-        mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
-        return mdp.sample_trajectories(k_walk, p.arms.agent_next, mask, starts, horizon)
-
-    def reirl_samples(p: ArmsParams, key):
-        k_start, k_walk = jax.random.split(key)
-        starts = jax.random.randint(k_start, (n_samples,), 0, n_agent, jnp.int32)
-        mask = jnp.ones(p.arms.agent_next.shape, bool)
-        return mdp.sample_trajectories(k_walk, p.arms.agent_next, mask, starts, horizon)
-
-    def trajectory_features(p: ArmsParams, obs, gamma):
-        if kind == "onehot" and sparse:
-            discount = gamma ** jnp.arange(obs.shape[1], dtype=jnp.result_type(gamma, jnp.float32))
-            return reirl.VisitCounts(obs, discount)
-        counts = mdp.discounted_visit_counts(obs, n_agent, gamma)
-        return counts if kind == "onehot" else counts @ p.psi_table
+    def tables(p: ArmsParams) -> tabular.TabularTables:
+        # The expert's goal is absorbing (only "stay" and moves blocked back onto the goal are optimal there), so
+        # the demonstrations pad themselves. "optimal" where a condition has no agent ground truth (b) is the
+        # uniform random policy: harmless, and the report leaves Optimal out of such conditions
+        # (condition_has_truth).
+        a = p.arms
+        return tabular.TabularTables(a.expert_next, a.expert_features, p.expert_opt_mask, a.agent_next,
+                                     p.agent_opt_mask, p.psi_table)
 
     def evaluate(p: ArmsParams, c, theta, theta_half, gamma):
         a = p.arms
         reward = theta if kind == "onehot" else p.psi_table @ theta
         reward_half = theta_half if kind == "onehot" else p.psi_table @ theta_half
         ties = metrics.argmax_ties(reward)
-        V, residual, vi_sweeps = mdp.solve_values(a.agent_next, reward, gamma, n_sweeps, s.vi.tol)
-        policy = mdp.greedy_policy(mdp.bellman_q(a.agent_next, reward, V, gamma), AGENT_STAY)
+        policy, residual, vi_sweeps = tabular.greedy_solution(a.agent_next, reward, gamma, n_sweeps, s.vi.tol,
+                                                              AGENT_STAY)
         successor = mdp.policy_successor(a.agent_next, policy)
         final = mdp.rollout(successor, a.agent_init, eval_steps)
         ends = a.agent_features[final]
@@ -659,11 +624,9 @@ def build(s: Settings) -> Domain:
         feature_map=fmap,
         params=params,
         paired_samples=_paired_samples,
-        expert_demos=expert_demos,
-        agent_demos=agent_demos,
-        reirl_samples=reirl_samples,
-        trajectory_features=trajectory_features,
         evaluate=evaluate,
+        **tabular.demonstration_functions(tables, n_demos=d.n_demos, horizon=d.horizon, n_samples=s.reirl.n_samples,
+                                          kind=kind, implicit=d.visit_counts),
     )
 
 
