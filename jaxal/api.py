@@ -205,8 +205,8 @@ def fit_mapping(
         score=score,
         per_dim_passes=n_passes,
     )
-    maps = _pipeline.fit_mappings(x, y, weight, fold_ids, centre_idx, kernel_mask, hyper, static, linear=False,
-                                  per_dim=bandwidth == "per_dim")
+    data = _lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
+    maps = _pipeline.fit_mappings(data, hyper, static, linear=False, per_dim=bandwidth == "per_dim")
     return _pipeline.proposed_mapping(maps, bandwidth)
 
 

@@ -873,15 +873,16 @@ def bench_lscde(b: Bench) -> None:
     static = lscde.LSCDEStatic(n_folds, fold_size=-(-n // n_folds), per_dim_passes=s.per_dim_passes)
 
     def fit(x, y, c):
-        model, cv = lscde.cross_validate(x, y, w, folds, c, kmask, hyper, static)
+        model, cv = lscde.cross_validate(lscde.LSCDEData(x, y, w, folds, c, kmask), hyper, static)
         return model.alpha, cv.sigma_index, cv.lambda_index
 
     ours1 = jax.jit(fit).lower(Xj[0], Yj[0], Cj[0]).compile()
     oursR = jax.jit(jax.vmap(fit)).lower(Xj, Yj, Cj).compile()
 
     def fit_per_dim(x, y, c):  # the shared CV, then the per-dimension search from its optimum (Proposed (per-dim))
-        _, cv = lscde.cross_validate(x, y, w, folds, c, kmask, hyper, static)
-        model, pd = lscde.refine_per_dim(x, y, w, folds, c, kmask, cv, hyper, static)
+        data = lscde.LSCDEData(x, y, w, folds, c, kmask)
+        _, cv = lscde.cross_validate(data, hyper, static)
+        model, pd = lscde.refine_per_dim(data, cv, hyper, static)
         return model.alpha, pd.scales
 
     pdR = jax.jit(jax.vmap(fit_per_dim)).lower(Xj, Yj, Cj).compile()

@@ -138,8 +138,8 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
             # Paired samples are i.i.d. (or shuffled by the domain), so folds by index are random folds,
             # and a prefix of the samples keeps its folds: the sweep's folds are nested like its samples.
             fold_ids = jnp.arange(n_max) % lscde_static.n_folds
-            maps = pipeline.fit_mappings(x, y, weight, fold_ids, centre_idx, kernel_mask, lscde_hyper, lscde_static,
-                                         per_dim=per_dim)
+            data = lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
+            maps = pipeline.fit_mappings(data, lscde_hyper, lscde_static, per_dim=per_dim)
 
             def method_features(x_demo, f_opt_c, f_rand_c):
                 base = pipeline.Baselines(f_opt_c, f_rand_c)

@@ -78,8 +78,8 @@ def test_fit_mapping__is_the_engine_fit():
                           shuffle_folds=False)
     w = jnp.ones(40)
     idx, mask = lscde.choose_centres(key, w, 30)
-    ref = jax.jit(mapping.fit_lscde_mapping, static_argnums=7)(x, y, w, jnp.arange(40) % 4, idx, mask,
-                                                               lscde.LSCDEHyper(sig, lam), lscde.LSCDEStatic(4))
+    data = lscde.LSCDEData(x, y, w, jnp.arange(40) % 4, idx, mask)
+    ref = jax.jit(mapping.fit_lscde_mapping, static_argnums=2)(data, lscde.LSCDEHyper(sig, lam), lscde.LSCDEStatic(4))
     np.testing.assert_allclose(m.model.alpha, ref.model.alpha, rtol=1e-5, atol=1e-7)
     assert float(m.sigma) == float(ref.model.sigma) and float(m.lam) == float(ref.model.lam)
 

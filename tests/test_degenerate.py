@@ -207,8 +207,8 @@ def _cv(x, y, sigma_grid, lambda_grid, n_folds=4):
     n = x.shape[0]
     centre_idx, mask = lscde.choose_centres(jax.random.key(0), jnp.ones(n), n)
     hyper = lscde.LSCDEHyper(jnp.asarray(sigma_grid, jnp.float32), jnp.asarray(lambda_grid, jnp.float32))
-    return mapping.fit_lscde_mapping(jnp.asarray(x), jnp.asarray(y), jnp.ones(n), jnp.arange(n) % n_folds,
-                                     centre_idx, mask, hyper, lscde.LSCDEStatic(n_folds))
+    data = lscde.LSCDEData(jnp.asarray(x), jnp.asarray(y), jnp.ones(n), jnp.arange(n) % n_folds, centre_idx, mask)
+    return mapping.fit_lscde_mapping(data, hyper, lscde.LSCDEStatic(n_folds))
 
 
 @jax.jit

@@ -147,7 +147,7 @@ def test_lscde__cross_validate_matches_reference(x64, mask_heldout_centres):
         # noise (+-1e-30 or exactly 0 depending on the solver), which decides whether the held-out density is
         # 1/(2 pi sigma^2)^(dy/2) or ~0. Two correct solvers disagree there, so compare where it is well posed.
         sigma_grid = np.logspace(-0.5, 1.5, 7)
-    model, cv = _cv(x, y, np.ones(N), folds, ci, np.ones(B), lscde.LSCDEHyper(sigma_grid, LAMBDA_GRID),
+    model, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sigma_grid, LAMBDA_GRID),
                     lscde.LSCDEStatic(5, mask_heldout_centres=mask_heldout_centres))
     ref = lscde_ref.fit_cv(x, y, folds, ci, sigma_grid, LAMBDA_GRID, 5, mask_heldout_centres=mask_heldout_centres)
     np.testing.assert_allclose(cv.scores, ref["scores"], rtol=1e-9, atol=1e-9)
@@ -167,7 +167,7 @@ def test_lscde__cross_validate_squared_score_is_the_integrated_squared_loss(x64)
     x, y, ci = _data(seed=6, n=24, dx=1, dy=1, b=8)
     folds = np.arange(24) % 3
     sg, lg = np.array([0.4, 0.8]), np.array([0.01, 0.3])
-    _, cv = _cv(x, y, np.ones(24), folds, ci, np.ones(8), lscde.LSCDEHyper(sg, lg),
+    _, cv = _cv(lscde.LSCDEData(x, y, np.ones(24), folds, ci, np.ones(8)), lscde.LSCDEHyper(sg, lg),
                 lscde.LSCDEStatic(3, score="squared"))
     u, v = x[ci], y[ci]
     grid = np.linspace(-10, 12, 4401)[:, None]
@@ -207,7 +207,8 @@ def test_lscde__float32_matches_reference_loosely():
     # the whole CV in float32 scores like float64 (held-out centres masked: well posed at every sigma)
     folds = np.arange(N) % 5
     hyper32 = lscde.LSCDEHyper(SIGMA_GRID7.astype(np.float32), LAMBDA_GRID.astype(np.float32))
-    _, cv32 = _cv(x32, y32, ones_n, folds, ci, ones_b, hyper32, lscde.LSCDEStatic(5, mask_heldout_centres=True))
+    _, cv32 = _cv(lscde.LSCDEData(x32, y32, ones_n, folds, ci, ones_b), hyper32,
+                  lscde.LSCDEStatic(5, mask_heldout_centres=True))
     ref = lscde_ref.fit_cv(x, y, folds, ci, SIGMA_GRID7, LAMBDA_GRID, 5, mask_heldout_centres=True)
     # Compared where float32 can resolve the problem at all: (a) at the smallest sigma the held-out densities sit
     # near the 2.2e-16 floor, where float32 rounding noise in alpha (~1e-7 of max alpha) decides the score; (b) at
@@ -240,7 +241,8 @@ def test_lscde__recovers_a_known_conditional_density(x64):
     x = rng.uniform(-2, 2, (n, 1))
     y = x + 0.3 * rng.standard_normal((n, 1))
     ci = rng.choice(n, b, replace=False)
-    model, _ = _cv(x, y, np.ones(n), np.arange(n) % 5, ci, np.ones(b), lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID),
+    model, _ = _cv(lscde.LSCDEData(x, y, np.ones(n), np.arange(n) % 5, ci, np.ones(b)),
+                   lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID),
                    lscde.LSCDEStatic(5))
     assert 0.1 < float(model.sigma) < 1.0
     grid = np.linspace(-7, 7, 1401)
@@ -312,9 +314,9 @@ def test_lscde__padded_cross_validation_equals_unpadded(x64, mask_heldout_centre
     folds_p = np.random.default_rng(2).integers(0, 5, xp.shape[0])  # padded samples sit in arbitrary folds
     folds_p[real] = folds
     sg = np.logspace(-0.5, 1.5, 7)
-    m0, cv0 = _cv(x, y, np.ones(N), folds, ci, np.ones(B), lscde.LSCDEHyper(sg, LAMBDA_GRID),
+    m0, cv0 = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                   lscde.LSCDEStatic(5, mask_heldout_centres=mask_heldout_centres))
-    m1, cv1 = _cv(xp, yp, weight, folds_p, cip, kmask, lscde.LSCDEHyper(sg, LAMBDA_GRID),
+    m1, cv1 = _cv(lscde.LSCDEData(xp, yp, weight, folds_p, cip, kmask), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                   lscde.LSCDEStatic(5, mask_heldout_centres=mask_heldout_centres))
     np.testing.assert_allclose(cv1.scores, cv0.scores, rtol=1e-10, atol=1e-10)
     assert float(m1.sigma) == float(m0.sigma) and float(m1.lam) == float(m0.lam)
@@ -335,8 +337,8 @@ def test_lscde__fold_size_gathers_the_same_scores(x64, mask_heldout_centres, sco
     sg = np.logspace(-0.5, 1.5, 7)
     kw = dict(mask_heldout_centres=mask_heldout_centres, score=score)
     for data in ((x, y, np.ones(N), folds, ci, np.ones(B)), (xp, yp, weight, folds_p, cip, kmask)):
-        m0, cv0 = _cv(*data, lscde.LSCDEHyper(sg, LAMBDA_GRID), lscde.LSCDEStatic(5, **kw))
-        m1, cv1 = _cv(*data, lscde.LSCDEHyper(sg, LAMBDA_GRID),
+        m0, cv0 = _cv(lscde.LSCDEData(*data), lscde.LSCDEHyper(sg, LAMBDA_GRID), lscde.LSCDEStatic(5, **kw))
+        m1, cv1 = _cv(lscde.LSCDEData(*data), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                       lscde.LSCDEStatic(5, fold_size=int(np.bincount(data[3]).max()), **kw))
         np.testing.assert_allclose(cv1.scores, cv0.scores, rtol=1e-12, atol=1e-12)
         assert int(cv1.sigma_index) == int(cv0.sigma_index) and int(cv1.lambda_index) == int(cv0.lambda_index)
@@ -506,8 +508,10 @@ def test_lscde__per_dim_with_equal_widths_equals_shared(x64):
     # The search with the single scale 1 keeps the shared optimum: same widths, lambda and alpha.
     folds = np.arange(N) % 5
     sg = np.logspace(-0.5, 1.5, 7)
-    m0, cv = _cv(x, y, np.ones(N), folds, ci, np.ones(B), lscde.LSCDEHyper(sg, LAMBDA_GRID), lscde.LSCDEStatic(5))
-    m1, pd = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv, lscde.LSCDEHyper(sg, LAMBDA_GRID, np.array([1.0])),
+    m0, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
+                 lscde.LSCDEStatic(5))
+    m1, pd = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv,
+                     lscde.LSCDEHyper(sg, LAMBDA_GRID, np.array([1.0])),
                      lscde.LSCDEStatic(n_folds=5))
     np.testing.assert_array_equal(m1.sigma, np.full(DX + DY, float(m0.sigma)))
     assert float(m1.lam) == float(m0.lam) and float(pd.score) == float(pd.shared_score)
@@ -522,8 +526,10 @@ def test_lscde__per_dim_search_matches_reference(x64):
     folds = np.arange(N) % 5
     sg = np.logspace(-0.5, 1.5, 7)
     scale_grid = np.logspace(-1, 2, 7)
-    _, cv = _cv(x, y, np.ones(N), folds, ci, np.ones(B), lscde.LSCDEHyper(sg, LAMBDA_GRID), lscde.LSCDEStatic(5))
-    model, pd = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv, lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
+    _, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
+                lscde.LSCDEStatic(5))
+    model, pd = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv,
+                        lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
                         lscde.LSCDEStatic(n_folds=5, per_dim_passes=2))
     ref = lscde_ref.refine_per_dim(x, y, folds, ci, float(sg[int(cv.sigma_index)]), int(cv.lambda_index),
                                    float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, scale_grid, 5, 2)
@@ -558,11 +564,15 @@ def test_lscde__padded_per_dim_search_equals_unpadded(x64):
     folds_p = np.random.default_rng(7).integers(0, 5, xp.shape[0])
     folds_p[real] = folds
     sg, scale_grid = np.logspace(-0.5, 1.5, 7), np.logspace(-1, 2, 7)
-    _, cv0 = _cv(x, y, np.ones(N), folds, ci, np.ones(B), lscde.LSCDEHyper(sg, LAMBDA_GRID), lscde.LSCDEStatic(5))
-    _, cv1 = _cv(xp, yp, weight, folds_p, cip, kmask, lscde.LSCDEHyper(sg, LAMBDA_GRID), lscde.LSCDEStatic(5))
-    m0, pd0 = _refine(x, y, np.ones(N), folds, ci, np.ones(B), cv0, lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
+    _, cv0 = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
+                 lscde.LSCDEStatic(5))
+    _, cv1 = _cv(lscde.LSCDEData(xp, yp, weight, folds_p, cip, kmask), lscde.LSCDEHyper(sg, LAMBDA_GRID),
+                 lscde.LSCDEStatic(5))
+    m0, pd0 = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv0,
+                      lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
                       lscde.LSCDEStatic(n_folds=5))
-    m1, pd1 = _refine(xp, yp, weight, folds_p, cip, kmask, cv1, lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
+    m1, pd1 = _refine(lscde.LSCDEData(xp, yp, weight, folds_p, cip, kmask), cv1,
+                      lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
                       lscde.LSCDEStatic(n_folds=5))
     np.testing.assert_array_equal(pd1.scales, pd0.scales)
     assert float(m1.lam) == float(m0.lam)

@@ -50,7 +50,8 @@ def _fit(x, y, ci, standardize, weight=None, folds=None):
     n = x.shape[0]
     weight = np.ones(n) if weight is None else weight
     folds = np.arange(n) % 5 if folds is None else folds
-    return _fit_lscde(x, y, weight, folds, ci, np.ones(ci.size), lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID),
+    return _fit_lscde(lscde.LSCDEData(x, y, weight, folds, ci, np.ones(ci.size)),
+                      lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID),
                       static=lscde.LSCDEStatic(n_folds=5, standardize=standardize))
 
 
@@ -266,7 +267,7 @@ def test_mapping__per_dim_mapping_in_both_modes(x64):
     dimension's own width)."""
     x, y, ci = _data(seed=7)
     fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
-    lm = fit(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B),
+    lm = fit(lscde.LSCDEData(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B)),
              lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID, np.logspace(-1, 2, 7)),
              static=lscde.LSCDEStatic(n_folds=5, standardize=True), per_dim=True).per_dim
     widths = np.asarray(lm.model.sigma)

@@ -25,7 +25,7 @@ def fitted():
     hyper = lscde.LSCDEHyper(jnp.asarray([0.5, 1.0, 2.0]), jnp.asarray([0.01, 0.1]), jnp.asarray([0.5, 1.0, 10.0]))
     static = lscde.LSCDEStatic(n_folds=3, fold_size=N // 3)
     fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
-    maps = fit(x, y, w, jnp.arange(N) % 3, ci, km, hyper, static=static, per_dim=True)
+    maps = fit(lscde.LSCDEData(x, y, w, jnp.arange(N) % 3, ci, km), hyper, static=static, per_dim=True)
     states = np.stack(np.meshgrid(np.arange(1, 5), np.arange(1, 5), indexing="ij"), -1).reshape(-1, 2)
     feats = features.Features("onehot", jnp.asarray(states, jnp.float32), jnp.ones(()))
     demos = jnp.asarray(x[:8].reshape(2, 4, DX))
@@ -35,9 +35,9 @@ def fitted():
 def test_pipeline__fit_mappings_is_the_shared_fit_and_its_refinement(fitted):
     maps, _, _, (x, y, w, ci, km, hyper, static) = fitted
     folds = jnp.arange(N) % 3
-    shared = mapping.fit_lscde_mapping(x, y, w, folds, ci, km, hyper, static)
+    shared = mapping.fit_lscde_mapping(lscde.LSCDEData(x, y, w, folds, ci, km), hyper, static)
     np.testing.assert_array_equal(maps.shared.model.alpha, shared.model.alpha)
-    refined = mapping.refine_per_dim(shared, x, y, w, folds, ci, km, hyper, static)
+    refined = mapping.refine_per_dim(shared, lscde.LSCDEData(x, y, w, folds, ci, km), hyper, static)
     np.testing.assert_array_equal(maps.per_dim.model.sigma, refined.model.sigma)
     assert maps.per_dim.sigma.shape == (DX + DY,) and maps.shared.sigma.shape == ()
     np.testing.assert_array_equal(maps.linear.A, mapping.fit_linear(x, y, w).A)

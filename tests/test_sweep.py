@@ -43,8 +43,8 @@ TINY_ARGS = [
 def _fit(x, y, weight, centre_idx, kernel_mask, standardize, mask_heldout, score):
     fold_ids = jnp.arange(x.shape[0]) % N_FOLDS
     static = lscde.LSCDEStatic(N_FOLDS, standardize=standardize, mask_heldout_centres=mask_heldout, score=score)
-    return mapping.fit_lscde_mapping(x, y, weight, fold_ids, centre_idx, kernel_mask,
-                                     lscde.LSCDEHyper(SIGMAS, LAMBDAS), static)
+    data = lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
+    return mapping.fit_lscde_mapping(data, lscde.LSCDEHyper(SIGMAS, LAMBDAS), static)
 
 
 @pytest.mark.parametrize(
@@ -101,7 +101,7 @@ def test_sweep__padded_cv_choice_on_grid_samples_equals_unpadded():
     eigendecomposition per (sigma, fold)) picked another (sigma, lambda) in 5 of 20 such fits."""
     n_c, n_max, n_kernels = 10, 200, 100
     sigmas, lambdas = jnp.asarray(config.logspace(-1.5, 1.5, 9)), jnp.asarray(config.logspace(-3, 1, 9))
-    fit = jax.jit(mapping.fit_lscde_mapping, static_argnums=(7,))
+    fit = jax.jit(mapping.fit_lscde_mapping, static_argnums=(2,))
     hyper, static = lscde.LSCDEHyper(sigmas, lambdas), lscde.LSCDEStatic(N_FOLDS)
     choices = []
     for seed in range(20):
@@ -110,9 +110,10 @@ def test_sweep__padded_cv_choice_on_grid_samples_equals_unpadded():
         x = jnp.concatenate([y, jax.random.randint(k_z, (n_max, 1), 1, 16).astype(jnp.float32)], axis=1)
         w = (jnp.arange(n_max) < n_c).astype(jnp.float32)
         ci, km = lscde.choose_centres(k_c, w, n_kernels)
-        pad = fit(x, y, w, jnp.arange(n_max) % N_FOLDS, ci, km, hyper, static)
+        pad = fit(lscde.LSCDEData(x, y, w, jnp.arange(n_max) % N_FOLDS, ci, km), hyper, static)
         ci1, km1 = lscde.choose_centres(k_c, jnp.ones(n_c), n_c)
-        one = fit(x[:n_c], y[:n_c], jnp.ones(n_c), jnp.arange(n_c) % N_FOLDS, ci1, km1, hyper, static)
+        one = fit(lscde.LSCDEData(x[:n_c], y[:n_c], jnp.ones(n_c), jnp.arange(n_c) % N_FOLDS, ci1, km1), hyper,
+                  static)
         choices.append(((int(pad.cv.sigma_index), int(pad.cv.lambda_index)),
                         (int(one.cv.sigma_index), int(one.cv.lambda_index))))
     assert all(p == o for p, o in choices), [c for c in choices if c[0] != c[1]]

@@ -59,6 +59,18 @@ class LSCDEHyper(NamedTuple):
     scale_grid: jax.Array | None = None  # [n_scale] per-dimension multiples of sigma* (``refine_per_dim`` only)
 
 
+class LSCDEData(NamedTuple):
+    """The paired samples of one fit, with their cross-validation folds and kernel centres (padded samples have
+    weight 0 and padded kernels mask 0, so sets of different sizes share one shape)."""
+
+    x: jax.Array  # [n, dx] expert features x^c_i
+    y: jax.Array  # [n, dy] agent features y^c_i
+    sample_weight: jax.Array  # [n] 1 valid / 0 padding
+    fold_ids: jax.Array  # [n] int fold of each sample (only valid samples are ever used)
+    centre_idx: jax.Array  # [b] int indices of the kernel centres among the samples (``choose_centres``)
+    kernel_mask: jax.Array  # [b] 1 real kernel / 0 padding
+
+
 class LSCDEModel(NamedTuple):
     """A fitted LSCDE model."""
 
@@ -346,16 +358,7 @@ def _grid_scores(d: _CVData, widths: jax.Array, lambda_grid: jax.Array) -> jax.A
     return jnp.mean(per_fold, axis=1)
 
 
-def cross_validate(
-    x: jax.Array,
-    y: jax.Array,
-    sample_weight: jax.Array,
-    fold_ids: jax.Array,
-    centre_idx: jax.Array,
-    kernel_mask: jax.Array,
-    hyper: LSCDEHyper,
-    static: LSCDEStatic,
-) -> tuple[LSCDEModel, CVResult]:
+def cross_validate(data: LSCDEData, hyper: LSCDEHyper, static: LSCDEStatic) -> tuple[LSCDEModel, CVResult]:
     """K-fold cross-validation of (sigma, lambda), then a refit on all samples (paper sec. IV-A; docs/design.md 3.1).
 
     The folds x sigma x lambda grid is one vmapped computation: H and h are built once per (sigma, fold) and
@@ -364,9 +367,7 @@ def cross_validate(
     centre is held out.
 
     Args:
-      x: [n, dx], y: [n, dy] paired samples; sample_weight: [n] 1 valid / 0 padding.
-      fold_ids: [n] int fold of each sample (only valid samples are ever used).
-      centre_idx: [b] int indices of the centres among the samples; kernel_mask: [b].
+      data: the paired samples x [n, dx], y [n, dy], their weights, folds and kernel centres (``LSCDEData``).
       hyper: the candidate grids ``sigma_grid`` [n_sigma] and ``lambda_grid`` [n_lambda] (traced: no recompile).
       static: folds, fold size, held-out score and centre masking (``LSCDEStatic``; ``standardize`` and
         ``per_dim_passes`` are not read here).
@@ -375,7 +376,8 @@ def cross_validate(
     """
     _check_score(static)
     sigma_grid, lambda_grid = hyper.sigma_grid, hyper.lambda_grid
-    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, static)
+    x, y, sample_weight, fold_ids, centre_idx, kernel_mask = data
+    d = _CVData(*data, static)
     scores = _grid_scores(d, sigma_grid, lambda_grid)  # [n_sigma, n_lambda]
     flat = jnp.argmin(scores)
     si, li = jnp.divmod(flat, scores.shape[1])
@@ -401,15 +403,7 @@ def _widths(sigma0: jax.Array, scales: jax.Array) -> jax.Array:
 
 
 def refine_per_dim(
-    x: jax.Array,
-    y: jax.Array,
-    sample_weight: jax.Array,
-    fold_ids: jax.Array,
-    centre_idx: jax.Array,
-    kernel_mask: jax.Array,
-    cv: CVResult,
-    hyper: LSCDEHyper,
-    static: LSCDEStatic,
+    data: LSCDEData, cv: CVResult, hyper: LSCDEHyper, static: LSCDEStatic
 ) -> tuple[LSCDEModel, PerDimResult]:
     """Per-dimension widths sigma_d = s_d sigma* by coordinate-wise cross-validation, from the shared optimum.
 
@@ -436,7 +430,8 @@ def refine_per_dim(
     if hyper.scale_grid is None:
         raise ValueError("the per-dimension search needs LSCDEHyper.scale_grid")
     sigma_grid, lambda_grid, scale_grid = hyper
-    d = _CVData(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, static)
+    x, y, sample_weight, fold_ids, centre_idx, kernel_mask = data
+    d = _CVData(*data, static)
     n_dims = x.shape[-1] + y.shape[-1]
     sigma0 = sigma_grid[cv.sigma_index]
     shared_score = cv.scores[cv.sigma_index, cv.lambda_index]

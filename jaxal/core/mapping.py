@@ -150,47 +150,27 @@ def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, stand
     return Standardizer(xm, xs, ym, ys)
 
 
-def _standardised(units: Standardizer, x: jax.Array, y: jax.Array) -> tuple[jax.Array, jax.Array]:
-    return (x - units.x_mean) / units.x_scale, (y - units.y_mean) / units.y_scale
+def _standardised(units: Standardizer, data: lscde.LSCDEData) -> lscde.LSCDEData:
+    return data._replace(x=(data.x - units.x_mean) / units.x_scale, y=(data.y - units.y_mean) / units.y_scale)
 
 
-def fit_lscde_mapping(
-    x: jax.Array,
-    y: jax.Array,
-    sample_weight: jax.Array,
-    fold_ids: jax.Array,
-    centre_idx: jax.Array,
-    kernel_mask: jax.Array,
-    hyper: lscde.LSCDEHyper,
-    static: lscde.LSCDEStatic,
-) -> LSCDEMapping:
-    """Cross-validated LSCDE fit with eq. 5's shared width (Algorithm 1, line 3) on paired samples x [n, dx],
-    y [n, dy], in standardised units when ``static.standardize`` (``lscde.cross_validate``)."""
-    units = fit_standardizer(x, y, sample_weight, static.standardize)
-    xs, ys = _standardised(units, x, y)
-    model, cv = lscde.cross_validate(xs, ys, sample_weight, fold_ids, centre_idx, kernel_mask, hyper, static)
+def fit_lscde_mapping(data: lscde.LSCDEData, hyper: lscde.LSCDEHyper, static: lscde.LSCDEStatic) -> LSCDEMapping:
+    """Cross-validated LSCDE fit with eq. 5's shared width (Algorithm 1, line 3) on paired samples ``data``
+    (x [n, dx], y [n, dy]), in standardised units when ``static.standardize`` (``lscde.cross_validate``)."""
+    units = fit_standardizer(data.x, data.y, data.sample_weight, static.standardize)
+    model, cv = lscde.cross_validate(_standardised(units, data), hyper, static)
     return LSCDEMapping(model, cv, units)
 
 
 def refine_per_dim(
-    shared: LSCDEMapping,
-    x: jax.Array,
-    y: jax.Array,
-    sample_weight: jax.Array,
-    fold_ids: jax.Array,
-    centre_idx: jax.Array,
-    kernel_mask: jax.Array,
-    hyper: lscde.LSCDEHyper,
-    static: lscde.LSCDEStatic,
+    shared: LSCDEMapping, data: lscde.LSCDEData, hyper: lscde.LSCDEHyper, static: lscde.LSCDEStatic
 ) -> LSCDEMapping:
     """The per-dimension mapping from a shared fit of the same data (``lscde.refine_per_dim``), in its units.
 
     The experiment fits the shared mapping once and refines it (``jaxal.core.pipeline.fit_mappings``), so
     ``Proposed`` and ``Proposed (per-dim)`` see the same samples, folds, centres and shared optimum.
     """
-    xs, ys = _standardised(shared.units, x, y)
-    model, per_dim = lscde.refine_per_dim(xs, ys, sample_weight, fold_ids, centre_idx, kernel_mask, shared.cv,
-                                          hyper, static)
+    model, per_dim = lscde.refine_per_dim(_standardised(shared.units, data), shared.cv, hyper, static)
     return LSCDEMapping(model, shared.cv, shared.units, per_dim)
 
 

@@ -43,12 +43,7 @@ class Baselines(NamedTuple):
 
 
 def fit_mappings(
-    x: jax.Array,
-    y: jax.Array,
-    sample_weight: jax.Array,
-    fold_ids: jax.Array,
-    centre_idx: jax.Array,
-    kernel_mask: jax.Array,
+    data: lscde.LSCDEData,
     hyper: lscde.LSCDEHyper,
     static: lscde.LSCDEStatic,
     *,
@@ -61,20 +56,16 @@ def fit_mappings(
     per-dimension mappings differ only in their widths.
 
     Args:
-      sample_weight: [n] 1 valid / 0 padding; fold_ids: [n] fold of each sample; centre_idx [b], kernel_mask [b]:
-        the kernel centres (``lscde.choose_centres``).
+      data: the samples, their weights (1 valid / 0 padding), folds and kernel centres (``lscde.LSCDEData``).
       hyper, static: the LSCDE fit's grids and static settings.
       linear: static, also fit the linear-regression mapping; per_dim: static, also refine to per-dimension widths
         (needs ``hyper.scale_grid``).
     Returns:
       ``Mappings``.
     """
-    shared = mapping.fit_lscde_mapping(x, y, sample_weight, fold_ids, centre_idx, kernel_mask, hyper, static)
-    lin = mapping.fit_linear(x, y, sample_weight) if linear else None
-    refined = None
-    if per_dim:
-        refined = mapping.refine_per_dim(shared, x, y, sample_weight, fold_ids, centre_idx, kernel_mask, hyper,
-                                         static)
+    shared = mapping.fit_lscde_mapping(data, hyper, static)
+    lin = mapping.fit_linear(data.x, data.y, data.sample_weight) if linear else None
+    refined = mapping.refine_per_dim(shared, data, hyper, static) if per_dim else None
     return Mappings(shared, lin, refined)
 
 
