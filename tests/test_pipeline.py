@@ -35,10 +35,12 @@ def fitted():
 def test_pipeline__fit_mappings_is_the_shared_fit_and_its_refinement(fitted):
     maps, _, _, (x, y, w, ci, km, hyper, static) = fitted
     folds = jnp.arange(N) % 3
-    shared = mapping.fit_lscde_mapping(lscde.LSCDEData(x, y, w, folds, ci, km), hyper, static)
+    data = lscde.LSCDEData(x, y, w, folds, ci, km)
+    shared = jax.jit(mapping.fit_lscde_mapping, static_argnums=2)(data, hyper, static)
     np.testing.assert_array_equal(maps.shared.model.alpha, shared.model.alpha)
-    refined = mapping.refine_per_dim(shared, lscde.LSCDEData(x, y, w, folds, ci, km), hyper, static)
+    refined = jax.jit(mapping.refine_per_dim, static_argnums=3)(shared, data, hyper, static)
     np.testing.assert_array_equal(maps.per_dim.model.sigma, refined.model.sigma)
+    np.testing.assert_array_equal(maps.per_dim.model.alpha, refined.model.alpha)
     assert maps.per_dim.sigma.shape == (DX + DY,) and maps.shared.sigma.shape == ()
     np.testing.assert_array_equal(maps.linear.A, mapping.fit_linear(x, y, w).A)
 
