@@ -548,7 +548,7 @@ def test_lscde__per_dim_float32_jit_matches_eager():
     miscompiled the literal per-dimension sum; the kernels use scaled coordinates instead)."""
     x, y, ci = _data(seed=15)
     d = lscde._CVData(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), jnp.ones(N), jnp.arange(N) % 5,
-                      jnp.asarray(ci), jnp.ones(B), 5, False, "nll", 8)
+                      jnp.asarray(ci), jnp.ones(B), lscde.LSCDEStatic(5, fold_size=8))
     cand = np.ones((7, DX + DY), np.float32)
     cand[:, 0] = np.logspace(-1, 2, 7)
     lg = jnp.asarray(LAMBDA_GRID, jnp.float32)
