@@ -19,12 +19,9 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from jaxal import rules
+from jaxal.core import defaults
+from jaxal.core.defaults import BANDWIDTHS, EXPECTATIONS, FEATURE_KINDS, LSCDE_SCORES, METHODS  # noqa: F401
 
-METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random")
-EXPECTATIONS = ("mean", "density")
-FEATURE_KINDS = ("onehot", "identity", "rbf")
-LSCDE_SCORES = ("nll", "squared")
-BANDWIDTHS = ("shared", "per_dim")
 # Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
 # already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
 # not representable in float32.
@@ -101,12 +98,12 @@ class LSCDESettings:
     n_kernels: int = rules.field(100, rules.at_least(1))
     n_folds: int = rules.field(5, rules.at_least(2))  # and at most n_paired: validate_common
     sigma_grid: tuple[float, ...] = rules.field(
-        tuple(logspace(-1.5, 1.5, 9)),
+        defaults.SIGMA_GRID,
         rules.non_empty("a non-empty list of values > 0"),
         rules.Rule(lambda v: rules.real_in(v, *SIGMA_RANGE), _SIGMA, each=True),
     )
     lambda_grid: tuple[float, ...] = rules.field(
-        tuple(logspace(-3, 1, 9)),
+        defaults.LAMBDA_GRID,
         rules.non_empty("a non-empty list of values > 0"),
         rules.Rule(lambda v: rules.real_in(v, *LAMBDA_RANGE), _LAMBDA, each=True),
     )
@@ -119,7 +116,7 @@ class LSCDESettings:
     # steps from a tenth (sharper) to a hundred (the top: "off", a factor above 0.99 over 14 shared widths).
     # The widths they give are clipped to SIGMA_RANGE by the search.
     scale_grid: tuple[float, ...] = rules.field(
-        tuple(logspace(-1, 2, 7)),
+        defaults.SCALE_GRID,
         rules.non_empty(_SCALES),
         rules.Rule(lambda v: rules.real_in(v, *SCALE_RANGE), _SCALES, each=True),
     )
