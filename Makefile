@@ -21,10 +21,13 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check jaxal tests
+	$(BIN)/ruff check jaxal tests benchmarks scripts
 
+# The benchmarks (benchmarks/, not installed; docs/bench.md), run from the repository root; outputs go to bench/ under
+# the current directory. Flags through BENCH_ARGS, e.g. `make bench BENCH_ARGS="--quick --only vi,reirl"`.
+BENCH_ARGS ?=
 bench: $(STAMP)
-	$(BIN)/python -m jaxal.bench
+	$(BIN)/python -m benchmarks.bench $(BENCH_ARGS)
 
 reproduce: $(STAMP)
 	$(BIN)/python -m jaxal.reproduce

@@ -1,4 +1,4 @@
-"""``python -m jaxal.bench --tiny`` runs every group end to end and writes the documented schema (no timing is
+"""``python -m benchmarks.bench --tiny`` runs every group end to end and writes the documented schema (no timing is
 asserted: the numbers of a tiny run mean nothing, and the machine may be loaded)."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ import os
 import subprocess
 import sys
 
-from jaxal import bench
+from benchmarks import bench
 from tests.conftest import REPO
 
 
 def test_bench__tiny_run_writes_the_schema(tmp_path):
     out = tmp_path / "bench"
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    proc = subprocess.run([sys.executable, "-m", "jaxal.bench", "--tiny", "--out", str(out)], cwd=REPO, env=env,
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.bench", "--tiny", "--out", str(out)], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads((out / "latest.json").read_text())

@@ -1,19 +1,13 @@
 """Reward feature maps psi and their expectation under the LSCDE model (jaxal/core/features.py; docs/design.md 3.2):
 closed forms against numerical integration and the float64 oracle tests/reference/lscde_ref.py."""
 
-import sys
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxal.core import features, lscde
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import lscde_ref, mdp_ref  # noqa: E402
+from tests.reference import lscde_ref, mdp_ref
 
 
 @pytest.fixture

@@ -1,9 +1,7 @@
 """Tabular MDP kernels (jaxal/core/mdp.py; docs/design.md 3.4) against tests/reference/mdp_ref.py, the closed
 form of the king-move grid, pymdptoolbox, and NumPy loops."""
 
-import sys
 import warnings
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -14,10 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxal.core import mdp
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import mdp_ref  # noqa: E402
+from tests.reference import mdp_ref
 
 GAMMA = 0.98
 _vi = jax.jit(mdp.value_iteration, static_argnums=3)

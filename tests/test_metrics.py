@@ -1,9 +1,6 @@
 """Metrics (jaxal/core/metrics.py; docs/design.md 3.5): the paper's policy loss with ties, the classical policy
 loss, tied maxima, and the moving average, against tests/reference/mdp_ref.py and NumPy."""
 
-import sys
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,10 +8,7 @@ import pytest
 
 from jaxal.core import mdp, metrics
 from jaxal.domains import grid3d2d
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import mdp_ref  # noqa: E402
+from tests.reference import mdp_ref
 
 GAMMA = 0.98
 SHAPE = (6, 5)

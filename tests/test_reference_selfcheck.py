@@ -1,16 +1,11 @@
 """Self-checks of the float64 NumPy oracles in tests/reference against closed forms, numerical integrals,
 finite differences and pymdptoolbox, so that a disagreement with a JAX kernel points at the kernel."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import grid_ref, lscde_ref, mdp_ref, reirl_ref  # noqa: E402
+from tests.reference import grid_ref, lscde_ref, mdp_ref, reirl_ref
 
 GAMMA = 0.98
 

@@ -1,10 +1,13 @@
-"""``make bench`` = ``python -m jaxal.bench``: jaxal against a Python loop, NumPy and pymdptoolbox, in ONE run.
+"""``make bench`` = ``python -m benchmarks.bench``: jaxal against a Python loop, NumPy and pymdptoolbox, in ONE run.
 
-    python -m jaxal.bench                 # the full bench (paper settings), a few minutes on 2 idle cores
-    python -m jaxal.bench --quick         # fewer repetitions and runs, the paper's shapes: a smoke check
-    python -m jaxal.bench --tiny          # tiny loops and counts (what tests/test_bench.py runs); numbers mean nothing
-    python -m jaxal.bench --only vi,reirl # a subset of the groups: grid cold table3 vi lscde reirl scaling
-    python -m jaxal.bench --out DIR       # where latest.json, latest.md and scaling.png go (default bench/)
+Run from the repository root (the harness and the NumPy references in tests/reference/ are part of the checkout,
+not of the installed package); the outputs go under the current directory, or ``--out``.
+
+    python -m benchmarks.bench                 # the full bench (paper settings), a few minutes on 2 idle cores
+    python -m benchmarks.bench --quick         # fewer repetitions and runs, the paper's shapes: a smoke check
+    python -m benchmarks.bench --tiny          # tiny loops and counts (tests/test_bench.py); numbers mean nothing
+    python -m benchmarks.bench --only vi,reirl # a subset of the groups: grid cold table3 vi lscde reirl scaling
+    python -m benchmarks.bench --out DIR       # where latest.json, latest.md and scaling.png go (default bench/)
 
 Every row that compares two things measures both in this run, after one warm-up call of each, ALTERNATING
 (ours, theirs, ours, theirs, ...), and reports medians; the machine's load changes over minutes, and alternation
@@ -53,12 +56,10 @@ from jaxal import config, experiment, report  # noqa: E402
 from jaxal.core import lscde, mdp, reirl  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
 from jaxal.paths import CONFIG_DIR  # noqa: E402
-
-REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if REPO_DIR not in sys.path:  # tests/reference lives in the repository, not in the installed package
-    sys.path.insert(0, REPO_DIR)
-
 from tests.reference import grid_ref, lscde_ref, reirl_ref  # noqa: E402
+
+# The checkout this file lives in (benchmarks/ is not installed): git revision, cwd of the CLI subprocesses.
+REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 GROUPS = ("grid", "cold", "table3", "vi", "lscde", "reirl", "scaling", "converged")
 REQUIRED_IDS = ("grid_batch_vs_loop", "grid_batch_vs_numpy", "grid_cold_s", "vi20_s", "lscde20_vs_numpy",
@@ -694,7 +695,7 @@ def _converged_vs_fixed(b: Bench, id_: str, s: config.Settings, build, n_reps: i
 def _linkarms_settings(plan: Plan) -> config.Settings:
     from omegaconf import OmegaConf
 
-    arms = OmegaConf.to_container(OmegaConf.load(os.path.join(REPO_DIR, "configs", "domain", "linkarms.yaml")))
+    arms = OmegaConf.to_container(OmegaConf.load(os.path.join(CONFIG_DIR, "domain", "linkarms.yaml")))
     cfg = {"domain": arms["domain"], "reirl": arms.get("reirl", {}),
            "experiment": {"figures": False, "n_reps": plan.n_reps}}
     if plan.name == "tiny":
@@ -1245,7 +1246,7 @@ def run(plan: Plan, out_dir: str, groups: tuple = GROUPS) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m jaxal.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench", description=__doc__.splitlines()[0])
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true", help="fewer repetitions and runs (a smoke check)")
     mode.add_argument("--tiny", action="store_true", help="tiny loops and counts (the test); numbers mean nothing")
