@@ -18,6 +18,9 @@ from jaxal import config, experiment
 from jaxal.cli import EXIT_BAD_CONFIG
 from tests.conftest import REPO, run_cli, tiny_grid_dict
 
+# n_reps = 3 on 2 devices also exercises the padding (a copy of the last key, dropped afterwards). The CLI test below
+# runs the same batch, so the persistent compilation cache the script fills spares it the compile.
+SHARDED = {"experiment.n_reps": 3, "experiment.methods": ["Proposed", "Random"], "domain.goals": [[4, 4, 1]]}
 SCRIPT = r"""
 import json
 import jax
@@ -26,13 +29,13 @@ from jaxal import config, experiment
 from jaxal.cli import enable_compilation_cache
 from jaxal.domains import grid3d2d
 from tests.conftest import tiny_grid_dict
+from tests.test_devices import SHARDED
 
 enable_compilation_cache()  # later runs of this test skip the two compiles
 assert jax.device_count() == 2, jax.devices()
 out, results = {}, {}
 for devices in ("1", "2"):
-    cfg = tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.methods": ["Proposed", "Random"],
-                            "domain.goals": [[4, 4, 1]], "experiment.devices": devices})
+    cfg = tiny_grid_dict(**SHARDED, **{"experiment.devices": devices})
     s = config.load(cfg)
     res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
     results[devices] = res
@@ -54,8 +57,7 @@ def _two_device_env() -> dict:
 
 
 def test_devices__two_devices_give_the_results_of_one():
-    # n_reps = 3 on 2 devices also exercises the padding (a copy of the last key, dropped afterwards). On this
-    # 2-core machine the two CPU shards run in turn (sharding "serial", jaxlib 0.10.2's LAPACK deadlock).
+    # On this 2-core machine the two CPU shards run in turn (sharding "serial", jaxlib 0.10.2's LAPACK deadlock).
     proc = subprocess.run([sys.executable, "-c", SCRIPT], cwd=REPO, env=_two_device_env(), capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -99,7 +101,8 @@ def test_devices__cli_rejects_more_devices_than_available_before_any_work(tmp_pa
 
 def test_devices__cli_splits_a_cpu_into_the_requested_devices(tmp_path, tiny_grid):
     # Without XLA_FLAGS: experiment.devices=2 asks JAX for two CPU devices itself (jax_num_cpu_devices).
-    proc = run_cli([*tiny_grid, "experiment.devices=2", "experiment.n_reps=3"], tmp_path / "run", timeout=240)
+    sharded = [f"{k}={json.dumps(v).replace(' ', '')}" for k, v in SHARDED.items()]
+    proc = run_cli([*tiny_grid, "experiment.devices=2", *sharded], tmp_path / "run", timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert results["environment"]["n_devices"] == 2
