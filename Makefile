@@ -42,4 +42,4 @@ mutate: $(STAMP)
 	$(BIN)/python scripts/mutate.py --budget-s $(MUTATE_BUDGET) --seed $(MUTATE_SEED) --out mutate-latest.json
 
 clean:
-	rm -rf outputs multirun reproduce bench/latest.* .pytest_cache mutate-latest.json
+	rm -rf outputs multirun reproduce bench/latest.* bench/scaling.png .pytest_cache mutate-latest.json
