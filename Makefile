@@ -21,10 +21,13 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check jaxal tests
+	$(BIN)/ruff check jaxal tests benchmarks scripts
 
+# The benchmarks (benchmarks/, not installed; docs/bench.md), run from the repository root; outputs go to bench/ under
+# the current directory. Flags through BENCH_ARGS, e.g. `make bench BENCH_ARGS="--quick --only vi,reirl"`.
+BENCH_ARGS ?=
 bench: $(STAMP)
-	$(BIN)/python -m jaxal.bench
+	$(BIN)/python -m benchmarks.bench $(BENCH_ARGS)
 
 reproduce: $(STAMP)
 	$(BIN)/python -m jaxal.reproduce
@@ -39,4 +42,4 @@ mutate: $(STAMP)
 	$(BIN)/python scripts/mutate.py --budget-s $(MUTATE_BUDGET) --seed $(MUTATE_SEED) --out mutate-latest.json
 
 clean:
-	rm -rf outputs multirun reproduce bench/latest.* .pytest_cache mutate-latest.json
+	rm -rf outputs multirun reproduce bench/latest.* bench/scaling.png .pytest_cache mutate-latest.json
