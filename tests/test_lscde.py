@@ -1,8 +1,6 @@
 """LSCDE kernels (jaxal/core/lscde.py) against the float64 NumPy oracle tests/reference/lscde_ref.py, the literal
 formulas of eq. 5-7, numerical integrals, and a known conditional density (docs/design.md 3.1-3.2)."""
 
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -12,10 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxal.core import lscde
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import lscde_ref  # noqa: E402
+from tests.reference import lscde_ref
 
 SIGMA_GRID = np.logspace(-1.5, 1.5, 9)
 LAMBDA_GRID = np.logspace(-3, 1, 9)

@@ -1,8 +1,6 @@
 """Expert -> agent feature mappings (jaxal/core/mapping.py; docs/design.md 3.1 "Units", 3.2): standardisation, the LSCDE
 mapping in both expectation modes, and linear regression."""
 
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -10,10 +8,7 @@ import numpy as np
 import pytest
 
 from jaxal.core import features, lscde, mapping, pipeline
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import lscde_ref, mdp_ref  # noqa: E402
+from tests.reference import lscde_ref, mdp_ref
 
 N, DX, DY, B = 40, 3, 2, 15
 # Sigmas from 0.3 up: below, with every held-out sample also a centre, the CV score of a held-out sample depends on

@@ -18,7 +18,10 @@ import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # What a source distribution holds (setup.py maps configs/ and sweeps/ into the package).
-SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "jaxal", "configs", "sweeps")
+# The checkout's folders beside the package (benchmarks, tests, examples, scripts) are copied too: the wheel must
+# leave them out.
+SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "jaxal", "configs", "sweeps", "benchmarks", "tests",
+           "examples", "scripts")
 
 
 def _setuptools_version() -> tuple[int, ...] | None:
@@ -66,6 +69,8 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
           for d, _, files in os.walk(os.path.join(REPO, "jaxal")) for f in files if f.endswith(".py")}
     assert py <= names, sorted(py - names)  # every module, the namespace packages (core/, domains/) included
     assert "jaxal/py.typed" in names
+    outside = sorted(n for n in names if n.split("/", 1)[0] in ("benchmarks", "tests", "examples", "scripts"))
+    assert not outside, outside  # the harness, the tests and the example plug-in are not part of the package
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     info = os.path.dirname(meta)
     with zipfile.ZipFile(wheel) as z:

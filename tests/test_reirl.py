@@ -1,8 +1,6 @@
 """REIRL (jaxal/core/reirl.py; docs/design.md 3.3) against the float64 NumPy oracle tests/reference/reirl_ref.py,
 autodiff, and the implicit one-hot feature matrix (VisitCounts) against the dense one."""
 
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -10,10 +8,7 @@ import numpy as np
 import pytest
 
 from jaxal.core import mdp, reirl
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from tests.reference import reirl_ref  # noqa: E402
+from tests.reference import reirl_ref
 
 N, K = 60, 6
 _reirl = jax.jit(reirl.reirl, static_argnames=("static",))
