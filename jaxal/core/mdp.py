@@ -1,8 +1,16 @@
-"""Deterministic tabular MDPs as next-state tables (docs/design.md 3.4).
+"""Tabular MDPs as successor tables (docs/design.md 3.4): deterministic next-state tables, and stochastic ones as
+successor lists with probabilities.
 
-An MDP is ``next_state: int32[S, A]`` (sparse by construction; never a dense S x A x S tensor) with a reward
-on states received in the current state: V(s) = R(s) + gamma max_a V(next_state[s, a]). Value iteration runs
-until converged (a while loop; vmapped, until the slowest member has); the other loops have fixed trip counts.
+A deterministic MDP is ``next_state: int32[S, A]`` (sparse by construction; never a dense S x A x S tensor) with a
+reward on states received in the current state: V(s) = R(s) + gamma max_a V(next_state[s, a]). Value iteration
+runs until converged (a while loop; vmapped, until the slowest member has); the other loops have fixed trip counts.
+
+A stochastic MDP is ``next_state: int32[S, A, B]`` with ``prob: [S, A, B]``: from s under a, branch b leads to
+next_state[s, a, b] with probability prob[s, a, b] (B branches, zero-probability padding where a pair has fewer):
+V(s) = R(s) + gamma max_a sum_b prob[s, a, b] V(next_state[s, a, b]). ``successor_lists`` converts a dense
+P[s, a, s'] to it; ``as_stochastic`` writes a deterministic table as B = 1, prob = 1, on which every stochastic
+function gives the deterministic one's results to the bit (tests/test_stochastic_mdp.py). The deterministic
+functions stay the fast path for [S, A] tables.
 """
 
 from __future__ import annotations
@@ -141,10 +149,14 @@ def near_optimal_actions(Q: jax.Array, rtol: float = TIE_RTOL) -> jax.Array:
 def greedy_policy(Q: jax.Array, stay_action: int, rtol: float = TIE_RTOL) -> jax.Array:
     """Deterministic greedy policy int32[S]: the stay action wins ties, then the lowest index (docs/design.md 3.4).
 
+    ``stay_action`` = -1 (a static int): the MDP has no stay action, the lowest tied index wins.
+
     Letting "stay" win keeps an agent still under a constant reward instead of wandering (or an arm spinning).
     """
     ties = near_optimal_actions(Q, rtol)
     first = jnp.argmax(ties, axis=1)
+    if isinstance(stay_action, int) and stay_action < 0:  # no stay action (gymnasium's FrozenLake): lowest index
+        return first.astype(jnp.int32)
     return jnp.where(ties[:, stay_action], stay_action, first).astype(jnp.int32)
 
 
@@ -213,3 +225,188 @@ def discounted_visit_counts(traj: jax.Array, n_states: int, gamma: jax.Array) ->
     rows = jnp.broadcast_to(jnp.arange(n_traj)[:, None], traj.shape)
     counts = jnp.zeros((n_traj, n_states), discount.dtype)
     return counts.at[rows, traj].add(jnp.broadcast_to(discount, traj.shape))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Stochastic MDPs: successor lists next_state [S, A, B] with probabilities prob [S, A, B]
+
+# Rows of a transition model whose probabilities sum to 1 within this (float32 models, sums of thirds).
+PROB_ATOL = 1e-5
+
+
+def check_successor_lists(next_state, prob, name: str = "prob", atol: float = PROB_ATOL) -> None:
+    """Raise ValueError (naming ``name``) unless next_state int[S, A, B] and prob [S, A, B] are a transition model:
+    the same 3-D shape, successors in 0..S-1, probabilities >= 0 whose rows (s, a) sum to 1 within ``atol``."""
+    ns, p = np.asarray(next_state), np.asarray(prob, np.float64)
+    if ns.ndim != 3 or p.shape != ns.shape:
+        raise ValueError(f"{name}: next_state and prob must both be [S, A, B], got {list(ns.shape)} and "
+                         f"{list(p.shape)}")
+    n_states = ns.shape[0]
+    if ns.size and (ns.min() < 0 or ns.max() >= n_states):
+        raise ValueError(f"{name}: successor states must lie in 0..{n_states - 1}, got {int(ns.min())}.."
+                         f"{int(ns.max())}")
+    if not np.all(np.isfinite(p)) or np.any(p < 0):
+        raise ValueError(f"{name}: probabilities must be finite and >= 0")
+    sums = p.sum(axis=-1)
+    bad = np.argwhere(np.abs(sums - 1.0) > atol)
+    if bad.size:
+        s, a = (int(v) for v in bad[0])
+        raise ValueError(f"{name}: the probabilities of state {s}, action {a} sum to {sums[s, a]:.6g}, not 1 "
+                         f"({len(bad)} such rows)")
+
+
+def successor_lists(P, atol: float = PROB_ATOL, dtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
+    """A dense transition tensor P[s, a, s'] as successor lists (next_state int32[S, A, B], prob [S, A, B] of
+    ``dtype``).
+
+    B is the most successors any (s, a) has; a pair with fewer is padded with its first successor at probability
+    0 (a branch that is never drawn and adds 0 to every expectation). Raises ValueError (naming ``P``) unless P is
+    [S, A, S] with rows summing to 1.
+    """
+    P = np.asarray(P, np.float64)
+    if P.ndim != 3 or P.shape[2] != P.shape[0]:
+        raise ValueError(f"P: a dense transition tensor [S, A, S], got shape {list(P.shape)}")
+    if not np.all(np.isfinite(P)) or np.any(P < 0):
+        raise ValueError("P: probabilities must be finite and >= 0")
+    nonzero = P > 0
+    n_branches = max(int(nonzero.sum(axis=-1).max(initial=0)), 1)
+    # Successors in increasing order first: a stable sort of "is zero" keeps the nonzero ones in index order.
+    order = np.argsort(~nonzero, axis=-1, kind="stable")[..., :n_branches]
+    prob = np.take_along_axis(P, order, axis=-1)
+    next_state = np.where(prob > 0, order, order[..., :1]).astype(np.int32)
+    check_successor_lists(next_state, prob, "P", atol)
+    return next_state, prob.astype(dtype)
+
+
+def dense_transitions(next_state, prob) -> np.ndarray:
+    """The dense P[s, a, s'] of successor lists (repeated successors add up) -> float64[S, A, S]."""
+    ns, p = np.asarray(next_state), np.asarray(prob, np.float64)
+    S, A, _ = ns.shape
+    P = np.zeros((S, A, S))
+    np.add.at(P, (np.arange(S)[:, None, None], np.arange(A)[None, :, None], ns), p)
+    return P
+
+
+def as_stochastic(next_state: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A deterministic next-state table [S, A] as successor lists: ([S, A, 1], prob 1)."""
+    next_state = jnp.asarray(next_state)
+    return next_state[..., None], jnp.ones(next_state.shape + (1,), jnp.result_type(float))
+
+
+def expected_next_values(next_state: jax.Array, prob: jax.Array, V: jax.Array) -> jax.Array:
+    """E[V(s') | s, a] = sum_b prob[s, a, b] V(next_state[s, a, b]) -> [S, A] (V[next] itself when B = 1)."""
+    return jnp.sum(prob.astype(V.dtype) * V[next_state], axis=-1)
+
+
+def bellman_q_stochastic(next_state: jax.Array, prob: jax.Array, reward: jax.Array, V: jax.Array,
+                         gamma: jax.Array) -> jax.Array:
+    """Q(s, a) = R(s) + gamma sum_b prob[s, a, b] V(next_state[s, a, b]) -> [S, A] (``bellman_q`` when B = 1)."""
+    return reward[:, None] + gamma * expected_next_values(next_state, prob, V)
+
+
+def solve_values_stochastic(next_state: jax.Array, prob: jax.Array, reward: jax.Array, gamma: jax.Array,
+                            n_sweeps: int, tol: float = VI_TOL) -> VIResult:
+    """Value iteration V <- R + gamma max_a E[V(s') | s, a] from V = 0 until converged (sec. III-D, stochastic).
+
+    The stopping rule of ``solve_values``: the first sweep whose residual max|V_n - V_(n-1)| is at most ``tol``
+    max|V_n|, or ``n_sweeps`` sweeps. Written for one reward; under ``jax.vmap`` the while loop runs until the
+    slowest member has stopped and freezes the others, so each member gets the values it gets alone. On
+    ``as_stochastic(table)`` every sweep is the deterministic sweep to the bit (a sum over one branch of 1 x V).
+
+    Args:
+      next_state: int32[S, A, B]; prob: [S, A, B]; reward: [S]; gamma: []; n_sweeps: static cap; tol: static
+        relative tolerance.
+    Returns:
+      VIResult.
+    """
+    gamma = jnp.asarray(gamma, reward.dtype)
+
+    def sweep(carry):
+        V, _, sweeps, _ = carry
+        V_new = reward + gamma * jnp.max(expected_next_values(next_state, prob, V), axis=1)
+        residual = jnp.max(jnp.abs(V_new - V))
+        stop = (residual <= tol * jnp.max(jnp.abs(V_new))) | (sweeps + 1 >= n_sweeps)
+        return V_new, residual, sweeps + 1, stop
+
+    init = (jnp.zeros_like(reward), jnp.asarray(jnp.inf, reward.dtype), jnp.zeros((), jnp.int32),
+            jnp.zeros((), bool))
+    V, residual, sweeps, _ = jax.lax.while_loop(lambda c: ~c[3], sweep, init)
+    return VIResult(V, residual, sweeps)
+
+
+def value_iteration_stochastic(next_state: jax.Array, prob: jax.Array, reward: jax.Array, gamma: jax.Array,
+                               n_sweeps: int, tol: float = 0.0) -> tuple[jax.Array, jax.Array]:
+    """(V, residual) of ``solve_values_stochastic`` (tol = 0: the fixed count, as ``value_iteration``)."""
+    out = solve_values_stochastic(next_state, prob, reward, gamma, n_sweeps, tol)
+    return out.values, out.residual
+
+
+def policy_branches(next_state: jax.Array, prob: jax.Array, policy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The successor lists of a deterministic policy: (next_state[s, policy[s]] [S, B], prob[s, policy[s]] [S, B])."""
+    return next_state[jnp.arange(next_state.shape[0]), policy], prob[jnp.arange(prob.shape[0]), policy]
+
+
+def policy_matrix(next_state: jax.Array, prob: jax.Array, policy: jax.Array, dtype=None) -> jax.Array:
+    """The dense transition matrix P_pi[s, s'] of a deterministic policy -> [S, S] (repeated successors add up)."""
+    succ, p = policy_branches(next_state, prob, policy)
+    n_states = next_state.shape[0]
+    rows = jnp.broadcast_to(jnp.arange(n_states)[:, None], succ.shape)
+    dtype = dtype or jnp.result_type(prob, jnp.float32)
+    return jnp.zeros((n_states, n_states), dtype).at[rows, succ].add(p.astype(dtype))
+
+
+def evaluate_policy_stochastic(next_state: jax.Array, prob: jax.Array, policy: jax.Array, reward: jax.Array,
+                               gamma: jax.Array, n_doublings: int = 12) -> jax.Array:
+    """V^pi of a deterministic policy in a stochastic MDP by doubling: V = sum_{t < 2^n} gamma^t P_pi^t R.
+
+    ``evaluate_policy``'s doubling with the dense [S, S] matrix P_pi in place of the successor map: each of the n
+    steps adds gamma^(2^k) P_pi^(2^k) V and squares P_pi (O(S^3) each; tabular sizes). The tail is the
+    deterministic one's (~1e-34 at gamma = 0.98, n = 12). With one branch of probability 1, P_pi^(2^k) is a 0/1
+    matrix with one 1 a row, so every product is a gather: the deterministic values to the bit.
+    """
+    P = policy_matrix(next_state, prob, policy, reward.dtype)
+    hi = jax.lax.Precision.HIGHEST  # no reduced-precision matmuls (TF32 on a GPU): these are the values
+
+    def double(carry, _):
+        value, P_k, discount_k = carry
+        value = value + discount_k * jnp.dot(P_k, value, precision=hi)
+        return (value, jnp.dot(P_k, P_k, precision=hi), discount_k * discount_k), None
+
+    (value, _, _), _ = jax.lax.scan(double, (reward, P, jnp.asarray(gamma, reward.dtype)), None, length=n_doublings)
+    return value
+
+
+def sample_trajectories_stochastic(
+    key: jax.Array, next_state: jax.Array, prob: jax.Array, action_mask: jax.Array, starts: jax.Array, horizon: int
+) -> jax.Array:
+    """Trajectories int32[M, H] of a stochastic MDP, choosing uniformly among the allowed actions of each state.
+
+    As ``sample_trajectories`` (the same action draws from the same key), then the branch is drawn from
+    prob[s, a, :] with a key folded from the step's key; with one branch the trajectories are the deterministic
+    sampler's.
+    """
+    logits = jnp.where(action_mask, 0.0, -jnp.inf).astype(jnp.float32)  # float32: the same draws under x64
+    log_prob = jnp.log(prob.astype(jnp.float32))
+
+    def step(states, k):
+        actions = jax.random.categorical(k, logits[states])
+        branch = jax.random.categorical(jax.random.fold_in(k, 1), log_prob[states, actions])
+        return next_state[states, actions, branch], states
+
+    keys = jax.random.split(key, horizon)
+    _, traj = jax.lax.scan(step, jnp.asarray(starts, next_state.dtype), keys)
+    return traj.T.astype(jnp.int32)
+
+
+def state_distributions(next_state: jax.Array, prob: jax.Array, policy: jax.Array, start: jax.Array,
+                        n_steps: int) -> jax.Array:
+    """The distributions d_t(s) of s_t, t = 0..n_steps, under a deterministic policy from d_0 = ``start`` ->
+    [n_steps + 1, S] (exact: d_(t+1)(s') = sum_s d_t(s) P_pi(s, s'), no sampling)."""
+    succ, p = policy_branches(next_state, prob, policy)
+
+    def step(d, _):
+        d_next = jnp.zeros_like(d).at[succ].add(d[:, None] * p.astype(d.dtype))
+        return d_next, d_next
+
+    _, ds = jax.lax.scan(step, start, None, length=n_steps)
+    return jnp.concatenate([start[None], ds])

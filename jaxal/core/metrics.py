@@ -1,4 +1,5 @@
-"""Evaluation metrics (paper sec. IV-A-2, docs/design.md 3.5): policy loss, terminal state, learning curves."""
+"""Evaluation metrics (paper sec. IV-A-2, docs/design.md 3.5): policy loss, terminal state, learning curves; the
+success probability of a policy in a stochastic MDP."""
 
 from __future__ import annotations
 
@@ -49,6 +50,38 @@ def policy_loss_classic(
     """Classical policy loss mean_s |V*(s) - V^pi_hat(s)| / max_s V*(s) under the TRUE reward (docs/design.md 3.5)."""
     v_pi = mdp.evaluate_policy(next_state, policy, true_reward, gamma)
     return jnp.mean(jnp.abs(v_star - v_pi)) / jnp.max(v_star)
+
+
+def policy_loss_classic_stochastic(
+    next_state: jax.Array, prob: jax.Array, true_reward: jax.Array, v_star: jax.Array, policy: jax.Array,
+    gamma: jax.Array
+) -> jax.Array:
+    """``policy_loss_classic`` in a stochastic MDP (successor lists next_state, prob [S, A, B]): V^pi evaluated
+    exactly under the transition probabilities (``mdp.evaluate_policy_stochastic``)."""
+    v_pi = mdp.evaluate_policy_stochastic(next_state, prob, policy, true_reward, gamma)
+    return jnp.mean(jnp.abs(v_star - v_pi)) / jnp.max(v_star)
+
+
+def success_probability(next_state: jax.Array, prob: jax.Array, policy: jax.Array, start: jax.Array,
+                        goal: jax.Array, n_steps: int) -> jax.Array:
+    """P(the goal state is reached within ``n_steps`` steps) following a deterministic policy from the start
+    distribution ``start`` [S] in a stochastic MDP (successor lists [S, A, B]), computed exactly.
+
+    The state distribution is pushed through P_pi with the goal made absorbing: the probability mass that reaches
+    the goal is taken out and counted, so what the policy does after the goal does not matter (an episode that
+    succeeds there, as a rollout that stops at the first visit).
+    """
+    succ, p = mdp.policy_branches(next_state, prob, policy)
+    at_goal = jax.nn.one_hot(goal, start.shape[0], dtype=start.dtype)
+
+    def step(carry, _):
+        d, hit = carry
+        hit = hit + jnp.sum(d * at_goal)
+        d = d * (1 - at_goal)
+        return (jnp.zeros_like(d).at[succ].add(d[:, None] * p.astype(d.dtype)), hit), None
+
+    (d, hit), _ = jax.lax.scan(step, (start, jnp.zeros((), start.dtype)), None, length=n_steps)
+    return hit + jnp.sum(d * at_goal)
 
 
 def moving_average(x: jax.Array, window: int) -> jax.Array:
