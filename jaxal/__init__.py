@@ -5,7 +5,8 @@ p(y|x) from paired samples, eq. (7) gives the demonstrations' feature expectatio
 estimates a reward, and value iteration (or DPG) turns it into a policy.
 
 The public Python API (``jaxal.fit_mapping``, ``jaxal.reirl``, ``jaxal.value_iteration``,
-``jaxal.apprenticeship``, ...) lives in ``jaxal.api`` and is documented in ``docs/api.md``. It is loaded on
+``jaxal.apprenticeship``, ...) lives in ``jaxal.api`` and is documented in ``docs/api.md``; ``jaxal.from_gymnasium``
+(``jaxal.gym``, docs/gymnasium.md) reads a gymnasium environment's transition model. It is loaded on
 first use, so ``python -m jaxal`` (and a bad-config exit) does not pay for importing JAX up front.
 """
 
@@ -40,6 +41,8 @@ if TYPE_CHECKING:
     from jaxal.api import tabular_mdp as tabular_mdp
     from jaxal.api import trajectory_features as trajectory_features
     from jaxal.api import value_iteration as value_iteration
+    from jaxal.gym import GymnasiumMDP as GymnasiumMDP
+    from jaxal.gym import from_gymnasium as from_gymnasium
 
 _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packaging.py holds them equal)
     "DEFAULT_LAMBDA_GRID",
@@ -68,7 +71,9 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
     "value_iteration",
 )
 
-__all__ = ["__version__", *_API]
+_GYM = ("GymnasiumMDP", "from_gymnasium")  # jaxal.gym: gymnasium environments as tabular learners
+
+__all__ = ["__version__", *_API, *_GYM]
 
 
 def __getattr__(name: str):
@@ -76,8 +81,12 @@ def __getattr__(name: str):
         from jaxal import api
 
         return getattr(api, name)
+    if name in _GYM:
+        from jaxal import gym
+
+        return getattr(gym, name)
     raise AttributeError(f"module 'jaxal' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_API))
+    return sorted(set(globals()) | set(_API) | set(_GYM))

@@ -24,6 +24,7 @@ LAYERS = {
     "jaxal.rules": 2,
     "jaxal.registry": 2,
     "jaxal.domains.base": 2,
+    "jaxal.gym": 2,  # gymnasium models as tabular MDPs: below the domains, which read them
     "jaxal.domains": 3,
     "jaxal.experiment": 4,
     "jaxal.report": 4,

@@ -1,0 +1,126 @@
+"""gymnasium environments as tabular learners: ``from_gymnasium(env)`` reads the transition model that gymnasium's
+toy-text environments (FrozenLake, CliffWalking, Taxi) expose as ``env.unwrapped.P`` into the successor lists of
+``jaxal.core.mdp`` (docs/gymnasium.md).
+
+``P[s][a]`` is a list of ``(probability, next state, reward, terminated)`` tuples. gymnasium itself is imported only
+to check the spaces (it is an optional dependency: an environment exists only where it is installed).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from jaxal.core import mdp
+
+# Resets used to estimate the start distribution of an environment that does not publish it.
+N_RESETS = 1000
+
+
+class GymnasiumMDP(NamedTuple):
+    """A discrete gymnasium environment's transition model as a stochastic tabular MDP (host NumPy arrays).
+
+    Fields:
+      next_state: int32[S, A, B] successor lists (B: the most outcomes of any (s, a); padding has probability 0).
+      prob: float32[S, A, B] their probabilities (each row (s, a) sums to 1).
+      reward: float32[S, A, B] the environment's reward of each transition (the ground truth, if wanted).
+      done: bool[S, A, B] whether the transition ends the episode (gymnasium's ``terminated``).
+      terminal: bool[S] the states a terminating transition enters; with ``absorbing`` their rows are self-loops
+        of reward 0, so a trajectory that ends stays where it ended.
+      start: float64[S] the start distribution d_0 (``initial_state_distrib``, or the frequencies of resets).
+    """
+
+    next_state: np.ndarray
+    prob: np.ndarray
+    reward: np.ndarray
+    done: np.ndarray
+    terminal: np.ndarray
+    start: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.next_state.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.next_state.shape[1]
+
+
+def _discrete_size(space: Any, name: str) -> int:
+    from gymnasium import spaces
+
+    if not isinstance(space, spaces.Discrete):
+        raise ValueError(f"{name}: a Discrete space is needed (a tabular learner), got {space!r}")
+    if int(space.start) != 0:
+        raise ValueError(f"{name}: a Discrete space starting at 0 is needed, got start={int(space.start)}")
+    return int(space.n)
+
+
+def _start_distribution(env: Any, n_states: int, n_resets: int) -> np.ndarray:
+    isd = getattr(env.unwrapped, "initial_state_distrib", None)
+    if isd is not None:
+        start = np.asarray(isd, np.float64).reshape(-1)
+        if start.shape != (n_states,) or np.any(start < 0) or abs(start.sum() - 1.0) > mdp.PROB_ATOL:
+            raise ValueError(f"env.unwrapped.initial_state_distrib: a distribution over the {n_states} states, "
+                             f"got shape {list(start.shape)} summing to {start.sum():.6g}")
+        return start
+    counts = np.zeros(n_states)
+    for seed in range(n_resets):
+        obs, _ = env.reset(seed=seed)
+        counts[int(obs)] += 1
+    return counts / counts.sum()
+
+
+def from_gymnasium(env: Any, *, absorbing: bool = True, n_resets: int = N_RESETS) -> GymnasiumMDP:
+    """The transition model of a discrete gymnasium environment with a model ``env.unwrapped.P``.
+
+    Args:
+      env: a gymnasium environment (wrappers allowed) with Discrete observation and action spaces, e.g.
+        ``gymnasium.make("FrozenLake-v1", map_name="8x8", is_slippery=True)``.
+      absorbing: make the states entered by a terminating transition absorbing (a self-loop of reward 0), the
+        tabular form of an episode's end; False keeps the rows ``P`` gives them (FrozenLake's holes and goal are
+        self-loops already, CliffWalking's goal and Taxi's drop-off states are not).
+      n_resets: resets (seeds 0..n_resets-1) that estimate d_0 when the environment has no
+        ``initial_state_distrib``.
+    Returns:
+      ``GymnasiumMDP``: next_state, prob, reward, done [S, A, B], terminal [S], start [S].
+    Raises:
+      ValueError naming what is wrong: ``env`` (no ``P``), ``env.observation_space`` / ``env.action_space`` (not
+      Discrete), ``env.unwrapped.P`` (a state or action missing, or probabilities that do not sum to 1).
+    """
+    table = getattr(getattr(env, "unwrapped", env), "P", None)
+    if table is None:
+        raise ValueError(f"env: {type(getattr(env, 'unwrapped', env)).__name__} has no transition model "
+                         f"env.unwrapped.P (the toy-text environments have one: FrozenLake, CliffWalking, Taxi)")
+    n_states = _discrete_size(env.observation_space, "env.observation_space")
+    n_actions = _discrete_size(env.action_space, "env.action_space")
+    rows = []
+    for s in range(n_states):
+        if s not in table:
+            raise ValueError(f"env.unwrapped.P: no entry for state {s} of {n_states}")
+        for a in range(n_actions):
+            outcomes = table[s].get(a) if hasattr(table[s], "get") else None
+            if not outcomes:
+                raise ValueError(f"env.unwrapped.P: no outcomes for state {s}, action {a}")
+            rows.append([(float(p), int(s2), float(r), bool(t)) for p, s2, r, t in outcomes])
+    n_branches = max(len(r) for r in rows)
+    shape = (n_states, n_actions, n_branches)
+    next_state, prob = np.zeros(shape, np.int32), np.zeros(shape, np.float64)
+    reward, done = np.zeros(shape, np.float32), np.zeros(shape, bool)
+    for i, outcomes in enumerate(rows):
+        s, a = divmod(i, n_actions)
+        for b in range(n_branches):
+            p, s2, r, t = outcomes[b] if b < len(outcomes) else (0.0, outcomes[0][1], 0.0, outcomes[0][3])
+            next_state[s, a, b], prob[s, a, b], reward[s, a, b], done[s, a, b] = s2, p, r, t
+    mdp.check_successor_lists(next_state, prob, "env.unwrapped.P")
+    terminal = np.zeros(n_states, bool)
+    terminal[next_state[done & (prob > 0)]] = True
+    if absorbing:
+        next_state[terminal] = np.arange(n_states, dtype=np.int32)[terminal, None, None]
+        prob[terminal] = 0.0
+        prob[terminal, :, 0] = 1.0
+        reward[terminal] = 0.0
+        done[terminal] = True
+    start = _start_distribution(env, n_states, n_resets)
+    return GymnasiumMDP(next_state, prob.astype(np.float32), reward, done, terminal, start)
