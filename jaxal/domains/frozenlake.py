@@ -1,0 +1,309 @@
+"""An expert on a metric grid, a learner on gymnasium's slippery FrozenLake (docs/gymnasium.md).
+
+Expert: the lake's cells seen as positions in metres in a rotated and scaled frame, x = cell_m R(angle) (col,
+n_rows - 1 - row); five deterministic moves (stay, left, down, right, up) that never enter a hole (the move stays
+put); reward 1 at the goal cell. Learner: ``FrozenLake-v1`` (``map_name``, ``is_slippery``) through
+``jaxal.from_gymnasium``: 4 actions whose outcomes slip to either side with probability 1/3 each, holes and the
+lake's own goal G absorbing; features y = (row, col), reward features psi(y) (one-hot by default). The learner's
+ground truth for goal g is "reach g": reward 1 in g, V* and the policy losses from the stochastic model, and the
+success rate P(g is reached within ``eval_steps`` steps from the environment's start cell) computed exactly under
+the environment's dynamics (tests/test_frozenlake.py rolls the learned policies out with ``env.step`` as well).
+Paired samples: a cell drawn uniformly, seen by both (x in metres, y = (row, col)). Demonstrations, REIRL's
+samples and the baselines start uniformly on the cells that are neither holes nor G.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxal import gym as jgym
+from jaxal import rules
+from jaxal.config import ConfigError, Settings, validate_common
+from jaxal.core import features, mdp, metrics
+from jaxal.domains import tabular
+from jaxal.domains.base import Domain, DomainSpec, TableSpec
+
+MAPS = ("4x4", "8x8")
+# The expert's moves (d_row, d_col); index 0 stays, the others are FrozenLake's LEFT, DOWN, RIGHT, UP.
+EXPERT_MOVES = np.array([(0, 0), (0, -1), (1, 0), (0, 1), (-1, 0)])
+
+
+@dataclass(frozen=True)
+class Config:
+    """``domain.*`` keys of the FrozenLake domain (configs/domain/frozenlake.yaml)."""
+
+    name: str = "frozenlake"
+    map_name: str = rules.field("8x8", rules.one_of(MAPS))
+    is_slippery: bool = True
+    goals: tuple[Any, ...] = rules.field(  # (row, col) from 0, on the map and not a hole: validate
+        ((0, 7), (4, 0), (5, 7)), rules.non_empty("a non-empty list of goals")
+    )
+    expert_cell_m: float = rules.field(0.5, rules.Rule(lambda v: rules.real_in(v, 1e-3, 1e3),
+                                                       "a number in [0.001, 1000] (metres per cell)"))
+    expert_angle_deg: float = rules.field(30.0, rules.Rule(lambda v: rules.real_in(v, -360.0, 360.0),
+                                                           "a number in [-360, 360] (degrees)"))
+    eval_steps: int = rules.field(100, rules.at_least(1))  # FrozenLake-v1's own episode limit
+    n_paired: int = 60
+    n_demos: int = 30
+    horizon: int = 40
+
+
+def lake(map_name: str) -> np.ndarray:
+    """The map's cells as bytes [n_rows, n_cols] (b"S", b"F", b"H", b"G"), gymnasium's own ``desc``."""
+    from gymnasium.envs.toy_text.frozen_lake import MAPS as GYM_MAPS
+
+    return np.asarray([list(row) for row in GYM_MAPS[map_name]], dtype="S1")
+
+
+def make_env(d: Config):
+    """The learner's gymnasium environment."""
+    import gymnasium
+
+    return gymnasium.make("FrozenLake-v1", map_name=d.map_name, is_slippery=bool(d.is_slippery))
+
+
+def validate(s: Settings) -> None:
+    """The cross-field rules on top of ``validate_common``: goals on the map, not on a hole, no repeats."""
+    d = s.domain
+    sweep = s.experiment.sweep.n_paired
+    validate_common(s, max(sweep) if sweep else d.n_paired, d.n_demos, d.horizon)
+    if importlib.util.find_spec("gymnasium") is None:
+        raise ConfigError("domain", d.name, "needs the gymnasium package (pip install 'gymnasium>=1.0')")
+    cells = lake(d.map_name)
+    n_rows, n_cols = cells.shape
+    for g in d.goals:
+        ok = (isinstance(g, tuple | list) and len(g) == 2
+              and all(isinstance(v, int) and not isinstance(v, bool) for v in g)
+              and 0 <= g[0] < n_rows and 0 <= g[1] < n_cols)
+        if not ok:
+            raise ConfigError("domain.goals", list(g) if isinstance(g, tuple | list) else g,
+                              f"goals [row, col] on the {d.map_name} map: integers from 0 to {n_rows - 1}, "
+                              f"{n_cols - 1}")
+        if cells[g[0], g[1]] == b"H":
+            raise ConfigError("domain.goals", list(g), f"a cell of the {d.map_name} map that is not a hole")
+    labels = [condition_label(g) for g in d.goals]
+    if len(set(labels)) != len(labels):
+        raise ConfigError("domain.goals", [list(g) for g in d.goals], "no repeated goal (each goal is a table column)")
+
+
+def condition_label(goal) -> str:
+    return "(" + ",".join(str(int(v)) for v in goal) + ")"
+
+
+class LakeParams(NamedTuple):
+    """Arrays of the FrozenLake domain (built once per configuration)."""
+
+    expert_next: jax.Array  # [S, 5] int32 deterministic moves
+    expert_features: jax.Array  # [S, 2] positions in metres
+    expert_opt_mask: jax.Array  # [C, S, 5] bool
+    agent_next: jax.Array  # [S, 4, B] int32 successor lists of the environment
+    agent_prob: jax.Array  # [S, 4, B] their probabilities
+    agent_features: jax.Array  # [S, 2] (row, col)
+    agent_opt_mask: jax.Array  # [C, S, 4] bool optimal learner actions for "reward 1 in g"
+    agent_goal: jax.Array  # [C] int32
+    psi_table: jax.Array  # [S, K]
+    loss_table: jax.Array  # [C, S] policy loss L(g_c, g') for every candidate g'
+    v_star: jax.Array  # [C, S] optimal values under the true reward
+    start: jax.Array  # [S] the environment's start distribution d_0
+    sample_start: jax.Array  # [S] uniform over the cells that are neither holes nor G (walks start there)
+
+
+def expert_positions(cells: np.ndarray, cell_m: float, angle_deg: float) -> np.ndarray:
+    """Each cell's position in metres in the expert's frame -> float32[S, 2] (C order over (row, col))."""
+    n_rows, n_cols = cells.shape
+    rows, cols = np.divmod(np.arange(n_rows * n_cols), n_cols)
+    east_north = np.stack([cols, n_rows - 1 - rows], axis=1).astype(np.float64)
+    a = math.radians(angle_deg)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    return (cell_m * east_north @ rot.T).astype(np.float32)
+
+
+def expert_next_state(cells: np.ndarray) -> np.ndarray:
+    """The expert's deterministic moves int32[S, 5]: clipped at the border, a move into a hole stays put."""
+    n_rows, n_cols = cells.shape
+    rows, cols = np.divmod(np.arange(n_rows * n_cols), n_cols)
+    r2 = np.clip(rows[:, None] + EXPERT_MOVES[None, :, 0], 0, n_rows - 1)
+    c2 = np.clip(cols[:, None] + EXPERT_MOVES[None, :, 1], 0, n_cols - 1)
+    dest = r2 * n_cols + c2
+    hole = (cells.reshape(-1) == b"H")[dest]
+    return np.where(hole, np.arange(n_rows * n_cols)[:, None], dest).astype(np.int32)
+
+
+def _stochastic_optimal(next_state, prob, goals, gamma, n_sweeps):
+    """Optimal actions and values for reward 1 at each goal in the learner's stochastic model."""
+    n_states = next_state.shape[0]
+
+    def one(g):
+        reward = jax.nn.one_hot(g, n_states)
+        V, _ = mdp.value_iteration_stochastic(next_state, prob, reward, gamma, n_sweeps)
+        return mdp.near_optimal_actions(mdp.bellman_q_stochastic(next_state, prob, reward, V, gamma)), V
+
+    return jax.lax.map(one, goals)
+
+
+def build_params(s: Settings) -> LakeParams:
+    """The expert's and the learner's tables, optimal policies and policy-loss tables (computed once)."""
+    d = s.domain
+    gamma = jnp.asarray(s.reirl.gamma, jnp.float32)
+    cells = lake(d.map_name)
+    n_cols = cells.shape[1]
+    model = jgym.from_gymnasium(make_env(d))
+    flat = cells.reshape(-1)
+    goals = np.asarray([int(r) * n_cols + int(c) for r, c in d.goals], np.int32)
+    ex_next = expert_next_state(cells)
+    ex_mask, _ = tabular.optimal_masks(jnp.asarray(ex_next), jnp.asarray(goals), gamma, s.vi.n_sweeps)
+    agent_next, agent_prob = jnp.asarray(model.next_state), jnp.asarray(model.prob)
+    opt = jax.jit(_stochastic_optimal, static_argnums=4)
+    ag_mask, v_star = opt(agent_next, agent_prob, jnp.asarray(goals), gamma, s.vi.n_sweeps)
+    # Vbar_g' = V_g' / max V_g' for every candidate goal g' (the paper's policy loss, sec. IV-A-2).
+    _, v_all = opt(agent_next, agent_prob, jnp.arange(flat.size, dtype=jnp.int32), gamma, s.vi.n_sweeps)
+    vbar = v_all / jnp.max(v_all, axis=1, keepdims=True)
+    rows, cols = np.divmod(np.arange(flat.size), n_cols)
+    agent_features = np.stack([rows, cols], axis=1).astype(np.float32)
+    fmap = feature_map(agent_features, s.features.rbf_width)
+    psi_table = jax.vmap(lambda y: features.psi(s.features.kind, fmap, y))(jnp.asarray(agent_features))
+    walkable = ~np.isin(flat, [b"H", b"G"])
+    return LakeParams(
+        expert_next=jnp.asarray(ex_next),
+        expert_features=jnp.asarray(expert_positions(cells, d.expert_cell_m, d.expert_angle_deg)),
+        expert_opt_mask=ex_mask,
+        agent_next=agent_next,
+        agent_prob=agent_prob,
+        agent_features=jnp.asarray(agent_features),
+        agent_opt_mask=ag_mask,
+        agent_goal=jnp.asarray(goals),
+        psi_table=psi_table,
+        loss_table=metrics.policy_loss_table(vbar, jnp.asarray(goals)),
+        v_star=v_star,
+        start=jnp.asarray(model.start, jnp.float32),
+        sample_start=jnp.asarray(walkable / walkable.sum(), jnp.float32),
+    )
+
+
+def feature_map(agent_features: np.ndarray, rbf_width: float) -> features.FeatureMap:
+    """psi over the lake: onehot/rbf centres on the cells (row, col)."""
+    return features.FeatureMap(jnp.asarray(agent_features, jnp.float32), jnp.asarray(rbf_width, jnp.float32))
+
+
+def learner_model(p: LakeParams) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The learner's tabular model for a reward stage that needs one: (next_state [S, 4, B], prob [S, 4, B],
+    psi_table [S, K], d_0 [S] of the demonstrations and samples); their horizon is ``domain.horizon``."""
+    return p.agent_next, p.agent_prob, p.psi_table, p.sample_start
+
+
+def greedy_policy(p: LakeParams, reward: jax.Array, gamma: jax.Array, n_sweeps: int, tol: float):
+    """Forward RL on a state reward in the learner's stochastic model (Algorithm 1, line 6): value iteration until
+    converged, then the greedy policy (FrozenLake has no stay action: the lowest tied index wins).
+
+    Returns:
+      (policy int32 [S], value iteration's last residual [], sweeps used []).
+    """
+    out = mdp.solve_values_stochastic(p.agent_next, p.agent_prob, reward, gamma, n_sweeps, tol)
+    q = mdp.bellman_q_stochastic(p.agent_next, p.agent_prob, reward, out.values, gamma)
+    return mdp.greedy_policy(q, -1), out.residual, out.sweeps
+
+
+def _walks(key, next_state, prob, mask, start, n, horizon):
+    k_start, k_walk = jax.random.split(key)
+    starts = jax.random.categorical(k_start, jnp.log(start), shape=(n,)).astype(jnp.int32)
+    return mdp.sample_trajectories_stochastic(k_walk, next_state, prob, mask, starts, horizon)
+
+
+def build(s: Settings) -> Domain:
+    """The FrozenLake domain as a ``Domain``."""
+    d = s.domain
+    kind = s.features.kind
+    params = build_params(s)
+    fmap = feature_map(np.asarray(params.agent_features), s.features.rbf_width)
+    n_states = params.agent_next.shape[0]
+    horizon, n_demos, n_sweeps, eval_steps = d.horizon, d.n_demos, s.vi.n_sweeps, d.eval_steps
+    expert_prob = jnp.ones(params.expert_next.shape + (1,), jnp.float32)  # deterministic: one branch
+
+    def paired_samples(p: LakeParams, key, n_max):
+        idx = jax.random.randint(key, (n_max,), 0, n_states, jnp.int32)
+        return p.expert_features[idx], p.agent_features[idx]
+
+    def expert_demos(p: LakeParams, key, c):
+        traj = _walks(key, p.expert_next[..., None], expert_prob, p.expert_opt_mask[c], p.sample_start, n_demos,
+                      horizon)
+        return p.expert_features[traj]
+
+    def agent_demos(p: LakeParams, key, c, kind_: str):
+        mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
+        return _walks(key, p.agent_next, p.agent_prob, mask, p.sample_start, n_demos, horizon)
+
+    def reirl_samples(p: LakeParams, key):
+        mask = jnp.ones(p.agent_next.shape[:2], bool)
+        return _walks(key, p.agent_next, p.agent_prob, mask, p.sample_start, s.reirl.n_samples, horizon)
+
+    def trajectory_features(p: LakeParams, obs, gamma):
+        return tabular.visit_features(obs, n_states, gamma, kind, p.psi_table)
+
+    def evaluate(p: LakeParams, c, theta, theta_half, gamma):
+        reward = p.psi_table @ theta
+        ties = metrics.argmax_ties(reward)
+        terminal = metrics.tied_mean(p.agent_features, reward)
+        policy, residual, vi_sweeps = greedy_policy(p, reward, gamma, n_sweeps, s.vi.tol)
+        true_reward = jax.nn.one_hot(p.agent_goal[c], n_states, dtype=reward.dtype)
+        classic = metrics.policy_loss_classic_stochastic(p.agent_next, p.agent_prob, true_reward, p.v_star[c],
+                                                         policy, gamma)
+        success = metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, p.agent_goal[c],
+                                              eval_steps)
+        return {
+            "policy_loss_1e-2": 100.0 * metrics.policy_loss(p.loss_table[c], reward),
+            "policy_loss_classic": classic,
+            "success_rate": success,
+            "terminal_row": terminal[0],
+            "terminal_col": terminal[1],
+            "constant_reward": jnp.all(ties),
+            "argmax_stable": jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
+            "vi_residual": residual,
+            "vi_sweeps": vi_sweeps,
+        }
+
+    labels = tuple(condition_label(g) for g in d.goals)
+    return Domain(
+        name="frozenlake",
+        condition_labels=labels,
+        condition_has_truth=tuple(True for _ in labels),
+        feature_kind=kind,
+        feature_map=fmap,
+        params=params,
+        paired_samples=paired_samples,
+        expert_demos=expert_demos,
+        agent_demos=agent_demos,
+        reirl_samples=reirl_samples,
+        trajectory_features=trajectory_features,
+        evaluate=evaluate,
+    )
+
+
+def tables(s: Settings) -> list:
+    """Policy loss (the paper's and the classical form), the success rate under the environment's dynamics, and
+    the terminal state; a sweep writes one policy-loss table per metric."""
+    if s.experiment.sweep.n_paired is not None:
+        return [
+            TableSpec(s.experiment.name, "FrozenLake: policy loss L [1e-2] for the number of paired samples",
+                      ("policy_loss_1e-2",), {}, 2),
+            TableSpec(f"{s.experiment.name}_success", "FrozenLake: success rate for the number of paired samples",
+                      ("success_rate",), {}, 3),
+        ]
+    return [
+        TableSpec("table1", "FrozenLake: policy loss L [1e-2] (stochastic model)", ("policy_loss_1e-2",), {}, 2),
+        TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*, stochastic model)",
+                  ("policy_loss_classic",), {}, 4),
+        TableSpec("table_success", f"Success rate: P(goal reached within {s.domain.eval_steps} steps from the "
+                  "start cell) under FrozenLake's own dynamics", ("success_rate",), {}, 3),
+        TableSpec("table2", "Terminal state (cell of highest estimated reward)", ("terminal_row", "terminal_col"),
+                  {"terminal_row": "row", "terminal_col": "col"}, 1),
+    ]
+
+
+SPEC = DomainSpec(name="frozenlake", Config=Config, validate=validate, build=build, tables=tables)

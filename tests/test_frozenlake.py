@@ -1,0 +1,161 @@
+"""The FrozenLake domain (jaxal/domains/frozenlake.py): its tables, its config rules, the batch at tiny sizes, and
+the success rate of learned policies computed from the model against rollouts with gymnasium's own env.step."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxal import config, experiment, registry
+from jaxal.core import mdp, metrics
+from jaxal.domains import frozenlake as fl
+
+
+def tiny_lake_dict(**overrides) -> dict:
+    cfg = {
+        "domain": {"name": "frozenlake", "goals": [[0, 7], [5, 7]], "n_paired": 30, "n_demos": 10, "horizon": 30},
+        "lscde": {"n_kernels": 30, "sigma_grid": [0.3, 1.0, 3.0], "lambda_grid": [0.01, 0.1, 1.0]},
+        "reirl": {"n_samples": 300, "n_iters": 200},
+        "vi": {"n_sweeps": 1000},  # about 490 sweeps to vi.tol at gamma 0.98
+        "experiment": {"n_reps": 2, "figures": False, "methods": ["Proposed", "LinearRegression", "Optimal",
+                                                                  "Random"]},
+    }
+    for key, value in overrides.items():
+        section, name = key.split(".", 1)
+        cfg.setdefault(section, {})[name] = value
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def batch():
+    s = config.load(tiny_lake_dict())
+    dom = registry.get("frozenlake").build(s)
+    return s, dom, experiment.run_batch(dom, s, config.dynamic(s))
+
+
+def test_frozenlake__is_registered_and_its_yaml_loads():
+    assert "frozenlake" in registry.names()
+    assert registry.get("frozenlake") is fl.SPEC
+    s = config.load({"domain": {"name": "frozenlake"}})
+    assert s.domain.map_name == "8x8" and s.domain.is_slippery is True
+
+
+def test_frozenlake__the_expert_tables():
+    cells = fl.lake("8x8")
+    np.testing.assert_array_equal(cells, gym.make("FrozenLake-v1", map_name="8x8").unwrapped.desc)
+    ns = fl.expert_next_state(cells)
+    holes = np.flatnonzero(cells.reshape(-1) == b"H")
+    walkable = ~np.isin(np.arange(64), holes)
+    assert not np.isin(ns[walkable], holes).any()  # the expert never enters a hole
+    np.testing.assert_array_equal(ns[:, 0], np.arange(64))  # action 0 stays
+    assert ns[0, 3] == 1 and ns[0, 2] == 8 and ns[0, 1] == 0 and ns[0, 4] == 0  # right, down; clipped left, up
+    assert ns[2 * 8 + 2, 3] == 2 * 8 + 2  # (2,2) -> (2,3) is a hole: stays
+    x = fl.expert_positions(cells, 0.5, 30.0)
+    # neighbouring cells are 0.5 m apart, and a step right is the frame's x axis turned by 30 degrees
+    np.testing.assert_allclose(np.linalg.norm(x[1] - x[0]), 0.5, rtol=1e-6)
+    np.testing.assert_allclose(x[1] - x[0], 0.5 * np.array([np.cos(np.pi / 6), np.sin(np.pi / 6)]), atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(x[8] - x[0]), 0.5, rtol=1e-6)
+
+
+@pytest.mark.parametrize("overrides, key, message", [
+    ({"domain.goals": [[5, 6]]}, "domain.goals", "not a hole"),
+    ({"domain.goals": [[8, 0]]}, "domain.goals", "on the 8x8 map"),
+    ({"domain.goals": [[1, 1], [1, 1]]}, "domain.goals", "no repeated goal"),
+    ({"domain.goals": []}, "domain.goals", "a non-empty list of goals"),
+    ({"domain.goals": [[0, 4]], "domain.map_name": "4x4"}, "domain.goals", "on the 4x4 map"),
+    ({"domain.map_name": "16x16"}, "domain.map_name", "one of ['4x4', '8x8']"),
+    ({"domain.expert_cell_m": 0.0}, "domain.expert_cell_m", "metres per cell"),
+    ({"domain.expert_angle_deg": 400.0}, "domain.expert_angle_deg", "[-360, 360]"),
+    ({"domain.eval_steps": 0}, "domain.eval_steps", "an integer >= 1"),
+    ({"domain.n_paired": 1}, "domain.n_paired", "an integer >= 2"),
+])
+def test_frozenlake__bad_config_names_the_key(overrides, key, message):
+    cfg = tiny_lake_dict()
+    for k, v in overrides.items():
+        cfg["domain"][k.split(".", 1)[1]] = v
+    with pytest.raises(config.ConfigError) as err:
+        config.load(cfg)
+    assert str(err.value).startswith(f"invalid config: {key}=") and message in str(err.value), str(err.value)
+
+
+def test_frozenlake__the_batch_at_tiny_sizes(batch):
+    s, dom, res = batch
+    assert res.batch_shape == (2, 4, 1, 2)
+    m = res.metrics
+    for name in ("policy_loss_1e-2", "policy_loss_classic", "success_rate", "terminal_row", "terminal_col"):
+        assert m[name].shape == (2, 4, 1, 2) and np.all(np.isfinite(m[name])), name
+    assert np.all((m["success_rate"] >= 0) & (m["success_rate"] <= 1 + 1e-6))
+    methods = list(s.experiment.methods)
+    lin, rand = methods.index("LinearRegression"), methods.index("Random")
+    # The expert's frame is a rotation and scaling of (row, col): the linear map is exact, so the estimated reward
+    # peaks at the goal itself, and its greedy policy reaches the easy goal (0,7) more often than the random walk's.
+    np.testing.assert_array_equal(m["policy_loss_1e-2"][:, lin], 0.0)
+    goals = np.asarray(s.domain.goals, np.float64)
+    np.testing.assert_array_equal(m["terminal_row"][:, lin, 0], np.repeat(goals[:, :1], 2, axis=1))
+    np.testing.assert_array_equal(m["terminal_col"][:, lin, 0], np.repeat(goals[:, 1:], 2, axis=1))
+    assert np.all(m["success_rate"][0, lin] > 0.6)
+    assert np.all(m["success_rate"][0, lin] > m["success_rate"][0, rand])
+    assert np.all(m["vi_sweeps"] < s.vi.n_sweeps)
+    next_state, prob, psi_table, d0 = fl.learner_model(dom.params)
+    assert next_state.shape == prob.shape == (64, 4, 3) and psi_table.shape == (64, 64)
+    np.testing.assert_allclose(np.sum(d0), 1.0, rtol=1e-6)
+    tables = {t.name: t.metrics for t in fl.tables(s)}
+    assert tables["table_success"] == ("success_rate",)
+
+
+def _gym_success(env, policy, goal, n_steps, n_episodes, seed):
+    """Rollouts of a deterministic policy with env.step: the share of episodes that reach ``goal`` within
+    ``n_steps`` steps of the reset (an episode also ends where gymnasium ends it)."""
+    hits = 0
+    for episode in range(n_episodes):
+        s, _ = env.reset(seed=seed + episode)
+        hit = s == goal
+        for _ in range(n_steps):
+            if hit:
+                break
+            s, _, terminated, truncated, _ = env.step(int(policy[s]))
+            hit = s == goal
+            if terminated or truncated:
+                break
+        hits += hit
+    return hits / n_episodes
+
+
+def test_frozenlake__model_success_rate_agrees_with_gymnasium_rollouts(batch):
+    """The learned greedy policies (Proposed, repetition 0, each goal) and the true-reward optimal policy of a hard
+    goal, rolled out 1000 times each with gymnasium's FrozenLake-v1: within 4 binomial sd of the model's exact
+    success probability."""
+    s, dom, res = batch
+    p = dom.params
+    gamma = jnp.float32(s.reirl.gamma)
+    env = fl.make_env(s.domain)
+    cases = []
+    for c in range(len(dom.condition_labels)):
+        reward = p.psi_table @ jnp.asarray(res.theta[c, 0, 0, 0])
+        policy, _, _ = fl.greedy_policy(p, reward, gamma, s.vi.n_sweeps, s.vi.tol)
+        cases.append((policy, int(p.agent_goal[c]), float(res.metrics["success_rate"][c, 0, 0, 0])))
+    hard = 7 * 8 + 5  # (7,5): about 0.14 even for the optimal policy
+    policy, _, _ = fl.greedy_policy(p, jax.nn.one_hot(hard, 64), gamma, s.vi.n_sweeps, s.vi.tol)
+    cases.append((policy, hard, float(metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, hard,
+                                                                   s.domain.eval_steps))))
+    assert 0.05 < cases[-1][2] < 0.5  # a probability far from 0 and 1: the comparison can fail
+    n = 1000
+    for i, (policy, goal, model_rate) in enumerate(cases):
+        rate = _gym_success(env, np.asarray(policy), goal, s.domain.eval_steps, n, seed=1000 * i)
+        sd = np.sqrt(max(model_rate * (1 - model_rate), 1e-4) / n)
+        assert abs(rate - model_rate) <= 4 * sd + 1e-3, (goal, rate, model_rate)
+
+
+def test_frozenlake__optimal_policy_values_under_the_stochastic_model(batch):
+    """v_star is the fixed point of the stochastic Bellman equation for reward 1 at the goal (a NumPy check)."""
+    s, dom, _ = batch
+    p = dom.params
+    P = mdp.dense_transitions(p.agent_next, p.agent_prob)
+    gamma = s.reirl.gamma
+    for c in range(2):
+        r = np.eye(64)[int(p.agent_goal[c])]
+        V = np.asarray(p.v_star[c], np.float64)
+        np.testing.assert_allclose(r + gamma * (P @ V).max(axis=1), V, rtol=1e-4, atol=1e-4)
