@@ -159,3 +159,33 @@ def test_frozenlake__optimal_policy_values_under_the_stochastic_model(batch):
         r = np.eye(64)[int(p.agent_goal[c])]
         V = np.asarray(p.v_star[c], np.float64)
         np.testing.assert_allclose(r + gamma * (P @ V).max(axis=1), V, rtol=1e-4, atol=1e-4)
+
+
+def test_frozenlake__without_gymnasium_the_config_is_refused(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "gymnasium" else real(name, *a))
+    with pytest.raises(config.ConfigError, match=r"invalid config: domain='frozenlake': needs the gymnasium package"):
+        config.load(tiny_lake_dict())
+
+
+def test_frozenlake__runs_from_the_cli(tmp_path):
+    import json
+
+    from tests.conftest import run_cli
+
+    args = ["domain=frozenlake", "domain.goals=[[0,7]]", "domain.n_paired=20", "domain.n_demos=5", "domain.horizon=20",
+            "reirl.n_samples=200", "reirl.n_iters=100", "lscde.n_kernels=20", "experiment.n_reps=2",
+            "experiment.figures=false"]
+    proc = run_cli(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["domain"] == "frozenlake" and res["conditions"] == ["(0,7)"]
+    for name in ("table1", "table1_classic", "table_success", "table2"):
+        assert (tmp_path / f"{name}.md").exists(), name
+    optimal = res["per_repetition"]["(0,7)"]["Optimal"]["success_rate"]
+    assert len(optimal) == 2 and all(0.0 <= v <= 1.0 for v in optimal)
+    bad = run_cli(["domain=frozenlake", "domain.goals=[[5,6]]"], tmp_path / "bad")
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1] == (
+        "jaxal: error: invalid config: domain.goals=[5, 6]: a cell of the 8x8 map that is not a hole")

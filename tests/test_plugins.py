@@ -24,7 +24,7 @@ from jaxal.domains.base import DomainSpec
 from tests.conftest import REPO
 
 EXAMPLE = os.path.join(REPO, "examples", "jaxal-example-domain")
-BUILT_IN = ("grid3d2d", "linkarms", "mc2pendulum")
+BUILT_IN = ("grid3d2d", "linkarms", "mc2pendulum", "frozenlake")
 # Small sizes: two conditions x two methods x two repetitions on a 9-state corridor (figures on: it draws none).
 SMALL = ["experiment.n_reps=2", "experiment.methods=[Proposed,Random]",
          "lscde.sigma_grid=[0.3,1.0,3.0]", "lscde.lambda_grid=[0.01,0.1]", "reirl.n_samples=50", "reirl.n_iters=40",
