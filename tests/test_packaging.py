@@ -76,7 +76,7 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
     assert "jaxal = jaxal.cli:main" in entry_points
     domains = entry_points.split("[jaxal.domains]", 1)[1].split("\n[", 1)[0]  # the built-ins register as plug-ins
     assert {ln.strip() for ln in domains.splitlines() if ln.strip()} == {
-        f"{name} = jaxal.domains.{name}:SPEC" for name in ("grid3d2d", "linkarms", "mc2pendulum")}
+        f"{name} = jaxal.domains.{name}:SPEC" for name in ("grid3d2d", "linkarms", "mc2pendulum", "frozenlake")}
 
 
 def test_installed_package_finds_its_configs_outside_the_checkout(wheel, tmp_path):

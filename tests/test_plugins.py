@@ -174,7 +174,7 @@ def test_plugin__example_runs_by_name_and_writes_its_tables(plugin_site, tmp_pat
      "jaxal: error: invalid config: domain.lenght='3': not a key of domain; allowed: name, length, lanes, scale, "
      "goals, n_paired, n_demos, horizon"),
     (["domain=corridors"],
-     "jaxal: error: domain='corridors': allowed: corridor, grid3d2d, linkarms, mc2pendulum"),
+     "jaxal: error: domain='corridors': allowed: corridor, frozenlake, grid3d2d, linkarms, mc2pendulum"),
 ])
 def test_plugin__bad_input_names_the_plugins_key(plugin_site, tmp_path, args, line):
     proc = _jaxal(plugin_site, args, tmp_path / "run")
