@@ -11,7 +11,7 @@ first use, so ``python -m jaxal`` (and a bad-config exit) does not pay for impor
 
 from typing import TYPE_CHECKING
 
-__version__ = "0.1.0"
+from jaxal.version import __version__
 
 # What type checkers and IDEs see (``X as X``: an explicit re-export); at run time ``__getattr__`` below loads the
 # same names on first use.
@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from jaxal.api import tabular_mdp as tabular_mdp
     from jaxal.api import trajectory_features as trajectory_features
     from jaxal.api import value_iteration as value_iteration
+    from jaxal.artifacts import load_run as load_run
 
 _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packaging.py holds them equal)
     "DEFAULT_LAMBDA_GRID",
@@ -68,7 +69,10 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
     "value_iteration",
 )
 
-__all__ = ["__version__", *_API]
+# A run directory read back (results.json and artifacts.npz as named arrays; docs/api.md).
+_LOADERS = ("load_run",)
+
+__all__ = ["__version__", *_API, *_LOADERS]
 
 
 def __getattr__(name: str):
@@ -76,8 +80,12 @@ def __getattr__(name: str):
         from jaxal import api
 
         return getattr(api, name)
+    if name in _LOADERS:
+        from jaxal import artifacts
+
+        return getattr(artifacts, name)
     raise AttributeError(f"module 'jaxal' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_API))
+    return sorted(set(globals()) | set(_API) | set(_LOADERS))

@@ -36,7 +36,9 @@ from jax.sharding import PartitionSpec as P
 from jaxal.config import ConfigError, Dynamic, Settings
 from jaxal.core import features, lscde, mapping, reirl
 from jaxal.core.keys import RepetitionKeys, repetition_keys, repetition_subkeys  # noqa: F401  (re-exported)
-from jaxal.domains.base import Domain
+from jaxal.domains.base import LEARNED_OUTPUTS, Domain
+
+MODEL_PREFIX = "model_"  # fit entries that are the chosen LSCDE model (artifacts.npz), not diagnostics
 
 
 class BatchResult(NamedTuple):
@@ -50,6 +52,9 @@ class BatchResult(NamedTuple):
     run_s: float
     n_devices: int = 1  # devices the repetition axis was split over (experiment.devices)
     sharding: str = "none"  # none | concurrent (shard_map) | serial (shards in turn; CPU, see the module doc)
+    # The learned arrays saved to artifacts.npz (never tabulated): ``Domain.evaluate``'s ``LEARNED_OUTPUTS``
+    # [C, M, n_sweep, n_reps, ...] and the chosen LSCDE models, ``model_*`` [n_sweep, n_reps, ...]
+    learned: dict | None = None
 
 
 def sweep_values(s: Settings) -> tuple[int, ...]:
@@ -176,6 +181,16 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                 "lambda_at_edge": lmap.cv.lambda_at_edge,
                 "n_kernels": jnp.sum(kernel_mask).astype(jnp.int32),
                 "all_alpha_zero": ~jnp.any(lmap.model.alpha > 0),
+                # The chosen model itself (saved to artifacts.npz, not to results.json): centres and
+                # coefficients in standardised units, and the units change that maps them back.
+                "model_alpha": lmap.model.alpha,
+                "model_u": lmap.model.u,
+                "model_v": lmap.model.v,
+                "model_kernel_mask": lmap.model.kernel_mask,
+                "model_x_mean": lmap.units.x_mean,
+                "model_x_scale": lmap.units.x_scale,
+                "model_y_mean": lmap.units.y_mean,
+                "model_y_scale": lmap.units.y_scale,
             }
             if pd_map is not None:
                 fit.update(
@@ -186,6 +201,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                     per_dim_score=pd_map.per_dim.score,
                     shared_score=pd_map.per_dim.shared_score,
                     per_dim_all_alpha_zero=~jnp.any(pd_map.model.alpha > 0),
+                    model_per_dim_alpha=pd_map.model.alpha,  # the same centres and units as the shared model
                 )
             return out, fit, res.theta
 
@@ -333,10 +349,12 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     out = {k: _to_layout(np.asarray(v)[:n_reps]) for k, v in out.items()}
     fit = {k: np.swapaxes(np.asarray(v)[:n_reps], 0, 1) for k, v in fit.items()}  # [R, n_sweep, ..] -> [n_sweep, R, ..]
     theta = _to_layout(np.asarray(theta)[:n_reps])
+    learned = {k: fit.pop(k) for k in [k for k in fit if k.startswith(MODEL_PREFIX)]}
+    learned.update({k: out.pop(k) for k in LEARNED_OUTPUTS if k in out})
     shape = (
         len(domain.condition_labels),
         len(s.experiment.methods),
         len(sweep_values(s)),
         s.experiment.n_reps,
     )
-    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1, n_devices, mode)
+    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1, n_devices, mode, learned)

@@ -19,6 +19,9 @@ import numpy as np
 from jaxal.io import atomic_write, save_figure  # noqa: F401  (re-exported: the writers of every output)
 
 CSV_HEADER = ("method", "condition", "metric", "mean", "sd", "n")
+# per_repetition.csv: one row per condition, method, swept value, repetition and metric (pandas reads it as is).
+PER_REPETITION_NAME = "per_repetition.csv"
+PER_REPETITION_HEADER = ("condition", "method", "n_paired", "repetition", "metric", "value")
 
 
 def _finite(x: float) -> float | None:
@@ -37,11 +40,12 @@ def summarise(values: np.ndarray) -> tuple[float, float, int]:
 
 def long_rows(
     metrics: dict, methods: Sequence[str], conditions: Sequence[str], names: Iterable[str],
-    include: np.ndarray | None = None,
+    include: np.ndarray | None = None, columns: Sequence[dict] | None = None,
 ) -> list[dict]:
     """Tidy rows ``method, condition, metric, mean, sd, n`` from metrics shaped [C, M, n_reps].
 
     ``include`` [C, M] bool leaves out combinations without a meaning (Optimal where there is no truth).
+    ``columns[c]`` adds condition c's own columns after ``n`` (a sweep's variables, each in its own column).
     """
     rows = []
     for name in names:
@@ -51,16 +55,48 @@ def long_rows(
                 if include is not None and not include[ci, mi]:
                     continue
                 mean, sd, n = summarise(arr[ci, mi])
-                rows.append(dict(method=method, condition=cond, metric=name, mean=mean, sd=sd, n=n))
+                extra = columns[ci] if columns is not None else {}
+                rows.append(dict(method=method, condition=cond, metric=name, mean=mean, sd=sd, n=n, **extra))
     return rows
 
 
 def rows_to_csv(rows: list[dict]) -> str:
+    """``CSV_HEADER`` and the rows; columns beyond it (a sweep's variables) follow ``n``."""
+    extra = [k for k in (rows[0] if rows else {}) if k not in CSV_HEADER]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(CSV_HEADER)
+    writer.writerow([*CSV_HEADER, *extra])
     for r in rows:
-        writer.writerow([r["method"], r["condition"], r["metric"], f"{r['mean']:.6g}", f"{r['sd']:.6g}", r["n"]])
+        writer.writerow([r["method"], r["condition"], r["metric"], f"{r['mean']:.6g}", f"{r['sd']:.6g}", r["n"],
+                         *(r[k] for k in extra)])
+    return buf.getvalue()
+
+
+def _value(v) -> str:
+    """A per-repetition value as text that reads back exactly (repr of the float; ``nan`` and ``inf`` as such)."""
+    if isinstance(v, np.bool_ | bool):
+        return str(int(v))
+    if isinstance(v, np.integer | int):
+        return str(int(v))
+    return repr(float(v))
+
+
+def per_repetition_csv(metrics: dict, conditions: Sequence[str], methods: Sequence[str], sweep: Sequence[int],
+                       include: np.ndarray | None = None) -> str:
+    """``PER_REPETITION_HEADER`` rows from metrics shaped [C, M, n_sweep, n_reps], the domain's own condition
+    labels (not a sweep's combined ones) and the swept numbers of paired samples; ``include`` [C, M] bool leaves
+    out combinations without a meaning, as in the tables."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(PER_REPETITION_HEADER)
+    for ci, cond in enumerate(conditions):
+        for mi, method in enumerate(methods):
+            if include is not None and not include[ci, mi]:
+                continue
+            for si, n_paired in enumerate(sweep):
+                for name, arr in metrics.items():
+                    for r, v in enumerate(np.asarray(arr)[ci, mi, si]):
+                        writer.writerow([cond, method, int(n_paired), r, name, _value(v)])
     return buf.getvalue()
 
 

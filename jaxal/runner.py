@@ -12,21 +12,26 @@ fields under ``domain_results``.
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import platform
+import subprocess
 import time
 
 import jax
 import numpy as np
 
-from jaxal import config, experiment, report
+from jaxal import artifacts, config, experiment, paths, report
 from jaxal.core import reirl
 from jaxal.domains.base import ForwardRLResult, TableSpec  # noqa: F401  (TableSpec re-exported)
 
-# The top-level keys of results.json, the same for every domain.
-RESULT_KEYS = ("domain", "experiment", "settings", "conditions", "methods", "sweep", "batch_shape", "batch_axes",
-               "per_repetition", "lscde", "summary", "timing", "sharding", "environment", "domain_results")
-BATCH_AXES = ("condition", "method", "sweep", "repetition")
+# The top-level keys of results.json, the same for every domain (jaxal/schemas/results.schema.json describes
+# them; SCHEMA_VERSION changes whenever a key or a field's meaning does).
+SCHEMA_VERSION = 1
+RESULT_KEYS = ("schema_version", "domain", "experiment", "settings", "conditions", "methods", "sweep",
+               "batch_shape", "batch_axes", "batch_coords", "per_repetition", "lscde", "summary", "timing",
+               "sharding", "environment", "domain_results", "artifacts")
+BATCH_AXES = artifacts.BATCH_AXES
 
 
 def stage(message: str) -> float:
@@ -36,10 +41,16 @@ def stage(message: str) -> float:
 
 
 def environment() -> dict:
-    """Versions and the device, for results.json."""
+    """Versions, the source revision and the device, for results.json."""
     dev = jax.devices()[0]
+    commit, dirty = git_revision()
     return {
+        "jaxal": jaxal_version(),
         "jax": jax.__version__,
+        "jaxlib": _dist_version("jaxlib"),
+        "numpy": np.__version__,
+        "git_commit": commit,
+        "git_dirty": dirty,
         "python": platform.python_version(),
         "device": str(dev),
         "platform": dev.platform,
@@ -48,6 +59,70 @@ def environment() -> dict:
         "machine": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
     }
+
+
+def jaxal_version() -> str:
+    from jaxal.version import __version__
+
+    return __version__
+
+
+def _dist_version(name: str) -> str | None:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def git_revision() -> tuple[str | None, bool | None]:
+    """(commit, whether tracked files differ from it) of the source checkout jaxal runs from; (None, None) for an
+    installed package, without git, or outside a repository."""
+    if paths.CHECKOUT_DIR is None:
+        return None, None
+    try:
+        def git(*args):
+            return subprocess.run(["git", "-C", paths.CHECKOUT_DIR, *args], capture_output=True, text=True,
+                                  timeout=10, check=True).stdout.strip()
+
+        return git("rev-parse", "HEAD"), bool(git("status", "--porcelain", "--untracked-files=no"))
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+
+
+def sweep_columns(domain, s: config.Settings) -> list[dict] | None:
+    """Per table condition (goal x sweep point), the sweep's variables in their own columns; None without a sweep
+    (the tables then keep ``report.CSV_HEADER`` exactly)."""
+    if s.experiment.sweep.n_paired is None:
+        return None
+    return [{"condition_label": c, "n_paired": n} for c in domain.condition_labels for n in experiment.sweep_values(s)]
+
+
+def batch_coords(domain, s: config.Settings) -> dict:
+    """The labels of each batch axis: the domain's conditions, the methods, the sweep's n_paired, repetitions."""
+    return {"condition": list(domain.condition_labels), "method": list(s.experiment.methods),
+            "sweep": list(experiment.sweep_values(s)), "repetition": list(range(s.experiment.n_reps))}
+
+
+def learned_arrays(res: experiment.BatchResult, forward: ForwardRLResult | None) -> dict[str, np.ndarray]:
+    """What artifacts.npz holds: theta, the domain's learned outputs, the forward-RL stage's weights, and the
+    chosen LSCDE models (their widths and lambda from the fit's diagnostics, the rest from ``res.learned``)."""
+    out = {"theta": np.asarray(res.theta)}
+    learned = dict(res.learned or {})
+    out.update({k: v for k, v in learned.items() if not k.startswith(experiment.MODEL_PREFIX)})
+    if forward is not None and forward.artifacts:
+        out.update({k: np.asarray(v) for k, v in forward.artifacts.items()})
+    widths = {"sigma": "model_sigma", "lambda": "model_lambda", "per_dim_sigma": "model_per_dim_sigma",
+              "per_dim_scale": "model_per_dim_scale", "per_dim_lambda": "model_per_dim_lambda"}
+    out.update({name: np.asarray(res.fit[k]) for k, name in widths.items() if k in res.fit})
+    out.update({k: v for k, v in learned.items() if k.startswith(experiment.MODEL_PREFIX)})
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def include_by_condition(domain, s: config.Settings) -> np.ndarray:
+    """[C, M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
+    truth = np.asarray(domain.condition_has_truth, bool)
+    methods = np.asarray([m == "Optimal" for m in s.experiment.methods])
+    return ~(methods[None, :] & ~truth[:, None])
 
 
 def condition_labels(domain, s: config.Settings) -> list[str]:
@@ -169,10 +244,11 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
     methods = list(settings.experiment.methods)
     include = include_mask(domain, settings)
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
+    columns = sweep_columns(domain, settings)
     console = []
     for spec in module.tables(settings):
         names = [spec.method_labels.get(m, m) for m in methods] if spec.method_labels else methods
-        rows = report.long_rows(flat, names, labels, spec.metrics, include)
+        rows = report.long_rows(flat, names, labels, spec.metrics, include, columns)
         console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits))
     figures = module.figures
     if settings.experiment.figures and figures is not None:
@@ -180,10 +256,16 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
             figures(res, domain, settings, out_dir)
         else:  # a host stage's figures read its outputs too
             figures(res, domain, settings, out_dir, forward)
+    report.atomic_write(os.path.join(out_dir, report.PER_REPETITION_NAME), report.per_repetition_csv(
+        res.metrics, domain.condition_labels, methods, experiment.sweep_values(settings),
+        include_by_condition(domain, settings)))
+    learned = learned_arrays(res, forward)
+    artifacts.write(out_dir, learned)
     compile_s = batch_compile_s + (forward.compile_s if forward is not None else 0.0)
     run_s = batch_run_s + (forward.run_s if forward is not None else 0.0)
     total_s = time.perf_counter() - t_start
     results = {
+        "schema_version": SCHEMA_VERSION,
         "domain": settings.domain.name,
         "experiment": settings.experiment.name,
         "settings": resolved,
@@ -192,6 +274,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         "sweep": {"n_paired": list(experiment.sweep_values(settings))},
         "batch_shape": list(res.batch_shape),
         "batch_axes": list(BATCH_AXES),
+        "batch_coords": batch_coords(domain, settings),
         "per_repetition": per_repetition(res, labels, methods),
         "lscde": {k: v for k, v in res.fit.items()},
         "summary": {**summary(res, settings), **(forward.summary if forward is not None else {})},
@@ -200,6 +283,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         "sharding": {"devices": res.n_devices, "mode": res.sharding},
         "environment": environment(),
         "domain_results": forward.domain_results if forward is not None else {},
+        "artifacts": artifacts.describe(learned),
     }
     report.write_json(os.path.join(out_dir, "results.json"), results)
     print("\n".join(console), flush=True)

@@ -24,6 +24,10 @@ from jaxal.core.features import FeatureMap
 if TYPE_CHECKING:
     from jaxal.config import Settings
 
+# What ``Domain.evaluate`` may return besides its metrics: the learned reward and policy, saved to artifacts.npz
+# (per condition, method, sweep point and repetition) and never tabulated.
+LEARNED_OUTPUTS = ("R_hat", "greedy_policy")
+
 
 class TableSpec(NamedTuple):
     """One output table: its file name, title, metrics, column labels and printed digits.
@@ -50,6 +54,8 @@ class ForwardRLResult(NamedTuple):
       domain_results: results.json's ``domain_results`` (the domain's own extra fields).
       compile_s, run_s: the stage's compile and run seconds (added to the batch's in results.json's ``timing``).
       data: host arrays the domain's figures read besides the batch (not written to results.json).
+      artifacts: name -> [C, M, n_sweep, n_reps, ...] learned arrays saved to artifacts.npz beside the batch's
+        (e.g. the actor and critic weights), or None.
     """
 
     metrics: dict
@@ -58,6 +64,7 @@ class ForwardRLResult(NamedTuple):
     compile_s: float
     run_s: float
     data: Any = None
+    artifacts: dict | None = None
 
 
 class Domain(NamedTuple):
@@ -82,7 +89,9 @@ class Domain(NamedTuple):
         averages it, ``experiment.mean_features``, and hands it to ``reirl.reirl``).
       evaluate(params, c, theta, theta_half, gamma) -> dict[str, Array]: forward RL on R_hat = theta^T psi
         and the domain's metrics for condition c, as a flat dict of arrays with a fixed shape (``theta_half``,
-        REIRL's iterate at half its iterations, tells whether argmax R_hat had settled).
+        REIRL's iterate at half its iterations, tells whether argmax R_hat had settled). Besides the metrics
+        it may return the ``LEARNED_OUTPUTS``: ``R_hat`` [n_states] (the estimated reward over the agent's states
+        or lattice) and ``greedy_policy`` [n_states] (tabular), saved to artifacts.npz, not tabulated.
       condition_has_truth: per condition, whether the agent has a ground-truth goal (an Optimal
         baseline); where it has none the report leaves the Optimal row out of that condition.
     """

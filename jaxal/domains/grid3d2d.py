@@ -239,6 +239,8 @@ def build(s: Settings) -> Domain:
             "argmax_stable": jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
             "vi_residual": residual,
             "vi_sweeps": vi_sweeps,
+            "R_hat": reward,  # learned outputs (artifacts.npz), not metrics
+            "greedy_policy": policy,
         }
         for i, axis in enumerate("xyzw"[:n_agent_dims]):
             out[f"terminal_{axis}"] = terminal[i]

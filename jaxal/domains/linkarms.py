@@ -651,6 +651,8 @@ def build(s: Settings) -> Domain:
             argmax_stable=jnp.all(ties == metrics.argmax_ties(reward_half)),
             vi_residual=residual,
             vi_sweeps=vi_sweeps,
+            R_hat=reward,  # learned outputs (artifacts.npz), not metrics
+            greedy_policy=policy,
         )
         return out
 

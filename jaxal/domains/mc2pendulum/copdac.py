@@ -95,6 +95,7 @@ class DPGOutcome(NamedTuple):
     episodes_by_chunk: np.ndarray  # [n_chunks] int: episodes done at the end of each chunk
     compile_s: float
     run_s: float
+    weights: dpg.DPGWeights | None = None  # [M, R, K] each: the final actor and critics (artifacts.npz)
 
 
 def run_dpg(
@@ -158,6 +159,7 @@ def run_dpg(
         episodes_by_chunk=np.asarray(done_by_chunk),
         compile_s=compile_s,
         run_s=run_s,
+        weights=dpg.DPGWeights(*(np.asarray(w).reshape(shape + (n_feat,)) for w in carry.weights)),
     )
 
 
@@ -247,4 +249,7 @@ def forward_rl(res, domain: Domain, s: Settings, stage=print) -> ForwardRLResult
         compile_s=out.compile_s,
         run_s=out.run_s,
         data={"moving": moving, "pairs": pairs},
+        # [M, R, K] -> [C=1, M, n_sweep=1, R, K]: the actor mu(s) = theta^T psi(s) and its two critics
+        artifacts={f"dpg_{name}": v[None, :, None] for name, v in
+                   zip(("actor_theta", "critic_w", "critic_v"), out.weights, strict=True)},
     )

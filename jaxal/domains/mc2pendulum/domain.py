@@ -82,6 +82,7 @@ def build(s: Settings) -> Domain:
             "reward_argmax_abs_phi_dot": argmax[1],
             "constant_reward": jnp.all(ties),
             "argmax_stable": jnp.all(ties == metrics.argmax_ties(lattice_rewards(p, theta_half))),
+            "R_hat": r,  # on the reward lattice: a learned output (artifacts.npz), not a metric
         }
 
     return Domain(
