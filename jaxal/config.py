@@ -25,6 +25,7 @@ EXPECTATIONS = ("mean", "density")
 FEATURE_KINDS = ("onehot", "identity", "rbf")
 LSCDE_SCORES = ("nll", "squared")
 BANDWIDTHS = ("shared", "per_dim")
+FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplotlib writes without extras
 # Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
 # already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
 # not representable in float32.
@@ -93,6 +94,7 @@ class ExperimentSettings:
         "1", rules.Rule(lambda v: v == "auto" or (v.isdigit() and int(v) >= 1), "'auto' or an integer >= 1")
     )
     figures: bool = True
+    figure_format: str = rules.field("png", rules.one_of(FIGURE_FORMATS))  # the figures' file format
 
 
 @dataclass(frozen=True)

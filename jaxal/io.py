@@ -10,7 +10,6 @@ from __future__ import annotations
 import io
 import os
 import tempfile
-from collections.abc import Callable
 
 
 def atomic_write(path: str, data: str | bytes) -> None:
@@ -34,21 +33,24 @@ def atomic_write(path: str, data: str | bytes) -> None:
         raise
 
 
-def save_figure(fig, path: str) -> None:
-    """Save a matplotlib figure as PNG atomically."""
+def new_figure(**kwargs):
+    """A matplotlib ``Figure`` on its own Agg canvas (``kwargs``: ``Figure``'s, e.g. ``figsize``, ``layout``).
+
+    pyplot is never used, so the caller's backend (a notebook's inline one) and pyplot's list of open figures are
+    left as they are; the figure is freed with its last reference.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig, path: str, tight: bool = True) -> None:
+    """Save a matplotlib figure atomically, in the format of the path's extension (``png``, ``pdf``, ``svg``),
+    with the permissions of every other output (``atomic_write``)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    fig.savefig(buf, format=fmt, dpi=120, **({"bbox_inches": "tight"} if tight else {}))
     atomic_write(path, buf.getvalue())
-
-
-def atomic_plot(path: str, plot: Callable, *args, **kwargs) -> None:
-    """Run a plot helper that saves to a path, ``plot(path, *args, **kwargs)``, through a temporary file and a
-    rename (for helpers that take a path rather than return a figure)."""
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
-        plot(tmp, *args, **kwargs)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)

@@ -11,3 +11,4 @@ experiment:
   max_batch: null          # repetitions per chunk when memory is the limit (lax.map)
   devices: "1"             # "auto" or N: shard the repetition axis over devices
   figures: true
+  figure_format: png       # png | pdf | svg

@@ -19,7 +19,7 @@ from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics
 from jaxal.domains.base import Domain, DomainSpec, TableSpec
-from jaxal.io import save_figure
+from jaxal.io import new_figure, save_figure
 
 _SHAPE = rules.Rule(lambda shape: len(shape) >= 1 and all(isinstance(n, int) and n >= 1 for n in shape),
                     "a non-empty list of positive integers")
@@ -287,11 +287,6 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     """Fig. 2: mean over repetitions of the normalised estimated reward theta^T psi / max|.|, per goal."""
     import os
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     if len(s.domain.agent_shape) != 2:
         return
     methods = list(s.experiment.methods)
@@ -305,7 +300,8 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     scale = np.max(np.abs(reward), axis=-1, keepdims=True)
     mean_reward = np.mean(np.where(scale > 0, reward / np.where(scale > 0, scale, 1.0), 0.0), axis=1)
     goals = _goals(s)
-    fig, axes = plt.subplots(1, len(goals), figsize=(4.2 * len(goals), 3.8), squeeze=False)
+    fig = new_figure(figsize=(4.2 * len(goals), 3.8))
+    axes = fig.subplots(1, len(goals), squeeze=False)
     nx, ny = s.domain.agent_shape
     for ci, ax in enumerate(axes[0]):
         img = mean_reward[ci].reshape(nx, ny).T  # rows = y, columns = x
@@ -317,19 +313,17 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
         fig.colorbar(im, ax=ax, fraction=0.046)
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.suptitle(f"Fig. 2: mean estimated reward ({methods[method]}, {s.experiment.n_reps} repetitions)")
-    save_figure(fig, os.path.join(out_dir, "fig2_reward.png"))
-    plt.close(fig)
+    save_figure(fig, os.path.join(out_dir, f"fig2_reward.{s.experiment.figure_format}"))
 
 
 def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III)."""
     import os
 
-    import matplotlib.pyplot as plt
-
     sweep = np.asarray(s.experiment.sweep.n_paired)
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig = new_figure(figsize=(5.5, 3.8))
+    ax = fig.subplots()
     for ci, goal in enumerate(_goals(s)):
         for mi, method in enumerate(s.experiment.methods):
             mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
@@ -342,8 +336,7 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     ax.set_ylabel("policy loss L [1e-2]")
     ax.set_title(f"Table III: policy loss vs paired samples (mean, sd band, {loss.shape[-1]} reps)")
     ax.legend(fontsize=8)
-    save_figure(fig, os.path.join(out_dir, "fig_table3.png"))
-    plt.close(fig)
+    save_figure(fig, os.path.join(out_dir, f"fig_table3.{s.experiment.figure_format}"))
 
 
 SPEC = DomainSpec(name="grid3d2d", Config=Config, validate=validate, build=build, tables=tables, figures=figures)

@@ -31,7 +31,7 @@ from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mdp, metrics, reirl
 from jaxal.domains.base import Domain, DomainSpec, TableSpec
-from jaxal.io import atomic_plot
+from jaxal.io import new_figure, save_figure
 
 N_BINS = 16
 BIN_WIDTH = 2.0 * np.pi / N_BINS
@@ -388,12 +388,8 @@ def _draw_arm_points(ax, features, **kw):
 
 
 def _figure(ncols: int):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt, *plt.subplots(1, ncols, figsize=(4.5 * ncols, 4.5), squeeze=False)
+    fig = new_figure(figsize=(4.5 * ncols, 4.5))
+    return fig, fig.subplots(1, ncols, squeeze=False)
 
 
 def plot_pairs(path, pairs, posture=None) -> None:
@@ -404,7 +400,7 @@ def plot_pairs(path, pairs, posture=None) -> None:
     """
     x, y = (np.asarray(v, dtype=np.float64) for v in pairs)
     posture = np.arange(x.shape[0]) // N_BINS if posture is None else np.asarray(posture)
-    plt, fig, axes = _figure(2)
+    fig, axes = _figure(2)
     panels = ((axes[0, 0], x, "expert (2 links)", 2), (axes[0, 1], y, "agent (3 links)", 3))
     for ax, feats, title, reach in panels:
         for f, p in zip(feats, posture, strict=True):
@@ -416,8 +412,7 @@ def plot_pairs(path, pairs, posture=None) -> None:
         ax.set_ylim(-reach - 0.3, reach + 0.3)
         ax.grid(True, linewidth=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, tight=False)
 
 
 def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, agent_all_angles=None,
@@ -427,7 +422,7 @@ def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, age
     Angles are absolute link angles in radians: expert [2], agent [3]; ``agent_all_angles`` [R, 3] optionally
     adds each repetition's terminal posture as faint blue lines behind the mean.
     """
-    plt, fig, axes = _figure(1)
+    fig, axes = _figure(1)
     ax = axes[0, 0]
     if title:
         ax.set_title(title, fontsize=9)
@@ -443,8 +438,7 @@ def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, age
     ax.grid(True, linewidth=0.3)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, tight=False)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -717,8 +711,9 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     """Fig. 3 (the paired samples) and Fig. 4 (condition b: expert terminal posture black, agent initial red,
     agent mean terminal posture blue, the circular mean of each link's angle over the repetitions)."""
     arms = domain.params.arms
-    atomic_plot(os.path.join(out_dir, "fig3_pairs.png"), plot_pairs,
-                (np.asarray(arms.pair_x), np.asarray(arms.pair_y)), np.asarray(arms.pair_posture))
+    ext = s.experiment.figure_format
+    plot_pairs(os.path.join(out_dir, f"fig3_pairs.{ext}"), (np.asarray(arms.pair_x), np.asarray(arms.pair_y)),
+               np.asarray(arms.pair_posture))
     methods = list(s.experiment.methods)
     mi = methods.index("Proposed") if "Proposed" in methods else 0
     ci = figure_condition(domain)
@@ -730,7 +725,7 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
         f"{methods[mi]}: circular mean of {angles.shape[0]} repetitions (faint: each)\n"
         f"tip direction within {np.rad2deg(HALF_BIN):g} deg of the expert's: {share:.0%}"
     )
-    atomic_plot(os.path.join(out_dir, "fig4_posture.png"), plot_postures, np.deg2rad(np.asarray(goal, float)),
+    plot_postures(os.path.join(out_dir, f"fig4_posture.{ext}"), np.deg2rad(np.asarray(goal, float)),
                 np.deg2rad(np.asarray(s.domain.agent_init, float)), circular_mean(angles, axis=0),
                 agent_all_angles=angles, title=title)
 

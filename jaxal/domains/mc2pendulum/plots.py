@@ -1,6 +1,7 @@
 """Fig. 5 and its companions: the learning curves, one trial's corresponding points, the estimated rewards.
 
-matplotlib is imported inside the functions (with the Agg backend), so importing the domain never needs it.
+matplotlib is imported on the first figure (``jaxal.io.new_figure``: Figure objects on the Agg canvas, no pyplot),
+so importing the domain never needs it and a caller's backend is left alone.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from jaxal.config import Settings
 from jaxal.domains.base import Domain, ForwardRLResult
 from jaxal.domains.mc2pendulum.config import METHOD_LABELS
 from jaxal.domains.mc2pendulum.lattices import MC2PendulumParams, agent_psi, lattice_rewards
-from jaxal.io import save_figure
+from jaxal.io import new_figure, save_figure
 
 METHOD_COLOURS = {
     "Proposed": "tab:blue",
@@ -27,14 +28,10 @@ METHOD_COLOURS = {
 
 def figure_learning(path: str, moving: np.ndarray, s: Settings, methods, labels) -> None:
     """Fig. 5: steps per episode (moving average), mean line and a +-1 sd band over trials, per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     g = s.domain.dpg
     episodes = np.arange(1, moving.shape[-1] + 1)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig = new_figure(figsize=(6.4, 4.0))
+    ax = fig.subplots()
     for mi, (method, label) in enumerate(zip(methods, labels, strict=True)):
         colour = METHOD_COLOURS.get(method, None)
         mean = moving[mi].mean(axis=0)
@@ -52,16 +49,10 @@ def figure_learning(path: str, moving: np.ndarray, s: Settings, methods, labels)
     ax.set_title(f"Fig. 5: pendulum swing-up, mean and sd over {moving.shape[1]} trials")
     ax.legend(fontsize=8)
     save_figure(fig, path)
-    plt.close(fig)
 
 
 def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
     """The two time-normalised trajectories of one trial and its corresponding points."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     k = s.domain.n_paired
     tau = np.linspace(0.0, 1.0, k)
     panels = [
@@ -69,7 +60,8 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
         ("agent", "y", ("angle phi from hanging [rad]", "angular velocity [rad/s]"),
          f"pendulum ({s.domain.explore_policy} exploration)"),
     ]
-    fig, axes = plt.subplots(2, 3, figsize=(13.0, 6.4))
+    fig = new_figure(figsize=(13.0, 6.4))
+    axes = fig.subplots(2, 3)
     for col, (traj_key, pts_key, names, title) in enumerate(panels):
         feats = data[traj_key].features[trial]
         last = int(data[traj_key].last[trial])
@@ -97,23 +89,17 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
                  f"{s.domain.explore_policy})")
     fig.tight_layout()
     save_figure(fig, path)
-    plt.close(fig)
 
 
 def figure_reward(path: str, params: MC2PendulumParams, theta: np.ndarray, data: dict, methods, labels) -> None:
     """Mean over trials of the normalised estimated reward theta^T psi / max|.| on the pendulum's plane."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     phis = np.linspace(-np.pi, np.pi, 91)
     dots = np.linspace(-8.0, 8.0, 81)
     grid = np.stack(np.meshgrid(phis, dots, indexing="xy"), axis=-1)  # [81, 91, 2]
     psi = np.asarray(agent_psi(params, jnp.asarray(grid, jnp.float32)), np.float64)  # [81, 91, K]
     scale = np.max(np.abs(np.asarray(lattice_rewards(params, jnp.asarray(theta, jnp.float32)))), axis=-1)
-    fig, axes = plt.subplots(1, len(methods), figsize=(5.2 * len(methods), 3.9), squeeze=False,
-                             layout="constrained")
+    fig = new_figure(figsize=(5.2 * len(methods), 3.9), layout="constrained")
+    axes = fig.subplots(1, len(methods), squeeze=False)
     for mi, ax in enumerate(axes[0]):
         sc = np.where(scale[mi] > 0, scale[mi], 1.0)
         reward = np.mean(np.einsum("abk,rk->rab", psi, theta[mi]) / sc[:, None, None], axis=0)
@@ -128,15 +114,16 @@ def figure_reward(path: str, params: MC2PendulumParams, theta: np.ndarray, data:
         fig.colorbar(im, ax=ax, fraction=0.046)
     axes[0][0].legend(fontsize=7, loc="lower left")
     save_figure(fig, path)
-    plt.close(fig)
 
 
 def figures(res, domain: Domain, s: Settings, out_dir: str, forward: ForwardRLResult) -> None:
-    """fig5_learning.png, fig5_pairs.png and fig5_reward.png from the batch ``res`` and the forward-RL stage."""
+    """fig5_learning, fig5_pairs and fig5_reward (``experiment.figure_format``) from the batch ``res`` and the
+    forward-RL stage."""
+    ext = s.experiment.figure_format
     methods = list(s.experiment.methods)
     labels = [METHOD_LABELS[m] for m in methods]
     theta = np.asarray(res.theta[0, :, 0])  # [M, R, K]
     pairs = forward.data["pairs"]
-    figure_learning(os.path.join(out_dir, "fig5_learning.png"), forward.data["moving"], s, methods, labels)
-    figure_pairs(os.path.join(out_dir, "fig5_pairs.png"), pairs, s)
-    figure_reward(os.path.join(out_dir, "fig5_reward.png"), domain.params, theta, pairs, methods, labels)
+    figure_learning(os.path.join(out_dir, f"fig5_learning.{ext}"), forward.data["moving"], s, methods, labels)
+    figure_pairs(os.path.join(out_dir, f"fig5_pairs.{ext}"), pairs, s)
+    figure_reward(os.path.join(out_dir, f"fig5_reward.{ext}"), domain.params, theta, pairs, methods, labels)
