@@ -16,5 +16,7 @@ setup(
     packages=[*find_namespace_packages(include=["jaxal", "jaxal.*"], exclude=["*.__pycache__"]), *DATA,
               *DATA_PACKAGES],
     package_dir=DATA,
-    package_data={"jaxal": ["py.typed"], **{name: ["*.yaml"] for name in [*DATA, *DATA_PACKAGES]}},
+    # jaxal/schemas/ (a data-only namespace package): the JSON Schema of results.json.
+    package_data={"jaxal": ["py.typed"], "jaxal.schemas": ["*.json"],
+                  **{name: ["*.yaml"] for name in [*DATA, *DATA_PACKAGES]}},
 )

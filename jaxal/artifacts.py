@@ -21,6 +21,8 @@ from jaxal.io import atomic_write
 
 ARTIFACTS_NAME = "artifacts.npz"
 RESULTS_NAME = "results.json"
+# The JSON Schema (draft 2020-12) of results.json, shipped in the package.
+SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "schemas", "results.schema.json")
 BATCH_AXES = ("condition", "method", "sweep", "repetition")
 MODEL_AXES = ("sweep", "repetition")
 # The trailing axes of the arrays every domain may write (the leading ones: BATCH_AXES, or MODEL_AXES for model_*).
@@ -67,6 +69,12 @@ def write(out_dir: str, arrays: dict[str, np.ndarray]) -> None:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     atomic_write(os.path.join(out_dir, ARTIFACTS_NAME), buf.getvalue())
+
+
+def results_schema() -> dict:
+    """The JSON Schema of results.json (validate with e.g. ``jsonschema.validate(results, results_schema())``)."""
+    with open(SCHEMA_PATH) as fh:
+        return json.load(fh)
 
 
 class Run(NamedTuple):

@@ -66,6 +66,7 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
           for d, _, files in os.walk(os.path.join(REPO, "jaxal")) for f in files if f.endswith(".py")}
     assert py <= names, sorted(py - names)  # every module, the namespace packages (core/, domains/) included
     assert "jaxal/py.typed" in names
+    assert "jaxal/schemas/results.schema.json" in names  # results.json's JSON Schema (jaxal.artifacts)
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     info = os.path.dirname(meta)
     with zipfile.ZipFile(wheel) as z:
