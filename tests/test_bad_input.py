@@ -134,6 +134,7 @@ LOAD_CASES = [
     (G, {"experiment.max_batch": 0}, "experiment.max_batch"),
     (G, {"experiment.devices": "-1"}, "experiment.devices"),
     (G, {"experiment.figures": "yes"}, "experiment.figures"),
+    (G, {"experiment.figure_format": "gif"}, "experiment.figure_format"),
     (G, {"experiment.sweep": {"n_paired": []}}, "experiment.sweep.n_paired"),
     (G, {"experiment.sweep": {"n_paired": [1, 10]}}, "experiment.sweep.n_paired"),
     (G, {"experiment.sweep": {"n_paired": [10, 20]}, "lscde.n_folds": 12}, "lscde.n_folds"),
