@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -14,11 +15,17 @@ from tests.conftest import TINY_GRID, run_cli
 
 def test_cli__grid_smoke_run_writes_every_output(tmp_path):
     run_dir = tmp_path / "run"
-    proc = run_cli([a for a in TINY_GRID if not a.startswith("experiment.figures")], run_dir)
+    umask = os.umask(0o022)  # inherited by the run
+    try:
+        proc = run_cli([a for a in TINY_GRID if not a.startswith("experiment.figures")], run_dir)
+    finally:
+        os.umask(umask)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Table I" in proc.stdout and "Table II" in proc.stdout
-    for name in ("results.json", "table1.csv", "table1.md", "table2.csv", "table2.md", "fig2_reward.png"):
+    for name in ("results.json", "table1.csv", "table1.md", "table2.csv", "table2.md", "fig2_reward.png",
+                 "per_repetition.csv", "artifacts.npz"):
         assert (run_dir / name).exists(), name
+        assert os.stat(run_dir / name).st_mode & 0o777 == 0o644, name  # every output, figures included
     with open(run_dir / "table1.csv") as fh:
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == CSV_HEADER

@@ -184,7 +184,11 @@ def test_linkarms__cli_rejects_bad_config_with_one_line(tmp_path, arg, key):
 @pytest.fixture(scope="module")
 def cli_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("linkarms_cli")
-    proc = run_cli(SMALL, run_dir)
+    umask = os.umask(0o022)  # the run inherits it: its figures must get 0644 like every other output
+    try:
+        proc = run_cli(SMALL, run_dir)
+    finally:
+        os.umask(umask)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return run_dir, proc
 
@@ -201,6 +205,7 @@ def test_linkarms_cli__writes_table4_and_figures(cli_run):
         assert (run_dir / name).is_file(), name
     for name in ("fig3_pairs.png", "fig4_posture.png"):
         assert (run_dir / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert os.stat(run_dir / name).st_mode & 0o777 == 0o644, name  # from the umask, as every output
     with open(run_dir / "table4.csv") as fh:
         assert fh.readline().strip() == "method,condition,metric,mean,sd,n"
     rows = _csv(run_dir / "table4.csv")

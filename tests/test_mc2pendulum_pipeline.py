@@ -53,7 +53,7 @@ def tiny_settings(**domain):
 
 
 def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
-    proc = run_cli(TINY, tmp_path)
+    proc = run_cli([*TINY, "experiment.figure_format=pdf"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     # Progress per chunk, with the moving average of each mapping.
     assert f"DPG episodes {N_EPISODES}/{N_EPISODES}" in proc.stdout
@@ -112,8 +112,18 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
         assert all(v in [k / 16 for k in range(17)] for v in trial["starts_success_share"])
     for lab in extra["labels"].values():
         assert res["summary"]["success"][lab].endswith(f"/{N_TRIALS}")
-    for name in ("fig5_learning.png", "fig5_pairs.png", "fig5_reward.png"):
-        assert (tmp_path / name).stat().st_size > 1000, name
+    for name in ("fig5_learning.pdf", "fig5_pairs.pdf", "fig5_reward.pdf"):  # experiment.figure_format
+        assert (tmp_path / name).stat().st_size > 1000 and (tmp_path / name).read_bytes()[:4] == b"%PDF", name
+    assert not list(tmp_path.glob("*.png"))
+    # The final actor and critics of every (method, trial) are saved in the batch's layout (121 RBFs and a bias).
+    from jaxal import load_run
+
+    run = load_run(tmp_path)
+    for name in ("dpg_actor_theta", "dpg_critic_w", "dpg_critic_v"):
+        w = run.artifacts[name]
+        assert w.shape == (1, 3, 1, N_TRIALS, 122) and np.all(np.isfinite(w)), name
+        assert np.any(w != 0), name  # learned, not the zero start
+        assert run.artifact_axes[name][:4] == ("condition", "method", "sweep", "repetition")
 
 
 @pytest.mark.parametrize("arg, expected", [

@@ -8,6 +8,7 @@ depend on them; fewer methods compile faster).
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -40,7 +41,7 @@ def test_nesting__sees_a_shallower_or_ragged_layout():
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory):
+def run_dirs(tmp_path_factory):
     out = tmp_path_factory.mktemp("schema")
     env = dict(os.environ, JAX_PLATFORMS="cpu", HYDRA_FULL_ERROR="0")
     cmd = [sys.executable, "-m", "jaxal.reproduce", "--quick", "--only", ",".join(PARTS), "--out", str(out),
@@ -48,9 +49,14 @@ def results(tmp_path_factory):
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     (root,) = [os.path.join(out, d) for d in os.listdir(out)]
+    return {part: os.path.join(root, part) for part in PARTS}
+
+
+@pytest.fixture(scope="module")
+def results(run_dirs):
     loaded = {}
-    for part in PARTS:
-        with open(os.path.join(root, part, "results.json")) as fh:
+    for part, folder in run_dirs.items():
+        with open(os.path.join(folder, "results.json")) as fh:
             loaded[part] = json.load(fh)
     return loaded
 
@@ -86,3 +92,122 @@ def test_results_schema__per_repetition_is_condition_method_metric_reps_in_every
 
 def test_results_schema__parts_are_the_reproduce_parts():
     assert set(PARTS) <= set(reproduce.PART_NAMES)
+
+
+def test_results_schema__every_domain_validates_against_the_shipped_schema(results):
+    import jsonschema
+
+    from jaxal import artifacts
+
+    validator = jsonschema.Draft202012Validator(artifacts.results_schema())
+    for part, res in results.items():
+        errors = [f"{'/'.join(map(str, e.absolute_path))}: {e.message}" for e in validator.iter_errors(res)]
+        assert not errors, (part, errors[:5])
+    # ... and it can fail: a missing key, another axis order, a malformed commit, an unknown top-level key
+    res = results["grid"]
+    for broken in ({k: v for k, v in res.items() if k != "artifacts"},
+                   {**res, "batch_axes": res["batch_axes"][::-1]},
+                   {**res, "environment": {**res["environment"], "git_commit": "HEAD"}},
+                   {**res, "notes": "x"},
+                   {**res, "per_repetition": {"c": {"m": {"x": ["0.5"]}}}}):
+        assert not validator.is_valid(broken)
+
+
+def test_results_schema__records_the_versions_the_commit_and_the_schema_version(results):
+    import jaxlib
+    import numpy as np
+
+    import jaxal
+    from jaxal import runner
+
+    head = subprocess.run(["git", "-C", REPO, "rev-parse", "HEAD"], capture_output=True, text=True)
+    for part, res in results.items():
+        env = res["environment"]
+        assert res["schema_version"] == runner.SCHEMA_VERSION, part
+        assert (env["jaxal"], env["numpy"], env["jaxlib"]) == (jaxal.__version__, np.__version__,
+                                                                jaxlib.__version__), part
+        if head.returncode == 0:  # a source checkout: its commit (None in an installed package)
+            assert env["git_commit"] == head.stdout.strip() and isinstance(env["git_dirty"], bool), part
+
+
+def test_load_run__round_trips_every_domain(run_dirs, results):
+    """load_run gives back results.json's per-repetition values in the batch layout, and artifacts.npz holds
+    theta, R_hat (theta^T psi over the agent's states or lattice), the greedy policy and the LSCDE models."""
+    import numpy as np
+
+    from jaxal import config, load_run, registry
+
+    for part, folder in run_dirs.items():
+        run, res = load_run(folder), results[part]
+        shape = tuple(res["batch_shape"])
+        n_c, n_m, n_s, n_r = shape
+        assert [len(run.coords[a]) for a in run.axes] == list(shape), part
+        for cond_i in range(n_c):
+            for si in range(n_s):
+                label = res["conditions"][cond_i * n_s + si]
+                for mi, method in enumerate(res["methods"]):
+                    for name, values in res["per_repetition"][label][method].items():
+                        want = np.asarray([np.nan if v is None else v for v in values], np.float64)
+                        np.testing.assert_array_equal(run.metrics[name][cond_i, mi, si], want,
+                                                      err_msg=f"{part} {label} {method} {name}")
+        art = run.artifacts
+        assert set(art) == set(res["artifacts"]["arrays"]), part
+        for name, a in art.items():
+            assert list(a.shape) == res["artifacts"]["arrays"][name]["shape"], (part, name)
+            assert len(run.artifact_axes[name]) == a.ndim, (part, name)
+        theta, r_hat = art["theta"], art["R_hat"]
+        assert theta.shape[:4] == shape and r_hat.shape[:4] == shape and np.all(np.isfinite(r_hat)), part
+        s = config.load(run.settings)
+        domain = registry.get(s.domain.name).build(s)
+        if part == "grid":  # R_hat over the agent's states: theta^T psi
+            psi = np.asarray(domain.params.psi_table, np.float64)
+            np.testing.assert_allclose(r_hat, theta.astype(np.float64) @ psi.T, rtol=1e-5, atol=1e-6)
+        elif part == "linkarms":  # one-hot features: R_hat is theta itself
+            np.testing.assert_array_equal(r_hat, theta)
+        else:  # the pendulum's reward lattice
+            from jaxal.domains.mc2pendulum import lattice_rewards
+
+            np.testing.assert_allclose(r_hat, np.asarray(lattice_rewards(domain.params, theta)), rtol=1e-5,
+                                       atol=1e-6)
+        if part != "mc2pendulum":
+            policy = art["greedy_policy"]
+            n_states = np.asarray(domain.params.agent_next if part == "grid" else domain.params.arms.agent_next).shape
+            assert policy.shape == shape + (n_states[0],) and np.issubdtype(policy.dtype, np.integer), part
+            assert policy.min() >= 0 and policy.max() < n_states[1], part
+        else:
+            assert "greedy_policy" not in art and {"dpg_actor_theta", "dpg_critic_w", "dpg_critic_v"} <= set(art)
+        # one LSCDE model per sweep point and repetition; sigma and lambda as results.json's lscde records them
+        assert art["model_alpha"].shape[:2] == (n_s, n_r) and np.all(art["model_alpha"] >= 0), part
+        np.testing.assert_allclose(art["model_sigma"], np.asarray(res["lscde"]["sigma"]), rtol=1e-6)
+        np.testing.assert_allclose(art["model_lambda"], np.asarray(res["lscde"]["lambda"]), rtol=1e-6)
+        assert art["model_u"].shape[:3] == art["model_alpha"].shape, part
+
+
+def test_per_repetition_csv__every_domain_holds_results_json_values(run_dirs, results):
+    import csv
+
+    from jaxal import report
+
+    for part, folder in run_dirs.items():
+        res = results[part]
+        with open(os.path.join(folder, report.PER_REPETITION_NAME), newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert tuple(rows[0]) == report.PER_REPETITION_HEADER, part
+        n_metrics = len(next(iter(next(iter(res["per_repetition"].values())).values())))
+        n_s, n_r = res["batch_shape"][2:]
+        combos = {(r["condition"], r["method"]) for r in rows}
+        assert len(rows) == len(combos) * n_s * n_r * n_metrics, part
+        for r in rows:
+            ci = res["batch_coords"]["condition"].index(r["condition"])
+            si = res["batch_coords"]["sweep"].index(int(r["n_paired"]))
+            label = res["conditions"][ci * n_s + si]
+            want = res["per_repetition"][label][r["method"]][r["metric"]][int(r["repetition"])]
+            got = float(r["value"])
+            assert (want is None and not math.isfinite(got)) or got == float(want), (part, r)
+
+
+def test_per_repetition_csv__pandas_reads_it_as_is(run_dirs):
+    pd = pytest.importorskip("pandas")  # not a dependency: checked where it is installed
+    frame = pd.read_csv(os.path.join(run_dirs["grid"], "per_repetition.csv"))
+    assert list(frame.columns) == ["condition", "method", "n_paired", "repetition", "metric", "value"]
+    assert frame["value"].dtype.kind == "f" and frame["repetition"].dtype.kind == "i"

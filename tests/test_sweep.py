@@ -37,6 +37,7 @@ TINY_ARGS = [
     "domain.goals=[[3,3,3]]", "domain.n_demos=5", "domain.horizon=10", "lscde.n_kernels=20",
     "reirl.n_samples=100", "reirl.n_iters=50", "vi.n_sweeps=200", "experiment.n_reps=2",
 ]
+GOAL = "(3,3,3)"  # the one goal of TINY_ARGS: the condition of every sweep row
 
 
 @functools.partial(jax.jit, static_argnums=(5, 6, 7))
@@ -179,19 +180,41 @@ def _read_csv(path):
 
 def test_sweep__cli_small_sweep_one_row_per_point(tmp_path):
     run_dir = tmp_path / "run"
-    res = _cli([*TINY_ARGS, "experiment.sweep.n_paired=[6,12]", f"hydra.run.dir={run_dir}"])
+    res = _cli([*TINY_ARGS, "experiment.sweep.n_paired=[6,12]", "experiment.figure_format=svg",
+                f"hydra.run.dir={run_dir}"])
     assert res.returncode == 0, res.stderr[-3000:]
     rows = _read_csv(run_dir / "table3.csv")
     # experiment=table3 runs Proposed and Proposed (per-dim): one row per method and point
     assert [(r["method"], r["condition"]) for r in rows] == [
         ("Proposed", "6"), ("Proposed", "12"), ("Proposed (per-dim)", "6"), ("Proposed (per-dim)", "12")]
+    # the swept variable in its own column, beside the combined label (which keeps its format)
+    assert list(rows[0]) == ["method", "condition", "metric", "mean", "sd", "n", "condition_label", "n_paired"]
+    assert [(r["condition_label"], r["n_paired"]) for r in rows] == [(GOAL, "6"), (GOAL, "12")] * 2
     assert {r["metric"] for r in rows} == {"policy_loss_1e-2"} and {r["n"] for r in rows} == {"2"}
     assert len(_read_csv(run_dir / "table3_classic.csv")) == 4
     results = json.loads((run_dir / "results.json").read_text())
     assert results["batch_shape"] == [1, 2, 2, 2]
     assert results["batch_axes"][2] == "sweep" and results["sweep"]["n_paired"] == [6, 12]
     assert results["timing"]["run_s"] > 0 and results["timing"]["compile_s"] > 0
-    assert (run_dir / "table3.md").exists() and (run_dir / "fig_table3.png").stat().st_size > 0
+    assert (run_dir / "table3.md").exists() and b"<svg" in (run_dir / "fig_table3.svg").read_bytes()
+    # per_repetition.csv and load_run: every value at its goal, method, n_paired and repetition
+    from jaxal import load_run
+
+    run = load_run(run_dir)
+    loss = run.metrics["policy_loss_1e-2"]
+    assert loss.shape == (1, 2, 2, 2) and run.coords["sweep"] == [6, 12]
+    per_rep = results["per_repetition"]
+    tidy = [r for r in _read_csv(run_dir / "per_repetition.csv") if r["metric"] == "policy_loss_1e-2"]
+    assert len(tidy) == 2 * 2 * 2
+    for r in tidy:
+        mi, si = results["methods"].index(r["method"]), [6, 12].index(int(r["n_paired"]))
+        want = per_rep[r["n_paired"]][r["method"]]["policy_loss_1e-2"][int(r["repetition"])]
+        assert r["condition"] == GOAL and float(r["value"]) == want == loss[0, mi, si, int(r["repetition"])]
+    model = run.artifacts
+    assert model["model_alpha"].shape[:2] == (2, 2) and model["model_u"].shape[:3] == model["model_alpha"].shape
+    np.testing.assert_array_equal(model["model_sigma"], np.asarray(results["lscde"]["sigma"], np.float32))
+    # fewer samples, fewer kernels: the first sweep point's padding kernels are masked out
+    assert model["model_kernel_mask"][0].sum(axis=-1).tolist() == results["lscde"]["n_kernels"][0]
     assert "Table III" in res.stdout and "| 6 | 12 |" in res.stdout
 
 
@@ -233,3 +256,8 @@ def test_sweep__multirun_jobs_and_collect(tmp_path):
         ("0", "0", "6"), ("0", "0", "12"), ("1", "3", "6"), ("1", "3", "12")]
     assert {r["method"] for r in rows} == {"Proposed", "Proposed (per-dim)"}
     assert len(rows) == 16  # table3 and table3_classic of two jobs, two methods each
+    assert {(r["n_paired"], r["condition"]) for r in t3} == {("6", "6"), ("12", "12")}
+    tidy = _read_csv(sweep_dir / "collected_per_repetition.csv")
+    loss = [r for r in tidy if r["metric"] == "policy_loss_1e-2" and r["method"] == "Proposed"]
+    assert [(r["job"], r["experiment.seed"], r["n_paired"], r["repetition"]) for r in loss] == [
+        (job, seed, n, rep) for job, seed in (("0", "0"), ("1", "3")) for n in ("6", "12") for rep in ("0", "1")]
