@@ -46,7 +46,8 @@ def test_experiment__batch_equals_loop_over_repetitions(tiny, tiny_result):
             # Continuous REIRL diagnostics follow float32 reassociation along the iterations; the results
             # (losses, terminal states, shares, flags) must agree to float precision.
             rtol = 1e-2 if name.startswith("reirl_") else 1e-5
-            np.testing.assert_allclose(res.metrics[name][:, :, :, r], looped, rtol=rtol, atol=1e-5, err_msg=name)
+            batched = res.metrics if name in res.metrics else res.learned  # R_hat, greedy_policy: learned arrays
+            np.testing.assert_allclose(batched[name][:, :, :, r], looped, rtol=rtol, atol=1e-5, err_msg=name)
         np.testing.assert_allclose(res.fit["sigma"][:, r], np.asarray(fit["sigma"]))
 
 
