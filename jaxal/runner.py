@@ -24,6 +24,7 @@ import numpy as np
 from jaxal import artifacts, config, experiment, paths, report
 from jaxal.core import reirl
 from jaxal.domains.base import ForwardRLResult, TableSpec  # noqa: F401  (TableSpec re-exported)
+from jaxal.version import __version__
 
 # The top-level keys of results.json, the same for every domain (jaxal/schemas/results.schema.json describes
 # them; SCHEMA_VERSION changes whenever a key or a field's meaning does).
@@ -45,7 +46,7 @@ def environment() -> dict:
     dev = jax.devices()[0]
     commit, dirty = git_revision()
     return {
-        "jaxal": jaxal_version(),
+        "jaxal": __version__,
         "jax": jax.__version__,
         "jaxlib": _dist_version("jaxlib"),
         "numpy": np.__version__,
@@ -59,12 +60,6 @@ def environment() -> dict:
         "machine": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
     }
-
-
-def jaxal_version() -> str:
-    from jaxal.version import __version__
-
-    return __version__
 
 
 def _dist_version(name: str) -> str | None:
@@ -143,10 +138,7 @@ def flatten_sweep(a: np.ndarray) -> np.ndarray:
 
 def include_mask(domain, s: config.Settings) -> np.ndarray:
     """[C', M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
-    n_sweep = len(experiment.sweep_values(s))
-    truth = np.repeat(np.asarray(domain.condition_has_truth, bool), n_sweep)
-    methods = np.asarray([m == "Optimal" for m in s.experiment.methods])
-    return ~(methods[None, :] & ~truth[:, None])
+    return np.repeat(include_by_condition(domain, s), len(experiment.sweep_values(s)), axis=0)
 
 
 def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
