@@ -12,7 +12,7 @@ first use, so ``python -m jaxal`` (and a bad-config exit) does not pay for impor
 
 from typing import TYPE_CHECKING
 
-__version__ = "0.1.0"
+from jaxal.version import __version__
 
 # What type checkers and IDEs see (``X as X``: an explicit re-export); at run time ``__getattr__`` below loads the
 # same names on first use.
@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from jaxal.api import tabular_mdp as tabular_mdp
     from jaxal.api import trajectory_features as trajectory_features
     from jaxal.api import value_iteration as value_iteration
+    from jaxal.artifacts import load_run as load_run
     from jaxal.gym import GymnasiumMDP as GymnasiumMDP
     from jaxal.gym import from_gymnasium as from_gymnasium
 
@@ -72,8 +73,10 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
 )
 
 _GYM = ("GymnasiumMDP", "from_gymnasium")  # jaxal.gym: gymnasium environments as tabular learners
+# A run directory read back (results.json and artifacts.npz as named arrays; docs/api.md).
+_LOADERS = ("load_run",)
 
-__all__ = ["__version__", *_API, *_GYM]
+__all__ = ["__version__", *_API, *_GYM, *_LOADERS]
 
 
 def __getattr__(name: str):
@@ -85,8 +88,12 @@ def __getattr__(name: str):
         from jaxal import gym
 
         return getattr(gym, name)
+    if name in _LOADERS:
+        from jaxal import artifacts
+
+        return getattr(artifacts, name)
     raise AttributeError(f"module 'jaxal' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_API) | set(_GYM))
+    return sorted(set(globals()) | set(_API) | set(_GYM) | set(_LOADERS))
