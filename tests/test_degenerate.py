@@ -103,7 +103,9 @@ def _run(degenerate, monkeypatch, tmp_path, flags=None, **dynamic):
         seen["res"] = run_batch(domain, settings, dyn)
         return seen["res"]
 
-    monkeypatch.setattr(grid3d2d, "build", lambda settings: dom._replace(params=(dom.params[0], flags or _flags())))
+    # The runner builds through the registered spec, so the degenerate build replaces the spec's.
+    spec = grid3d2d.SPEC._replace(build=lambda settings: dom._replace(params=(dom.params[0], flags or _flags())))
+    monkeypatch.setattr(config, "domain_module", lambda name: spec)
     monkeypatch.setattr(experiment, "make_batch", lambda domain, settings, *mesh: fn)
     monkeypatch.setattr(experiment, "run_batch", recording)
     runner.run(s, {"case": str(tmp_path)}, str(tmp_path), time.perf_counter())
