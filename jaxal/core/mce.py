@@ -1,0 +1,226 @@
+"""Maximum causal entropy IRL (Ziebart, Bagnell, Dey 2010; docs/design.md 3.5) on a tabular model, for ONE instance.
+
+The learner's model is a tabular MDP given as successor lists: from state s, action a leads to next_state[s, a, b]
+with probability prob[s, a, b] (B = 1, prob = 1 for a deterministic next-state table). The reward is on states,
+received in the current state, R(s) = theta^T psi(s), as everywhere in jaxal (``jaxal.core.mdp``).
+
+The feature expectation f_hat that jaxal hands a reward stage is the mean over demonstrations of
+sum_{t<H} gamma^t psi(s_t) over trajectories of H states from the start distribution d0. The model's feature
+expectation is the same quantity, mu(theta) = sum_{t<H} gamma^t E_pi[psi(s_t)], under the maximum causal entropy
+policy of the same finite horizon: the time-dependent soft policy of the soft Bellman recursion
+
+    V_{H-1}(s) = R(s),   Q_t(s, a) = R(s) + gamma sum_b prob[s, a, b] V_{t+1}(next_state[s, a, b]),
+    V_t(s) = log sum_a exp Q_t(s, a),   pi_t(a | s) = exp(Q_t(s, a) - V_t(s))     (t = H-2, ..., 0),
+
+and the forward pass D_0 = d0, D_{t+1}(s') = sum_{s, a, b} D_t(s) pi_t(a | s) prob[s, a, b] [next = s'].
+The dual g(theta) = theta^T f_hat - d0^T V_0 - eps |theta|_1 is concave, and grad (theta^T f_hat - d0^T V_0) =
+f_hat - mu(theta) (Ziebart 2010, eq. 6.9 with discounting; tests/test_mce.py checks it against autodiff).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+# Why an instance stopped (``MCEResult.stop_reason``): the indices of REIRL's ``reirl.STOP_REASONS`` (cap,
+# gradient), so the engine counts both estimators' stops alike; MCE has no direction rule.
+STOP_CAP = 0
+STOP_GRADIENT = 1
+
+OPTIMIZERS = ("adam", "sgd")
+PENALTIES = ("l1", "l2", "none")
+
+# Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.5.
+LEARNING_RATE = 0.3
+TOL = 1e-3
+N_ITERS = 1000
+
+
+class TabularModel(NamedTuple):
+    """The learner's tabular model as plain arrays (what a tabular ``Domain.tabular_model`` returns)."""
+
+    next_state: jax.Array  # [S, A, B] int32 successors
+    prob: jax.Array  # [S, A, B] their probabilities (rows sum to 1 over b)
+    psi: jax.Array | None  # [S, K] reward features of every state; None: one-hot (psi = I, K = S)
+    d0: jax.Array  # [S] start distribution of the demonstrations
+
+
+@dataclasses.dataclass(frozen=True)
+class MCEStatic:
+    """Static settings of MCE IRL (hashable jit static arguments: they set loop lengths and the program)."""
+
+    horizon: int  # H, states per trajectory (the horizon of f_hat)
+    n_iters: int = N_ITERS  # cap on the optimiser's iterations
+    tol: float = TOL  # stop: proximal-gradient norm <= tol |f_hat|
+    optimizer: str = "sgd"  # one of OPTIMIZERS
+    penalty: str = "l1"  # eps |theta|_1 (REIRL's margin), eps |theta|^2 / 2, or none
+
+
+class MCEHyper(NamedTuple):
+    """Traced settings of MCE IRL (batchable; changing them does not recompile)."""
+
+    epsilon: jax.Array  # [] penalty weight (REIRL's margin eps for l1)
+    learning_rate: jax.Array  # [] the optimiser's step
+
+
+class MCEResult(NamedTuple):
+    """Outcome of one MCE IRL run (the fields the engine reads from REIRL's result, without its line search)."""
+
+    theta: jax.Array  # [K] reward weights, R_hat(s) = theta^T psi(s)
+    theta_half: jax.Array  # [K] theta at the largest power of two <= half the iterations used; theta_0 below 2
+    grad_norm: jax.Array  # [] final proximal-gradient norm |theta - prox(theta + lr grad)| / lr
+    step: jax.Array  # [] the optimiser's learning rate
+    nonfinite_steps: jax.Array  # [] int32 iterations whose gradient was not finite (the step was refused)
+    n_iters: jax.Array  # [] int32 iterations used
+    stop_reason: jax.Array  # [] int32 index into reirl.STOP_REASONS (cap or gradient)
+
+
+def state_reward(model: TabularModel, theta: jax.Array) -> jax.Array:
+    """R(s) = theta^T psi(s) -> [S]."""
+    return theta if model.psi is None else model.psi @ theta
+
+
+def features_of(model: TabularModel, visits: jax.Array) -> jax.Array:
+    """sum_s visits(s) psi(s) -> [K]."""
+    return visits if model.psi is None else visits @ model.psi
+
+
+def soft_backup(model: TabularModel, reward: jax.Array, V_next: jax.Array, gamma: jax.Array) -> jax.Array:
+    """Q(s, a) = R(s) + gamma sum_b prob[s, a, b] V_next(next_state[s, a, b]) -> [S, A]."""
+    return reward[:, None] + gamma * jnp.sum(model.prob * V_next[model.next_state], axis=-1)
+
+
+def soft_value_iteration(model: TabularModel, reward: jax.Array, gamma: jax.Array,
+                         horizon: int) -> tuple[jax.Array, jax.Array]:
+    """The finite-horizon soft Bellman recursion (module doc) -> (V_0 [S], log pi [H-1, S, A], t = 0..H-2)."""
+
+    def step(V_next, _):
+        Q = soft_backup(model, reward, V_next, gamma)
+        V = jax.nn.logsumexp(Q, axis=1)
+        return V, Q - V[:, None]
+
+    V0, log_pi = jax.lax.scan(step, reward, None, length=horizon - 1, reverse=True)
+    return V0, log_pi
+
+
+def visitation(model: TabularModel, log_pi: jax.Array, gamma: jax.Array) -> jax.Array:
+    """Discounted state visitation sum_{t<H} gamma^t D_t(s) of the policies log pi [H-1, S, A] from d0 -> [S]."""
+    n_states = model.d0.shape[0]
+
+    def step(D, lp):
+        # A scatter-add over the successor lists: no dense [S, A, S] transition tensor.
+        flow = D[:, None, None] * jnp.exp(lp)[:, :, None] * model.prob
+        D_next = jnp.zeros((n_states,), D.dtype).at[model.next_state].add(flow)
+        return D_next, D_next
+
+    _, Ds = jax.lax.scan(step, model.d0, log_pi)
+    discount = gamma ** jnp.arange(1, log_pi.shape[0] + 1, dtype=model.d0.dtype)
+    return model.d0 + discount @ Ds
+
+
+def expected_features(model: TabularModel, theta: jax.Array, gamma: jax.Array, horizon: int) -> jax.Array:
+    """mu(theta) = sum_{t<H} gamma^t E_pi[psi(s_t)] under the soft policy of R = theta^T psi -> [K]."""
+    _, log_pi = soft_value_iteration(model, state_reward(model, theta), gamma, horizon)
+    return features_of(model, visitation(model, log_pi, gamma))
+
+
+def gradient(f_hat: jax.Array, model: TabularModel, theta: jax.Array, gamma: jax.Array, horizon: int) -> jax.Array:
+    """The gradient of the smooth dual, f_hat - mu(theta) -> [K]."""
+    return f_hat - expected_features(model, theta, gamma, horizon)
+
+
+def smooth_dual(f_hat: jax.Array, model: TabularModel, theta: jax.Array, gamma: jax.Array,
+                horizon: int) -> jax.Array:
+    """theta^T f_hat - d0^T V_0(theta): the dual without the penalty (its gradient is ``gradient``)."""
+    V0, _ = soft_value_iteration(model, state_reward(model, theta), gamma, horizon)
+    return theta @ f_hat - model.d0 @ V0
+
+
+def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
+    """prox of tau |.|_1."""
+    return jnp.sign(z) * jnp.maximum(jnp.abs(z) - tau, 0.0)
+
+
+def _optimizer(name: str, learning_rate: jax.Array) -> optax.GradientTransformation:
+    if name == "adam":
+        return optax.adam(learning_rate)
+    if name == "sgd":
+        return optax.sgd(learning_rate)
+    raise ValueError(f"irl.mce_optimizer={name!r} is not one of {OPTIMIZERS}")
+
+
+def mce_irl(f_hat: jax.Array, model: TabularModel, gamma: jax.Array, hyper: MCEHyper,
+            static: MCEStatic) -> MCEResult:
+    """Ascend the MCE dual from theta_0 = 0 with an optax optimiser until converged (docs/design.md 3.5).
+
+    Each iteration takes the smooth gradient g = f_hat - mu(theta) (minus eps theta for ``penalty="l2"``), an
+    optimiser step on -g, and for ``penalty="l1"`` the proximal map of lr eps |.|_1 (soft thresholding): the
+    same eps |theta|_1 as REIRL's margin, the dual of |f_hat - mu|_inf <= eps. Stops at the first iteration
+    whose proximal-gradient norm G = |theta - prox(theta + lr g)| / lr is at most tol |f_hat| (then theta is
+    kept), or after ``n_iters`` iterations. A non-finite gradient refuses the step and is counted.
+    """
+    if static.penalty not in PENALTIES:
+        raise ValueError(f"irl.mce_penalty={static.penalty!r} is not one of {PENALTIES}")
+    if static.horizon < 1:
+        raise ValueError(f"horizon={static.horizon} must be >= 1")
+    dtype = f_hat.dtype
+    lr = jnp.asarray(hyper.learning_rate, dtype)
+    eps = jnp.asarray(hyper.epsilon, dtype)
+    gamma = jnp.asarray(gamma, dtype)
+    opt = _optimizer(static.optimizer, lr)
+    grad_tol = static.tol * jnp.linalg.norm(f_hat)
+    l1, l2 = static.penalty == "l1", static.penalty == "l2"
+
+    def ascent(theta):
+        g = gradient(f_hat, model, theta, gamma, static.horizon)
+        return g - eps * theta if l2 else g
+
+    def mapping_norm(theta, g):
+        if not l1:
+            return jnp.linalg.norm(g)
+        return jnp.linalg.norm(soft_threshold(theta + lr * g, lr * eps) - theta) / lr
+
+    class Carry(NamedTuple):
+        it: jax.Array
+        theta: jax.Array
+        opt_state: optax.OptState
+        snap: jax.Array
+        snap_prev: jax.Array
+        nonfinite: jax.Array
+        gnorm: jax.Array
+        reason: jax.Array  # -1 while running
+
+    def iteration(c: Carry) -> Carry:
+        g = ascent(c.theta)
+        finite = jnp.all(jnp.isfinite(g))
+        g = jnp.where(finite, g, 0.0)
+        gnorm = mapping_norm(c.theta, g)
+        converged = finite & (gnorm <= grad_tol)
+        updates, opt_state = opt.update(-g, c.opt_state, c.theta)
+        theta = c.theta + updates
+        if l1:
+            theta = soft_threshold(theta, lr * eps)
+        move = finite & ~converged
+        theta = jnp.where(move, theta, c.theta)
+        opt_state = jax.tree.map(lambda a, b: jnp.where(move, a, b), opt_state, c.opt_state)
+        it = c.it + move.astype(jnp.int32)
+        reason = jnp.where(converged, STOP_GRADIENT, jnp.where(it >= static.n_iters, STOP_CAP, -1))
+        # A refused step counts as an iteration for the cap, so a non-finite gradient cannot loop for ever.
+        it = jnp.where(finite, it, it + 1)
+        reason = jnp.where(~finite & (it >= static.n_iters), STOP_CAP, reason)
+        pow2 = move & ((it & (it - 1)) == 0)
+        return Carry(it, theta, opt_state, jnp.where(pow2, theta, c.snap), jnp.where(pow2, c.snap, c.snap_prev),
+                     c.nonfinite + (~finite).astype(jnp.int32), gnorm, reason.astype(jnp.int32))
+
+    theta0 = jnp.zeros_like(f_hat)
+    carry0 = Carry(jnp.int32(0), theta0, opt.init(theta0), theta0, theta0, jnp.int32(0),
+                   jnp.asarray(jnp.inf, dtype), jnp.int32(-1))
+    out = jax.lax.while_loop(lambda c: c.reason < 0, iteration, carry0)
+    # The norm at the returned theta (the last iteration measured it before its step).
+    g = ascent(out.theta)
+    grad_norm = mapping_norm(out.theta, g)
+    return MCEResult(out.theta, out.snap_prev, grad_norm, lr, out.nonfinite, out.it, out.reason)
