@@ -20,7 +20,16 @@ from omegaconf.errors import OmegaConfBaseException
 
 from jaxal import rules
 from jaxal.core import defaults
-from jaxal.core.defaults import BANDWIDTHS, EXPECTATIONS, FEATURE_KINDS, LSCDE_SCORES, METHODS  # noqa: F401
+from jaxal.core.defaults import (  # noqa: F401
+    BANDWIDTHS,
+    EXPECTATIONS,
+    FEATURE_KINDS,
+    LSCDE_SCORES,
+    MCE_OPTIMIZERS,
+    MCE_PENALTIES,
+    METHODS,
+    SOLVERS,
+)
 
 # Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
 # already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
@@ -145,6 +154,27 @@ class REIRLSettings:
 
 
 @dataclass(frozen=True)
+class IRLSettings:
+    """The reward estimators (Algorithm 1, line 5) and MCE IRL's settings (docs/design.md 3.5)."""
+
+    # Each solver's rows sit in the same tables (MCE's methods suffixed " [MCE]"), on the same f_hat and samples.
+    solvers: tuple[str, ...] = rules.field(
+        ("reirl",),
+        rules.one_of(SOLVERS, f"each one of {list(SOLVERS)}", each=True),
+        rules.non_empty("a non-empty list"),
+        rules.no_repeats(),
+    )
+    mce_n_iters: int = rules.field(1000, rules.at_least(1, "an integer >= 1 (the cap)"))
+    mce_tol: float = rules.field(1e-3, _TOLERANCE)  # stop: proximal-gradient norm <= tol |f_hat|
+    mce_learning_rate: float = rules.field(
+        0.3, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE) and v > 0, f"a step in (0, {FLOAT32_SAFE:g}]")
+    )
+    mce_optimizer: str = rules.field("sgd", rules.one_of(MCE_OPTIMIZERS))
+    # eps |theta|_1 with eps = reirl.epsilon (REIRL's margin), eps |theta|^2 / 2, or none
+    mce_penalty: str = rules.field("l1", rules.one_of(MCE_PENALTIES))
+
+
+@dataclass(frozen=True)
 class MappingSettings:
     expectation: str = rules.field("mean", rules.one_of(EXPECTATIONS))
 
@@ -172,6 +202,7 @@ class Settings:
     experiment: ExperimentSettings = field(default_factory=ExperimentSettings)
     lscde: LSCDESettings = field(default_factory=LSCDESettings)
     reirl: REIRLSettings = field(default_factory=REIRLSettings)
+    irl: IRLSettings = field(default_factory=IRLSettings)
     mapping: MappingSettings = field(default_factory=MappingSettings)
     features: FeatureSettings = field(default_factory=FeatureSettings)
     vi: VISettings = field(default_factory=VISettings)
@@ -181,6 +212,7 @@ SECTIONS = {
     "experiment": ExperimentSettings,
     "lscde": LSCDESettings,
     "reirl": REIRLSettings,
+    "irl": IRLSettings,
     "mapping": MappingSettings,
     "features": FeatureSettings,
     "vi": VISettings,
@@ -196,6 +228,7 @@ class Dynamic(NamedTuple):
     epsilon: Any  # []
     step_size: Any  # []
     scale_grid: Any = None  # [n_scale] per-dimension scales of the per-dimension LSCDE search
+    mce_learning_rate: Any = None  # [] MCE IRL's step (irl.mce_learning_rate)
 
 
 def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
@@ -207,6 +240,7 @@ def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
         epsilon=np.asarray(settings.reirl.epsilon, dtype),
         step_size=np.asarray(settings.reirl.step_size, dtype),
         scale_grid=np.asarray(settings.lscde.scale_grid, dtype),
+        mce_learning_rate=np.asarray(settings.irl.mce_learning_rate, dtype),
     )
 
 

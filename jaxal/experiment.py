@@ -34,7 +34,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxal.config import ConfigError, Dynamic, Settings
-from jaxal.core import features, lscde, pipeline, reirl
+from jaxal.core import defaults, features, lscde, mce, pipeline, reirl
 from jaxal.core.keys import RepetitionKeys, repetition_keys, repetition_subkeys  # noqa: F401  (re-exported)
 from jaxal.core.pipeline import mean_features
 from jaxal.domains.base import Domain
@@ -74,6 +74,30 @@ def stage_settings(s: Settings, n_max: int) -> tuple[lscde.LSCDEStatic, reirl.RE
     return lscde_static, reirl_static
 
 
+def row_labels(s: Settings) -> tuple[str, ...]:
+    """The names of the batch's method rows: every method of ``experiment.methods`` once per reward estimator of
+    ``irl.solvers``, solver-major (REIRL's rows carry the method's own name, MCE's ``<method> [MCE]``)."""
+    return tuple(m + defaults.SOLVER_SUFFIX[solver] for solver in s.irl.solvers for m in s.experiment.methods)
+
+
+def row_methods(s: Settings) -> tuple[str, ...]:
+    """The method of each row of ``row_labels`` (without the solver's suffix)."""
+    return tuple(m for _ in s.irl.solvers for m in s.experiment.methods)
+
+
+def mce_settings(s: Settings, horizon: int) -> mce.MCEStatic:
+    """The static settings of MCE IRL for trajectories of ``horizon`` states."""
+    i = s.irl
+    return mce.MCEStatic(horizon, i.mce_n_iters, i.mce_tol, i.mce_optimizer, i.mce_penalty)
+
+
+def check_solvers(domain: Domain, s: Settings) -> None:
+    """MCE IRL needs the learner's tabular model: a ConfigError for a domain without one."""
+    if "mce" in s.irl.solvers and domain.tabular_model is None:
+        raise ConfigError("irl.solvers", list(s.irl.solvers),
+                          f"reirl only: domain {domain.name} has no tabular model for MCE IRL (Domain.tabular_model)")
+
+
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], dict]:
     """Algorithm 1 for one repetition over all conditions, methods and sweep points (no repetition axis): the
     stages of ``jaxal.core.pipeline``, vmapped over the conditions, methods and sweep points."""
@@ -87,6 +111,8 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
     bandwidth, expectation = s.lscde.bandwidth, s.mapping.expectation
     # The per-dimension search runs where a method uses it.
     per_dim = bandwidth == "per_dim" or "Proposed (per-dim)" in methods
+    check_solvers(domain, s)
+    solvers = s.irl.solvers
 
     def one_repetition(params, dyn: Dynamic, key: jax.Array) -> dict:
         k_pairs, k_centres, k_samples, k_demos, k_base = repetition_subkeys(key)
@@ -129,27 +155,35 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
 
             f_hat, fallbacks = jax.vmap(method_features)(x_demos, f_opt, f_rand)  # [C, M, K], [C, M]
 
-            def solve(f):
-                return pipeline.estimate_reward(f, F, reirl_hyper, reirl_static)
-
-            res = jax.vmap(jax.vmap(solve))(f_hat)
+            # Each estimator on the same f_hat [C, M, K]; their rows are stacked along the method axis
+            # (``row_labels``). With one estimator nothing is stacked: REIRL alone is the program it always was.
+            results = [reward_stage(solver, f_hat) for solver in solvers]
+            stack = (lambda xs: xs[0]) if len(results) == 1 else (lambda xs: jnp.concatenate(xs, axis=1))
+            theta = stack([r.theta for r in results])
+            theta_half = stack([r.theta_half for r in results])
+            stage = jax.tree.map(lambda *xs: stack(list(xs)), *[pipeline.reward_diagnostics(r) for r in results])
 
             def evaluate(c, theta, theta_half):
                 return domain.evaluate(params, c, theta, theta_half, dyn.gamma)
 
             per_method = jax.vmap(evaluate, in_axes=(None, 0, 0))
-            out = jax.vmap(per_method)(conditions, res.theta, res.theta_half)
-            out.update(
-                lscde_fallbacks=fallbacks,
-                reirl_grad_norm=res.grad_norm,
-                reirl_theta_norm=jnp.linalg.norm(res.theta, axis=-1),
-                reirl_nonfinite_steps=res.nonfinite_steps,
-                reirl_step=res.step,
-                reirl_ladder_chunks=res.ladder_chunks,
-                reirl_iters=res.n_iters,
-                reirl_stop_reason=res.stop_reason,
-            )
-            return out, pipeline.fit_diagnostics(maps, kernel_mask), res.theta
+            out = jax.vmap(per_method)(conditions, theta, theta_half)
+            out.update(lscde_fallbacks=stack([fallbacks] * len(solvers)), **stage)
+            return out, pipeline.fit_diagnostics(maps, kernel_mask), theta
+
+        def reward_stage(solver: str, f_hat):
+            if solver == "reirl":
+                def solve(f):
+                    return pipeline.estimate_reward(f, F, reirl_hyper, reirl_static)
+            else:
+                model, horizon = domain.tabular_model(params)
+                lr = dyn.mce_learning_rate if dyn.mce_learning_rate is not None else s.irl.mce_learning_rate
+                mce_hyper = mce.MCEHyper(dyn.epsilon, jnp.asarray(lr, f_hat.dtype))
+                mce_static = mce_settings(s, horizon)
+
+                def solve(f):
+                    return pipeline.estimate_reward_mce(f, model, dyn.gamma, mce_hyper, mce_static)
+            return jax.vmap(jax.vmap(solve))(f_hat)
 
         return jax.vmap(one_sweep_point)(jnp.asarray(sweep, jnp.int32))
 
@@ -297,7 +331,7 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     theta = _to_layout(np.asarray(theta)[:n_reps])
     shape = (
         len(domain.condition_labels),
-        len(s.experiment.methods),
+        len(row_labels(s)),
         len(sweep_values(s)),
         s.experiment.n_reps,
     )

@@ -70,14 +70,14 @@ def include_mask(domain, s: config.Settings) -> np.ndarray:
     """[C', M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
     n_sweep = len(experiment.sweep_values(s))
     truth = np.repeat(np.asarray(domain.condition_has_truth, bool), n_sweep)
-    methods = np.asarray([m == "Optimal" for m in s.experiment.methods])
+    methods = np.asarray([m == "Optimal" for m in experiment.row_methods(s)])
     return ~(methods[None, :] & ~truth[:, None])
 
 
 def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
     """What fell back or failed to converge, counted over the whole batch (never hidden)."""
     m = res.metrics
-    methods = s.experiment.methods
+    methods = experiment.row_labels(s)
     grad = {meth: float(np.median(m["reirl_grad_norm"][:, i])) for i, meth in enumerate(methods)}
     return {
         "lscde_fallbacks": int(np.sum(m["lscde_fallbacks"])),
@@ -166,7 +166,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         res = merge_metrics(res, forward.metrics)
 
     labels = condition_labels(domain, settings)
-    methods = list(settings.experiment.methods)
+    methods = list(experiment.row_labels(settings))  # methods x reward estimators (irl.solvers)
     include = include_mask(domain, settings)
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
     console = []

@@ -26,13 +26,15 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jaxal.core import defaults
+
 # Why an instance stopped (``MCEResult.stop_reason``): the indices of REIRL's ``reirl.STOP_REASONS`` (cap,
 # gradient), so the engine counts both estimators' stops alike; MCE has no direction rule.
 STOP_CAP = 0
 STOP_GRADIENT = 1
 
-OPTIMIZERS = ("adam", "sgd")
-PENALTIES = ("l1", "l2", "none")
+OPTIMIZERS = defaults.MCE_OPTIMIZERS
+PENALTIES = defaults.MCE_PENALTIES
 
 # Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.5.
 LEARNING_RATE = 0.3
@@ -47,6 +49,16 @@ class TabularModel(NamedTuple):
     prob: jax.Array  # [S, A, B] their probabilities (rows sum to 1 over b)
     psi: jax.Array | None  # [S, K] reward features of every state; None: one-hot (psi = I, K = S)
     d0: jax.Array  # [S] start distribution of the demonstrations
+
+
+def deterministic_model(next_state: jax.Array, psi: jax.Array | None, d0: jax.Array | None = None) -> TabularModel:
+    """A next-state table [S, A] as the one-successor case (B = 1, prob = 1); d0 uniform by default (the tabular
+    domains' demonstrations start from uniform random states)."""
+    n_states = next_state.shape[0]
+    dtype = jnp.float32 if psi is None else psi.dtype
+    if d0 is None:
+        d0 = jnp.full((n_states,), 1.0 / n_states, dtype)
+    return TabularModel(next_state[:, :, None], jnp.ones(next_state.shape + (1,), dtype), psi, d0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,7 +4,8 @@
    width (cross-validated), optionally refined to per-dimension widths, and the linear-regression baseline;
 2. ``method_feature_expectation`` (line 4): the demonstrations' feature expectation f_hat (eq. 7, generalised
    to psi) for one method of the tables (``METHODS``), from its mapping, or the agent-space baselines';
-3. ``estimate_reward`` (line 5): REIRL on f_hat against the sampled trajectories' features;
+3. ``estimate_reward`` (line 5): REIRL on f_hat against the sampled trajectories' features, or
+   ``estimate_reward_mce``: MCE IRL on f_hat against the learner's tabular model (docs/design.md 3.5);
 4. forward RL and evaluation (line 6) are the domain's (``jaxal.domains.base.Domain.evaluate``).
 
 The experiment (``jaxal.experiment.make_repetition``) batches these stages with ``jax.vmap`` over conditions,
@@ -20,7 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxal.core import defaults, features, lscde, mapping, reirl
+from jaxal.core import defaults, features, lscde, mapping, mce, reirl
 
 METHODS = defaults.METHODS
 LSCDE_METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)")
@@ -140,6 +141,28 @@ def estimate_reward(f_hat: jax.Array, F, hyper: reirl.REIRLHyper, static: reirl.
     """R_hat = theta^T psi by REIRL on f_hat [K] against the sampled trajectories' features F (Algorithm 1, line 5;
     ``reirl.reirl``)."""
     return reirl.reirl(f_hat, F, hyper, static)
+
+
+def estimate_reward_mce(f_hat: jax.Array, model: mce.TabularModel, gamma: jax.Array, hyper: mce.MCEHyper,
+                        static: mce.MCEStatic) -> mce.MCEResult:
+    """R_hat = theta^T psi by MCE IRL on f_hat [K] against the learner's tabular model (Algorithm 1, line 5 with
+    the other estimator; ``mce.mce_irl``)."""
+    return mce.mce_irl(f_hat, model, gamma, hyper, static)
+
+
+def reward_diagnostics(res: reirl.REIRLResult | mce.MCEResult) -> dict:
+    """A reward stage's record for the results, the same keys for both estimators (MCE has no line search: its
+    ``reirl_ladder_chunks`` is 0; its stop reasons index ``reirl.STOP_REASONS`` too)."""
+    chunks = res.ladder_chunks if isinstance(res, reirl.REIRLResult) else jnp.zeros_like(res.grad_norm)
+    return {
+        "reirl_grad_norm": res.grad_norm,
+        "reirl_theta_norm": jnp.linalg.norm(res.theta, axis=-1),
+        "reirl_nonfinite_steps": res.nonfinite_steps,
+        "reirl_step": res.step,
+        "reirl_ladder_chunks": chunks,
+        "reirl_iters": res.n_iters,
+        "reirl_stop_reason": res.stop_reason,
+    }
 
 
 def fit_diagnostics(mappings: Mappings, kernel_mask: jax.Array) -> dict:

@@ -85,6 +85,10 @@ class Domain(NamedTuple):
         REIRL's iterate at half its iterations, tells whether argmax R_hat had settled).
       condition_has_truth: per condition, whether the agent has a ground-truth goal (an Optimal
         baseline); where it has none the report leaves the Optimal row out of that condition.
+      tabular_model: None, or params -> (``jaxal.core.mce.TabularModel``, horizon H): the learner's tabular model
+        (successor lists with probabilities, reward features, the demonstrations' start distribution) and the
+        number of states of a trajectory, for model-based reward estimators (MCE IRL, ``irl.solvers``). H must be
+        the horizon of ``trajectory_features``' counts, so that the model's feature expectation is f_hat's.
     """
 
     name: str
@@ -99,6 +103,7 @@ class Domain(NamedTuple):
     reirl_samples: Callable[[Any, jax.Array], jax.Array]
     trajectory_features: Callable[[Any, jax.Array, jax.Array], jax.Array]
     evaluate: Callable[[Any, jax.Array, jax.Array, jax.Array, jax.Array], dict]
+    tabular_model: Callable[[Any], tuple[Any, int]] | None = None
 
 
 class DomainSpec(NamedTuple):

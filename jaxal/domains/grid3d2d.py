@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
-from jaxal.core import features, mdp, metrics
+from jaxal.core import features, mce, mdp, metrics
 from jaxal.domains import tabular
 from jaxal.domains.base import Domain, DomainSpec, TableSpec
 from jaxal.io import save_figure
@@ -212,6 +212,10 @@ def build(s: Settings) -> Domain:
             out[f"terminal_{axis}"] = terminal[i]
         return out
 
+    def tabular_model(p: GridParams):
+        # Demonstrations start uniformly over the agent grid and count ``horizon`` states (tabular.py).
+        return mce.deterministic_model(p.agent_next, None if kind == "onehot" else p.psi_table), horizon
+
     return Domain(
         name="grid3d2d",
         condition_labels=tuple(condition_label(g) for g in _goals(s)),
@@ -223,6 +227,7 @@ def build(s: Settings) -> Domain:
         evaluate=evaluate,
         **tabular.demonstration_functions(tables, n_demos=d.n_demos, horizon=horizon, n_samples=s.reirl.n_samples,
                                           kind=kind),
+        tabular_model=tabular_model,
     )
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
-from jaxal.core import features, mdp, metrics
+from jaxal.core import features, mce, mdp, metrics
 from jaxal.domains import tabular
 from jaxal.domains.base import Domain, DomainSpec, TableSpec
 from jaxal.io import atomic_plot
@@ -619,6 +619,10 @@ def build(s: Settings) -> Domain:
         )
         return out
 
+    def tabular_model(p: ArmsParams):
+        # Demonstrations start uniformly over the agent's postures and count ``horizon`` states (tabular.py).
+        return mce.deterministic_model(p.arms.agent_next, None if kind == "onehot" else p.psi_table), d.horizon
+
     return Domain(
         name="linkarms",
         condition_labels=condition_labels(len(d.expert_goals)),
@@ -630,6 +634,7 @@ def build(s: Settings) -> Domain:
         evaluate=evaluate,
         **tabular.demonstration_functions(tables, n_demos=d.n_demos, horizon=d.horizon, n_samples=s.reirl.n_samples,
                                           kind=kind, implicit=d.visit_counts),
+        tabular_model=tabular_model,
     )
 
 

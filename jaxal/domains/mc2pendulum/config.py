@@ -120,6 +120,8 @@ def validate(s: Settings) -> None:
     for m in s.experiment.methods:
         _check(m in METHOD_LABELS, "experiment.methods", m,
                f"each one of {allowed} (the pendulum has no ground-truth reward, so no Optimal baseline)")
+    _check("mce" not in s.irl.solvers, "irl.solvers", list(s.irl.solvers),
+           "reirl only (MCE IRL needs a tabular model; the pendulum's states are continuous)")
     _check(s.experiment.sweep.n_paired is None, "experiment.sweep.n_paired", s.experiment.sweep.n_paired,
            "null (mc2pendulum has no sweep; set domain.n_paired)")
     _check(s.features.kind == "rbf", "features.kind", s.features.kind,
