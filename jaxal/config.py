@@ -155,7 +155,7 @@ class REIRLSettings:
 
 @dataclass(frozen=True)
 class IRLSettings:
-    """The reward estimators (Algorithm 1, line 5) and MCE IRL's settings (docs/design.md 3.5)."""
+    """The reward estimators (Algorithm 1, line 5) and MCE IRL's settings (docs/design.md 3.7)."""
 
     # Each solver's rows sit in the same tables (MCE's methods suffixed " [MCE]"), on the same f_hat and samples.
     solvers: tuple[str, ...] = rules.field(

@@ -52,6 +52,8 @@ CLI_CASES = [
     (["domain=mc2pendulum", "domain.dpg.window=2000"], ["domain.dpg.window=2000", "at most domain.dpg.n_episodes"]),
     (["domain=mc2pendulum", "features.kind=onehot"], ["features.kind='onehot'", "rbf"]),
     (["domain=mc2pendulum", "experiment.methods=[Optimal]"], ["experiment.methods='Optimal'", "no Optimal"]),
+    (["domain=mc2pendulum", "irl.solvers=[reirl,mce]"], ["irl.solvers=['reirl', 'mce']", "reirl only",
+                                                         "tabular model"]),
 ]
 
 
@@ -168,6 +170,14 @@ LOAD_CASES = [
     (G, {"reirl.max_backtracks": 61}, "reirl.max_backtracks"),
     (G, {"reirl.ladder_chunk": 0}, "reirl.ladder_chunk"),
     (G, {"reirl.ladder_chunk": 62}, "reirl.ladder_chunk"),
+    (G, {"irl.solvers": ["maxent"]}, "irl.solvers"),
+    (G, {"irl.solvers": []}, "irl.solvers"),
+    (G, {"irl.solvers": ["mce", "mce"]}, "irl.solvers"),
+    (G, {"irl.mce_n_iters": 0}, "irl.mce_n_iters"),
+    (G, {"irl.mce_tol": 0.0}, "irl.mce_tol"),
+    (G, {"irl.mce_learning_rate": 0.0}, "irl.mce_learning_rate"),
+    (G, {"irl.mce_optimizer": "lbfgs"}, "irl.mce_optimizer"),
+    (G, {"irl.mce_penalty": "l3"}, "irl.mce_penalty"),
     (G, {"mapping.expectation": "mode"}, "mapping.expectation"),
     (G, {"mapping.typo": 1}, "mapping.typo"),
     (G, {"features.kind": "poly"}, "features.kind"),

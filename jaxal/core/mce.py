@@ -1,4 +1,4 @@
-"""Maximum causal entropy IRL (Ziebart, Bagnell, Dey 2010; docs/design.md 3.5) on a tabular model, for ONE instance.
+"""Maximum causal entropy IRL (Ziebart, Bagnell, Dey 2010; docs/design.md 3.7) on a tabular model, for ONE instance.
 
 The learner's model is a tabular MDP given as successor lists: from state s, action a leads to next_state[s, a, b]
 with probability prob[s, a, b] (B = 1, prob = 1 for a deterministic next-state table). The reward is on states,
@@ -36,7 +36,7 @@ STOP_GRADIENT = 1
 OPTIMIZERS = defaults.MCE_OPTIMIZERS
 PENALTIES = defaults.MCE_PENALTIES
 
-# Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.5.
+# Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.7.
 LEARNING_RATE = 0.3
 TOL = 1e-3
 N_ITERS = 1000
@@ -167,7 +167,7 @@ def _optimizer(name: str, learning_rate: jax.Array) -> optax.GradientTransformat
 
 def mce_irl(f_hat: jax.Array, model: TabularModel, gamma: jax.Array, hyper: MCEHyper,
             static: MCEStatic) -> MCEResult:
-    """Ascend the MCE dual from theta_0 = 0 with an optax optimiser until converged (docs/design.md 3.5).
+    """Ascend the MCE dual from theta_0 = 0 with an optax optimiser until converged (docs/design.md 3.7).
 
     Each iteration takes the smooth gradient g = f_hat - mu(theta) (minus eps theta for ``penalty="l2"``), an
     optimiser step on -g, and for ``penalty="l1"`` the proximal map of lr eps |.|_1 (soft thresholding): the

@@ -5,7 +5,7 @@
 2. ``method_feature_expectation`` (line 4): the demonstrations' feature expectation f_hat (eq. 7, generalised
    to psi) for one method of the tables (``METHODS``), from its mapping, or the agent-space baselines';
 3. ``estimate_reward`` (line 5): REIRL on f_hat against the sampled trajectories' features, or
-   ``estimate_reward_mce``: MCE IRL on f_hat against the learner's tabular model (docs/design.md 3.5);
+   ``estimate_reward_mce``: MCE IRL on f_hat against the learner's tabular model (docs/design.md 3.7);
 4. forward RL and evaluation (line 6) are the domain's (``jaxal.domains.base.Domain.evaluate``).
 
 The experiment (``jaxal.experiment.make_repetition``) batches these stages with ``jax.vmap`` over conditions,
