@@ -169,3 +169,54 @@ def test_bad_settings_are_value_errors():
         mce.mce_irl(jnp.zeros(3), model, jnp.float32(0.9), hyper, mce.MCEStatic(3, optimizer="lbfgs"))
     with pytest.raises(ValueError, match="mce_penalty"):
         mce.mce_irl(jnp.zeros(3), model, jnp.float32(0.9), hyper, mce.MCEStatic(3, penalty="l3"))
+
+
+# --- the engine: MCE rows beside REIRL's on the same f_hat ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def both_solvers():
+    from jaxal import config, experiment
+    from jaxal.domains import grid3d2d
+    from tests.conftest import tiny_grid_dict
+
+    methods = ["Proposed", "Optimal", "Random"]
+    out = {}
+    for solvers in (["reirl"], ["reirl", "mce"]):
+        s = config.load(tiny_grid_dict(**{"experiment.methods": methods, "irl.solvers": solvers}))
+        dom = grid3d2d.build(s)
+        out[tuple(solvers)] = (s, dom, experiment.run_batch(dom, s, config.dynamic(s)))
+    return out
+
+
+def test_engine__mce_rows_follow_reirls_and_leave_them_unchanged(both_solvers):
+    from jaxal import experiment
+
+    s1, _, one = both_solvers[("reirl",)]
+    s2, _, two = both_solvers[("reirl", "mce")]
+    assert experiment.row_labels(s1) == ("Proposed", "Optimal", "Random")
+    assert experiment.row_labels(s2) == ("Proposed", "Optimal", "Random",
+                                         "Proposed [MCE]", "Optimal [MCE]", "Random [MCE]")
+    assert experiment.row_methods(s2) == ("Proposed", "Optimal", "Random") * 2
+    assert two.batch_shape == (2, 6, 1, 2) and two.theta.shape[1] == 6
+    np.testing.assert_array_equal(two.theta[:, :3], one.theta)
+    for name, value in one.metrics.items():
+        np.testing.assert_array_equal(two.metrics[name][:, :3], value, err_msg=name)
+    # The same data: LSCDE's fallbacks are f_hat's and repeat for the MCE rows.
+    np.testing.assert_array_equal(two.metrics["lscde_fallbacks"][:, 3:], one.metrics["lscde_fallbacks"])
+
+
+def test_engine__mce_on_the_optimal_demonstrations_finds_the_goal(both_solvers):
+    s, dom, res = both_solvers[("reirl", "mce")]
+    loss = res.metrics["policy_loss_1e-2"]  # [C, M, 1, R]
+    np.testing.assert_array_equal(loss[:, 4], 0.0)  # Optimal [MCE]
+    assert np.all(loss[:, 5] > 0)  # Random [MCE]: a uniform walk's visits point nowhere in particular
+    assert np.all(res.metrics["reirl_stop_reason"][:, 3:] <= mce.STOP_GRADIENT)
+
+
+def test_engine__a_domain_without_a_tabular_model_refuses_mce(both_solvers):
+    from jaxal import config, experiment
+
+    s, dom, _ = both_solvers[("reirl", "mce")]
+    with pytest.raises(config.ConfigError, match=r"irl\.solvers.*no tabular model"):
+        experiment.make_repetition(dom._replace(tabular_model=None), s)
