@@ -50,7 +50,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxal import config, experiment, report  # noqa: E402
-from jaxal.core import lscde, mdp, reirl  # noqa: E402
+from jaxal.core import lscde, mce, mdp, reirl  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
 from jaxal.paths import CONFIG_DIR  # noqa: E402
 
@@ -60,7 +60,7 @@ if REPO_DIR not in sys.path:  # tests/reference lives in the repository, not in 
 
 from tests.reference import grid_ref, lscde_ref, reirl_ref  # noqa: E402
 
-GROUPS = ("grid", "cold", "table3", "vi", "lscde", "reirl", "scaling", "converged")
+GROUPS = ("grid", "cold", "table3", "vi", "lscde", "reirl", "mce", "scaling", "converged")
 REQUIRED_IDS = ("grid_batch_vs_loop", "grid_batch_vs_numpy", "grid_cold_s", "vi20_s", "lscde20_vs_numpy",
                 "reirl_vs_numpy", "floor_grid_batch", "floor_lscde20", "floor_reirl")
 ROW_KEYS = ("id", "seconds", "vs", "vs_seconds", "ratio")
@@ -973,6 +973,115 @@ def bench_reirl(b: Bench) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------------
+# MCE IRL (docs/design.md 3.7): per instance, against REIRL on the same instances, and against imitation's
+
+IMITATION_PYTHON_ENV = "JAXAL_IMITATION_PYTHON"  # a Python with imitation 1.0.1 and torch (not a jaxal dependency)
+PEER_ITERS = 100  # imitation's MCE IRL at the issue's measurement: ~100 iterations
+
+
+def bench_mce(b: Bench) -> None:
+    """Rows ``mce_instance``, ``mce_batch_vs_reirl`` and ``mce_vs_imitation`` (the grid's 15 x 15 agent MDP)."""
+    plan = b.plan
+    s = b.shared.get("grid_settings") or grid_settings(plan)
+    st = ref_settings(s)
+    rng = np.random.default_rng(1)
+    shared = grid_ref.prepare_repetition(rng, s.domain.n_paired, st)
+    f_hats = []
+    for goal in PAPER_GOALS:
+        f, _ = grid_ref.feature_expectations(rng, goal, shared, st, REIRL_METHODS)
+        f_hats += [f[m] for m in REIRL_METHODS]
+    f32, F32 = jnp.asarray(np.stack(f_hats), jnp.float32), jnp.asarray(shared["F"], jnp.float32)
+    ns, _, _ = mdp.grid_next_state(tuple(s.domain.agent_shape))
+    model = mce.deterministic_model(jnp.asarray(ns), None)
+    H, gamma = s.domain.horizon, jnp.float32(s.reirl.gamma)
+    hyper = mce.MCEHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.irl.mce_learning_rate))
+    static = experiment.mce_settings(s, H)
+    _, reirl_static = experiment.stage_settings(s, s.domain.n_paired)
+    reirl_hyper = reirl.REIRLHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.reirl.step_size))
+
+    def one_mce(f):
+        return mce.mce_irl(f, model, gamma, hyper, static)
+
+    single = jax.jit(one_mce).lower(f32[0]).compile()
+    batch = jax.jit(jax.vmap(one_mce)).lower(f32).compile()
+    reirl_batch = jax.jit(jax.vmap(lambda f: reirl.reirl(f, F32, reirl_hyper, reirl_static))).lower(f32).compile()
+    t = alternate({"one": lambda: single(f32[0]), "mce": lambda: batch(f32), "reirl": lambda: reirl_batch(f32)},
+                  plan.runs)
+    r1, rm, rr = single(f32[0]), batch(f32), reirl_batch(f32)
+    it1 = int(r1.n_iters)
+    b.add("mce_instance", med(t["one"]), runs=plan.runs,
+          what=f"MCE IRL, one instance (Proposed, goal {PAPER_GOALS[0]}): {ns.shape[0]} states, {ns.shape[1]} actions, "
+               f"H = {H}, until converged (sgd, l1 eps = {s.reirl.epsilon:g})",
+          note=f"{it1} iterations, {1e3 * med(t['one']) / max(it1, 1):.3g} ms per iteration",
+          iters=it1)
+    agree = int(np.sum(np.argmax(np.asarray(rm.theta), 1) == np.argmax(np.asarray(rr.theta), 1)))
+    b.add("mce_batch_vs_reirl", med(t["mce"]), "REIRL (jaxal) on the same f_hat, vmapped", med(t["reirl"]),
+          runs=plan.runs,
+          what=f"the reward stage of one grid repetition: {len(f_hats)} instances (3 goals x "
+               f"{', '.join(REIRL_METHODS)}), MCE against the model, REIRL against {F32.shape[0]} sampled "
+               "trajectories; each until converged",
+          note=f"MCE iterations {np.asarray(rm.n_iters).tolist()}, REIRL {np.asarray(rr.n_iters).tolist()}; argmax "
+               f"R_hat equal in {agree}/{len(f_hats)}")
+    _mce_vs_imitation(b, ns, np.asarray(f32[3], np.float64), s)
+
+
+def _mce_vs_imitation(b: Bench, ns: np.ndarray, f_hat: np.ndarray, s: config.Settings) -> None:
+    """imitation 1.0.1's MCEIRL and mce_occupancy_measures (tests/reference/imitation_peer.py, in the Python of
+    ``JAXAL_IMITATION_PYTHON``) on the same MDP, one-hot features and demonstration occupancy."""
+    peer = os.environ.get(IMITATION_PYTHON_ENV)
+    what = (f"imitation 1.0.1 MCEIRL vs jaxal MCE IRL, {PEER_ITERS} SGD iterations each, grid {ns.shape[0]} states, "
+            f"H = {s.domain.horizon}, gamma = {s.reirl.gamma:g}, the same demonstration occupancy (Optimal, goal "
+            f"{PAPER_GOALS[1]})")
+    if not peer:
+        b.skip("mce_vs_imitation", f"{IMITATION_PYTHON_ENV} is not set (a Python with imitation and torch)", what)
+        return
+    H, gamma, lr = s.domain.horizon, float(s.reirl.gamma), float(s.irl.mce_learning_rate)
+    S, A = ns.shape
+    T = np.zeros((S, A, S))
+    T[np.arange(S)[:, None], np.arange(A)[None, :], ns] = 1.0
+    d0 = np.full(S, 1.0 / S)
+    theta_check = np.random.default_rng(2).normal(size=S)
+    model = mce.deterministic_model(jnp.asarray(ns), None)
+    with tempfile.TemporaryDirectory() as tmp:
+        inp, out = os.path.join(tmp, "in.npz"), os.path.join(tmp, "out.json")
+        # imitation's horizon h counts h + 1 states: h = H - 1 counts jaxal's H.
+        np.savez(inp, transition=T, d0=d0, demo_om=f_hat, gamma=gamma, horizon=H - 1, n_iters=PEER_ITERS, lr=lr,
+                 theta_check=theta_check)
+        script = os.path.join(REPO_DIR, "tests", "reference", "imitation_peer.py")
+        proc = subprocess.run([peer, script, inp, out], capture_output=True, text=True, timeout=1800)
+        if proc.returncode != 0:
+            b.skip("mce_vs_imitation", f"the peer failed: {proc.stderr.strip().splitlines()[-1:]}", what)
+            return
+        with open(out) as fh:
+            got = json.load(fh)
+    # Forward pass at one reward: sum_{t < H - 1} gamma^t D_t of imitation's horizon H - 1 (its D has H rows; the
+    # last, reached by its uniform final action, is left out) against jaxal's over H - 1 states.
+    D = np.asarray(got["D"])
+    peer_vis = (gamma ** np.arange(H - 1)) @ D[: H - 1]
+    _, log_pi = mce.soft_value_iteration(model, jnp.asarray(theta_check, jnp.float32), jnp.float32(gamma), H - 1)
+    ours_vis = np.asarray(mce.visitation(model, log_pi, jnp.float32(gamma)), np.float64)
+    fwd = float(np.max(np.abs(ours_vis - peer_vis)) / np.max(np.abs(peer_vis)))
+    static = mce.MCEStatic(H, PEER_ITERS, 1e-30, "sgd", "none")
+    hyper = mce.MCEHyper(jnp.float32(0.0), jnp.float32(lr))
+    f32 = jnp.asarray(f_hat, jnp.float32)
+    fn = jax.jit(lambda f: mce.mce_irl(f, model, jnp.float32(gamma), hyper, static)).lower(f32).compile()
+    times = alternate({"ours": lambda: fn(f32)}, b.plan.runs)
+    theta = np.asarray(fn(f32).theta, np.float64)
+    peer_r = np.asarray(got["reward"])
+    a, c = theta - theta.mean(), peer_r - peer_r.mean()
+    corr = float(a @ c / np.sqrt((a @ a) * (c @ c)))
+    rel = float(np.max(np.abs(a - c)) / np.max(np.abs(c)))
+    b.add("mce_vs_imitation", med(times["ours"]), "imitation 1.0.1 mce_irl.MCEIRL (NumPy + torch, CPU)",
+          got["train_s"], runs=b.plan.runs, what=what,
+          note=f"forward pass (soft VI + occupancy, the aligned convention) max rel diff {fwd:.2g}; centred rewards "
+               f"after {PEER_ITERS} iterations: correlation {corr:.4f}, max|diff| / max|R| = {rel:.2g}, argmax "
+               f"{'equal' if np.argmax(theta) == np.argmax(peer_r) else 'different'} (imitation's training leaves "
+               f"the discount out of its soft value iteration and takes its last action uniformly: not the same "
+               f"objective); imitation {1e3 * got['train_s'] / PEER_ITERS:.3g} ms per iteration",
+          forward_rel=fwd, reward_corr=corr, reward_rel=rel)
+
+
+# ---------------------------------------------------------------------------------------------------------
 # Row 5: scaling
 
 
@@ -1222,6 +1331,8 @@ def run(plan: Plan, out_dir: str, groups: tuple = GROUPS) -> dict:
             bench_lscde(b)
         elif group == "reirl":
             bench_reirl(b)
+        elif group == "mce":
+            bench_mce(b)
         elif group == "scaling":
             scaling = bench_scaling(b)
         elif group == "converged":

@@ -106,38 +106,70 @@ def soft_backup(model: TabularModel, reward: jax.Array, V_next: jax.Array, gamma
     return reward[:, None] + gamma * jnp.sum(model.prob * V_next[model.next_state], axis=-1)
 
 
-def soft_value_iteration(model: TabularModel, reward: jax.Array, gamma: jax.Array,
-                         horizon: int) -> tuple[jax.Array, jax.Array]:
-    """The finite-horizon soft Bellman recursion (module doc) -> (V_0 [S], log pi [H-1, S, A], t = 0..H-2)."""
+def next_values(model: TabularModel, reward: jax.Array, gamma: jax.Array, horizon: int) -> tuple[jax.Array, jax.Array]:
+    """The finite-horizon soft Bellman recursion (module doc) -> (V_0 [S], V_{t+1} for t = 0..H-2 [H-1, S]).
+
+    Only the values are kept ([H-1, S]); the policies are recomputed from them where they are used
+    (``policy_from_values``): under vmap a stacked [H-1, S, A] policy was the slowest part of an iteration."""
 
     def step(V_next, _):
-        Q = soft_backup(model, reward, V_next, gamma)
-        V = jax.nn.logsumexp(Q, axis=1)
-        return V, Q - V[:, None]
+        V = jax.nn.logsumexp(soft_backup(model, reward, V_next, gamma), axis=1)
+        return V, V_next
 
-    V0, log_pi = jax.lax.scan(step, reward, None, length=horizon - 1, reverse=True)
-    return V0, log_pi
+    return jax.lax.scan(step, reward, None, length=horizon - 1, reverse=True)
+
+
+def policy_from_values(model: TabularModel, reward: jax.Array, V_next: jax.Array, gamma: jax.Array) -> jax.Array:
+    """log pi_t(a | s) = Q_t(s, a) - logsumexp_a Q_t(s, a), Q_t from V_{t+1} -> [S, A]."""
+    Q = soft_backup(model, reward, V_next, gamma)
+    return Q - jax.nn.logsumexp(Q, axis=1, keepdims=True)
+
+
+def soft_value_iteration(model: TabularModel, reward: jax.Array, gamma: jax.Array,
+                         horizon: int) -> tuple[jax.Array, jax.Array]:
+    """(V_0 [S], log pi [H-1, S, A] for t = 0..H-2): the soft policies of the recursion, stacked."""
+    V0, V_next = next_values(model, reward, gamma, horizon)
+    return V0, jax.vmap(lambda v: policy_from_values(model, reward, v, gamma))(V_next)
+
+
+def _push_forward(model: TabularModel, D: jax.Array, log_pi: jax.Array) -> jax.Array:
+    """D_{t+1}(s') = sum_{s, a, b} D_t(s) pi_t(a | s) prob[s, a, b] [next_state[s, a, b] = s'], a scatter-add
+    over the successor lists (no dense [S, A, S] transition tensor)."""
+    flow = D[:, None, None] * jnp.exp(log_pi)[:, :, None] * model.prob
+    return jnp.zeros(D.shape, D.dtype).at[model.next_state].add(flow)
+
+
+def _discounted_sum(model: TabularModel, Ds: jax.Array, gamma: jax.Array) -> jax.Array:
+    discount = gamma ** jnp.arange(1, Ds.shape[0] + 1, dtype=model.d0.dtype)
+    return model.d0 + discount @ Ds
 
 
 def visitation(model: TabularModel, log_pi: jax.Array, gamma: jax.Array) -> jax.Array:
-    """Discounted state visitation sum_{t<H} gamma^t D_t(s) of the policies log pi [H-1, S, A] from d0 -> [S]."""
-    n_states = model.d0.shape[0]
+    """Discounted state visitation sum_{t<H} gamma^t D_t(s) of given policies log pi [H-1, S, A] from d0 -> [S]."""
 
     def step(D, lp):
-        # A scatter-add over the successor lists: no dense [S, A, S] transition tensor.
-        flow = D[:, None, None] * jnp.exp(lp)[:, :, None] * model.prob
-        D_next = jnp.zeros((n_states,), D.dtype).at[model.next_state].add(flow)
+        D_next = _push_forward(model, D, lp)
         return D_next, D_next
 
     _, Ds = jax.lax.scan(step, model.d0, log_pi)
-    discount = gamma ** jnp.arange(1, log_pi.shape[0] + 1, dtype=model.d0.dtype)
-    return model.d0 + discount @ Ds
+    return _discounted_sum(model, Ds, gamma)
+
+
+def soft_visitation(model: TabularModel, reward: jax.Array, gamma: jax.Array, horizon: int) -> jax.Array:
+    """``visitation`` of the soft policies of ``reward`` (recomputed per step from the kept values) -> [S]."""
+    _, V_next = next_values(model, reward, gamma, horizon)
+
+    def step(D, v):
+        D_next = _push_forward(model, D, policy_from_values(model, reward, v, gamma))
+        return D_next, D_next
+
+    _, Ds = jax.lax.scan(step, model.d0, V_next)
+    return _discounted_sum(model, Ds, gamma)
 
 
 def expected_features(model: TabularModel, theta: jax.Array, gamma: jax.Array, horizon: int) -> jax.Array:
     """mu(theta) = sum_{t<H} gamma^t E_pi[psi(s_t)] under the soft policy of R = theta^T psi -> [K]."""
-    _, log_pi = soft_value_iteration(model, state_reward(model, theta), gamma, horizon)
-    return features_of(model, visitation(model, log_pi, gamma))
+    return features_of(model, soft_visitation(model, state_reward(model, theta), gamma, horizon))
 
 
 def gradient(f_hat: jax.Array, model: TabularModel, theta: jax.Array, gamma: jax.Array, horizon: int) -> jax.Array:
@@ -148,7 +180,7 @@ def gradient(f_hat: jax.Array, model: TabularModel, theta: jax.Array, gamma: jax
 def smooth_dual(f_hat: jax.Array, model: TabularModel, theta: jax.Array, gamma: jax.Array,
                 horizon: int) -> jax.Array:
     """theta^T f_hat - d0^T V_0(theta): the dual without the penalty (its gradient is ``gradient``)."""
-    V0, _ = soft_value_iteration(model, state_reward(model, theta), gamma, horizon)
+    V0, _ = next_values(model, state_reward(model, theta), gamma, horizon)
     return theta @ f_hat - model.d0 @ V0
 
 
