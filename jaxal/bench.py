@@ -976,7 +976,7 @@ def bench_reirl(b: Bench) -> None:
 # MCE IRL (docs/design.md 3.7): per instance, against REIRL on the same instances, and against imitation's
 
 IMITATION_PYTHON_ENV = "JAXAL_IMITATION_PYTHON"  # a Python with imitation 1.0.1 and torch (not a jaxal dependency)
-PEER_ITERS = 100  # imitation's MCE IRL on the 15 x 15 grid stops after about 100 iterations at its defaults
+PEER_ITERS = 100  # a fixed iteration count for both sides of mce_vs_imitation (no stopping rule on either)
 
 
 def bench_mce(b: Bench) -> None:
