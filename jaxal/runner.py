@@ -94,7 +94,7 @@ def sweep_columns(domain, s: config.Settings) -> list[dict] | None:
 
 def batch_coords(domain, s: config.Settings) -> dict:
     """The labels of each batch axis: the domain's conditions, the methods, the sweep's n_paired, repetitions."""
-    return {"condition": list(domain.condition_labels), "method": list(s.experiment.methods),
+    return {"condition": list(domain.condition_labels), "method": list(experiment.row_labels(s)),
             "sweep": list(experiment.sweep_values(s)), "repetition": list(range(s.experiment.n_reps))}
 
 
@@ -116,7 +116,7 @@ def learned_arrays(res: experiment.BatchResult, forward: ForwardRLResult | None)
 def include_by_condition(domain, s: config.Settings) -> np.ndarray:
     """[C, M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
     truth = np.asarray(domain.condition_has_truth, bool)
-    methods = np.asarray([m == "Optimal" for m in s.experiment.methods])
+    methods = np.asarray([m == "Optimal" for m in experiment.row_methods(s)])
     return ~(methods[None, :] & ~truth[:, None])
 
 
@@ -144,7 +144,7 @@ def include_mask(domain, s: config.Settings) -> np.ndarray:
 def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
     """What fell back or failed to converge, counted over the whole batch (never hidden)."""
     m = res.metrics
-    methods = s.experiment.methods
+    methods = experiment.row_labels(s)
     grad = {meth: float(np.median(m["reirl_grad_norm"][:, i])) for i, meth in enumerate(methods)}
     return {
         "lscde_fallbacks": int(np.sum(m["lscde_fallbacks"])),
@@ -233,7 +233,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         res = merge_metrics(res, forward.metrics)
 
     labels = condition_labels(domain, settings)
-    methods = list(settings.experiment.methods)
+    methods = list(experiment.row_labels(settings))  # methods x reward estimators (irl.solvers)
     include = include_mask(domain, settings)
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
     columns = sweep_columns(domain, settings)
