@@ -26,7 +26,7 @@ import numpy as np
 from jaxal import gym as jgym
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
-from jaxal.core import features, mdp, metrics
+from jaxal.core import features, mce, mdp, metrics
 from jaxal.domains import tabular
 from jaxal.domains.base import Domain, DomainSpec, TableSpec
 
@@ -246,6 +246,11 @@ def build(s: Settings) -> Domain:
     def trajectory_features(p: LakeParams, obs, gamma):
         return tabular.visit_features(obs, n_states, gamma, kind, p.psi_table)
 
+    def tabular_model(p: LakeParams):
+        # MCE IRL (irl.solvers): the slippery lake's own successor lists, counted over the same ``horizon`` states.
+        next_state, prob, psi_table, d0 = learner_model(p)
+        return mce.TabularModel(next_state, prob, None if kind == "onehot" else psi_table, d0), horizon
+
     def evaluate(p: LakeParams, c, theta, theta_half, gamma):
         reward = p.psi_table @ theta
         ties = metrics.argmax_ties(reward)
@@ -284,6 +289,7 @@ def build(s: Settings) -> Domain:
         reirl_samples=reirl_samples,
         trajectory_features=trajectory_features,
         evaluate=evaluate,
+        tabular_model=tabular_model,
     )
 
 
