@@ -150,15 +150,46 @@ def test_frozenlake__model_success_rate_agrees_with_gymnasium_rollouts(batch):
 
 
 def test_frozenlake__optimal_policy_values_under_the_stochastic_model(batch):
-    """v_star is the fixed point of the stochastic Bellman equation for reward 1 at the goal (a NumPy check)."""
+    """v_star is the fixed point of the stochastic Bellman equation of "reach g": reward 1 at the goal, whose row
+    is a self-loop (the episode ends there), so V*(g) = 1 / (1 - gamma) (a NumPy check)."""
     s, dom, _ = batch
     p = dom.params
     P = mdp.dense_transitions(p.agent_next, p.agent_prob)
     gamma = s.reirl.gamma
     for c in range(2):
-        r = np.eye(64)[int(p.agent_goal[c])]
+        g = int(p.agent_goal[c])
+        P_task = P.copy()
+        P_task[g] = 0.0
+        P_task[g, :, g] = 1.0
+        r = np.eye(64)[g]
         V = np.asarray(p.v_star[c], np.float64)
-        np.testing.assert_allclose(r + gamma * (P @ V).max(axis=1), V, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(r + gamma * (P_task @ V).max(axis=1), V, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(V[g], 1.0 / (1.0 - gamma), rtol=1e-4)
+
+
+def test_frozenlake__optimal_demonstrations_end_at_the_goal_and_recover_it(batch):
+    """The Optimal baseline demonstrates "reach g": a walk that reaches g stays there (the episode ends, as the
+    expert's demonstrations stay at their goal), while the environment itself (REIRL's samples) does not hold the
+    learner at g. Its estimated reward then peaks at g in every repetition (with walks that slip off g again, it
+    peaked on transit cells of the safe routes: docs/gymnasium.md)."""
+    s, dom, res = batch
+    p = dom.params
+    for c in range(len(dom.condition_labels)):
+        g = int(p.agent_goal[c])
+        walks = np.asarray(dom.agent_demos(p, jax.random.PRNGKey(c), c, "optimal"))
+        first = np.argmax(walks == g, axis=1)
+        reached = np.any(walks == g, axis=1)
+        assert reached.sum() >= 2, reached
+        for w, t in zip(walks[reached], first[reached]):
+            np.testing.assert_array_equal(w[t:], g)
+        samples = np.asarray(dom.reirl_samples(p, jax.random.PRNGKey(10 + c)))
+        at_g = samples[:, :-1] == g
+        assert np.any(at_g & (samples[:, 1:] != g)), "REIRL's samples leave g: the environment is unchanged"
+    opt = list(s.experiment.methods).index("Optimal")
+    goals = np.asarray(s.domain.goals, np.float64)
+    np.testing.assert_array_equal(res.metrics["terminal_row"][:, opt, 0], np.repeat(goals[:, :1], 2, axis=1))
+    np.testing.assert_array_equal(res.metrics["terminal_col"][:, opt, 0], np.repeat(goals[:, 1:], 2, axis=1))
+    np.testing.assert_array_equal(res.metrics["policy_loss_1e-2"][:, opt], 0.0)
 
 
 def test_frozenlake__without_gymnasium_the_config_is_refused(monkeypatch):

@@ -5,11 +5,14 @@ n_rows - 1 - row); five deterministic moves (stay, left, down, right, up) that n
 put); reward 1 at the goal cell. Learner: ``FrozenLake-v1`` (``map_name``, ``is_slippery``) through
 ``jaxal.from_gymnasium``: 4 actions whose outcomes slip to either side with probability 1/3 each, holes and the
 lake's own goal G absorbing; features y = (row, col), reward features psi(y) (one-hot by default). The learner's
-ground truth for goal g is "reach g": reward 1 in g, V* and the policy losses from the stochastic model, and the
-success rate P(g is reached within ``eval_steps`` steps from the environment's start cell) computed exactly under
-the environment's dynamics (tests/test_frozenlake.py rolls the learned policies out with ``env.step`` as well).
-Paired samples: a cell drawn uniformly, seen by both (x in metres, y = (row, col)). Demonstrations, REIRL's
-samples and the baselines start uniformly on the cells that are neither holes nor G.
+ground truth for goal g is "reach g": the episode ends at g as it ends at G, so the task's model is the environment
+with g absorbing (``goal_absorbing``), reward 1 in g. That model gives the optimal policy and its demonstrations
+(the Optimal baseline: a walk that reaches g stays there, as the expert's do), V*, the policy-loss table and the
+classical loss; the success rate P(g is reached within ``eval_steps`` steps from the environment's start cell) is
+computed exactly under the environment's dynamics (tests/test_frozenlake.py rolls the learned policies out with
+``env.step`` as well). REIRL's samples, the Random baseline and the greedy policy of R_hat use the environment as it
+is: they know no goal. Paired samples: a cell drawn uniformly, seen by both (x in metres, y = (row, col)).
+Demonstrations, REIRL's samples and the baselines start uniformly on the cells that are neither holes nor G.
 """
 
 from __future__ import annotations
@@ -106,11 +109,11 @@ class LakeParams(NamedTuple):
     agent_next: jax.Array  # [S, 4, B] int32 successor lists of the environment
     agent_prob: jax.Array  # [S, 4, B] their probabilities
     agent_features: jax.Array  # [S, 2] (row, col)
-    agent_opt_mask: jax.Array  # [C, S, 4] bool optimal learner actions for "reward 1 in g"
+    agent_opt_mask: jax.Array  # [C, S, 4] bool optimal learner actions for "reach g" (g absorbing)
     agent_goal: jax.Array  # [C] int32
     psi_table: jax.Array  # [S, K]
-    loss_table: jax.Array  # [C, S] policy loss L(g_c, g') for every candidate g'
-    v_star: jax.Array  # [C, S] optimal values under the true reward
+    loss_table: jax.Array  # [C, S] policy loss L(g_c, g') for every candidate g' ("reach g'", g' absorbing)
+    v_star: jax.Array  # [C, S] optimal values of "reach g_c" (g_c absorbing)
     start: jax.Array  # [S] the environment's start distribution d_0
     sample_start: jax.Array  # [S] uniform over the cells that are neither holes nor G (walks start there)
 
@@ -136,14 +139,25 @@ def expert_next_state(cells: np.ndarray) -> np.ndarray:
     return np.where(hole, np.arange(n_rows * n_cols)[:, None], dest).astype(np.int32)
 
 
+def goal_absorbing(next_state: jax.Array, prob: jax.Array, goal) -> tuple[jax.Array, jax.Array]:
+    """The task model of "reach ``goal``": the learner's successor lists [S, A, B] with the goal's row a self-loop
+    of probability 1, the tabular form of an episode that ends there (as FrozenLake's G ends it; docs/gymnasium.md).
+
+    Without it an optimal learner on the slippery lake cannot stay at a goal that is not terminal (every move slips
+    away with probability 1/3 or more), so "reward 1 in g" would reward re-visiting g, not reaching it.
+    """
+    return next_state.at[goal].set(goal), prob.at[goal].set(0.0).at[goal, :, 0].set(1.0)
+
+
 def _stochastic_optimal(next_state, prob, goals, gamma, n_sweeps):
-    """Optimal actions and values for reward 1 at each goal in the learner's stochastic model."""
+    """Optimal actions and values of "reach g" (reward 1 in g, g absorbing) for each goal g."""
     n_states = next_state.shape[0]
 
     def one(g):
         reward = jax.nn.one_hot(g, n_states)
-        V, _ = mdp.value_iteration_stochastic(next_state, prob, reward, gamma, n_sweeps)
-        return mdp.near_optimal_actions(mdp.bellman_q_stochastic(next_state, prob, reward, V, gamma)), V
+        ns, pr = goal_absorbing(next_state, prob, g)
+        V, _ = mdp.value_iteration_stochastic(ns, pr, reward, gamma, n_sweeps)
+        return mdp.near_optimal_actions(mdp.bellman_q_stochastic(ns, pr, reward, V, gamma)), V
 
     return jax.lax.map(one, goals)
 
@@ -162,7 +176,7 @@ def build_params(s: Settings) -> LakeParams:
     agent_next, agent_prob = jnp.asarray(model.next_state), jnp.asarray(model.prob)
     opt = jax.jit(_stochastic_optimal, static_argnums=4)
     ag_mask, v_star = opt(agent_next, agent_prob, jnp.asarray(goals), gamma, s.vi.n_sweeps)
-    # Vbar_g' = V_g' / max V_g' for every candidate goal g' (the paper's policy loss, sec. IV-A-2).
+    # Vbar_g' = V_g' / max V_g' of "reach g'" for every candidate goal g' (the paper's policy loss, sec. IV-A-2).
     _, v_all = opt(agent_next, agent_prob, jnp.arange(flat.size, dtype=jnp.int32), gamma, s.vi.n_sweeps)
     vbar = v_all / jnp.max(v_all, axis=1, keepdims=True)
     rows, cols = np.divmod(np.arange(flat.size), n_cols)
@@ -236,7 +250,10 @@ def build(s: Settings) -> Domain:
         return p.expert_features[traj]
 
     def agent_demos(p: LakeParams, key, c, kind_: str):
-        mask = p.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(p.agent_opt_mask[c])
+        if kind_ == "optimal":  # the optimal policy of "reach g" in its own model: the walk ends at g
+            next_state, prob = goal_absorbing(p.agent_next, p.agent_prob, p.agent_goal[c])
+            return _walks(key, next_state, prob, p.agent_opt_mask[c], p.sample_start, n_demos, horizon)
+        mask = jnp.ones_like(p.agent_opt_mask[c])
         return _walks(key, p.agent_next, p.agent_prob, mask, p.sample_start, n_demos, horizon)
 
     def reirl_samples(p: LakeParams, key):
@@ -252,8 +269,9 @@ def build(s: Settings) -> Domain:
         terminal = metrics.tied_mean(p.agent_features, reward)
         policy, residual, vi_sweeps = greedy_policy(p, reward, gamma, n_sweeps, s.vi.tol)
         true_reward = jax.nn.one_hot(p.agent_goal[c], n_states, dtype=reward.dtype)
-        classic = metrics.policy_loss_classic_stochastic(p.agent_next, p.agent_prob, true_reward, p.v_star[c],
-                                                         policy, gamma)
+        task_next, task_prob = goal_absorbing(p.agent_next, p.agent_prob, p.agent_goal[c])
+        classic = metrics.policy_loss_classic_stochastic(task_next, task_prob, true_reward, p.v_star[c], policy,
+                                                         gamma)
         success = metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, p.agent_goal[c],
                                               eval_steps)
         return {
