@@ -180,7 +180,7 @@ def test_frozenlake__optimal_demonstrations_end_at_the_goal_and_recover_it(batch
         first = np.argmax(walks == g, axis=1)
         reached = np.any(walks == g, axis=1)
         assert reached.sum() >= 2, reached
-        for w, t in zip(walks[reached], first[reached]):
+        for w, t in zip(walks[reached], first[reached], strict=True):
             np.testing.assert_array_equal(w[t:], g)
         samples = np.asarray(dom.reirl_samples(p, jax.random.PRNGKey(10 + c)))
         at_g = samples[:, :-1] == g

@@ -10,9 +10,10 @@ with g absorbing (``goal_absorbing``), reward 1 in g. That model gives the optim
 (the Optimal baseline: a walk that reaches g stays there, as the expert's do), V*, the policy-loss table and the
 classical loss; the success rate P(g is reached within ``eval_steps`` steps from the environment's start cell) is
 computed exactly under the environment's dynamics (tests/test_frozenlake.py rolls the learned policies out with
-``env.step`` as well). REIRL's samples, the Random baseline and the greedy policy of R_hat use the environment as it
-is: they know no goal. Paired samples: a cell drawn uniformly, seen by both (x in metres, y = (row, col)).
-Demonstrations, REIRL's samples and the baselines start uniformly on the cells that are neither holes nor G.
+``env.step`` as well). REIRL's samples and the Random baseline use the environment as it is: they know no goal. The
+learner's forward RL on R_hat plans "reach the terminal state" (argmax R_hat), its episode ending there. Paired
+samples: a cell drawn uniformly, seen by both (x in metres, y = (row, col)). Demonstrations, REIRL's samples and the
+baselines start uniformly on the cells that are neither holes nor G.
 """
 
 from __future__ import annotations
@@ -139,14 +140,22 @@ def expert_next_state(cells: np.ndarray) -> np.ndarray:
     return np.where(hole, np.arange(n_rows * n_cols)[:, None], dest).astype(np.int32)
 
 
+def absorbing_at(next_state: jax.Array, prob: jax.Array, ends: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The learner's successor lists [S, A, B] with the rows of the states ``ends`` [S] bool made self-loops of
+    probability 1: the tabular form of an episode that ends there, as FrozenLake's G ends it (docs/gymnasium.md)."""
+    states = jnp.arange(next_state.shape[0], dtype=next_state.dtype)
+    stay = jnp.zeros_like(prob).at[..., 0].set(1.0)
+    return (jnp.where(ends[:, None, None], states[:, None, None], next_state),
+            jnp.where(ends[:, None, None], stay, prob))
+
+
 def goal_absorbing(next_state: jax.Array, prob: jax.Array, goal) -> tuple[jax.Array, jax.Array]:
-    """The task model of "reach ``goal``": the learner's successor lists [S, A, B] with the goal's row a self-loop
-    of probability 1, the tabular form of an episode that ends there (as FrozenLake's G ends it; docs/gymnasium.md).
+    """The task model of "reach ``goal``" (an int32 state): the episode ends at the goal.
 
     Without it an optimal learner on the slippery lake cannot stay at a goal that is not terminal (every move slips
     away with probability 1/3 or more), so "reward 1 in g" would reward re-visiting g, not reaching it.
     """
-    return next_state.at[goal].set(goal), prob.at[goal].set(0.0).at[goal, :, 0].set(1.0)
+    return absorbing_at(next_state, prob, jnp.arange(next_state.shape[0]) == goal)
 
 
 def _stochastic_optimal(next_state, prob, goals, gamma, n_sweeps):
@@ -213,14 +222,17 @@ def learner_model(p: LakeParams) -> tuple[jax.Array, jax.Array, jax.Array, jax.A
 
 
 def greedy_policy(p: LakeParams, reward: jax.Array, gamma: jax.Array, n_sweeps: int, tol: float):
-    """Forward RL on a state reward in the learner's stochastic model (Algorithm 1, line 6): value iteration until
-    converged, then the greedy policy (FrozenLake has no stay action: the lowest tied index wins).
+    """Forward RL on a state reward (Algorithm 1, line 6) for the learner's estimate of the task: "reach the
+    terminal state", the cell(s) of highest R_hat (Table II), where its episode ends as the true task's ends at g.
+    Value iteration until converged in the lake with those cells absorbing, then the greedy policy (FrozenLake has
+    no stay action: the lowest tied index wins).
 
     Returns:
       (policy int32 [S], value iteration's last residual [], sweeps used []).
     """
-    out = mdp.solve_values_stochastic(p.agent_next, p.agent_prob, reward, gamma, n_sweeps, tol)
-    q = mdp.bellman_q_stochastic(p.agent_next, p.agent_prob, reward, out.values, gamma)
+    next_state, prob = absorbing_at(p.agent_next, p.agent_prob, metrics.argmax_ties(reward))
+    out = mdp.solve_values_stochastic(next_state, prob, reward, gamma, n_sweeps, tol)
+    q = mdp.bellman_q_stochastic(next_state, prob, reward, out.values, gamma)
     return mdp.greedy_policy(q, -1), out.residual, out.sweeps
 
 
