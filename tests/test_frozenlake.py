@@ -192,6 +192,25 @@ def test_frozenlake__optimal_demonstrations_end_at_the_goal_and_recover_it(batch
     np.testing.assert_array_equal(res.metrics["policy_loss_1e-2"][:, opt], 0.0)
 
 
+def test_frozenlake__a_reward_that_peaks_at_the_goal_reaches_it_as_the_optimal_policy_does(batch):
+    """The learner plans "reach the terminal state" (its episode ends at argmax R_hat, as the true task's ends at
+    g): where R_hat peaks at g (Optimal, LinearRegression) the greedy policy's success rate is within 10 % of the
+    true reward's optimal policy's, whatever R_hat is elsewhere (in the lake without that end, R_hat's values on
+    other cells pulled it away: 0.07 / 0.03 at defaults, docs/gymnasium.md)."""
+    s, dom, res = batch
+    p = dom.params
+    gamma = jnp.float32(s.reirl.gamma)
+    methods = list(s.experiment.methods)
+    for c in range(len(dom.condition_labels)):
+        g = int(p.agent_goal[c])
+        policy, _, _ = fl.greedy_policy(p, jax.nn.one_hot(g, 64), gamma, s.vi.n_sweeps, s.vi.tol)
+        best = float(metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, g, s.domain.eval_steps))
+        assert best > 0.8, best
+        for name in ("Optimal", "LinearRegression"):
+            rates = res.metrics["success_rate"][c, methods.index(name), 0]
+            assert np.all(rates >= 0.9 * best), (name, g, rates, best)
+
+
 def test_frozenlake__without_gymnasium_the_config_is_refused(monkeypatch):
     import importlib.util
 
