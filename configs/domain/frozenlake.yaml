@@ -5,7 +5,7 @@ domain:
   name: frozenlake
   map_name: 8x8            # FrozenLake-v1's map: 4x4 | 8x8
   is_slippery: true        # each move slips to either side with probability 1/3
-  goals: [[0, 7], [4, 0], [5, 7]]   # [row, col] from 0, not a hole; the learner's truth: "reach that cell"
+  goals: [[0, 7], [4, 0], [5, 7]]   # [row, col] from 0, not a hole; the truth: "reach that cell" (the episode ends there)
   expert_cell_m: 0.5       # the expert's metres per cell
   expert_angle_deg: 30.0   # the expert frame's rotation
   eval_steps: 100          # success: the goal reached within this many steps (FrozenLake-v1's episode limit)
