@@ -4,6 +4,7 @@ defaults:
   - _self_
   - domain: grid3d2d
   - experiment: default
+  - override hydra/job_logging: jaxal   # configs/hydra/job_logging/jaxal.yaml
 
 experiment:                 # base values; configs/experiment/<name>.yaml sets the rest of this section
   n_reps: 20                # repetitions per condition (sec. IV-A); a domain config may override it
@@ -45,7 +46,6 @@ hydra:
   job:
     name: jaxal
     chdir: false
-  job_logging:
-    loggers:
-      jax:
-        level: WARNING
+  callbacks:
+    failed_jobs:            # a multirun reports its failed jobs in one line and exits non-zero (jaxal/cli.py)
+      _target_: jaxal.cli.FailedJobs

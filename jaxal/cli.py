@@ -1,19 +1,25 @@
-"""``python -m jaxal``: Hydra config -> validated settings -> one batched run -> files under Hydra's run dir.
+"""``jaxal`` / ``python -m jaxal``: Hydra config -> validated settings -> one batched run -> files in Hydra's run dir.
 
-Bad input stops before any work with ONE line naming the key, the value and what is allowed (exit code 2).
+Bad input stops before any work with ONE line naming the key, the value and what is allowed (exit code 2). In a
+multirun a job with a bad value (or any failure) is recorded in its folder's ``error.txt``, the other jobs run,
+and the multirun ends with one line naming the failed jobs (exit code 1). Option names and keys are checked
+before Hydra composes, with Hydra's own override parser; values inside each job.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import sys
 import threading
 import time
+import traceback
 
 import hydra
 from hydra.core.config_search_path import ConfigSearchPath
 from hydra.core.config_store import ConfigStore
+from hydra.experimental.callback import Callback
 from hydra.plugins.search_path_plugin import SearchPathPlugin
 from omegaconf import DictConfig, OmegaConf
 
@@ -21,7 +27,11 @@ from jaxal import config
 from jaxal.paths import CONFIG_DIR, SWEEPS_DIR  # the installed package's copies, or the checkout's folders
 
 EXIT_BAD_CONFIG = 2
+EXIT_JOBS_FAILED = 1  # a multirun whose every job ran, some of them failed
 EXIT_INTERRUPTED = 130
+ERROR_FILE = "error.txt"  # in a failed multirun job's folder: why it failed
+
+log = logging.getLogger(__name__)
 
 
 def register_sweeps(folder: str = SWEEPS_DIR) -> list[str]:
@@ -58,16 +68,59 @@ def _group_options(group: str) -> list[str]:
     return sorted(found)
 
 
-def precheck_groups(argv: list[str]) -> None:
-    """Reject an unknown ``domain=``, ``experiment=`` or ``+sweep=`` before Hydra turns it into a long error."""
-    for arg in argv:
-        for group in ("domain", "experiment", "+sweep"):
-            if arg.startswith(f"{group}="):
-                values = arg.split("=", 1)[1].strip("[]").split(",")  # multirun: domain=a,b; +sweep=[a,b]
-                allowed = _group_options(group.lstrip("+"))
-                for value in values:
-                    if value not in allowed:
-                        _fail(f"{group}={value!r}: allowed: {', '.join(allowed)}")
+def parse_overrides(overrides: list[str]) -> list:
+    """Hydra's own parse of the command line's overrides (sweeps included: ``a,b``, ``choice()``, ``range()``,
+    ``glob()``, ``interval()``); a syntax error is one line and exit code 2 (Hydra's own takes several lines)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import OverrideParseException
+
+    parser = OverridesParser.create()
+    parsed = []
+    for arg in overrides:
+        try:
+            parsed.extend(parser.parse_overrides([arg]))
+        except OverrideParseException as err:
+            _fail(f"invalid override {arg!r}: {str(err).splitlines()[0]}")
+    return parsed
+
+
+def group_values(override, options: list[str]) -> list[str]:
+    """The options an override of a config group selects, as Hydra's sweeper enumerates them: each choice of a
+    sweep (``a,b``, ``choice(a,b)``, ``range(...)``), the matches of a ``glob(...)`` among ``options``, each item of
+    a list (``+sweep=[seeds,horizon]``), else the one value. An interval sweep selects nothing (Hydra rejects it
+    for a group)."""
+    from hydra.core.override_parser.types import Glob
+
+    value = override.value()
+    if isinstance(value, Glob):
+        return value.filter(options)
+    if override.is_discrete_sweep():
+        return list(override.sweep_string_iterator())
+    if override.is_sweep_override():
+        return []
+    if isinstance(value, list):
+        return [str(v) for v in value]
+    return [str(value)]
+
+
+def precheck_groups(overrides: list[str]) -> list[str]:
+    """Reject an unknown ``domain=``, ``experiment=`` or ``+sweep=`` option before Hydra composes (its own error
+    takes several lines; in a multirun it would stop the sweep before any job). Returns the domains the command
+    line runs: those of its last ``domain`` override (every option of a sweep or glob), else the default."""
+    domains = [_default_domain()]
+    for o in parse_overrides(overrides):
+        group = o.key_or_group
+        if group not in ("domain", "experiment", "sweep") or o.is_delete() or o.package is not None:
+            continue
+        allowed = _group_options(group)
+        values = group_values(o, allowed)
+        name = ("+" if o.is_add() else "") + group
+        for value in values:
+            if value not in allowed:
+                _fail(f"{name}={value!r}: allowed: {', '.join(allowed)}")
+        if group == "domain" and values:
+            domains = values
+    return domains
 
 
 class DomainConfigs(SearchPathPlugin):
@@ -110,15 +163,6 @@ def add_domain_configs(domains: list[str]) -> list[str]:
     return paths
 
 
-def chosen_domains(argv: list[str]) -> list[str]:
-    """The domains a command line runs: those of its last ``domain=`` (``a,b`` in a multirun), else the default."""
-    domains = [_default_domain()]
-    for arg in argv:
-        if arg.startswith("domain="):
-            domains = arg.split("=", 1)[1].strip("[]").split(",")
-    return domains
-
-
 def _default_domain() -> str:
     for item in OmegaConf.load(os.path.join(CONFIG_DIR, "config.yaml")).get("defaults", []):
         if isinstance(item, DictConfig) and "domain" in item:
@@ -126,35 +170,22 @@ def _default_domain() -> str:
     return "grid3d2d"
 
 
-def precheck_overrides(argv: list[str]) -> None:
-    """Override syntax and key names, before Hydra: ``reirl.epsilonn=0.1`` or ``lscde.sigma_grid=[1,`` stop with
-    one line and exit code 2 (Hydra's own error would take several lines and exit 1). Keys added with ``+`` are
-    left to ``config.load``, which names them too."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from hydra.errors import OverrideParseException
-
-    parser = OverridesParser.create()
-    parsed = []
-    for arg in argv:
-        if arg.startswith("-") or not ("=" in arg or arg.startswith("~")):
-            continue  # a flag (-m, --cfg job, ...) or a flag's value
-        try:
-            parsed.extend((arg, o) for o in parser.parse_overrides([arg]))
-        except OverrideParseException as err:
-            _fail(f"invalid override {arg!r}: {str(err).splitlines()[0]}")
-    domains = [_default_domain()]
-    for arg, o in parsed:
-        if o.key_or_group == "domain" and not o.is_delete():
-            domains = arg.split("=", 1)[1].strip("[]").split(",")
-    for arg, o in parsed:
+def precheck_overrides(overrides: list[str], domains: list[str]) -> None:
+    """Key names, before Hydra: ``reirl.epsilonn=0.1`` stops with one line and exit code 2 (Hydra's own error would
+    take several lines and exit 1, and in a multirun would stop the sweep before any job). A ``domain.`` key must
+    exist in every domain the command line runs. Keys added with ``+`` are left to ``config.load``, inside the
+    job, which names them too; values are checked there as well (``run``)."""
+    for o in parse_overrides(overrides):
         key = o.key_or_group
         if o.is_add() or o.is_force_add() or o.is_delete() or o.package is not None:
             continue
-        if key in ("domain", "experiment", "sweep") or key.split(".")[0] == "hydra" or "/" in key:
+        if key in ("domain", "experiment", "sweep") or o.is_hydra_override() or "/" in key:
             continue  # config groups and Hydra's own keys
-        problem = config.key_error(key, domains)
-        if problem is not None:
-            _fail(str(config.ConfigError(key, arg.split("=", 1)[1], problem)))
+        for domain in dict.fromkeys(domains):
+            problem = config.key_error(key, [domain])
+            if problem is not None:
+                where = f" (with domain={domain})" if len(set(domains)) > 1 else ""
+                _fail(str(config.ConfigError(key, o.input_line.split("=", 1)[1], problem + where)))
 
 
 def enable_compilation_cache() -> None:
@@ -173,12 +204,18 @@ def enable_compilation_cache() -> None:
 
 
 def run(cfg: DictConfig, out_dir: str) -> dict:
-    """Validate ``cfg``, run its experiment and write every output into ``out_dir``; returns results."""
-    t_start = time.perf_counter()
+    """Validate ``cfg``, run its experiment and write every output into ``out_dir``; returns results. A bad value
+    is one line on stderr and exit code 2."""
     try:
-        settings = config.load(cfg)
+        return run_checked(cfg, out_dir)
     except config.ConfigError as err:
         _fail(str(err))
+
+
+def run_checked(cfg: DictConfig, out_dir: str) -> dict:
+    """``run``, raising ``ConfigError`` on a bad value (a multirun job records it and the sweep goes on)."""
+    t_start = time.perf_counter()
+    settings = config.load(cfg)
     import jax
 
     if settings.experiment.x64:
@@ -188,11 +225,78 @@ def run(cfg: DictConfig, out_dir: str) -> dict:
 
     resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
-    try:
-        runner.experiment.cpu_opt_level()  # JAXAL_XLA_CPU_OPT_LEVEL, checked before the build
-        return runner.run(settings, resolved, out_dir, t_start)
-    except config.ConfigError as err:  # found once JAX knows its devices (experiment.devices)
-        _fail(str(err))
+    runner.experiment.cpu_opt_level()  # JAXAL_XLA_CPU_OPT_LEVEL, checked before the build
+    return runner.run(settings, resolved, out_dir, t_start)  # ConfigError once JAX knows its devices too
+
+
+# ---------------------------------------------------------------------------------------------------------
+# A multirun goes on past a bad job
+
+
+def record_failure(out_dir: str, err: Exception) -> str:
+    """Write why a multirun job failed into its folder (``error.txt``: the one line, then a traceback unless it is
+    a ``ConfigError``) and log it; returns the line."""
+    line = str(err) if isinstance(err, config.ConfigError) else f"{type(err).__name__}: {err}".splitlines()[0]
+    text = line + "\n"
+    if not isinstance(err, config.ConfigError):
+        text += "".join(traceback.format_exception(err))
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, ERROR_FILE), "w") as fh:
+        fh.write(text)
+    log.error("job failed: %s", line, exc_info=None if isinstance(err, config.ConfigError) else err)
+    return line
+
+
+def _error_files(sweep_dir: str) -> dict[str, int]:
+    """Every ``error.txt`` below ``sweep_dir`` (job folders may nest: ``hydra.sweep.subdir``) -> its mtime in ns."""
+    found = {}
+    for folder, _, files in os.walk(sweep_dir):
+        if ERROR_FILE in files:
+            path = os.path.join(folder, ERROR_FILE)
+            found[path] = os.stat(path).st_mtime_ns
+    return found
+
+
+def _job_of(job_dir: str, sweep_dir: str) -> tuple[int | None, str]:
+    """(job number, overrides) of a job folder, from Hydra's own record of the job (``.hydra/``)."""
+    hydra_yaml = os.path.join(job_dir, ".hydra", "hydra.yaml")
+    if not os.path.exists(hydra_yaml):  # hydra.output_subdir=null: the folder is all there is
+        return None, os.path.relpath(job_dir, sweep_dir)
+    job = OmegaConf.load(hydra_yaml).hydra
+    return int(job.job.num), " ".join(job.overrides.task)
+
+
+class FailedJobs(Callback):
+    """Collects the jobs of a multirun that failed, from the ``error.txt`` their folders hold (written by
+    ``record_failure`` wherever the launcher ran them: this process, joblib's workers, SLURM nodes); ``main`` ends
+    the multirun with one line naming them. Only files written during this multirun count: those present before
+    it keep their timestamps (a job removes its folder's old one first)."""
+
+    before: dict[str, int] = {}
+    failed: list[tuple[int | None, str, str]] = []  # (job number, overrides, error line)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        FailedJobs.before = _error_files(str(config.hydra.sweep.dir))
+        FailedJobs.failed = []
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        sweep_dir = str(config.hydra.sweep.dir)
+        failed = []
+        for path, mtime in _error_files(sweep_dir).items():
+            if FailedJobs.before.get(path) == mtime:
+                continue
+            with open(path) as fh:
+                line = fh.readline().strip()
+            num, overrides = _job_of(os.path.dirname(path), sweep_dir)
+            failed.append((num, overrides, line))
+        FailedJobs.failed = sorted(failed, key=lambda f: (f[0] is None, f[0] or 0, f[1]))
+
+
+def failed_jobs_line(failed: list[tuple[int | None, str, str]]) -> str:
+    """The one line a multirun with failed jobs ends with: each job's number, overrides and error."""
+    jobs = "; ".join(f"#{num} ({overrides}): {line}" if num is not None else f"{overrides}: {line}"
+                     for num, overrides, line in failed)
+    return f"{len(failed)} job(s) of the multirun failed (each one's {ERROR_FILE} says why): {jobs}"
 
 
 def _interrupted() -> None:
@@ -230,20 +334,44 @@ def _watch_interrupts(grace_s: float = 1.0) -> None:
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
 def _hydra_main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
-    out_dir = HydraConfig.get().runtime.output_dir
+    hydra_cfg = HydraConfig.get()
+    out_dir = hydra_cfg.runtime.output_dir
     try:
-        run(cfg, out_dir)
+        if hydra_cfg.mode != RunMode.MULTIRUN:
+            run(cfg, out_dir)
+            return
+        stale = os.path.join(out_dir, ERROR_FILE)  # a reused job folder: an earlier failure is not this job's
+        if os.path.exists(stale):
+            os.remove(stale)
+        try:
+            run_checked(cfg, out_dir)
+        except Exception as err:  # noqa: BLE001  (one bad job must not end the sweep; it is recorded)
+            record_failure(out_dir, err)
     except KeyboardInterrupt:
         _interrupted()
 
 
 def main() -> None:
-    precheck_groups(sys.argv[1:])
-    precheck_overrides(sys.argv[1:])
-    add_domain_configs(chosen_domains(sys.argv[1:]))
+    """``jaxal`` / ``python -m jaxal``: Hydra's command line, whole (``--help``, ``--info``, ``--cfg``, ``-sc``,
+    sweeps), with one-line errors for unknown options and keys."""
+    from hydra._internal.utils import get_args_parser  # the parser hydra.main itself uses
+
+    args = get_args_parser().parse_args(sys.argv[1:])
+    if args.shell_completion:
+        from jaxal import registry
+
+        domains = registry.names()  # completion lists every domain's keys: each one's YAML on the search path
+    else:
+        domains = precheck_groups(args.overrides)
+        precheck_overrides(args.overrides, domains)
+    add_domain_configs(domains)
     _watch_interrupts()
     try:
         _hydra_main()
     except KeyboardInterrupt:
         _interrupted()
+    if FailedJobs.failed:
+        print(f"jaxal: error: {failed_jobs_line(FailedJobs.failed)}", file=sys.stderr, flush=True)
+        sys.exit(EXIT_JOBS_FAILED)

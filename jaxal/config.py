@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from jaxal import rules
@@ -50,8 +50,14 @@ def logspace(start: float, stop: float, num: int) -> list[float]:
     return [float(v) for v in np.logspace(float(start), float(stop), int(num))]
 
 
+def _logspace_node(start: float, stop: float, num: int, _parent_) -> ListConfig:
+    """``logspace`` as a ListConfig: OmegaConf 2.3's in-place ``OmegaConf.resolve`` (``--cfg job --resolve``) stores
+    a resolver's Container result as a child node, but rejects a plain list (omegaconf PR #1093, fixed in 2.4)."""
+    return ListConfig(logspace(start, stop, num), parent=_parent_)
+
+
 if not OmegaConf.has_resolver("logspace"):
-    OmegaConf.register_new_resolver("logspace", logspace)
+    OmegaConf.register_new_resolver("logspace", _logspace_node)
 
 
 # Each section's per-field rules sit beside their fields (``jaxal.rules``); ``validate_sections`` checks them and

@@ -12,6 +12,7 @@ fields under ``domain_results``.
 
 from __future__ import annotations
 
+import logging
 import os
 import platform
 import time
@@ -29,9 +30,13 @@ RESULT_KEYS = ("domain", "experiment", "settings", "conditions", "methods", "swe
 BATCH_AXES = ("condition", "method", "sweep", "repetition")
 
 
+log = logging.getLogger(__name__)
+
+
 def stage(message: str) -> float:
-    """Print a progress line (stages with their timings) and return the current time."""
-    print(f"[jaxal] {message}", flush=True)
+    """Log a progress line (stages with their timings; Hydra's job logging sends it to the console and jaxal.log)
+    and return the current time."""
+    log.info(message)
     return time.perf_counter()
 
 
