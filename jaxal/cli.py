@@ -175,7 +175,12 @@ def precheck_overrides(overrides: list[str], domains: list[str]) -> None:
     take several lines and exit 1, and in a multirun would stop the sweep before any job). A ``domain.`` key must
     exist in every domain the command line runs. Keys added with ``+`` are left to ``config.load``, inside the
     job, which names them too; values are checked there as well (``run``)."""
-    for o in parse_overrides(overrides):
+    parsed = parse_overrides(overrides)
+    interval = next((o for o in parsed if o.is_interval_sweep()), None)
+    if interval is not None and not any(o.key_or_group == "hydra/sweeper" for o in parsed):
+        _fail(f"{interval.input_line!r}: an interval is sampled, not enumerated: it needs a sweeper that samples, "
+              "e.g. hydra/sweeper=optuna (Hydra's basic sweeper takes a,b, choice(), range() and glob())")
+    for o in parsed:
         key = o.key_or_group
         if o.is_add() or o.is_force_add() or o.is_delete() or o.package is not None:
             continue
@@ -233,7 +238,7 @@ def run_checked(cfg: DictConfig, out_dir: str) -> dict:
 # A multirun goes on past a bad job
 
 
-def record_failure(out_dir: str, err: Exception) -> str:
+def record_failure(out_dir: str, num: int, err: Exception) -> str:
     """Write why a multirun job failed into its folder (``error.txt``: the one line, then a traceback unless it is
     a ``ConfigError``) and log it; returns the line."""
     line = str(err) if isinstance(err, config.ConfigError) else f"{type(err).__name__}: {err}".splitlines()[0]
@@ -243,7 +248,7 @@ def record_failure(out_dir: str, err: Exception) -> str:
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, ERROR_FILE), "w") as fh:
         fh.write(text)
-    log.error("job failed: %s", line, exc_info=None if isinstance(err, config.ConfigError) else err)
+    log.error("job #%s failed: %s", num, line, exc_info=None if isinstance(err, config.ConfigError) else err)
     return line
 
 
@@ -348,7 +353,7 @@ def _hydra_main(cfg: DictConfig) -> None:
         try:
             run_checked(cfg, out_dir)
         except Exception as err:  # noqa: BLE001  (one bad job must not end the sweep; it is recorded)
-            record_failure(out_dir, err)
+            record_failure(out_dir, hydra_cfg.job.num, err)
     except KeyboardInterrupt:
         _interrupted()
 
