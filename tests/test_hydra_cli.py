@@ -1,0 +1,187 @@
+"""Hydra's command line, whole: sweep functions, ``--cfg job --resolve``, ``--info``, ``--help``, shell completion
+through the ``jaxal`` console script; a multirun runs past a bad job, records it in the job's ``error.txt`` and ends
+with one line naming the failed jobs; progress goes through logging into jaxal.log."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+from omegaconf import OmegaConf
+
+from jaxal import cli, config
+from tests.conftest import REPO, TINY_GRID
+
+# Keys every built-in domain has: a sweep over domains takes only these.
+SMALL_COMMON = ["experiment.n_reps=2", "experiment.figures=false", "experiment.methods=[Proposed,Random]",
+                "reirl.n_iters=50", "reirl.n_samples=100", "vi.n_sweeps=200", "lscde.n_kernels=20",
+                "lscde.sigma_grid=[0.3,1.0,3.0]", "lscde.lambda_grid=[0.01,0.1,1.0]"]
+N_REPS_LINE = "invalid config: experiment.n_reps=0: an integer >= 1"
+
+
+def _jaxal(args: list[str], exe: list[str] | None = None, env: dict | None = None, timeout: float = 300):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", HYDRA_FULL_ERROR="0", **(env or {}))
+    cmd = [*(exe or [sys.executable, "-m", "jaxal"]), *args]
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def _stderr_lines(proc) -> list[str]:
+    return [ln for ln in proc.stderr.splitlines() if ln.strip()]
+
+
+def _error(job_dir) -> str:
+    return (job_dir / cli.ERROR_FILE).read_text().splitlines()[0]
+
+
+def test_multirun__every_bad_job_is_recorded_and_named(tmp_path):
+    """A range() sweep whose two jobs are both bad: both run (job #1 is not lost to job #0), each folder holds its
+    error line, and the multirun exits non-zero with one line naming both (number and overrides)."""
+    proc = _jaxal(["-m", "experiment.seed=range(0,2)", "experiment.n_reps=0", f"hydra.sweep.dir={tmp_path}"])
+    assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert _stderr_lines(proc) == [
+        "jaxal: error: 2 job(s) of the multirun failed (each one's error.txt says why): "
+        f"#0 (experiment.seed=0 experiment.n_reps=0): {N_REPS_LINE}; #1 (experiment.seed=1 experiment.n_reps=0): "
+        f"{N_REPS_LINE}"]
+    for job in ("0", "1"):
+        assert _error(tmp_path / job) == N_REPS_LINE
+        assert f"[jaxal] job #{job} failed: {N_REPS_LINE}" in proc.stdout
+        assert N_REPS_LINE in (tmp_path / job / "jaxal.log").read_text()
+
+
+def test_multirun__a_bad_job_does_not_stop_the_good_one(tmp_path):
+    """n_paired=3 cannot take 4 folds (job #0 fails inside the job); n_paired=4 runs and writes its results."""
+    args = [a for a in TINY_GRID if not a.startswith("domain.n_paired")]
+    proc = _jaxal(["-m", "domain.n_paired=3,4", "lscde.n_folds=4", *args, f"hydra.sweep.dir={tmp_path}"])
+    assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
+    lines = _stderr_lines(proc)
+    assert len(lines) == 1 and lines[0].startswith("jaxal: error: 1 job(s) of the multirun failed"), lines
+    assert "#0 (domain.n_paired=3 lscde.n_folds=4 " in lines[0] and "#1" not in lines[0]
+    assert lines[0].endswith("invalid config: lscde.n_folds=4: at most the number of paired samples (3)")
+    assert _error(tmp_path / "0").startswith("invalid config: lscde.n_folds=4")
+    assert not (tmp_path / "0" / "results.json").exists() and not (tmp_path / "1" / cli.ERROR_FILE).exists()
+    res = json.loads((tmp_path / "1" / "results.json").read_text())
+    assert res["settings"]["domain"]["n_paired"] == 4 and res["batch_shape"] == [2, 6, 1, 2]
+    assert "Table I" in proc.stdout
+
+
+def test_multirun__choice_over_domains_runs_each(tmp_path):
+    proc = _jaxal(["-m", "domain=choice(grid3d2d,linkarms)", *SMALL_COMMON, f"hydra.sweep.dir={tmp_path}"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    domains = [json.loads((tmp_path / job / "results.json").read_text())["domain"] for job in ("0", "1")]
+    assert domains == ["grid3d2d", "linkarms"]
+    assert not list(tmp_path.rglob(cli.ERROR_FILE))
+
+
+def test_multirun__glob_over_domains_lists_every_domain(tmp_path):
+    """glob(*) expands to every domain (Hydra's own expansion; no job gets past validation here, so no JAX)."""
+    proc = _jaxal(["-m", "domain=glob(*)", "experiment.n_reps=0", f"hydra.sweep.dir={tmp_path}"])
+    assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
+    (line,) = _stderr_lines(proc)
+    for i, name in enumerate(("grid3d2d", "linkarms", "mc2pendulum")):
+        assert f"#{i} (domain={name} experiment.n_reps=0): {N_REPS_LINE}" in line, line
+
+
+@pytest.mark.parametrize("args, line", [
+    (["domain=choice(grid3d2d,gridworld)"],
+     "jaxal: error: domain='gridworld': allowed: grid3d2d, linkarms, mc2pendulum"),
+    (["domain=grid3d2d,linkarms", "domain.goals=[[3,3,3]]"],
+     "jaxal: error: invalid config: domain.goals='[[3,3,3]]': not a key of domain; allowed: name, expert_goals, "),
+    (["experiment.seed=interval(0,1)"], "jaxal: error: 'experiment.seed=interval(0,1)': an interval is sampled"),
+    (["+sweep=[seeds,nope]"], "jaxal: error: +sweep='nope': allowed: horizon, seeds"),
+])
+def test_multirun__an_unknown_option_or_key_stops_before_any_job(tmp_path, args, line):
+    proc = _jaxal(["-m", *args, f"hydra.sweep.dir={tmp_path}"], timeout=120)
+    assert proc.returncode == cli.EXIT_BAD_CONFIG, proc.stderr[-3000:]
+    lines = _stderr_lines(proc)
+    assert len(lines) == 1 and lines[0].startswith(line), lines
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())
+
+
+def test_cli__cfg_job_resolve_prints_the_resolved_grids():
+    proc = _jaxal(["--cfg", "job", "--resolve", "lscde.n_kernels=7"], timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = yaml.safe_load(proc.stdout)
+    assert cfg["lscde"]["sigma_grid"] == pytest.approx(config.logspace(-1.5, 1.5, 9))
+    assert cfg["lscde"]["scale_grid"] == pytest.approx(config.logspace(-1, 2, 7))
+    assert cfg["lscde"]["n_kernels"] == 7 and cfg["domain"]["name"] == "grid3d2d"
+
+
+def test_cli__help_and_info():
+    helped = _jaxal(["--help"], timeout=120)
+    assert helped.returncode == 0, helped.stderr[-3000:]
+    assert "domain: grid3d2d, linkarms, mc2pendulum" in helped.stdout and "sweep: horizon, seeds" in helped.stdout
+    info = _jaxal(["--info", "defaults", "domain=linkarms"], timeout=120)
+    assert info.returncode == 0, info.stderr[-3000:]
+    assert "domain/linkarms" in info.stdout
+
+
+def _console_script() -> str:
+    exe = shutil.which("jaxal", path=os.path.dirname(sys.executable))
+    if exe is None:
+        pytest.skip("the jaxal console script is not installed (pip install -e .)")
+    return exe
+
+
+def test_cli__bash_completion_through_the_console_script():
+    exe = [_console_script()]
+    env = {"PYTHONPATH": REPO}  # this checkout's jaxal, whichever one the script was installed from
+    install = _jaxal(["-sc", "install=bash"], exe=exe, env=env, timeout=120)
+    assert install.returncode == 0, install.stderr[-3000:]
+    assert install.stdout.rstrip().endswith("complete -o nospace -o default -F hydra_bash_completion jaxal")
+    query = _jaxal(["-sc", "query=bash"], exe=exe, env={**env, "COMP_LINE": "jaxal domain="}, timeout=120)
+    assert query.returncode == 0, query.stderr[-3000:]
+    assert query.stdout.split() == ["domain=grid3d2d", "domain=linkarms", "domain=mc2pendulum"]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# In-process: what a failed job leaves, and which failures the multirun reports
+
+
+def test_record_failure__a_crash_keeps_its_traceback(tmp_path):
+    try:
+        raise RuntimeError("boom\nsecond line")
+    except RuntimeError as err:
+        assert cli.record_failure(str(tmp_path), 3, err) == "RuntimeError: boom"
+    text = (tmp_path / cli.ERROR_FILE).read_text()
+    assert text.startswith("RuntimeError: boom\nTraceback (most recent call last):") and "second line" in text
+    line = cli.record_failure(str(tmp_path), 3, config.ConfigError("reirl.gamma", 2.0, "a discount rate in [0, 1)"))
+    assert (tmp_path / cli.ERROR_FILE).read_text() == line + "\n" == "invalid config: reirl.gamma=2.0: a discount " \
+                                                                      "rate in [0, 1)\n"
+
+
+def _job(sweep, num: int, overrides: list[str], error: str | None):
+    job = sweep / str(num)
+    (job / ".hydra").mkdir(parents=True)
+    OmegaConf.save({"hydra": {"job": {"num": num}, "overrides": {"task": overrides}}}, job / ".hydra" / "hydra.yaml")
+    if error is not None:
+        (job / cli.ERROR_FILE).write_text(error + "\n")
+
+
+def test_failed_jobs__only_this_multiruns_failures_in_job_order(tmp_path):
+    """An error.txt left by an earlier multirun in the same folder is not reported; new ones are, by job number."""
+    hydra_cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}})
+    _job(tmp_path, 7, ["experiment.seed=7"], "old failure")
+    callback = cli.FailedJobs()
+    callback.on_multirun_start(hydra_cfg)
+    _job(tmp_path, 10, ["experiment.seed=10"], "invalid config: b")
+    _job(tmp_path, 2, ["experiment.seed=2", "domain.horizon=3"], "invalid config: a")
+    _job(tmp_path, 3, ["experiment.seed=3"], None)
+    callback.on_multirun_end(hydra_cfg)
+    assert cli.FailedJobs.failed == [(2, "experiment.seed=2 domain.horizon=3", "invalid config: a"),
+                                     (10, "experiment.seed=10", "invalid config: b")]
+    assert cli.failed_jobs_line(cli.FailedJobs.failed) == (
+        "2 job(s) of the multirun failed (each one's error.txt says why): #2 (experiment.seed=2 domain.horizon=3): "
+        "invalid config: a; #10 (experiment.seed=10): invalid config: b")
+    callback.on_multirun_start(hydra_cfg)
+    (tmp_path / "10" / cli.ERROR_FILE).unlink()  # job 10 rerun and passed; job 2 failed again
+    (tmp_path / "2" / cli.ERROR_FILE).write_text("invalid config: a again\n")
+    os.utime(tmp_path / "2" / cli.ERROR_FILE, ns=(1, 1))  # a different mtime, whatever the clock's resolution
+    callback.on_multirun_end(hydra_cfg)
+    assert cli.FailedJobs.failed == [(2, "experiment.seed=2 domain.horizon=3", "invalid config: a again")]
+    cli.FailedJobs.failed = []  # main() reads it at exit
