@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import logging
 import os
 import sys
 
@@ -21,6 +22,7 @@ from jaxal.io import atomic_write
 from jaxal.report import CSV_HEADER
 
 DEFAULT_NAME = "collected.csv"
+log = logging.getLogger(__name__)
 
 
 def job_dirs(root: str) -> list[str]:
@@ -96,7 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     writer.writerows(rows)
     atomic_write(out, buf.getvalue())
     n_jobs = len({r[0] for r in rows})
-    print(f"jaxal.collect: {len(rows)} rows from {n_jobs} job(s) -> {out}")
+    from jaxal import logs
+
+    logs.setup()
+    log.info(f"{len(rows)} rows from {n_jobs} job(s) -> {out}")
     return 0
 
 

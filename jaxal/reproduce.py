@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import logging
 import os
 import platform
 import resource
@@ -80,8 +81,12 @@ PART_NAMES = tuple(p.name for p in PARTS)
 SHOWN_SECTIONS = ("domain", "experiment", "lscde", "reirl", "mapping", "features", "vi")
 
 
+log = logging.getLogger(__name__)
+
+
 def say(message: str) -> None:
-    print(f"[reproduce] {message}", flush=True)
+    """A progress line of the reproduction (``[reproduce] message``; also in <out>/reproduce.log)."""
+    log.info(message)
 
 
 def cpu_seconds() -> float:
@@ -172,7 +177,7 @@ def run_part(part: Part, out_dir: str, quick: bool, extra: list[str]) -> dict:
         record["error"] = f"exited with code {err.code} (see the messages above)"
     except Exception:  # noqa: BLE001  (one part's failure must not lose the others)
         record["error"] = traceback.format_exc(limit=8)
-        print(record["error"], file=sys.stderr, flush=True)
+        log.error("%s failed:\n%s", part.name, record["error"])
     record["wall_s"] = time.perf_counter() - t0
     record["cpu_s"] = cpu_seconds() - c0
     return record
@@ -347,6 +352,9 @@ def main(argv: list[str] | None = None) -> int:
     stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
     root = os.path.join(os.path.abspath(args.out), stamp + ("_quick" if args.quick else ""))
     os.makedirs(root, exist_ok=True)
+    from jaxal import logs
+
+    logs.setup(os.path.join(root, "reproduce.log"))  # every part's stages too, as jaxal.log in a Hydra run
     from jaxal.experiment import usable_cores
 
     meta = {

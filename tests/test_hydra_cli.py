@@ -185,3 +185,45 @@ def test_failed_jobs__only_this_multiruns_failures_in_job_order(tmp_path):
     callback.on_multirun_end(hydra_cfg)
     assert cli.FailedJobs.failed == [(2, "experiment.seed=2 domain.horizon=3", "invalid config: a again")]
     cli.FailedJobs.failed = []  # main() reads it at exit
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Logging
+
+
+def test_logging__stages_in_jaxal_log_and_no_other_librarys_info_among_the_tables(tmp_path):
+    """A run with figures and an empty matplotlib cache (matplotlib then logs 'generated new fontManager' at INFO):
+    the stages go to the console as [jaxal] lines and to jaxal.log; matplotlib's INFO line goes to neither."""
+    run_dir, mpl = tmp_path / "run", tmp_path / "mpl"
+    args = [a for a in TINY_GRID if not a.startswith("experiment.figures")]
+    proc = _jaxal([*args, f"hydra.run.dir={run_dir}"], env={"MPLCONFIGDIR": str(mpl)})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert list(mpl.glob("fontlist-*.json")), "matplotlib built no font cache: the test would prove nothing"
+    assert (run_dir / "fig2_reward.png").exists()
+    stages = [ln for ln in proc.stdout.splitlines() if ln.startswith("[jaxal] ")]
+    assert stages[0] == "[jaxal] domain grid3d2d: building"
+    assert stages[-1].startswith(f"[jaxal] wrote results to {run_dir}")
+    log = (run_dir / "jaxal.log").read_text().splitlines()
+    assert len(log) == len(stages) and all("[jaxal.runner][INFO] - " in ln for ln in log), log
+    for stage in stages:
+        assert any(ln.endswith(stage.removeprefix("[jaxal] ")) for ln in log), (stage, log)
+    assert "fontManager" not in proc.stdout + proc.stderr + "\n".join(log)
+    assert "Table I" in proc.stdout and "| Proposed |" in proc.stdout
+
+
+def test_logging__setup_outside_hydra(tmp_path, capsys):
+    """reproduce and collect: the same console lines, their own prefix, a log file; other libraries quiet."""
+    import logging
+
+    from jaxal import logs
+
+    logs.setup(str(tmp_path / "x.log"))
+    try:
+        logging.getLogger("jaxal.runner").info("built")
+        logging.getLogger("jaxal.reproduce").info("(1/1) grid: ok")
+        logging.getLogger("matplotlib.font_manager").info("generated new fontManager")
+        assert capsys.readouterr().out.splitlines() == ["[jaxal] built", "[reproduce] (1/1) grid: ok"]
+        log = (tmp_path / "x.log").read_text()
+        assert "[jaxal.runner][INFO] - built" in log and "fontManager" not in log
+    finally:
+        logs.setup()  # drops the file handler
