@@ -208,7 +208,7 @@ def test_logging__stages_in_jaxal_log_and_no_other_librarys_info_among_the_table
     for stage in stages:
         assert any(ln.endswith(stage.removeprefix("[jaxal] ")) for ln in log), (stage, log)
     assert "fontManager" not in proc.stdout + proc.stderr + "\n".join(log)
-    assert "Table I" in proc.stdout and "| Proposed |" in proc.stdout
+    assert "Table I" in proc.stdout and "\n| Proposed " in proc.stdout  # the tables still print to stdout
 
 
 def test_logging__setup_outside_hydra(tmp_path, capsys):
