@@ -33,6 +33,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from jaxal import progress
 from jaxal.config import ConfigError, Dynamic, Settings
 from jaxal.core import features, lscde, mapping, reirl
 from jaxal.core.keys import RepetitionKeys, repetition_keys, repetition_subkeys  # noqa: F401  (re-exported)
@@ -289,8 +290,8 @@ def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callabl
     max_batch = s.experiment.max_batch
 
     def batch(params, dyn, keys):
-        if max_batch is not None and max_batch < keys.shape[0]:
-            return jax.lax.map(lambda k: one(params, dyn, k), keys, batch_size=max_batch)
+        if max_batch is not None and max_batch < keys.shape[0]:  # lax.map's chunks, each reported when done
+            return progress.chunked_map(lambda k: one(params, dyn, k), keys, max_batch)
         return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
 
     if mesh is not None and mesh.size > 1:
@@ -327,6 +328,7 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     t0 = time.perf_counter()
     compiled = fn.lower(params, dyn, shards[0]).compile()
     t1 = time.perf_counter()
+    progress.PROGRESS.start(int(keys.shape[0]))
     parts = [jax.block_until_ready(compiled(params, dyn, k)) for k in shards]
     out, fit, theta = jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *parts)
     t2 = time.perf_counter()
