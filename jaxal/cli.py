@@ -24,6 +24,7 @@ from hydra.plugins.search_path_plugin import SearchPathPlugin
 from omegaconf import DictConfig, OmegaConf
 
 from jaxal import config
+from jaxal.io import atomic_write
 from jaxal.paths import CONFIG_DIR, SWEEPS_DIR  # the installed package's copies, or the checkout's folders
 
 EXIT_BAD_CONFIG = 2
@@ -246,8 +247,7 @@ def record_failure(out_dir: str, num: int, err: Exception) -> str:
     if not isinstance(err, config.ConfigError):
         text += "".join(traceback.format_exception(err))
     os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, ERROR_FILE), "w") as fh:
-        fh.write(text)
+    atomic_write(os.path.join(out_dir, ERROR_FILE), text)  # like every output: complete or absent
     log.error("job #%s failed: %s", num, line, exc_info=None if isinstance(err, config.ConfigError) else err)
     return line
 
