@@ -280,7 +280,7 @@ def make_mesh(n_devices: int) -> Mesh:
     return Mesh(np.asarray(jax.devices()[:n_devices]), (REPS_AXIS,))
 
 
-def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callable:
+def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None, report_progress: bool = True) -> Callable:
     """``jit(vmap(one_repetition))`` over the repetition keys (``lax.map`` in chunks when memory-bound).
 
     With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
@@ -291,6 +291,8 @@ def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callabl
 
     def batch(params, dyn, keys):
         if max_batch is not None and max_batch < keys.shape[0]:  # lax.map's chunks, each reported when done
+            if not report_progress:  # the same chunks, silent (benchmarks/bench.py times the difference)
+                return jax.lax.map(lambda k: one(params, dyn, k), keys, batch_size=max_batch)
             return progress.chunked_map(lambda k: one(params, dyn, k), keys, max_batch)
         return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
 
