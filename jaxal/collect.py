@@ -22,7 +22,7 @@ from jaxal.io import atomic_write
 from jaxal.report import CSV_HEADER
 
 DEFAULT_NAME = "collected.csv"
-log = logging.getLogger(__name__)
+log = logging.getLogger("jaxal.collect")  # not __name__: "__main__" under python -m
 
 
 def job_dirs(root: str) -> list[str]:

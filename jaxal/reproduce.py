@@ -81,7 +81,7 @@ PART_NAMES = tuple(p.name for p in PARTS)
 SHOWN_SECTIONS = ("domain", "experiment", "lscde", "reirl", "mapping", "features", "vi")
 
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("jaxal.reproduce")  # not __name__: "__main__" under python -m
 
 
 def say(message: str) -> None:
