@@ -244,14 +244,16 @@ def dynamic(s: config.Settings):
     return jax.tree.map(jnp.asarray, config.dynamic(s))
 
 
-def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None):
-    """(run() -> outputs, compile seconds) of the jitted batch over ``n_reps`` repetition keys."""
+def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, report_progress: bool = True):
+    """(run() -> outputs, compile seconds) of the jitted batch over ``n_reps`` repetition keys (``report_progress``:
+    the per-chunk progress callback when ``max_batch`` splits them)."""
     if max_batch is not None:
         s = dataclasses.replace(s, experiment=dataclasses.replace(s.experiment, max_batch=max_batch))
     keys = experiment.repetition_keys(s.experiment.seed, n_reps)
     dyn = dynamic(s)
     t0 = time.perf_counter()
-    compiled = experiment.make_batch(dom, s).lower(dom.params, dyn, keys).compile()
+    batch = experiment.make_batch(dom, s, report_progress=report_progress)
+    compiled = batch.lower(dom.params, dyn, keys).compile()
     return (lambda: compiled(dom.params, dyn, keys)), time.perf_counter() - t0
 
 
@@ -572,6 +574,23 @@ def bench_grid(b: Bench) -> None:
           note=f"seconds per repetition ({C} conditions x {M} methods each): the batch ran {n_reps} repetitions, "
                f"NumPy {plan.numpy_reps} per run (single-threaded BLAS); its caches of optimal policies were "
                "filled by a warm-up run, as jaxal's build fills its tables")
+
+
+def bench_progress(b: Bench) -> None:
+    """The batch's progress per chunk (a host callback after each chunk of ``experiment.max_batch`` repetitions)
+    against the same chunks without it (``jax.lax.map``); the numbers are the same (tests/test_progress.py)."""
+    plan = b.plan
+    s, dom = b.shared["grid_settings"], b.shared["grid_domain"]
+    n_reps = plan.n_reps
+    chunk = max(1, n_reps // 4)
+    with_progress, _ = compile_batch(dom, s, n_reps, max_batch=chunk)
+    without, _ = compile_batch(dom, s, n_reps, max_batch=chunk, report_progress=False)
+    first = {"progress": _seconds(with_progress), "lax.map": _seconds(without)}
+    t = alternate({"progress": with_progress, "lax.map": without}, plan.runs, warmup=False)
+    b.add("grid_progress_vs_lax_map", med(t["progress"]), "the same chunks without the callback (jax.lax.map)",
+          med(t["lax.map"]), runs=plan.runs,
+          what=f"the grid batch of {n_reps} repetitions in chunks of {chunk}, logging each chunk's progress",
+          note=f"run only; first call {first['progress']:.3f} s vs {first['lax.map']:.3f} s")
 
 
 def bench_table3(b: Bench) -> None:
@@ -1213,6 +1232,7 @@ def run(plan: Plan, out_dir: str, groups: tuple = GROUPS) -> dict:
         _log(f"--- {group}")
         if group == "grid":
             bench_grid(b)
+            bench_progress(b)
         elif group == "cold":
             bench_cold(b, cache_tmp.name if cache_tmp is not None else None)
         elif group == "table3":

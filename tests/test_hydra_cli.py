@@ -14,8 +14,10 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from jaxal import cli, config
+from jaxal import cli, config, registry
 from tests.conftest import REPO, TINY_GRID
+
+DOMAINS = registry.names()  # the built-in domains, sorted (configs/domain/ has each one's YAML)
 
 # Keys every built-in domain has: a sweep over domains takes only these.
 SMALL_COMMON = ["experiment.n_reps=2", "experiment.figures=false", "experiment.methods=[Proposed,Random]",
@@ -83,13 +85,14 @@ def test_multirun__glob_over_domains_lists_every_domain(tmp_path):
     proc = _jaxal(["-m", "domain=glob(*)", "experiment.n_reps=0", f"hydra.sweep.dir={tmp_path}"])
     assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
     (line,) = _stderr_lines(proc)
-    for i, name in enumerate(("grid3d2d", "linkarms", "mc2pendulum")):
+    assert line.startswith(f"jaxal: error: {len(DOMAINS)} job(s) of the multirun failed"), line
+    for i, name in enumerate(DOMAINS):
         assert f"#{i} (domain={name} experiment.n_reps=0): {N_REPS_LINE}" in line, line
 
 
 @pytest.mark.parametrize("args, line", [
     (["domain=choice(grid3d2d,gridworld)"],
-     "jaxal: error: domain='gridworld': allowed: grid3d2d, linkarms, mc2pendulum"),
+     f"jaxal: error: domain='gridworld': allowed: {', '.join(DOMAINS)}"),
     (["domain=grid3d2d,linkarms", "domain.goals=[[3,3,3]]"],
      "jaxal: error: invalid config: domain.goals='[[3,3,3]]': not a key of domain; allowed: name, expert_goals, "),
     (["experiment.seed=interval(0,1)"], "jaxal: error: 'experiment.seed=interval(0,1)': an interval is sampled"),
@@ -115,7 +118,7 @@ def test_cli__cfg_job_resolve_prints_the_resolved_grids():
 def test_cli__help_and_info():
     helped = _jaxal(["--help"], timeout=120)
     assert helped.returncode == 0, helped.stderr[-3000:]
-    assert "domain: grid3d2d, linkarms, mc2pendulum" in helped.stdout and "sweep: horizon, seeds" in helped.stdout
+    assert f"domain: {', '.join(DOMAINS)}" in helped.stdout and "sweep: horizon, seeds" in helped.stdout
     info = _jaxal(["--info", "defaults", "domain=linkarms"], timeout=120)
     assert info.returncode == 0, info.stderr[-3000:]
     assert "domain/linkarms" in info.stdout
@@ -136,7 +139,7 @@ def test_cli__bash_completion_through_the_console_script():
     assert install.stdout.rstrip().endswith("complete -o nospace -o default -F hydra_bash_completion jaxal")
     query = _jaxal(["-sc", "query=bash"], exe=exe, env={**env, "COMP_LINE": "jaxal domain="}, timeout=120)
     assert query.returncode == 0, query.stderr[-3000:]
-    assert query.stdout.split() == ["domain=grid3d2d", "domain=linkarms", "domain=mc2pendulum"]
+    assert query.stdout.split() == [f"domain={name}" for name in DOMAINS]
 
 
 # ---------------------------------------------------------------------------------------------------------
