@@ -38,7 +38,9 @@ from jaxal.config import ConfigError, Dynamic, Settings
 from jaxal.core import features, lscde, pipeline, reirl
 from jaxal.core.keys import RepetitionKeys, repetition_keys, repetition_subkeys  # noqa: F401  (re-exported)
 from jaxal.core.pipeline import mean_features
-from jaxal.domains.base import Domain
+from jaxal.domains.base import LEARNED_OUTPUTS, Domain
+
+MODEL_PREFIX = "model_"  # fit entries that are the chosen LSCDE model (artifacts.npz), not diagnostics
 
 
 class BatchResult(NamedTuple):
@@ -52,6 +54,9 @@ class BatchResult(NamedTuple):
     run_s: float
     n_devices: int = 1  # devices the repetition axis was split over (experiment.devices)
     sharding: str = "none"  # none | concurrent (shard_map) | serial (shards in turn; CPU, see the module doc)
+    # The learned arrays saved to artifacts.npz (never tabulated): ``Domain.evaluate``'s ``LEARNED_OUTPUTS``
+    # [C, M, n_sweep, n_reps, ...] and the chosen LSCDE models, ``model_*`` [n_sweep, n_reps, ...]
+    learned: dict | None = None
 
 
 def sweep_values(s: Settings) -> tuple[int, ...]:
@@ -299,10 +304,12 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     out = {k: _to_layout(np.asarray(v)[:n_reps]) for k, v in out.items()}
     fit = {k: np.swapaxes(np.asarray(v)[:n_reps], 0, 1) for k, v in fit.items()}  # [R, n_sweep, ..] -> [n_sweep, R, ..]
     theta = _to_layout(np.asarray(theta)[:n_reps])
+    learned = {k: fit.pop(k) for k in [k for k in fit if k.startswith(MODEL_PREFIX)]}
+    learned.update({k: out.pop(k) for k in LEARNED_OUTPUTS if k in out})
     shape = (
         len(domain.condition_labels),
         len(s.experiment.methods),
         len(sweep_values(s)),
         s.experiment.n_reps,
     )
-    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1, n_devices, mode)
+    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1, n_devices, mode, learned)

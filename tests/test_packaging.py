@@ -71,6 +71,7 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
     assert "jaxal/py.typed" in names
     outside = sorted(n for n in names if n.split("/", 1)[0] in ("benchmarks", "tests", "examples", "scripts"))
     assert not outside, outside  # the harness, the tests and the example plug-in are not part of the package
+    assert "jaxal/schemas/results.schema.json" in names  # results.json's JSON Schema (jaxal.artifacts)
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     info = os.path.dirname(meta)
     with zipfile.ZipFile(wheel) as z:

@@ -152,6 +152,16 @@ def fit_diagnostics(mappings: Mappings, kernel_mask: jax.Array) -> dict:
         "lambda_at_edge": shared.cv.lambda_at_edge,
         "n_kernels": jnp.sum(kernel_mask).astype(jnp.int32),
         "all_alpha_zero": ~jnp.any(shared.model.alpha > 0),
+        # The chosen model itself (the runner saves ``model_*`` entries to artifacts.npz, not to results.json):
+        # centres and coefficients in standardised units, and the change of units that maps them back.
+        "model_alpha": shared.model.alpha,
+        "model_u": shared.model.u,
+        "model_v": shared.model.v,
+        "model_kernel_mask": shared.model.kernel_mask,
+        "model_x_mean": shared.units.x_mean,
+        "model_x_scale": shared.units.x_scale,
+        "model_y_mean": shared.units.y_mean,
+        "model_y_scale": shared.units.y_scale,
     }
     pd = mappings.per_dim
     if pd is not None:
@@ -163,5 +173,6 @@ def fit_diagnostics(mappings: Mappings, kernel_mask: jax.Array) -> dict:
             per_dim_score=pd.per_dim.score,
             shared_score=pd.per_dim.shared_score,
             per_dim_all_alpha_zero=~jnp.any(pd.model.alpha > 0),
+            model_per_dim_alpha=pd.model.alpha,  # the same centres and units as the shared model
         )
     return fit
