@@ -62,7 +62,7 @@ def chunked_map(f: Callable, keys, batch_size: int):
 
     def chunk(ks, size: int):
         out = body(ks)
-        probe = jax.tree.leaves(out)[0].reshape(-1)[0]
+        probe = next((leaf.reshape(-1)[0] for leaf in jax.tree.leaves(out) if leaf.size), size)
         jax.debug.callback(_report, size, probe)
         return out
 

@@ -150,7 +150,8 @@ def test_plugin__example_runs_by_name_and_writes_its_tables(plugin_site, tmp_pat
     run_dir = tmp_path / "run"
     proc = _jaxal(plugin_site, ["domain=corridor", *SMALL], run_dir)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert set(os.listdir(run_dir)) == {"results.json", "corridor.csv", "corridor.md", ".hydra", "jaxal.log"}
+    assert set(os.listdir(run_dir)) == {"results.json", "corridor.csv", "corridor.md", ".hydra", "jaxal.log",
+                                        "artifacts.npz", "per_repetition.csv"}
     res = json.loads((run_dir / "results.json").read_text())
     assert res["domain"] == "corridor" and res["conditions"] == ["y=2", "y=7"]  # the plug-in's YAML: goals [2, 7]
     assert res["methods"] == ["Proposed", "Random"] and res["batch_shape"] == [2, 2, 1, 2]
