@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import logging
 import os
 import sys
 
@@ -25,6 +26,7 @@ from jaxal.report import CSV_HEADER, PER_REPETITION_HEADER, PER_REPETITION_NAME
 
 DEFAULT_NAME = "collected.csv"
 PER_REPETITION_SUFFIX = "_per_repetition"  # collected.csv -> collected_per_repetition.csv
+log = logging.getLogger("jaxal.collect")  # not __name__: "__main__" under python -m
 
 
 def job_dirs(root: str) -> list[str]:
@@ -125,14 +127,16 @@ def main(argv: list[str] | None = None) -> int:
     out = args.output or os.path.join(args.root, DEFAULT_NAME)
     _write_csv(out, header, rows)
     n_jobs = len({r[0] for r in rows})
-    print(f"jaxal.collect: {len(rows)} rows from {n_jobs} job(s) -> {out}")
+    from jaxal import logs
+
+    logs.setup()
+    log.info(f"{len(rows)} rows from {n_jobs} job(s) -> {out}")
     rep_header, rep_rows = collect_per_repetition(args.root)
     if rep_rows:
         stem, ext = os.path.splitext(out)
         rep_out = f"{stem}{PER_REPETITION_SUFFIX}{ext or '.csv'}"
         _write_csv(rep_out, rep_header, rep_rows)
-        print(f"jaxal.collect: {len(rep_rows)} per-repetition rows from {len({r[0] for r in rep_rows})} job(s) "
-              f"-> {rep_out}")
+        log.info(f"{len(rep_rows)} per-repetition rows from {len({r[0] for r in rep_rows})} job(s) -> {rep_out}")
     return 0
 
 

@@ -13,6 +13,7 @@ fields under ``domain_results``.
 from __future__ import annotations
 
 import importlib.metadata
+import logging
 import os
 import platform
 import subprocess
@@ -35,9 +36,13 @@ RESULT_KEYS = ("schema_version", "domain", "experiment", "settings", "conditions
 BATCH_AXES = artifacts.BATCH_AXES
 
 
+log = logging.getLogger(__name__)
+
+
 def stage(message: str) -> float:
-    """Print a progress line (stages with their timings) and return the current time."""
-    print(f"[jaxal] {message}", flush=True)
+    """Log a progress line (stages with their timings; Hydra's job logging sends it to the console and jaxal.log)
+    and return the current time."""
+    log.info(message)
     return time.perf_counter()
 
 
