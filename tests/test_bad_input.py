@@ -105,8 +105,8 @@ def _set(cfg: dict, key: str, value) -> dict:
 def _config(domain: str, overrides: dict) -> dict:
     if domain == "grid3d2d":
         cfg = tiny_grid_dict()
-    elif domain == "linkarms":
-        cfg = {"domain": {"name": "linkarms"}}
+    elif domain in ("linkarms", "frozenlake"):
+        cfg = {"domain": {"name": domain}}
     else:
         cfg = {"domain": {"name": "mc2pendulum"}, "features": {"kind": "rbf"}, "lscde": {"standardize": True},
                "experiment": {"methods": ["Proposed", "LinearRegression"]}}
@@ -115,8 +115,8 @@ def _config(domain: str, overrides: dict) -> dict:
     return cfg
 
 
-G, A, P = "grid3d2d", "linkarms", "mc2pendulum"
-BUILT_IN = (G, A, P)  # the README documents these; a plug-in installed beside them documents its own keys
+G, A, P, F = "grid3d2d", "linkarms", "mc2pendulum", "frozenlake"
+BUILT_IN = (G, A, P, F)  # the README documents these; a plug-in installed beside them documents its own keys
 # (domain, overrides, the key the error must name)
 LOAD_CASES = [
     (G, {"domain.name": "gridworld"}, "domain"),
@@ -234,6 +234,11 @@ LOAD_CASES = [
     (P, {"domain.dpg": {"eval_starts": 0}}, "domain.dpg.eval_starts"),
     (P, {"domain.dpg": {"typo": 1}}, "domain.dpg.typo"),
     (P, {"experiment.sweep": {"n_paired": [10, 20]}}, "experiment.sweep.n_paired"),
+    (F, {"domain.map_name": "16x16"}, "domain.map_name"),
+    (F, {"domain.expert_cell_m": 0.0}, "domain.expert_cell_m"),
+    (F, {"domain.expert_angle_deg": float("nan")}, "domain.expert_angle_deg"),
+    (F, {"domain.eval_steps": 0}, "domain.eval_steps"),
+    (F, {"domain.goals": [[2, 3]]}, "domain.goals"),  # a hole of the 8x8 map
 ]
 
 
