@@ -119,8 +119,16 @@ def metric_arrays(results: dict) -> dict[str, np.ndarray]:
 
 
 def load_run(path: str | os.PathLike) -> Run:
-    """A run directory (results.json and artifacts.npz) as named arrays: ``run.metrics[name]`` [C, M, n_sweep,
-    n_reps] with ``run.coords`` labelling each axis, ``run.artifacts[name]`` with ``run.artifact_axes[name]``."""
+    """A run directory (results.json and artifacts.npz) as named arrays.
+
+    Args:
+      path: the run's directory (Hydra's run dir, or one job's directory of a multirun).
+
+    Returns:
+      ``Run``: ``run.settings`` (the resolved config), ``run.metrics[name]`` [C, M, n_sweep, n_reps] float64 with
+      ``run.coords`` labelling each axis, ``run.artifacts[name]`` (theta, R_hat, the greedy policy or the DPG
+      weights, the chosen LSCDE models) with ``run.artifact_axes[name]``, and ``run.results`` (results.json).
+    """
     path = os.fspath(path)
     with open(os.path.join(path, RESULTS_NAME)) as fh:
         results = json.load(fh)
