@@ -114,7 +114,10 @@ def test_atomic_write__killed_writer_leaves_complete_files_only(tmp_path):
 def _start(args, run_dir):
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAXAL_CACHE_DIR="off")  # a cold compile: the run cannot finish first
     cmd = [sys.executable, "-m", "jaxal", *args, f"hydra.run.dir={run_dir}"]
-    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell without job control starts background jobs with SIGINT ignored, and children inherit that; a user's
+    # Ctrl-C reaches a process with the default disposition, so the child gets it back whatever started pytest.
+    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 @pytest.mark.parametrize("stage", ["building", "compiling"])

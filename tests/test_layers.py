@@ -21,6 +21,7 @@ LAYERS = {
     "jaxal.io": 1,
     "jaxal.paths": 1,
     "jaxal.version": 1,
+    "jaxal.progress": 1,  # chunked batches with a progress callback (imports nothing of jaxal)
     "jaxal.config": 2,
     "jaxal.rules": 2,
     "jaxal.registry": 2,
