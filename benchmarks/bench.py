@@ -121,6 +121,7 @@ TINY_GRID = {
     "domain": {"n_paired": 20, "n_demos": 5, "horizon": 10},
     "lscde": {"n_kernels": 20, "sigma_grid": [0.3, 1.0, 3.0], "lambda_grid": [0.01, 0.1, 1.0]},
     "reirl": {"n_samples": 100, "n_iters": 40},
+    "irl": {"mce_n_iters": 40},
     "vi": {"n_sweeps": 100},
 }
 TINY = dataclasses.replace(
