@@ -948,9 +948,11 @@ def bench_lscde(b: Bench) -> None:
 # Row 4: REIRL
 
 
-def bench_reirl(b: Bench) -> None:
-    plan = b.plan
-    s = b.shared.get("grid_settings") or grid_settings(plan)
+def _grid_reirl_instances(b: Bench) -> tuple[config.Settings, np.ndarray, np.ndarray]:
+    """One grid repetition's REIRL instances from the float64 oracle (tests.reference.grid_ref): the settings, the
+    sampled trajectories' features F [N, K] and the f_hat of every paper goal x REIRL method [G * M, K]. The REIRL
+    and MCE rows time their solvers on these same instances."""
+    s = b.shared.get("grid_settings") or grid_settings(b.plan)
     st = ref_settings(s)
     rng = np.random.default_rng(1)
     shared = grid_ref.prepare_repetition(rng, s.domain.n_paired, st)
@@ -958,7 +960,12 @@ def bench_reirl(b: Bench) -> None:
     for goal in PAPER_GOALS:
         f, _ = grid_ref.feature_expectations(rng, goal, shared, st, REIRL_METHODS)
         f_hats += [f[m] for m in REIRL_METHODS]
-    F64, f64 = shared["F"], np.stack(f_hats)
+    return s, shared["F"], np.stack(f_hats)
+
+
+def bench_reirl(b: Bench) -> None:
+    plan = b.plan
+    s, F64, f64 = _grid_reirl_instances(b)
     N, K = F64.shape
     F32, f32 = jnp.asarray(F64, jnp.float32), jnp.asarray(f64, jnp.float32)
     eps, step = jnp.float32(s.reirl.epsilon), jnp.float32(s.reirl.step_size)
@@ -1003,15 +1010,8 @@ PEER_ITERS = 100  # a fixed iteration count for both sides of mce_vs_imitation (
 def bench_mce(b: Bench) -> None:
     """Rows ``mce_instance``, ``mce_batch_vs_reirl`` and ``mce_vs_imitation`` (the grid's 15 x 15 agent MDP)."""
     plan = b.plan
-    s = b.shared.get("grid_settings") or grid_settings(plan)
-    st = ref_settings(s)
-    rng = np.random.default_rng(1)
-    shared = grid_ref.prepare_repetition(rng, s.domain.n_paired, st)
-    f_hats = []
-    for goal in PAPER_GOALS:
-        f, _ = grid_ref.feature_expectations(rng, goal, shared, st, REIRL_METHODS)
-        f_hats += [f[m] for m in REIRL_METHODS]
-    f32, F32 = jnp.asarray(np.stack(f_hats), jnp.float32), jnp.asarray(shared["F"], jnp.float32)
+    s, F64, f64 = _grid_reirl_instances(b)
+    f32, F32 = jnp.asarray(f64, jnp.float32), jnp.asarray(F64, jnp.float32)
     ns, _, _ = mdp.grid_next_state(tuple(s.domain.agent_shape))
     model = mce.deterministic_model(jnp.asarray(ns), None)
     H, gamma = s.domain.horizon, jnp.float32(s.reirl.gamma)
@@ -1038,11 +1038,11 @@ def bench_mce(b: Bench) -> None:
     agree = int(np.sum(np.argmax(np.asarray(rm.theta), 1) == np.argmax(np.asarray(rr.theta), 1)))
     b.add("mce_batch_vs_reirl", med(t["mce"]), "REIRL (jaxal) on the same f_hat, vmapped", med(t["reirl"]),
           runs=plan.runs,
-          what=f"the reward stage of one grid repetition: {len(f_hats)} instances (3 goals x "
+          what=f"the reward stage of one grid repetition: {len(f64)} instances (3 goals x "
                f"{', '.join(REIRL_METHODS)}), MCE against the model, REIRL against {F32.shape[0]} sampled "
                "trajectories; each until converged",
           note=f"MCE iterations {np.asarray(rm.n_iters).tolist()}, REIRL {np.asarray(rr.n_iters).tolist()}; argmax "
-               f"R_hat equal in {agree}/{len(f_hats)}")
+               f"R_hat equal in {agree}/{len(f64)}")
     _mce_vs_imitation(b, ns, np.asarray(f32[3], np.float64), s)
 
 

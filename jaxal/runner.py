@@ -184,7 +184,7 @@ def convergence_line(c: dict) -> str:
     if "reirl_iters" in c:
         it, why = c["reirl_iters"], c["reirl_stop_reasons"]
         stops = ", ".join(f"{k} {v}" for k, v in why.items())
-        parts.append(f"REIRL iterations median {it['median']:g} (max {it['max']}); stopped by {stops}")
+        parts.append(f"reward-estimator iterations median {it['median']:g} (max {it['max']}); stopped by {stops}")
     if "vi_sweeps" in c:
         parts.append(f"value-iteration sweeps median {c['vi_sweeps']['median']:g} (max {c['vi_sweeps']['max']})")
     return "; ".join(parts) or "no convergence counts"
