@@ -282,20 +282,21 @@ def make_mesh(n_devices: int) -> Mesh:
 
 
 def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None, report_progress: bool = True) -> Callable:
-    """``jit(vmap(one_repetition))`` over the repetition keys (``lax.map`` in chunks when memory-bound).
+    """``jit`` of ``one_repetition`` over the repetition keys: vmapped over equal chunks of keys, scanned over the
+    chunks, each chunk logged when done (``progress.chunked_map``; ``experiment.max_batch`` caps the chunk).
 
-    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
-    values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch`` pads).
+    The chunks give the numbers of one vmap over all the keys (REIRL runs each instance in its own loop and the
+    other stages do not mix repetitions), so the chunking only decides when progress is heard and how much memory
+    a chunk takes. With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and
+    the Dynamic values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch``
+    pads).
     """
     one = make_repetition(domain, s)
     max_batch = s.experiment.max_batch
 
     def batch(params, dyn, keys):
-        if max_batch is not None and max_batch < keys.shape[0]:  # lax.map's chunks, each reported when done
-            if not report_progress:  # the same chunks, silent (benchmarks/bench.py times the difference)
-                return jax.lax.map(lambda k: one(params, dyn, k), keys, batch_size=max_batch)
-            return progress.chunked_map(lambda k: one(params, dyn, k), keys, max_batch)
-        return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
+        size = progress.chunk_size(keys.shape[0], max_batch)
+        return progress.chunked_map(lambda k: one(params, dyn, k), keys, size, report=report_progress)
 
     if mesh is not None and mesh.size > 1:
         # check_vma=False: the kernels' loop carries start from constants (not "varying" over the mesh axis);

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config, experiment, progress
 from jaxal.core import reirl
 from jaxal.domains import grid3d2d
 from tests.conftest import run_cli, tiny_grid_dict
@@ -176,17 +176,28 @@ def test_experiment__random_baseline_does_not_find_the_goal(tiny, tiny_result):
 
 
 def test_experiment__max_batch_gives_the_numbers_of_the_plain_batch(tiny, tiny_result):
-    """``experiment.max_batch=2`` (``lax.map`` over a chunk of 2 keys and a remainder of 1) = the plain batch."""
+    """``experiment.max_batch=2`` (a scan over chunks of 2 keys, the last padded with a copy of the last key) gives
+    the plain batch's numbers: REIRL runs every instance in its own loop and no stage mixes repetitions. Bit for
+    bit, except Proposed (density), whose eq. 7 product over the [b, S] kernel table is a batched matrix product
+    that XLA rounds differently for another batch size (float32 rounding, ~1e-7 relative)."""
     s, dom = tiny
+    assert progress.chunk_size(3) == 3  # tiny_result is one vmap over the 3 keys
     s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.max_batch": 2}))
     chunked = experiment.run_batch(dom, s2, config.dynamic(s2))
+    exact = [i for i, m in enumerate(s.experiment.methods) if m != "Proposed (density)"]
+    density = s.experiment.methods.index("Proposed (density)")
+    assert set(chunked.metrics) == set(tiny_result.metrics)
     for name, value in tiny_result.metrics.items():
+        np.testing.assert_array_equal(chunked.metrics[name][:, exact], value[:, exact], err_msg=name)
         if name == "vi_residual" or name.startswith("reirl_"):  # rounding floors and float32 diagnostics
             continue
-        np.testing.assert_allclose(chunked.metrics[name], value, rtol=1e-5, atol=1e-5, err_msg=name)
-    scale = np.max(np.abs(tiny_result.theta), axis=-1, keepdims=True) + 1e-12
-    np.testing.assert_allclose(chunked.theta / scale, tiny_result.theta / scale, atol=1e-3)
-    np.testing.assert_array_equal(chunked.fit["sigma"], tiny_result.fit["sigma"])
+        np.testing.assert_allclose(chunked.metrics[name][:, density], value[:, density], rtol=1e-5, atol=1e-5,
+                                   err_msg=name)
+    np.testing.assert_array_equal(chunked.theta[:, exact], tiny_result.theta[:, exact])
+    scale = np.max(np.abs(tiny_result.theta[:, density]), axis=-1, keepdims=True) + 1e-12
+    np.testing.assert_allclose(chunked.theta[:, density] / scale, tiny_result.theta[:, density] / scale, atol=1e-5)
+    for name, value in tiny_result.fit.items():
+        np.testing.assert_array_equal(chunked.fit[name], value, err_msg=name)
     # Each repetition is its own: the Random baseline's rewards differ between repetitions.
     rand = s.experiment.methods.index("Random")
     assert not np.allclose(chunked.theta[:, rand, :, 0], chunked.theta[:, rand, :, 1])

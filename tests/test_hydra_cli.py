@@ -196,11 +196,11 @@ def test_failed_jobs__only_this_multiruns_failures_in_job_order(tmp_path):
 
 def test_logging__stages_in_jaxal_log_and_no_other_librarys_info_among_the_tables(tmp_path):
     """A run with figures and an empty matplotlib cache (matplotlib then logs 'generated new fontManager' at INFO):
-    the stages, and the batch's progress per chunk of repetitions, go to the console as [jaxal] lines and to
-    jaxal.log; matplotlib's INFO line goes to neither."""
+    the stages, and the batch's progress per chunk of repetitions (by default), go to the console as [jaxal] lines
+    and to jaxal.log; matplotlib's INFO line goes to neither."""
     run_dir, mpl = tmp_path / "run", tmp_path / "mpl"
-    args = [a for a in TINY_GRID if not a.startswith("experiment.figures")]
-    proc = _jaxal([*args, "experiment.max_batch=1", f"hydra.run.dir={run_dir}"], env={"MPLCONFIGDIR": str(mpl)})
+    args = [a for a in TINY_GRID if not a.startswith(("experiment.figures", "experiment.n_reps"))]
+    proc = _jaxal([*args, "experiment.n_reps=4", f"hydra.run.dir={run_dir}"], env={"MPLCONFIGDIR": str(mpl)})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert list(mpl.glob("fontlist-*.json")), "matplotlib built no font cache: the test would prove nothing"
     assert (run_dir / "fig2_reward.png").exists()
@@ -209,8 +209,8 @@ def test_logging__stages_in_jaxal_log_and_no_other_librarys_info_among_the_table
     assert stages[-1].startswith(f"[jaxal] wrote results to {run_dir}")
     log = (run_dir / "jaxal.log").read_text().splitlines()
     assert len(log) == len(stages) and all("][jaxal." in ln and "][INFO] - " in ln for ln in log), log
-    progress = [ln for ln in stages if ln.startswith("[jaxal] repetitions ")]  # one chunk of one repetition each
-    assert [ln.split(" done")[0] for ln in progress] == ["[jaxal] repetitions 1/2", "[jaxal] repetitions 2/2"]
+    progress = [ln for ln in stages if ln.startswith("[jaxal] repetitions ")]  # the default: chunks of 2
+    assert [ln.split(" done")[0] for ln in progress] == ["[jaxal] repetitions 2/4", "[jaxal] repetitions 4/4"]
     assert progress[-1].endswith("about 0 s left")
     for stage in stages:
         assert any(ln.endswith(stage.removeprefix("[jaxal] ")) for ln in log), (stage, log)

@@ -28,7 +28,7 @@ LADDER_CHUNK = 4
 
 # How vmapped instances that share F run: "fold" (one loop over a [B, K] x [K, N] product per step, until the
 # slowest of the B has stopped) or "map" (lax.map: each instance its own loop of [chunk, K] x [K, N] products).
-BATCH_LAYOUT = "fold"
+BATCH_LAYOUT = "map"
 
 
 class VisitCounts(NamedTuple):
