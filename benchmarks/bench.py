@@ -52,7 +52,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxal import config, experiment, report  # noqa: E402
+from jaxal import config, experiment, progress, report  # noqa: E402
 from jaxal.core import lscde, mce, mdp, reirl  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
 from jaxal.paths import CONFIG_DIR  # noqa: E402
@@ -578,20 +578,28 @@ def bench_grid(b: Bench) -> None:
 
 
 def bench_progress(b: Bench) -> None:
-    """The batch's progress per chunk (a host callback after each chunk of ``experiment.max_batch`` repetitions)
-    against the same chunks without it (``jax.lax.map``); the numbers are the same (tests/test_progress.py)."""
+    """The batch in its default chunks of repetitions, each logged (a host callback after each chunk), against one
+    vmap over all the repetitions (no progress), and against the same chunks without the callback; the numbers
+    are the same (tests/test_experiment.py, tests/test_progress.py)."""
     plan = b.plan
     s, dom = b.shared["grid_settings"], b.shared["grid_domain"]
     n_reps = plan.n_reps
-    chunk = max(1, n_reps // 4)
-    with_progress, _ = compile_batch(dom, s, n_reps, max_batch=chunk)
-    without, _ = compile_batch(dom, s, n_reps, max_batch=chunk, report_progress=False)
-    first = {"progress": _seconds(with_progress), "lax.map": _seconds(without)}
-    t = alternate({"progress": with_progress, "lax.map": without}, plan.runs, warmup=False)
-    b.add("grid_progress_vs_lax_map", med(t["progress"]), "the same chunks without the callback (jax.lax.map)",
-          med(t["lax.map"]), runs=plan.runs,
+    chunk = progress.chunk_size(n_reps)
+    default, _ = compile_batch(dom, s, n_reps)
+    one_vmap, _ = compile_batch(dom, s, n_reps, max_batch=n_reps)
+    silent, _ = compile_batch(dom, s, n_reps, max_batch=chunk, report_progress=False)
+    fns = {"default": default, "one vmap": one_vmap, "silent": silent}
+    first = {k: _seconds(f) for k, f in fns.items()}
+    t = alternate(fns, plan.runs, warmup=False)
+    b.add("grid_chunks_vs_one_vmap", med(t["default"]), "one vmap over all the repetitions (silent)",
+          med(t["one vmap"]), runs=plan.runs,
+          what=f"the grid batch of {n_reps} repetitions in its default chunks of {chunk}, logging each chunk's "
+               "progress",
+          note=f"run only; first call {first['default']:.3f} s vs {first['one vmap']:.3f} s")
+    b.add("grid_progress_vs_lax_map", med(t["default"]), "the same chunks without the callback",
+          med(t["silent"]), runs=plan.runs,
           what=f"the grid batch of {n_reps} repetitions in chunks of {chunk}, logging each chunk's progress",
-          note=f"run only; first call {first['progress']:.3f} s vs {first['lax.map']:.3f} s")
+          note=f"run only; first call {first['default']:.3f} s vs {first['silent']:.3f} s")
 
 
 def bench_table3(b: Bench) -> None:
