@@ -246,16 +246,23 @@ def dynamic(s: config.Settings):
 
 
 def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, report_progress: bool = True):
-    """(run() -> outputs, compile seconds) of the jitted batch over ``n_reps`` repetition keys (``report_progress``:
-    the per-chunk progress callback when ``max_batch`` splits them)."""
+    """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it:
+    compiled once for a chunk of keys (``experiment.max_batch`` caps it, else ``progress.chunk_size``), called once
+    per chunk, each chunk's outputs brought to the host and logged when ``report_progress``."""
     if max_batch is not None:
         s = dataclasses.replace(s, experiment=dataclasses.replace(s.experiment, max_batch=max_batch))
     keys = experiment.repetition_keys(s.experiment.seed, n_reps)
     dyn = dynamic(s)
+    size = progress.chunk_size(n_reps, s.experiment.max_batch)
     t0 = time.perf_counter()
-    batch = experiment.make_batch(dom, s, report_progress=report_progress)
-    compiled = batch.lower(dom.params, dyn, keys).compile()
-    return (lambda: compiled(dom.params, dyn, keys)), time.perf_counter() - t0
+    batch = experiment.make_batch(dom, s)
+    compiled = batch.lower(dom.params, dyn, progress.pad_keys(keys, size)[0]).compile()
+
+    def run():
+        progress.PROGRESS.start(n_reps)
+        return progress.run_in_chunks(lambda k: compiled(dom.params, dyn, k), keys, size, report=report_progress)
+
+    return run, time.perf_counter() - t0
 
 
 def compile_one(dom, s: config.Settings):
@@ -578,28 +585,22 @@ def bench_grid(b: Bench) -> None:
 
 
 def bench_progress(b: Bench) -> None:
-    """The batch in its default chunks of repetitions, each logged (a host callback after each chunk), against one
-    vmap over all the repetitions (no progress), and against the same chunks without the callback; the numbers
-    are the same (tests/test_experiment.py, tests/test_progress.py)."""
+    """The batch in its default chunks of repetitions (one call each, each logged when done) against one vmap over
+    all the repetitions in one call; the numbers are the same (tests/test_experiment.py)."""
     plan = b.plan
     s, dom = b.shared["grid_settings"], b.shared["grid_domain"]
     n_reps = plan.n_reps
     chunk = progress.chunk_size(n_reps)
     default, _ = compile_batch(dom, s, n_reps)
     one_vmap, _ = compile_batch(dom, s, n_reps, max_batch=n_reps)
-    silent, _ = compile_batch(dom, s, n_reps, max_batch=chunk, report_progress=False)
-    fns = {"default": default, "one vmap": one_vmap, "silent": silent}
+    fns = {"default": default, "one vmap": one_vmap}
     first = {k: _seconds(f) for k, f in fns.items()}
     t = alternate(fns, plan.runs, warmup=False)
-    b.add("grid_chunks_vs_one_vmap", med(t["default"]), "one vmap over all the repetitions (silent)",
+    b.add("grid_chunks_vs_one_vmap", med(t["default"]), "one vmap over all the repetitions in one call (silent)",
           med(t["one vmap"]), runs=plan.runs,
-          what=f"the grid batch of {n_reps} repetitions in its default chunks of {chunk}, logging each chunk's "
-               "progress",
+          what=f"the grid batch of {n_reps} repetitions in its default chunks of {chunk}, one call each, logging "
+               "each chunk's progress",
           note=f"run only; first call {first['default']:.3f} s vs {first['one vmap']:.3f} s")
-    b.add("grid_progress_vs_lax_map", med(t["default"]), "the same chunks without the callback",
-          med(t["silent"]), runs=plan.runs,
-          what=f"the grid batch of {n_reps} repetitions in chunks of {chunk}, logging each chunk's progress",
-          note=f"run only; first call {first['default']:.3f} s vs {first['silent']:.3f} s")
 
 
 def bench_table3(b: Bench) -> None:
@@ -691,6 +692,7 @@ def bench_cold(b: Bench, cache: str | None = None) -> None:
 # The fixed-count algorithm: plain proximal gradient for all reirl.n_iters iterations, value iteration for all
 # vi.n_sweeps sweeps (a tolerance only an exact fixed point meets).
 FIXED_COUNTS = {"reirl.accelerate": False, "reirl.until_converged": False, "vi.tol": 1e-30}
+FIXED_LAYOUT = "fold"  # REIRL's batch layout of the fixed counts (the defaults run each instance in its own loop)
 
 
 def _counts(out: dict) -> dict:
@@ -707,12 +709,18 @@ def _converged_vs_fixed(b: Bench, id_: str, s: config.Settings, build, n_reps: i
     dom, dom_fixed = build(s), build(fixed)  # a domain's evaluation reads vi.* when it is built
     jax.block_until_ready((dom.params, dom_fixed.params))
     run_new, compile_new = compile_batch(dom, s, n_reps)
-    run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
+    # The fixed counts as they ran before the stopping rules: every instance for all n_iters, so a repetition's
+    # instances folded into one loop (one [B, K] x [K, N] product per step) waste nothing and that layout is theirs.
+    layout, reirl.BATCH_LAYOUT = reirl.BATCH_LAYOUT, FIXED_LAYOUT
+    try:
+        run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
+    finally:
+        reirl.BATCH_LAYOUT = layout
     t = alternate({"new": run_new, "fixed": run_fixed}, max(1, b.plan.runs // 2))
     counts = _counts(run_new()[0])
     fixed_counts = _counts(run_fixed()[0])
     b.add(id_, med(t["new"]), f"the fixed counts: plain proximal gradient x {s.reirl.n_iters}, value iteration x "
-          f"{s.vi.n_sweeps}", med(t["fixed"]), runs=len(t["new"]), what=what,
+          f"{s.vi.n_sweeps}, instances folded", med(t["fixed"]), runs=len(t["new"]), what=what,
           note=f"REIRL iterations median {counts['reirl_iters_median']:g} (max {counts['reirl_iters_max']}), stopped "
                f"by {counts['reirl_stop_reasons']}; value-iteration sweeps median {counts['vi_sweeps_median']:g} "
                f"(fixed: {fixed_counts['vi_sweeps_median']:g}); compile {compile_new:.1f} s vs {compile_fixed:.1f} s; "
@@ -1157,7 +1165,7 @@ def bench_scaling(b: Bench) -> dict:
             seconds, runs = med(t["batch"]), len(t["batch"])
             note = f"compile {compile_s:.1f} s" + (", no warm-up run (each run is long)" if big else "")
             if max_batch:
-                note += f", experiment.max_batch={max_batch} (lax.map over chunks of {max_batch})"
+                note += f", experiment.max_batch={max_batch} (chunks of {max_batch})"
             del fn
         b.add(f"scale_reps_{n}", seconds, runs=runs, what=f"grid experiment (3 x {M} x {n} repetitions), run",
               note=f"{seconds / n:.3g} s per repetition; {note}", per_rep=seconds / n)

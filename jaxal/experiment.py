@@ -281,22 +281,16 @@ def make_mesh(n_devices: int) -> Mesh:
     return Mesh(np.asarray(jax.devices()[:n_devices]), (REPS_AXIS,))
 
 
-def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None, report_progress: bool = True) -> Callable:
-    """``jit`` of ``one_repetition`` over the repetition keys: vmapped over equal chunks of keys, scanned over the
-    chunks, each chunk logged when done (``progress.chunked_map``; ``experiment.max_batch`` caps the chunk).
+def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callable:
+    """``jit(vmap(one_repetition))`` over a chunk of repetition keys (``run_batch`` calls it once per chunk).
 
-    The chunks give the numbers of one vmap over all the keys (REIRL runs each instance in its own loop and the
-    other stages do not mix repetitions), so the chunking only decides when progress is heard and how much memory
-    a chunk takes. With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and
-    the Dynamic values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch``
-    pads).
+    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
+    values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch`` pads).
     """
     one = make_repetition(domain, s)
-    max_batch = s.experiment.max_batch
 
     def batch(params, dyn, keys):
-        size = progress.chunk_size(keys.shape[0], max_batch)
-        return progress.chunked_map(lambda k: one(params, dyn, k), keys, size, report=report_progress)
+        return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
 
     if mesh is not None and mesh.size > 1:
         # check_vma=False: the kernels' loop carries start from constants (not "varying" over the mesh axis);
@@ -323,18 +317,22 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     if n_devices > 1:
         n_padded = -(-n_reps // n_devices) * n_devices  # copies of the last key; their outputs are dropped
         keys = keys[np.minimum(np.arange(n_padded), n_reps - 1)]
+    # Equal chunks of repetitions, one call of the compiled batch each, logged as each one finishes
+    # (progress.run_in_chunks). The chunks give the numbers of one vmap over all the keys: REIRL runs each
+    # instance in its own loop and no other stage mixes repetitions (tests/test_experiment.py).
+    size = progress.chunk_size(keys.shape[0] // n_devices, s.experiment.max_batch)
     if mesh is not None:
-        keys = jax.device_put(keys, NamedSharding(mesh, P(REPS_AXIS)))
+        size *= n_devices  # a chunk holds `size` repetitions per device
         params, dyn = jax.device_put((params, dyn), NamedSharding(mesh, P()))
-    per = keys.shape[0] // n_devices
-    shards = [keys] if mode != "serial" else [keys[i * per:(i + 1) * per] for i in range(n_devices)]
+        sharding = NamedSharding(mesh, P(REPS_AXIS))
     fn = make_batch(domain, s, mesh)
+    chunks = progress.pad_keys(keys, size)
+    place = (lambda k: jax.device_put(k, sharding)) if mesh is not None else (lambda k: k)
     t0 = time.perf_counter()
-    compiled = fn.lower(params, dyn, shards[0]).compile()
+    compiled = fn.lower(params, dyn, place(chunks[0])).compile()
     t1 = time.perf_counter()
     progress.PROGRESS.start(int(keys.shape[0]))
-    parts = [jax.block_until_ready(compiled(params, dyn, k)) for k in shards]
-    out, fit, theta = jax.tree.map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *parts)
+    out, fit, theta = progress.run_in_chunks(lambda k: compiled(params, dyn, place(k)), keys, size)
     t2 = time.perf_counter()
     out = {k: _to_layout(np.asarray(v)[:n_reps]) for k, v in out.items()}
     fit = {k: np.swapaxes(np.asarray(v)[:n_reps], 0, 1) for k, v in fit.items()}  # [R, n_sweep, ..] -> [n_sweep, R, ..]

@@ -1,14 +1,12 @@
-"""Progress of the long batch: the repetitions run as a scan over equal chunks, each reported to the host when done.
+"""Progress of the long batch: the repetitions run in equal chunks, one call of the compiled batch each, and
+every finished chunk is logged with the repetitions done and the time left.
 
-``chunked_map`` vmaps ``f`` over a chunk of repetition keys and scans over the chunks (``jax.lax.map`` with
-``batch_size``, but with a ``jax.debug.callback`` after each chunk), so a run of minutes logs how many repetitions
-are done and about how long the rest will take. The callback reads one element of the chunk's output (so it fires
-once the chunk is computed) and changes no number.
-
-Every chunk has the same size: the keys are padded with copies of the last one, whose outputs are dropped, so the
-body is compiled once (``lax.map``'s remainder would compile a second one). ``chunk_size`` picks about a tenth of
-the repetitions a chunk, never fewer than 2 (a vmap over one key is a different program for XLA, whose float32
-rounding differs from a batch's; batches of 2 or more give the numbers of the whole batch, tests/test_progress.py).
+The chunks are driven from the host (``run_in_chunks``) rather than by a host callback inside the compiled
+program, because JAX's persistent compilation cache does not store programs that hold host callbacks: a logged
+scan over chunks recompiled every run. Every chunk has the same size (the keys are padded with copies of the last
+one, whose outputs are dropped), so the batch compiles once. ``chunk_size`` picks about a tenth of the
+repetitions a chunk, never fewer than 2 (a vmap over one key is a different program for XLA, whose float32
+rounding differs from a batch's; batches of 2 or more give the numbers of the whole batch, tests/test_experiment.py).
 """
 
 from __future__ import annotations
@@ -19,7 +17,7 @@ import time
 from collections.abc import Callable
 
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 log = logging.getLogger(__name__)
 STEPS = 10  # at most about this many progress lines per batch (each tenth of the repetitions)
@@ -28,7 +26,7 @@ MAX_PADDING = 0.1  # share of padded (wasted) repetitions a chunking may add
 
 
 class Progress:
-    """Counts finished repetitions (from every device's chunks) and logs at each tenth, with the time left."""
+    """Counts finished repetitions and logs at each tenth, with the time left."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -53,7 +51,7 @@ class Progress:
             log.info(f"repetitions {self.done}/{self.total} done in {elapsed:.1f} s; about {left:.0f} s left")
 
 
-PROGRESS = Progress()  # the batch's callbacks report here; run_batch starts it before each batch
+PROGRESS = Progress()  # run_batch starts it before each batch; run_in_chunks reports each chunk here
 
 
 def chunk_size(n: int, max_batch: int | None = None) -> int:
@@ -71,28 +69,23 @@ def chunk_size(n: int, max_batch: int | None = None) -> int:
     return n
 
 
-def chunked_map(f: Callable, keys, batch_size: int, report: bool = True):
-    """``vmap(f)`` over ``keys`` [n, ...] in chunks of ``batch_size`` (a scan; the last chunk padded with copies
-    of the last key, their outputs dropped), telling ``PROGRESS`` after each chunk when ``report``."""
+def pad_keys(keys, size: int) -> list:
+    """``keys`` [n, ...] in chunks of ``size``, the last padded with copies of the last key."""
     n = keys.shape[0]
-    n_chunks = -(-n // batch_size)
-    body = jax.vmap(f)
-    if n_chunks == 1 and batch_size == n:
-        return body(keys)
-    padded = jnp.concatenate([keys, jnp.repeat(keys[-1:], n_chunks * batch_size - n, axis=0)])
-    head = padded.reshape((n_chunks, batch_size) + keys.shape[1:])
+    n_chunks = -(-n // size)
+    idx = np.minimum(np.arange(n_chunks * size), n - 1).reshape(n_chunks, size)
+    return [keys[row] for row in idx]
 
-    def chunk(i, ks):
-        out = body(ks)
+
+def run_in_chunks(call: Callable, keys, size: int, report: bool = True):
+    """``call(chunk_keys)`` for each chunk of ``size`` keys (the last padded with copies of the last key), in
+    order; each chunk's outputs are brought to the host and counted in ``PROGRESS`` when ``report``. Returns the
+    outputs over the ``n`` keys (the padding dropped), concatenated along the leading axis as NumPy arrays."""
+    n = keys.shape[0]
+    parts = []
+    for i, chunk in enumerate(pad_keys(keys, size)):
+        out = jax.device_get(jax.block_until_ready(call(chunk)))
+        parts.append(out)
         if report:
-            probe = next((leaf.reshape(-1)[0] for leaf in jax.tree.leaves(out) if leaf.size), i)
-            jax.debug.callback(_report, jnp.minimum(batch_size, n - i * batch_size), probe)
-        return i + 1, out
-
-    _, ys = jax.lax.scan(chunk, jnp.int32(0), head)
-    return jax.tree.map(lambda y: y.reshape((n_chunks * batch_size,) + y.shape[2:])[:n], ys)
-
-
-def _report(n, probe) -> None:
-    del probe  # only orders the callback after the chunk's computation
-    PROGRESS.add(int(n))
+            PROGRESS.add(min(size, n - i * size))
+    return jax.tree.map(lambda *a: np.concatenate(a)[:n], *parts)
