@@ -1,4 +1,4 @@
-"""Algorithm 1 for ONE repetition, and the batch over every axis in one jitted call (docs/design.md 2, "Batch layout").
+"""Algorithm 1 for ONE repetition, and the batch over every axis as one program (docs/design.md 2, "Batch layout").
 
 Per repetition, what does not depend on the goal or the method is computed once and shared: the paired
 samples, the LSCDE fit and its cross-validation, the linear map, and REIRL's sampled trajectories with their
@@ -306,7 +306,8 @@ def _to_layout(a: np.ndarray) -> np.ndarray:
 
 
 def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
-    """Compile and run the whole experiment as one jitted call; compile and run times are measured apart."""
+    """Compile the whole experiment once for a chunk of repetitions and run it chunk by chunk (each chunk logged);
+    compile and run times are measured apart."""
     n_reps = s.experiment.n_reps
     keys = repetition_keys(s.experiment.seed, n_reps)
     params = domain.params
