@@ -245,10 +245,10 @@ def dynamic(s: config.Settings):
     return jax.tree.map(jnp.asarray, config.dynamic(s))
 
 
-def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, report_progress: bool = True):
+def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None):
     """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it:
     compiled once for a chunk of keys (``experiment.max_batch`` caps it, else ``progress.chunk_size``), called once
-    per chunk, each chunk's outputs brought to the host and logged when ``report_progress``."""
+    per chunk, each chunk's outputs brought to the host and logged."""
     if max_batch is not None:
         s = dataclasses.replace(s, experiment=dataclasses.replace(s.experiment, max_batch=max_batch))
     keys = experiment.repetition_keys(s.experiment.seed, n_reps)
@@ -256,11 +256,11 @@ def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = 
     size = progress.chunk_size(n_reps, s.experiment.max_batch)
     t0 = time.perf_counter()
     batch = experiment.make_batch(dom, s)
-    compiled = batch.lower(dom.params, dyn, progress.pad_keys(keys, size)[0]).compile()
+    compiled = batch.lower(dom.params, dyn, keys[:size]).compile()
 
     def run():
         progress.PROGRESS.start(n_reps)
-        return progress.run_in_chunks(lambda k: compiled(dom.params, dyn, k), keys, size, report=report_progress)
+        return progress.run_in_chunks(lambda k: compiled(dom.params, dyn, k), keys, size)
 
     return run, time.perf_counter() - t0
 

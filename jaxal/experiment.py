@@ -321,16 +321,16 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     # Equal chunks of repetitions, one call of the compiled batch each, logged as each one finishes
     # (progress.run_in_chunks). The chunks give the numbers of one vmap over all the keys: REIRL runs each
     # instance in its own loop and no other stage mixes repetitions (tests/test_experiment.py).
-    size = progress.chunk_size(keys.shape[0] // n_devices, s.experiment.max_batch)
+    # With a mesh a chunk holds `size` repetitions per device; the serial shards all run on one device.
+    n_split = n_devices if mesh is not None else 1
+    size = progress.chunk_size(keys.shape[0] // n_split, s.experiment.max_batch) * n_split
     if mesh is not None:
-        size *= n_devices  # a chunk holds `size` repetitions per device
         params, dyn = jax.device_put((params, dyn), NamedSharding(mesh, P()))
         sharding = NamedSharding(mesh, P(REPS_AXIS))
     fn = make_batch(domain, s, mesh)
-    chunks = progress.pad_keys(keys, size)
     place = (lambda k: jax.device_put(k, sharding)) if mesh is not None else (lambda k: k)
     t0 = time.perf_counter()
-    compiled = fn.lower(params, dyn, place(chunks[0])).compile()
+    compiled = fn.lower(params, dyn, place(keys[:size])).compile()  # the first chunk: the shape of every chunk
     t1 = time.perf_counter()
     progress.PROGRESS.start(int(keys.shape[0]))
     out, fit, theta = progress.run_in_chunks(lambda k: compiled(params, dyn, place(k)), keys, size)

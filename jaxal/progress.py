@@ -77,15 +77,13 @@ def pad_keys(keys, size: int) -> list:
     return [keys[row] for row in idx]
 
 
-def run_in_chunks(call: Callable, keys, size: int, report: bool = True):
+def run_in_chunks(call: Callable, keys, size: int):
     """``call(chunk_keys)`` for each chunk of ``size`` keys (the last padded with copies of the last key), in
-    order; each chunk's outputs are brought to the host and counted in ``PROGRESS`` when ``report``. Returns the
-    outputs over the ``n`` keys (the padding dropped), concatenated along the leading axis as NumPy arrays."""
+    order; each chunk's outputs are brought to the host and counted in ``PROGRESS``. Returns the outputs over the
+    ``n`` keys (the padding dropped), concatenated along the leading axis as NumPy arrays."""
     n = keys.shape[0]
     parts = []
     for i, chunk in enumerate(pad_keys(keys, size)):
-        out = jax.device_get(jax.block_until_ready(call(chunk)))
-        parts.append(out)
-        if report:
-            PROGRESS.add(min(size, n - i * size))
+        parts.append(jax.device_get(jax.block_until_ready(call(chunk))))
+        PROGRESS.add(min(size, n - i * size))
     return jax.tree.map(lambda *a: np.concatenate(a)[:n], *parts)

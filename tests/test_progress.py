@@ -22,7 +22,7 @@ def test_progress__chunks_give_the_outputs_of_one_vmap(n, size):
     keys = jax.random.split(jax.random.key(0), n)
     want = jax.jit(jax.vmap(_one))(keys)
     fn = jax.jit(jax.vmap(_one))
-    got = progress.run_in_chunks(fn, keys, size, report=False)
+    got = progress.run_in_chunks(fn, keys, size)
     for name in want:
         assert got[name].shape == want[name].shape
         np.testing.assert_array_equal(got[name], np.asarray(want[name]), err_msg=name)
