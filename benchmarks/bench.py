@@ -732,8 +732,10 @@ def _linkarms_settings(plan: Plan) -> config.Settings:
     from omegaconf import OmegaConf
 
     arms = OmegaConf.to_container(OmegaConf.load(os.path.join(CONFIG_DIR, "domain", "linkarms.yaml")))
+    # The five methods of the grid rows: the stopping rules change REIRL and value iteration, and the per-dimension
+    # search (the same on both sides of the ratio) has its own rows (lscde20_per_dim).
     cfg = {"domain": arms["domain"], "reirl": arms.get("reirl", {}),
-           "experiment": {"figures": False, "n_reps": plan.n_reps}}
+           "experiment": {"figures": False, "n_reps": plan.n_reps, "methods": list(GRID_METHODS)}}
     if plan.name == "tiny":
         cfg["reirl"].update(n_samples=100, n_iters=40)
         cfg["vi"] = {"n_sweeps": 100}

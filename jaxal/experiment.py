@@ -189,7 +189,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
 
                 def solve(f):
                     return pipeline.estimate_reward_mce(f, model, dyn.gamma, mce_hyper, mce_static)
-            return jax.vmap(jax.vmap(solve))(f_hat)
+            return jax.vmap(jax.vmap(solve), in_axes=1, out_axes=1)(f_hat)
 
         return jax.vmap(one_sweep_point)(jnp.asarray(sweep, jnp.int32))
 

@@ -29,7 +29,7 @@ def _problem(dtype):
     return Fs, f, reirl.VisitCounts(trajs, discount)
 
 
-@pytest.mark.parametrize("layout", ["fold", "map"])
+@pytest.mark.parametrize("layout", ["fold", "map", "fold_inner", "auto"])
 @pytest.mark.parametrize("visit_counts", [False, True])
 def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout, monkeypatch):
     monkeypatch.setattr(reirl, "BATCH_LAYOUT", layout)

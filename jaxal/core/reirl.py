@@ -27,8 +27,11 @@ LADDER_CHUNK = 4
 
 
 # How vmapped instances that share F run: "fold" (one loop over a [B, K] x [K, N] product per step, until the
-# slowest of the B has stopped) or "map" (lax.map: each instance its own loop of [chunk, K] x [K, N] products).
-BATCH_LAYOUT = "map"
+# slowest of the B has stopped), "map" (lax.map: each instance its own loop of [chunk, K] x [K, N] products),
+# "fold_inner" (the innermost vmapped axis folded, every outer axis looped) or "auto": "fold_inner" for a dense F,
+# whose product reads F once for the whole group, and "map" for ``VisitCounts``, whose gathers share nothing.
+BATCH_LAYOUTS = ("auto", "fold", "fold_inner", "map")
+BATCH_LAYOUT = "auto"
 
 
 class VisitCounts(NamedTuple):
@@ -191,6 +194,8 @@ def _true_like(tree):
 def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, direction_tol: float, window: int,
               accelerate: bool, until_converged: bool, layout: str = "fold"):
     """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
+    if layout not in BATCH_LAYOUTS:
+        raise ValueError(f"reirl.BATCH_LAYOUT={layout!r} is not one of {BATCH_LAYOUTS}")
     single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk, tol=tol,
                                direction_tol=direction_tol, window=window, accelerate=accelerate,
                                until_converged=until_converged)
@@ -198,31 +203,61 @@ def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, directi
     def plain(f_hats, F, epsilon, step_size):
         return jax.vmap(single, in_axes=(0, None, None, None))(f_hats, F, epsilon, step_size)
 
+    def swept(in_batched, f_hats, F, epsilon, step_size):
+        # Swept hyperparameters: nothing shared to exploit.
+        _, F_b, eps_b, step_b = in_batched
+        axes = (0, jax.tree.map(lambda b: 0 if b else None, F_b), 0 if eps_b else None, 0 if step_b else None)
+        out = jax.vmap(plain, in_axes=axes)(f_hats, F, epsilon, step_size)
+        return out, _true_like(out)
+
+    def looped(fn, in_batched, axis_size, f_hats, F, epsilon, step_size):
+        # One loop per entry of the new axis (lax.map), each calling ``fn`` on its own f_hats (and F).
+        F_b = in_batched[1]
+        if not any(jax.tree.leaves(F_b)):
+            out = jax.lax.map(lambda f: fn(f, F, epsilon, step_size), f_hats)
+            return out, _true_like(out)
+        F = jax.tree.map(lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape), F, F_b)
+        out = jax.lax.map(lambda args: fn(args[0], args[1], epsilon, step_size), (f_hats, F))
+        return out, _true_like(out)
+
+    def folded(fn, axis_size, f_hats, F, epsilon, step_size):
+        # The new axis joins the instance axis: one loop, one [B, K] x [K, N] product per step.
+        flat = f_hats.reshape((-1, f_hats.shape[-1]))
+        out = fn(flat, F, epsilon, step_size)
+        out = jax.tree.map(lambda a: a.reshape((axis_size, f_hats.shape[1]) + a.shape[1:]), out)
+        return out, _true_like(out)
+
+    def prepare(axis_size, in_batched, f_hats):
+        return f_hats if in_batched[0] else jnp.broadcast_to(f_hats, (axis_size,) + f_hats.shape)
+
     @jax.custom_batching.custom_vmap
     def multi(f_hats, F, epsilon, step_size):
         return plain(f_hats, F, epsilon, step_size)
 
+    @jax.custom_batching.custom_vmap
+    def group(f_hats, F, epsilon, step_size):  # instances folded by the innermost axis: every outer axis loops
+        return plain(f_hats, F, epsilon, step_size)
+
     @multi.def_vmap
     def multi_batched(axis_size, in_batched, f_hats, F, epsilon, step_size):
-        f_b, F_b, eps_b, step_b = in_batched
-        f_hats = f_hats if f_b else jnp.broadcast_to(f_hats, (axis_size,) + f_hats.shape)
-        if eps_b or step_b:  # swept hyperparameters: nothing shared to exploit
-            axes = (0, jax.tree.map(lambda b: 0 if b else None, F_b), 0 if eps_b else None, 0 if step_b else None)
-            out = jax.vmap(plain, in_axes=axes)(f_hats, F, epsilon, step_size)
-            return out, _true_like(out)
-        if not any(jax.tree.leaves(F_b)) and layout == "map":
-            # Each instance its own loop (no waiting, no shared product).
-            out = jax.lax.map(lambda f: multi(f, F, epsilon, step_size), f_hats)
-            return out, _true_like(out)
-        if not any(jax.tree.leaves(F_b)):
-            # Fold the new axis into the instance axis (and call ``multi`` again, so outer vmaps fold too).
-            flat = f_hats.reshape((-1, f_hats.shape[-1]))
-            out = multi(flat, F, epsilon, step_size)
-            out = jax.tree.map(lambda a: a.reshape((axis_size, f_hats.shape[1]) + a.shape[1:]), out)
-            return out, _true_like(out)
-        F = jax.tree.map(lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape), F, F_b)
-        out = jax.lax.map(lambda args: multi(args[0], args[1], epsilon, step_size), (f_hats, F))
-        return out, _true_like(out)
+        f_hats = prepare(axis_size, in_batched, f_hats)
+        if in_batched[2] or in_batched[3]:
+            return swept(in_batched, f_hats, F, epsilon, step_size)
+        how = layout
+        if how == "auto":
+            how = "map" if isinstance(F, VisitCounts) else "fold_inner"
+        if any(jax.tree.leaves(in_batched[1])) or how == "map":
+            return looped(multi, in_batched, axis_size, f_hats, F, epsilon, step_size)
+        if how == "fold":  # and call ``multi`` again, so outer vmaps fold too
+            return folded(multi, axis_size, f_hats, F, epsilon, step_size)
+        return folded(group, axis_size, f_hats, F, epsilon, step_size)
+
+    @group.def_vmap
+    def group_batched(axis_size, in_batched, f_hats, F, epsilon, step_size):
+        f_hats = prepare(axis_size, in_batched, f_hats)
+        if in_batched[2] or in_batched[3]:
+            return swept(in_batched, f_hats, F, epsilon, step_size)
+        return looped(group, in_batched, axis_size, f_hats, F, epsilon, step_size)
 
     return multi
 
