@@ -23,6 +23,7 @@ shards run one after another on one device (``sharding_mode``; ``JAXAL_CPU_SHARD
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -305,33 +306,136 @@ def _to_layout(a: np.ndarray) -> np.ndarray:
     return np.transpose(a, (2, 3, 1, 0) + tuple(range(4, a.ndim)))
 
 
-def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
-    """Compile the whole experiment once for a chunk of repetitions and run it chunk by chunk (each chunk logged);
-    compile and run times are measured apart."""
-    n_reps = s.experiment.n_reps
-    keys = repetition_keys(s.experiment.seed, n_reps)
-    params = domain.params
-    dyn = jax.tree.map(jnp.asarray, dyn)
+class _Plan(NamedTuple):
+    """How ``run_batch`` runs a batch: the (padded) keys, the chunk size and the placement of the arguments."""
+
+    keys: np.ndarray
+    size: int
+    n_devices: int
+    mode: str
+    mesh: Mesh | None
+
+
+def _plan(s: Settings) -> _Plan:
+    keys = repetition_keys(s.experiment.seed, s.experiment.n_reps)
     n_devices = device_count(s)
     mode = sharding_mode(n_devices)
     mesh = make_mesh(n_devices) if mode == "concurrent" else None
     if n_devices > 1:
-        n_padded = -(-n_reps // n_devices) * n_devices  # copies of the last key; their outputs are dropped
-        keys = keys[np.minimum(np.arange(n_padded), n_reps - 1)]
+        n_padded = -(-keys.shape[0] // n_devices) * n_devices  # copies of the last key; their outputs are dropped
+        keys = keys[np.minimum(np.arange(n_padded), keys.shape[0] - 1)]
     # Equal chunks of repetitions, one call of the compiled batch each, logged as each one finishes
     # (progress.run_in_chunks). The chunks give the numbers of one vmap over all the keys: REIRL runs each
-    # instance in its own loop and no other stage mixes repetitions (tests/test_experiment.py).
+    # repetition in its own loops and no other stage mixes repetitions (tests/test_experiment.py).
     # With a mesh a chunk holds `size` repetitions per device; the serial shards all run on one device.
     n_split = n_devices if mesh is not None else 1
     size = progress.chunk_size(keys.shape[0] // n_split, s.experiment.max_batch) * n_split
-    if mesh is not None:
-        params, dyn = jax.device_put((params, dyn), NamedSharding(mesh, P()))
-        sharding = NamedSharding(mesh, P(REPS_AXIS))
-    fn = make_batch(domain, s, mesh)
-    place = (lambda k: jax.device_put(k, sharding)) if mesh is not None else (lambda k: k)
+    return _Plan(keys, size, n_devices, mode, mesh)
+
+
+def _placed(plan: _Plan, params, dyn):
+    """(params, dyn, place): the arguments placed for the plan's mesh, and how to place a chunk of keys."""
+    dyn = jax.tree.map(jnp.asarray, dyn)
+    if plan.mesh is None:
+        return params, dyn, (lambda k: k)
+    params, dyn = jax.device_put((params, dyn), NamedSharding(plan.mesh, P()))
+    sharding = NamedSharding(plan.mesh, P(REPS_AXIS))
+    return params, dyn, (lambda k: jax.device_put(k, sharding))
+
+
+def _compile(domain: Domain, s: Settings, dyn: Dynamic, plan: _Plan):
+    params, dyn, place = _placed(plan, domain.params, dyn)
+    # The first chunk: the shape of every chunk.
+    return make_batch(domain, s, plan.mesh).lower(params, dyn, place(plan.keys[:plan.size])).compile()
+
+
+# Batches compiled ahead of their run (``compile_ahead``), by (settings, shapes and dtypes of the Dynamic values).
+_AHEAD: dict = {}
+_AHEAD_LOCK = threading.Lock()
+# Set once the batch running in the foreground is compiled (``run_batch``) or has given up (``release_ahead``):
+# a compile ahead waits for it, so the two compiles do not share the cores.
+_FOREGROUND_COMPILED = threading.Event()
+
+
+def compile_ahead(build: Callable[[], Domain], s: Settings, dyn: Dynamic) -> None:
+    """Build the domain (``build()``) and compile the batch ``run_batch`` will run for ``s``, in a background
+    thread, for a later call.
+
+    ``make reproduce`` compiles the next part while the current one runs (XLA compiles on one core; the run leaves
+    the other partly idle). The compiled program depends on the settings and the shapes only (the domain's arrays
+    are its arguments), so a later ``run_batch`` with equal settings, and a domain built from them, uses it,
+    waiting for it if it is not ready; a failure here is left for that call to meet and report. JAX's backends
+    must be started (and ``experiment.devices`` set) before this is called.
+    """
+    key = (s, _dyn_signature(dyn))
+    done = threading.Event()
+    entry = {"done": done, "compiled": None}
+    _FOREGROUND_COMPILED.clear()
+
+    def work():
+        try:
+            _FOREGROUND_COMPILED.wait()
+            domain = build()
+            entry["compiled"] = _compile(domain, s, dyn, _plan(s))
+        except Exception:  # noqa: BLE001 - run_batch compiles again and reports the error itself
+            entry["compiled"] = None
+        finally:
+            done.set()
+
+    # Not a daemon: the interpreter must not exit while XLA compiles (that aborts the process); ``finish_ahead``
+    # waits for it.
+    entry["thread"] = threading.Thread(target=work, name="jaxal-compile-ahead")
+    with _AHEAD_LOCK:
+        _AHEAD[key] = entry
+    entry["thread"].start()
+
+
+def finish_ahead() -> None:
+    """Release and wait for every pending ``compile_ahead``, and drop what no run took."""
+    release_ahead()
+    with _AHEAD_LOCK:
+        entries = list(_AHEAD.values())
+        _AHEAD.clear()
+    for entry in entries:
+        entry["thread"].join()
+
+
+def release_ahead() -> None:
+    """Let a pending ``compile_ahead`` start: the foreground batch is compiled, or will not be (its run failed
+    before). ``run_batch`` calls it after its compile."""
+    _FOREGROUND_COMPILED.set()
+
+
+def _dyn_signature(dyn: Dynamic) -> tuple:
+    return tuple((np.shape(v), np.result_type(v).str) for v in jax.tree.leaves(dyn))
+
+
+def _take_ahead(s: Settings, dyn: Dynamic):
+    with _AHEAD_LOCK:
+        entry = _AHEAD.pop((s, _dyn_signature(dyn)), None)
+    if entry is None:
+        return None
+    entry["done"].wait()
+    return entry["compiled"]
+
+
+def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
+    """Compile the whole experiment once for a chunk of repetitions (or take the program ``compile_ahead``
+    compiled) and run it chunk by chunk (each chunk logged); compile and run times are measured apart (the
+    compile time is this call's own: with a program compiled ahead, the wait for it)."""
+    n_reps = s.experiment.n_reps
+    plan = _plan(s)
+    keys, size, n_devices, mode = plan.keys, plan.size, plan.n_devices, plan.mode
+    params, dyn_placed, place = _placed(plan, domain.params, dyn)
     t0 = time.perf_counter()
-    compiled = fn.lower(params, dyn, place(keys[:size])).compile()  # the first chunk: the shape of every chunk
+    compiled = _take_ahead(s, dyn)
+    try:
+        if compiled is None:
+            compiled = _compile(domain, s, dyn, plan)
+    finally:
+        release_ahead()
     t1 = time.perf_counter()
+    dyn = dyn_placed
     progress.PROGRESS.start(int(keys.shape[0]))
     out, fit, theta = progress.run_in_chunks(lambda k: compiled(params, dyn, place(k)), keys, size)
     t2 = time.perf_counter()

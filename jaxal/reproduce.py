@@ -158,6 +158,28 @@ def compose(part: Part, quick: bool, extra: list[str]):
         return hydra_compose(config_name="config", overrides=overrides), overrides
 
 
+def compile_next(part: Part, quick: bool, extra: list[str]) -> None:
+    """Start building and compiling ``part``'s batch in the background (``experiment.compile_ahead``), so the part
+    finds it compiled when its turn comes. Skipped, for the part to do it itself, where its config does not load
+    or runs in float64 (a process-wide switch)."""
+    from jaxal import cli, config, experiment
+
+    try:
+        cfg, _ = compose(part, quick, extra)
+        settings = config.load(cfg)
+    except Exception:  # noqa: BLE001 - the part meets the same error when it runs, and reports it
+        return
+    if settings.experiment.x64:
+        return
+    import jax
+
+    cli.enable_compilation_cache()
+    experiment.request_cpu_devices(settings)  # the parts share their overrides, so their devices agree
+    jax.devices()  # the backends start here, in the main thread, before the background compile
+    module = config.domain_module(settings.domain.name)
+    experiment.compile_ahead(lambda: module.build(settings), settings, config.dynamic(settings))
+
+
 def run_part(part: Part, out_dir: str, quick: bool, extra: list[str]) -> dict:
     """Run one part into ``out_dir``; never raises (a failure is recorded for the report)."""
     from omegaconf import OmegaConf
@@ -369,18 +391,26 @@ def main(argv: list[str] | None = None) -> int:
         f"{meta['cores']} cores, load average {load[0]:.2f}" if load else f"{len(names)} part(s) into {root}")
     parts = {p.name: p for p in PARTS}
     records = []
+    from jaxal import experiment  # imports JAX, after the arguments are known to be valid
+
     t_all = time.perf_counter()
-    for i, name in enumerate(names, 1):
-        part = parts[name]
-        say(f"({i}/{len(names)}) {name}: {part.title} (sec. {part.section}) ...")
-        rec = run_part(part, os.path.join(root, name), args.quick, list(args.overrides))
-        records.append(rec)
-        elapsed = time.perf_counter() - t_all
-        say(f"({i}/{len(names)}) {name}: {rec['status']} in {rec['wall_s']:.1f} s (CPU {rec['cpu_s']:.1f} s); "
-            f"{elapsed:.0f} s so far")
-        meta["devices"] = devices()  # JAX is initialised by now
-        meta["load_end"] = load_average()
-        write_report(root, records, meta)  # after every part, so an interrupted run still has a report
+    try:
+        for i, name in enumerate(names, 1):
+            part = parts[name]
+            say(f"({i}/{len(names)}) {name}: {part.title} (sec. {part.section}) ...")
+            if i < len(names):  # the next part compiles while this one runs (docs/design.md 2, "Batch layout")
+                compile_next(parts[names[i]], args.quick, list(args.overrides))
+            rec = run_part(part, os.path.join(root, name), args.quick, list(args.overrides))
+            experiment.release_ahead()  # the part may have stopped before its compile: the next must not wait
+            records.append(rec)
+            elapsed = time.perf_counter() - t_all
+            say(f"({i}/{len(names)}) {name}: {rec['status']} in {rec['wall_s']:.1f} s (CPU {rec['cpu_s']:.1f} s); "
+                f"{elapsed:.0f} s so far")
+            meta["devices"] = devices()  # JAX is initialised by now
+            meta["load_end"] = load_average()
+            write_report(root, records, meta)  # after every part, so an interrupted run still has a report
+    finally:
+        experiment.finish_ahead()  # a compile no part took (its run failed first, or was interrupted)
     report = write_report(root, records, meta)
     failed = [r["name"] for r in records if r["status"] != "ok"]
     total = time.perf_counter() - t_all

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -210,3 +213,57 @@ def test_experiment__proposed_loses_less_than_random(tiny, tiny_result):
     loss = tiny_result.metrics["policy_loss_1e-2"][:, :, 0]
     P, R = s.experiment.methods.index("Proposed"), s.experiment.methods.index("Random")
     assert np.all(loss[:, P].mean(axis=-1) < loss[:, R].mean(axis=-1)), loss[:, [P, R]]
+
+
+def test_experiment__a_batch_compiled_ahead_is_the_one_run(tiny, tiny_result, monkeypatch):
+    s, dom = tiny
+    compiles, built = [], []
+    real = experiment._compile
+
+    def counting(*args):
+        compiles.append(threading.current_thread().name)
+        return real(*args)
+
+    def build():
+        built.append(True)
+        return grid3d2d.build(s)
+
+    monkeypatch.setattr(experiment, "_compile", counting)
+    experiment.compile_ahead(build, s, config.dynamic(s))
+    time.sleep(0.3)
+    assert built == []  # it waits until the batch running in the foreground has compiled
+    experiment.release_ahead()
+    res = experiment.run_batch(dom, s, config.dynamic(s))
+    assert built == [True] and compiles == ["jaxal-compile-ahead"]  # the run compiled nothing itself
+    assert set(res.metrics) == set(tiny_result.metrics)
+    for k, v in tiny_result.metrics.items():
+        np.testing.assert_array_equal(res.metrics[k], v, err_msg=k)
+    np.testing.assert_array_equal(res.theta, tiny_result.theta)
+
+
+def test_experiment__a_failed_compile_ahead_leaves_the_compile_to_the_run(tiny, tiny_result, monkeypatch):
+    s, dom = tiny
+    compiles = []
+    real = experiment._compile
+
+    def counting(*args):
+        compiles.append(threading.current_thread().name)
+        return real(*args)
+
+    def broken_build():
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(experiment, "_compile", counting)
+    experiment.compile_ahead(broken_build, s, config.dynamic(s))
+    experiment.release_ahead()
+    res = experiment.run_batch(dom, s, config.dynamic(s))
+    assert compiles == [threading.current_thread().name]
+    np.testing.assert_array_equal(res.theta, tiny_result.theta)
+    # ahead for other settings: not taken by this run
+    other = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "reirl.n_iters": 7}))
+    experiment.compile_ahead(lambda: grid3d2d.build(other), other, config.dynamic(other))
+    experiment.release_ahead()
+    experiment.run_batch(dom, s, config.dynamic(s))
+    assert compiles.count(threading.current_thread().name) == 2
+    assert experiment._take_ahead(other, config.dynamic(other)) is not None  # still there for its own run
+    experiment.finish_ahead()

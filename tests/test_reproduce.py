@@ -51,8 +51,11 @@ def test_reproduce__report_gathers_every_part(tmp_path, monkeypatch):
     from jaxal import cli
 
     monkeypatch.setattr(cli, "run", _fake_run())
+    ahead = []
+    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra: ahead.append(part.name))
     assert reproduce.main(["--out", str(tmp_path)]) == 0
     root, text = _report(tmp_path)
+    assert ahead == [p.name for p in reproduce.PARTS][1:]  # each part compiles the next one while it runs
     for part in reproduce.PARTS:
         assert f"## {part.name}: {part.title}" in text
         assert os.path.isfile(os.path.join(root, part.name, "config.yaml"))  # the resolved composition
@@ -71,6 +74,7 @@ def test_reproduce__a_failed_part_is_reported_and_the_others_still_run(tmp_path,
     from jaxal import cli
 
     monkeypatch.setattr(cli, "run", _fake_run(fail="linkarms"))
+    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra: None)  # no real compile for a fake run
     assert reproduce.main(["--out", str(tmp_path), "--quick", "--only", "linkarms,mc2pendulum"]) == 1
     _, text = _report(tmp_path)
     assert "1 part(s) failed: linkarms" in text and "RuntimeError: boom in linkarms" in text

@@ -164,11 +164,12 @@ def reirl(f_hat: jax.Array, F, hyper: REIRLHyper, static: REIRLStatic = REIRLSta
         theta grows along a ray and only its direction has a limit; every quantity computed from R_hat (argmax,
         greedy policy, a max-normalised reward) is invariant to theta's scale, so the direction is the result.
 
-    Written for one f_hat. Under ``jax.vmap`` a batching rule lays the batch out for the machine: vmapped
-    f_hats that share one F (conditions and methods of a repetition) become one [B, K] x [K, N] product per
-    step, and vmapped feature matrices (repetitions) are looped over with ``lax.map``, so each F stays in
-    cache and each repetition's loop stops when its own instances have, instead of all repetitions waiting
-    for the slowest (measured in docs/bench.md). The numbers are those of the plain vmap.
+    Written for one f_hat. Under ``jax.vmap`` a batching rule lays the batch out for the machine
+    (``BATCH_LAYOUT``): by default, for a dense F the innermost vmapped axis of f_hats sharing F (the
+    experiment's conditions) becomes one [B, K] x [K, N] product per step, and every other axis, and every axis
+    over ``VisitCounts``, is looped over with ``lax.map``, so each F stays in cache and each loop stops when its
+    own instances have, instead of all waiting for the slowest (measured in docs/design.md 3.3). The numbers are
+    those of the plain vmap, up to the rounding of a product over more rows.
 
     Args:
       f_hat: [K] feature expectation of the demonstrations (discounted counts, sec. II).
