@@ -304,7 +304,7 @@ def failed_jobs_line(failed: list[tuple[int | None, str, str]]) -> str:
     return f"{len(failed)} job(s) of the multirun failed (each one's {ERROR_FILE} says why): {jobs}"
 
 
-def _interrupted() -> None:
+def exit_interrupted() -> None:
     """Ctrl-C: one line and exit code 130, at once. ``os._exit`` skips the interpreter's shutdown, which can crash
     (SIGSEGV) while XLA still compiles on another thread; every output file is written atomically, so nothing
     half-written is left behind under its real name."""
@@ -316,7 +316,7 @@ def _interrupted() -> None:
     os._exit(EXIT_INTERRUPTED)
 
 
-def _watch_interrupts(grace_s: float = 1.0) -> None:
+def watch_interrupts(grace_s: float = 1.0) -> None:
     """End the run ``grace_s`` after a SIGINT even when the main thread is inside a long C++ call (an XLA compile),
     where Python would raise KeyboardInterrupt only once that call returns. The signal's wake-up byte reaches this
     thread at once (``signal.set_wakeup_fd``); the normal path (KeyboardInterrupt) usually gets there first."""
@@ -331,7 +331,7 @@ def _watch_interrupts(grace_s: float = 1.0) -> None:
             data = os.read(read_fd, 64)
             if signal.SIGINT in data:
                 time.sleep(grace_s)
-                _interrupted()
+                exit_interrupted()
 
     threading.Thread(target=watch, name="jaxal-interrupt", daemon=True).start()
 
@@ -355,7 +355,7 @@ def _hydra_main(cfg: DictConfig) -> None:
         except Exception as err:  # noqa: BLE001  (one bad job must not end the sweep; it is recorded)
             record_failure(out_dir, hydra_cfg.job.num, err)
     except KeyboardInterrupt:
-        _interrupted()
+        exit_interrupted()
 
 
 def main() -> None:
@@ -372,11 +372,11 @@ def main() -> None:
         domains = precheck_groups(args.overrides)
         precheck_overrides(args.overrides, domains)
     add_domain_configs(domains)
-    _watch_interrupts()
+    watch_interrupts()
     try:
         _hydra_main()
     except KeyboardInterrupt:
-        _interrupted()
+        exit_interrupted()
     if FailedJobs.failed:
         print(f"jaxal: error: {failed_jobs_line(FailedJobs.failed)}", file=sys.stderr, flush=True)
         sys.exit(EXIT_JOBS_FAILED)

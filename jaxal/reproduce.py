@@ -392,6 +392,9 @@ def main(argv: list[str] | None = None) -> int:
     parts = {p.name: p for p in PARTS}
     records = []
     from jaxal import experiment  # imports JAX, after the arguments are known to be valid
+    from jaxal.cli import exit_interrupted, watch_interrupts
+
+    watch_interrupts()  # Ctrl-C ends the run within a second, also inside an XLA compile
 
     t_all = time.perf_counter()
     try:
@@ -409,8 +412,10 @@ def main(argv: list[str] | None = None) -> int:
             meta["devices"] = devices()  # JAX is initialised by now
             meta["load_end"] = load_average()
             write_report(root, records, meta)  # after every part, so an interrupted run still has a report
+    except KeyboardInterrupt:
+        exit_interrupted()  # at once, as the CLI does: not after a compile running in the background
     finally:
-        experiment.finish_ahead()  # a compile no part took (its run failed first, or was interrupted)
+        experiment.finish_ahead()  # a compile no part took (its run failed first)
     report = write_report(root, records, meta)
     failed = [r["name"] for r in records if r["status"] != "ok"]
     total = time.perf_counter() - t_all

@@ -144,3 +144,30 @@ def test_cli__ctrl_c_exits_promptly_with_code_130(tmp_path, stage):
     assert "Traceback" not in stderr
     assert [ln for ln in stderr.splitlines() if ln.strip()] == ["jaxal: interrupted"], stderr
     assert not (run_dir / "results.json").exists()
+
+
+def test_reproduce__ctrl_c_exits_promptly_with_code_130(tmp_path):
+    """SIGINT while the first part builds and compiles, with the next part's compile pending in the background:
+    exit 130 within seconds (no wait for that compile), one short line, no traceback."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAXAL_CACHE_DIR="off")
+    cmd = [sys.executable, "-m", "jaxal.reproduce", "--quick", "--only", "grid,table3", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        for line in proc.stdout:
+            if "compiling and running the batch" in line:  # the grid's stage line: its compile starts
+                break
+        else:
+            raise AssertionError(proc.stderr.read())
+        t0 = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+        elapsed = time.perf_counter() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
+    assert elapsed < 5.0, elapsed
+    assert "Traceback" not in stderr
+    assert [ln for ln in stderr.splitlines() if ln.strip()] == ["jaxal: interrupted"], stderr
