@@ -111,13 +111,36 @@ def test_atomic_write__killed_writer_leaves_complete_files_only(tmp_path):
         assert lines[-1].count(",") == 5
 
 
-def _start(args, run_dir):
+def _start(module_args):
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAXAL_CACHE_DIR="off")  # a cold compile: the run cannot finish first
-    cmd = [sys.executable, "-m", "jaxal", *args, f"hydra.run.dir={run_dir}"]
+    cmd = [sys.executable, "-m", *module_args]
     # A shell without job control starts background jobs with SIGINT ignored, and children inherit that; a user's
     # Ctrl-C reaches a process with the default disposition, so the child gets it back whatever started pytest.
     return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
+def _interrupt_when(proc, ready) -> None:
+    """Read stdout until ``ready(line)``, send SIGINT, and check the exit: code 130 within seconds, one short line,
+    no traceback."""
+    try:
+        for line in proc.stdout:
+            if ready(line):
+                break
+        else:
+            raise AssertionError(proc.stderr.read())
+        t0 = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+        elapsed = time.perf_counter() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
+    assert elapsed < 5.0, elapsed
+    assert "Traceback" not in stderr
+    assert [ln for ln in stderr.splitlines() if ln.strip()] == ["jaxal: interrupted"], stderr
 
 
 @pytest.mark.parametrize("stage", ["building", "compiling"])
@@ -126,48 +149,21 @@ def test_cli__ctrl_c_exits_promptly_with_code_130(tmp_path, stage):
     Python alone would wait for the compile and then crash at shutdown): exit 130 within seconds, one short line,
     no traceback, no results."""
     run_dir = tmp_path / "run"
-    proc = _start(TINY_GRID, run_dir)
-    try:
-        for _ in range(1 if stage == "building" else 2):
-            line = proc.stdout.readline()
-            assert line.startswith("[jaxal] "), (line, proc.stderr.read() if not line else "")
-        t0 = time.perf_counter()
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=30)
-        elapsed = time.perf_counter() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
-    assert elapsed < 5.0, elapsed
-    assert "Traceback" not in stderr
-    assert [ln for ln in stderr.splitlines() if ln.strip()] == ["jaxal: interrupted"], stderr
+    proc = _start(["jaxal", *TINY_GRID, f"hydra.run.dir={run_dir}"])
+    lines = []
+
+    def ready(line):
+        assert line.startswith("[jaxal] "), line
+        lines.append(line)
+        return len(lines) == (1 if stage == "building" else 2)
+
+    _interrupt_when(proc, ready)
     assert not (run_dir / "results.json").exists()
 
 
 def test_reproduce__ctrl_c_exits_promptly_with_code_130(tmp_path):
-    """SIGINT while the first part builds and compiles, with the next part's compile pending in the background:
-    exit 130 within seconds (no wait for that compile), one short line, no traceback."""
-    env = dict(os.environ, JAX_PLATFORMS="cpu", JAXAL_CACHE_DIR="off")
-    cmd = [sys.executable, "-m", "jaxal.reproduce", "--quick", "--only", "grid,table3", "--out", str(tmp_path)]
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        for line in proc.stdout:
-            if "compiling and running the batch" in line:  # the grid's stage line: its compile starts
-                break
-        else:
-            raise AssertionError(proc.stderr.read())
-        t0 = time.perf_counter()
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=30)
-        elapsed = time.perf_counter() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
-    assert elapsed < 5.0, elapsed
-    assert "Traceback" not in stderr
-    assert [ln for ln in stderr.splitlines() if ln.strip()] == ["jaxal: interrupted"], stderr
+    """SIGINT while the first part compiles, with the next part's compile pending in the background: exit 130
+    within seconds (no wait for that compile), one short line, no traceback."""
+    proc = _start(["jaxal.reproduce", "--quick", "--only", "grid,table3", "--out", str(tmp_path)])
+    # the grid's stage line before its compile
+    _interrupt_when(proc, lambda line: "compiling and running the batch" in line)
