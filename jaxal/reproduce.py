@@ -401,7 +401,7 @@ def main(argv: list[str] | None = None) -> int:
         for i, name in enumerate(names, 1):
             part = parts[name]
             say(f"({i}/{len(names)}) {name}: {part.title} (sec. {part.section}) ...")
-            if i < len(names):  # the next part compiles while this one runs (docs/design.md 2, "Batch layout")
+            if i < len(names):  # the next part compiles while this one runs (docs/design.md 5)
                 compile_next(parts[names[i]], args.quick, list(args.overrides))
             rec = run_part(part, os.path.join(root, name), args.quick, list(args.overrides))
             experiment.release_ahead()  # the part may have stopped before its compile: the next must not wait
