@@ -308,7 +308,9 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
           "the CPU seconds are this process's own.",
         f"- Platform: {platform.platform()}.",
         "- Versions: " + ", ".join(f"{k} {v}" for k, v in meta["versions"].items()) + ".",
-        f"- JAX persistent compilation cache: `{meta['cache']}` (a warm cache shortens the compile times).",
+        f"- JAX persistent compilation cache: `{meta['cache']}` (a warm cache shortens the compile times). Each "
+        "part's batch is compiled in the background while the part before it runs, so a part's compile time is "
+        "its wait for that compile, and its CPU seconds include the next part's compile.",
         "",
         "## Settings and reproduction decisions",
         "",
