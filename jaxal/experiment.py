@@ -343,8 +343,7 @@ def _placed(plan: _Plan, params, dyn):
     return params, dyn, (lambda k: jax.device_put(k, sharding))
 
 
-def _compile(domain: Domain, s: Settings, dyn: Dynamic, plan: _Plan):
-    params, dyn, place = _placed(plan, domain.params, dyn)
+def _compile(domain: Domain, s: Settings, plan: _Plan, params, dyn, place):
     # The first chunk: the shape of every chunk.
     return make_batch(domain, s, plan.mesh).lower(params, dyn, place(plan.keys[:plan.size])).compile()
 
@@ -376,7 +375,8 @@ def compile_ahead(build: Callable[[], Domain], s: Settings, dyn: Dynamic) -> Non
         try:
             _FOREGROUND_COMPILED.wait()
             domain = build()
-            entry["compiled"] = _compile(domain, s, dyn, _plan(s))
+            plan = _plan(s)
+            entry["compiled"] = _compile(domain, s, plan, *_placed(plan, domain.params, dyn))
         except Exception:  # noqa: BLE001 - run_batch compiles again and reports the error itself
             entry["compiled"] = None
         finally:
@@ -426,16 +426,15 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
     n_reps = s.experiment.n_reps
     plan = _plan(s)
     keys, size, n_devices, mode = plan.keys, plan.size, plan.n_devices, plan.mode
-    params, dyn_placed, place = _placed(plan, domain.params, dyn)
     t0 = time.perf_counter()
     compiled = _take_ahead(s, dyn)
+    params, dyn, place = _placed(plan, domain.params, dyn)
     try:
         if compiled is None:
-            compiled = _compile(domain, s, dyn, plan)
+            compiled = _compile(domain, s, plan, params, dyn, place)
     finally:
         release_ahead()
     t1 = time.perf_counter()
-    dyn = dyn_placed
     progress.PROGRESS.start(int(keys.shape[0]))
     out, fit, theta = progress.run_in_chunks(lambda k: compiled(params, dyn, place(k)), keys, size)
     t2 = time.perf_counter()

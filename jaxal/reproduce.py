@@ -162,21 +162,21 @@ def compile_next(part: Part, quick: bool, extra: list[str]) -> None:
     """Start building and compiling ``part``'s batch in the background (``experiment.compile_ahead``), so the part
     finds it compiled when its turn comes. Skipped, for the part to do it itself, where its config does not load
     or runs in float64 (a process-wide switch)."""
+    import jax
+
     from jaxal import cli, config, experiment
 
     try:
         cfg, _ = compose(part, quick, extra)
         settings = config.load(cfg)
+        if settings.experiment.x64:
+            return
+        module = config.domain_module(settings.domain.name)
+        cli.enable_compilation_cache()
+        experiment.request_cpu_devices(settings)  # the parts share their overrides, so their devices agree
+        jax.devices()  # the backends start here, in the main thread, before the background compile
     except Exception:  # noqa: BLE001 - the part meets the same error when it runs, and reports it
         return
-    if settings.experiment.x64:
-        return
-    import jax
-
-    cli.enable_compilation_cache()
-    experiment.request_cpu_devices(settings)  # the parts share their overrides, so their devices agree
-    jax.devices()  # the backends start here, in the main thread, before the background compile
-    module = config.domain_module(settings.domain.name)
     experiment.compile_ahead(lambda: module.build(settings), settings, config.dynamic(settings))
 
 
