@@ -246,23 +246,15 @@ def dynamic(s: config.Settings):
 
 
 def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None):
-    """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it:
-    compiled once for a chunk of keys (``experiment.max_batch`` caps it, else ``progress.chunk_size``), called once
-    per chunk, each chunk's outputs brought to the host and logged."""
+    """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it
+    (``experiment.compile_batch``): compiled once for a chunk of keys (``max_batch`` caps it, else
+    ``progress.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged."""
+    exp = dataclasses.replace(s.experiment, n_reps=n_reps)
     if max_batch is not None:
-        s = dataclasses.replace(s, experiment=dataclasses.replace(s.experiment, max_batch=max_batch))
-    keys = experiment.repetition_keys(s.experiment.seed, n_reps)
-    dyn = dynamic(s)
-    size = progress.chunk_size(n_reps, s.experiment.max_batch)
-    t0 = time.perf_counter()
-    batch = experiment.make_batch(dom, s)
-    compiled = batch.lower(dom.params, dyn, keys[:size]).compile()
-
-    def run():
-        progress.PROGRESS.start(n_reps)
-        return progress.run_in_chunks(lambda k: compiled(dom.params, dyn, k), keys, size)
-
-    return run, time.perf_counter() - t0
+        exp = dataclasses.replace(exp, max_batch=max_batch)
+    s = dataclasses.replace(s, experiment=exp)
+    batch = experiment.compile_batch(dom, s, config.dynamic(s))
+    return batch.run, batch.compile_s
 
 
 def compile_one(dom, s: config.Settings):

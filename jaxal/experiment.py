@@ -190,6 +190,8 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
 
                 def solve(f):
                     return pipeline.estimate_reward_mce(f, model, dyn.gamma, mce_hyper, mce_static)
+            # Conditions innermost: REIRL's batching rule folds that axis into one loop (a method's conditions
+            # stop at similar iterations) and loops over the methods (reirl.BATCH_LAYOUT, docs/design.md 3.3).
             return jax.vmap(jax.vmap(solve), in_axes=1, out_axes=1)(f_hat)
 
         return jax.vmap(one_sweep_point)(jnp.asarray(sweep, jnp.int32))
@@ -307,7 +309,7 @@ def _to_layout(a: np.ndarray) -> np.ndarray:
 
 
 class _Plan(NamedTuple):
-    """How ``run_batch`` runs a batch: the (padded) keys, the chunk size and the placement of the arguments."""
+    """How ``compile_batch`` runs a batch: the (padded) keys, the chunk size and the placement of the arguments."""
 
     keys: np.ndarray
     size: int
@@ -362,9 +364,9 @@ def compile_ahead(build: Callable[[], Domain], s: Settings, dyn: Dynamic) -> Non
 
     ``make reproduce`` compiles the next part while the current one runs (XLA compiles on one core; the run leaves
     the other partly idle). The compiled program depends on the settings and the shapes only (the domain's arrays
-    are its arguments), so a later ``run_batch`` with equal settings, and a domain built from them, uses it,
-    waiting for it if it is not ready; a failure here is left for that call to meet and report. JAX's backends
-    must be started (and ``experiment.devices`` set) before this is called.
+    are its arguments), so a later ``compile_batch`` (``run_batch``) with equal settings, and a domain built from
+    them, uses it, waiting for it if it is not ready; a failure here is left for that call to meet and report.
+    JAX's backends must be started (and ``experiment.devices`` set) before this is called.
     """
     key = (s, _dyn_signature(dyn))
     done = threading.Event()
@@ -402,7 +404,7 @@ def finish_ahead() -> None:
 
 def release_ahead() -> None:
     """Let a pending ``compile_ahead`` start: the foreground batch is compiled, or will not be (its run failed
-    before). ``run_batch`` calls it after its compile."""
+    before). ``compile_batch`` calls it after its compile."""
     _FOREGROUND_COMPILED.set()
 
 
@@ -419,13 +421,21 @@ def _take_ahead(s: Settings, dyn: Dynamic):
     return entry["compiled"]
 
 
-def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
-    """Compile the whole experiment once for a chunk of repetitions (or take the program ``compile_ahead``
-    compiled) and run it chunk by chunk (each chunk logged); compile and run times are measured apart (the
-    compile time is this call's own: with a program compiled ahead, the wait for it)."""
-    n_reps = s.experiment.n_reps
+class CompiledBatch(NamedTuple):
+    """A batch compiled for its chunk of repetitions (``compile_batch``)."""
+
+    run: Callable[[], tuple]  # every chunk in turn, each logged: (metrics, fit, theta), [n_reps, ...] NumPy arrays
+    compile_s: float  # this call's own compile time (with a program compiled ahead: the wait for it)
+    n_devices: int
+    mode: str  # sharding_mode
+
+
+def compile_batch(domain: Domain, s: Settings, dyn: Dynamic) -> CompiledBatch:
+    """Compile the whole experiment once for a chunk of repetitions, or take the program ``compile_ahead``
+    compiled for these settings; ``run()`` then calls it once per chunk (``progress.run_in_chunks``) and may be
+    called again (the bench times it)."""
     plan = _plan(s)
-    keys, size, n_devices, mode = plan.keys, plan.size, plan.n_devices, plan.mode
+    n_reps = s.experiment.n_reps
     t0 = time.perf_counter()
     compiled = _take_ahead(s, dyn)
     params, dyn, place = _placed(plan, domain.params, dyn)
@@ -434,13 +444,25 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
             compiled = _compile(domain, s, plan, params, dyn, place)
     finally:
         release_ahead()
+    compile_s = time.perf_counter() - t0
+
+    def run():
+        progress.PROGRESS.start(int(plan.keys.shape[0]))
+        out = progress.run_in_chunks(lambda k: compiled(params, dyn, place(k)), plan.keys, plan.size)
+        return jax.tree.map(lambda a: a[:n_reps], out)  # the devices' padding
+
+    return CompiledBatch(run, compile_s, plan.n_devices, plan.mode)
+
+
+def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
+    """``compile_batch``, then its run, with the outputs in the results' layout; compile and run times apart."""
+    batch = compile_batch(domain, s, dyn)
     t1 = time.perf_counter()
-    progress.PROGRESS.start(int(keys.shape[0]))
-    out, fit, theta = progress.run_in_chunks(lambda k: compiled(params, dyn, place(k)), keys, size)
+    out, fit, theta = batch.run()
     t2 = time.perf_counter()
-    out = {k: _to_layout(np.asarray(v)[:n_reps]) for k, v in out.items()}
-    fit = {k: np.swapaxes(np.asarray(v)[:n_reps], 0, 1) for k, v in fit.items()}  # [R, n_sweep, ..] -> [n_sweep, R, ..]
-    theta = _to_layout(np.asarray(theta)[:n_reps])
+    out = {k: _to_layout(v) for k, v in out.items()}
+    fit = {k: np.swapaxes(v, 0, 1) for k, v in fit.items()}  # [R, n_sweep, ..] -> [n_sweep, R, ..]
+    theta = _to_layout(theta)
     learned = {k: fit.pop(k) for k in [k for k in fit if k.startswith(MODEL_PREFIX)]}
     learned.update({k: out.pop(k) for k in LEARNED_OUTPUTS if k in out})
     shape = (
@@ -449,4 +471,4 @@ def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
         len(sweep_values(s)),
         s.experiment.n_reps,
     )
-    return BatchResult(out, fit, theta, shape, t1 - t0, t2 - t1, n_devices, mode, learned)
+    return BatchResult(out, fit, theta, shape, batch.compile_s, t2 - t1, batch.n_devices, batch.mode, learned)

@@ -193,7 +193,7 @@ def _true_like(tree):
 
 @functools.cache
 def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, direction_tol: float, window: int,
-              accelerate: bool, until_converged: bool, layout: str = "fold"):
+              accelerate: bool, until_converged: bool, layout: str):
     """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
     if layout not in BATCH_LAYOUTS:
         raise ValueError(f"reirl.BATCH_LAYOUT={layout!r} is not one of {BATCH_LAYOUTS}")
