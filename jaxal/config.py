@@ -31,6 +31,7 @@ from jaxal.core.defaults import (  # noqa: F401
     SOLVERS,
 )
 
+REPETITION_LAYOUTS = ("loop", "vmap")  # experiment.repetitions: how a chunk's repetitions run
 FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplotlib writes without extras
 # Ranges of the user-set reals that become float32 arrays (see README "Bad input"): beyond them the kernels are
 # already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
@@ -102,6 +103,9 @@ class ExperimentSettings:
     )
     sweep: SweepSettings = field(default_factory=SweepSettings)
     max_batch: int | None = rules.field(None, rules.Rule(lambda v: v is None or v >= 1, "null or >= 1"))
+    # loop: one repetition after another (its outputs depend on its key and settings only); vmap: all of a
+    # chunk's repetitions at once (faster on a GPU; float32 rounding then depends on a repetition's place in it)
+    repetitions: str = rules.field("loop", rules.one_of(REPETITION_LAYOUTS))
     devices: str = rules.field(
         "1", rules.Rule(lambda v: v == "auto" or (v.isdigit() and int(v) >= 1), "'auto' or an integer >= 1")
     )

@@ -284,6 +284,25 @@ def make_mesh(n_devices: int) -> Mesh:
     return Mesh(np.asarray(jax.devices()[:n_devices]), (REPS_AXIS,))
 
 
+def map_repetitions(fn: Callable, keys: jax.Array):
+    """``fn`` over the leading axis of ``keys``, one repetition after another, in a loop whose trip count XLA is not
+    told, so that a chunk of one key runs the same compiled body as a chunk of many."""
+    n = keys.shape[0]
+    # XLA simplifies indexing into an axis of length 1, and with it the body; a second row that the loop never
+    # writes keeps a chunk of one key on the same program.
+    rows = max(n, 2)
+    padded = keys[jnp.minimum(jnp.arange(rows), n - 1)]
+    first = jax.eval_shape(fn, keys[0])
+    outs = jax.tree.map(lambda a: jnp.zeros((rows,) + a.shape, a.dtype), first)
+    n_dyn = jax.lax.optimization_barrier(jnp.asarray(n, jnp.int32))
+
+    def body(i, outs):
+        out = fn(padded[i])
+        return jax.tree.map(lambda buf, o: jax.lax.dynamic_update_index_in_dim(buf, o, i, 0), outs, out)
+
+    return jax.tree.map(lambda a: a[:n], jax.lax.fori_loop(0, n_dyn, body, outs))
+
+
 def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callable:
     """``jit(vmap(one_repetition))`` over a chunk of repetition keys (``run_batch`` calls it once per chunk).
 
@@ -293,7 +312,9 @@ def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callabl
     one = make_repetition(domain, s)
 
     def batch(params, dyn, keys):
-        return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
+        if s.experiment.repetitions == "vmap":
+            return jax.vmap(one, in_axes=(None, None, 0))(params, dyn, keys)
+        return map_repetitions(lambda k: one(params, dyn, k), keys)
 
     if mesh is not None and mesh.size > 1:
         # check_vma=False: the kernels' loop carries start from constants (not "varying" over the mesh axis);

@@ -68,3 +68,34 @@ def run_cli(args: list[str], run_dir, timeout: float = 300) -> subprocess.Comple
 @pytest.fixture
 def tiny_grid():
     return list(TINY_GRID)
+
+
+def direction_tolerance(iters_a, iters_b, direction_tol: float, window: int):
+    """How far apart the reward directions theta / |theta| of two runs of the same REIRL problem may lie, per
+    instance, when their float32 rounding differs (another batch layout, another CPU, another XLA option).
+
+    REIRL amplifies one ulp into another iterate, and on an unbounded dual only the direction has a limit. The
+    direction rule stops once u = theta / |theta| moved at most ``direction_tol`` over a ``window``; two runs on
+    nearly the same path move about that much per window near their stops, so runs that stopped k windows apart
+    lie about (k + 1) ``direction_tol`` apart. Runs stopped at the same iteration (the cap, or the gradient rule on
+    a bounded dual) get one ``direction_tol``.
+    """
+    import numpy as np
+
+    windows_apart = np.abs(np.asarray(iters_a, np.int64) - np.asarray(iters_b, np.int64)) / window
+    return direction_tol * (np.ceil(windows_apart) + 1.0)
+
+
+def assert_same_direction(theta_a, theta_b, iters_a, iters_b, direction_tol: float, window: int) -> None:
+    """theta [..., K] of two runs agree in direction within ``direction_tolerance`` of each instance."""
+    import numpy as np
+
+    def unit(t):
+        t = np.asarray(t, np.float64)
+        norm = np.linalg.norm(t, axis=-1, keepdims=True)
+        return t / np.where(norm > 0, norm, 1.0)
+
+    gap = np.linalg.norm(unit(theta_a) - unit(theta_b), axis=-1)
+    tol = direction_tolerance(iters_a, iters_b, direction_tol, window)
+    bad = np.argwhere(gap > tol)
+    assert bad.size == 0, f"directions differ at {bad[:5].tolist()}: gap {gap[tuple(bad[0])]:.3g} > {tol[tuple(bad[0])]:.3g}"

@@ -14,7 +14,7 @@ import pytest
 from jaxal import config, experiment, progress
 from jaxal.core import reirl
 from jaxal.domains import grid3d2d
-from tests.conftest import run_cli, tiny_grid_dict
+from tests.conftest import assert_same_direction, run_cli, tiny_grid_dict
 
 
 @pytest.fixture(scope="module")
@@ -29,29 +29,65 @@ def tiny_result(tiny):
     return experiment.run_batch(dom, s, config.dynamic(s))
 
 
-def test_experiment__batch_equals_loop_over_repetitions(tiny, tiny_result):
+def _assert_same_repetitions(a: experiment.BatchResult, b: experiment.BatchResult, reps_a, reps_b) -> None:
+    """Every output of repetitions ``reps_a`` of ``a`` is bitwise that of ``reps_b`` of ``b``."""
+    assert set(a.metrics) == set(b.metrics) and set(a.fit) == set(b.fit) and set(a.learned) == set(b.learned)
+    for group in ("metrics", "learned", "fit"):
+        for k, v in getattr(a, group).items():
+            # [C, M, n_sweep, R, ...], or [n_sweep, R, ...] for the fit and the chosen models
+            lead = 1 if group == "fit" or k.startswith(experiment.MODEL_PREFIX) else 3
+            idx_a, idx_b = (slice(None),) * lead + (reps_a,), (slice(None),) * lead + (reps_b,)
+            np.testing.assert_array_equal(v[idx_a], getattr(b, group)[k][idx_b], err_msg=k)
+    np.testing.assert_array_equal(a.theta[:, :, :, reps_a], b.theta[:, :, :, reps_b])
+
+
+def test_experiment__a_repetition_does_not_depend_on_its_place_in_a_chunk(tiny):
+    """One chunk of three copies of the same key: the same outputs, bit for bit, at every position, and those of
+    that key in a chunk of other keys (repetitions run one after another, ``experiment.repetitions=loop``). Three,
+    because a vectorised reduction over repetitions x conditions x features (3 x 2 x 25 here) rounds the last
+    elements in another loop tail when the repetitions are vmapped."""
     s, dom = tiny
-    res = tiny_result
-    assert res.batch_shape == (2, len(config.METHODS), 1, 3)
-    one = jax.jit(experiment.make_repetition(dom, s))
+    fn = experiment.make_batch(dom, s)
     dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
-    keys = experiment.repetition_keys(s.experiment.seed, s.experiment.n_reps)
-    for r in range(3):
-        out, fit, theta = one(dom.params, dyn, keys[r])
-        looped_theta = np.moveaxis(np.asarray(theta), 0, 2)
-        # float32 products batched differently round differently; compare relative to the scale of theta.
-        scale = np.max(np.abs(looped_theta), axis=-1, keepdims=True) + 1e-12
-        np.testing.assert_allclose(res.theta[:, :, :, r] / scale, looped_theta / scale, atol=1e-3)
-        for name, value in out.items():
-            looped = np.moveaxis(np.asarray(value), 0, 2)
-            if name == "vi_residual":  # the rounding floor of |V| ~ |R| / (1 - gamma), not a result
-                continue
-            # Continuous REIRL diagnostics follow float32 reassociation along the iterations; the results
-            # (losses, terminal states, shares, flags) must agree to float precision.
-            rtol = 1e-2 if name.startswith("reirl_") else 1e-5
-            batched = res.metrics if name in res.metrics else res.learned  # R_hat, greedy_policy: learned arrays
-            np.testing.assert_allclose(batched[name][:, :, :, r], looped, rtol=rtol, atol=1e-5, err_msg=name)
-        np.testing.assert_allclose(res.fit["sigma"][:, r], np.asarray(fit["sigma"]))
+    keys = experiment.repetition_keys(s.experiment.seed, 3)
+    mixed = jax.device_get(fn(dom.params, dyn, keys))
+    copies = jax.device_get(fn(dom.params, dyn, keys[np.array([1, 1, 1])]))
+    for pos in range(3):
+        for got, want in zip(jax.tree.leaves(copies), jax.tree.leaves(mixed), strict=True):
+            np.testing.assert_array_equal(np.asarray(got)[pos], np.asarray(want)[1], err_msg=f"position {pos}")
+
+
+def test_experiment__chunking_and_n_reps_do_not_change_a_repetitions_numbers(tiny, tiny_result):
+    """``experiment.max_batch`` 1, 2 and unset (one chunk of 3), and ``n_reps`` 3 and 5: every output of the
+    shared repetitions is bitwise the same (a repetition's outputs are a function of its key and settings)."""
+    s, dom = tiny
+    assert progress.chunk_size(3) == 3  # tiny_result is one chunk of the 3 keys
+    for overrides, reps in (({"experiment.max_batch": 1}, [0, 1, 2]), ({"experiment.max_batch": 2}, [0, 1, 2]),
+                            ({"experiment.n_reps": 5}, [0, 1, 2]), ({"experiment.n_reps": 5, "experiment.max_batch": 3},
+                                                                   [0, 1, 2])):
+        s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, **overrides}))
+        other = experiment.run_batch(dom, s2, config.dynamic(s2))
+        _assert_same_repetitions(tiny_result, other, [0, 1, 2], reps)
+    # Each repetition is its own: the Random baseline's rewards differ between repetitions.
+    rand = s.experiment.methods.index("Random")
+    assert not np.allclose(tiny_result.theta[:, rand, :, 0], tiny_result.theta[:, rand, :, 1])
+
+
+def test_experiment__vmapped_repetitions_give_the_looped_results_by_direction(tiny, tiny_result):
+    """``experiment.repetitions=vmap`` runs a chunk's repetitions at once: float32 products over more rows round
+    differently and REIRL amplifies one ulp into another iterate, so the two layouts are compared by what is
+    defined: the results exactly (losses, terminal states) and the reward's direction to the stopping rule's
+    tolerance (``tests.conftest.direction_tolerance``)."""
+    s, dom = tiny
+    s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.repetitions": "vmap"}))
+    other = experiment.run_batch(dom, s2, config.dynamic(s2))
+    for name in ("policy_loss_1e-2", "terminal_x", "terminal_y", "constant_reward", "lscde_fallbacks"):
+        np.testing.assert_allclose(other.metrics[name], tiny_result.metrics[name], rtol=1e-5, atol=1e-6,
+                                   err_msg=name)
+    assert_same_direction(other.theta, tiny_result.theta, other.metrics["reirl_iters"],
+                          tiny_result.metrics["reirl_iters"], s.reirl.direction_tol, s.reirl.window)
+    for k, v in tiny_result.fit.items():
+        np.testing.assert_allclose(other.fit[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
 
 
 def test_experiment__dynamic_change_does_not_retrace(tiny):
@@ -176,34 +212,6 @@ def test_experiment__random_baseline_does_not_find_the_goal(tiny, tiny_result):
     rand, opt = s.experiment.methods.index("Random"), s.experiment.methods.index("Optimal")
     for c in range(loss.shape[0]):
         assert np.mean(loss[c, rand]) > 1.0 and np.all(loss[c, opt] == 0.0), loss[c, rand]
-
-
-def test_experiment__max_batch_gives_the_numbers_of_the_plain_batch(tiny, tiny_result):
-    """``experiment.max_batch=2`` (a scan over chunks of 2 keys, the last padded with a copy of the last key) gives
-    the plain batch's numbers: REIRL runs every instance in its own loop and no stage mixes repetitions. Bit for
-    bit, except Proposed (density), whose eq. 7 product over the [b, S] kernel table is a batched matrix product
-    that XLA rounds differently for another batch size (float32 rounding, ~1e-7 relative)."""
-    s, dom = tiny
-    assert progress.chunk_size(3) == 3  # tiny_result is one vmap over the 3 keys
-    s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.max_batch": 2}))
-    chunked = experiment.run_batch(dom, s2, config.dynamic(s2))
-    exact = [i for i, m in enumerate(s.experiment.methods) if m != "Proposed (density)"]
-    density = s.experiment.methods.index("Proposed (density)")
-    assert set(chunked.metrics) == set(tiny_result.metrics)
-    for name, value in tiny_result.metrics.items():
-        np.testing.assert_array_equal(chunked.metrics[name][:, exact], value[:, exact], err_msg=name)
-        if name == "vi_residual" or name.startswith("reirl_"):  # rounding floors and float32 diagnostics
-            continue
-        np.testing.assert_allclose(chunked.metrics[name][:, density], value[:, density], rtol=1e-5, atol=1e-5,
-                                   err_msg=name)
-    np.testing.assert_array_equal(chunked.theta[:, exact], tiny_result.theta[:, exact])
-    scale = np.max(np.abs(tiny_result.theta[:, density]), axis=-1, keepdims=True) + 1e-12
-    np.testing.assert_allclose(chunked.theta[:, density] / scale, tiny_result.theta[:, density] / scale, atol=1e-5)
-    for name, value in tiny_result.fit.items():
-        np.testing.assert_array_equal(chunked.fit[name], value, err_msg=name)
-    # Each repetition is its own: the Random baseline's rewards differ between repetitions.
-    rand = s.experiment.methods.index("Random")
-    assert not np.allclose(chunked.theta[:, rand, :, 0], chunked.theta[:, rand, :, 1])
 
 
 def test_experiment__proposed_loses_less_than_random(tiny, tiny_result):

@@ -8,7 +8,8 @@ experiment:
   x64: false               # float64 everywhere (checks); float32 is the default
   sweep:
     n_paired: null         # a list sweeps the number of paired samples inside ONE batch
-  max_batch: null          # repetitions per chunk when memory is the limit (lax.map)
+  max_batch: null          # repetitions per chunk (one call each, one progress line each)
+  repetitions: loop        # loop: a repetition's numbers depend on its key only | vmap: faster on a GPU
   devices: "1"             # "auto" or N: shard the repetition axis over devices
   figures: true
   figure_format: png       # png | pdf | svg
