@@ -98,4 +98,6 @@ def assert_same_direction(theta_a, theta_b, iters_a, iters_b, direction_tol: flo
     gap = np.linalg.norm(unit(theta_a) - unit(theta_b), axis=-1)
     tol = direction_tolerance(iters_a, iters_b, direction_tol, window)
     bad = np.argwhere(gap > tol)
-    assert bad.size == 0, f"directions differ at {bad[:5].tolist()}: gap {gap[tuple(bad[0])]:.3g} > {tol[tuple(bad[0])]:.3g}"
+    if bad.size:
+        first = tuple(bad[0])
+        raise AssertionError(f"directions differ at {bad[:5].tolist()}: gap {gap[first]:.3g} > {tol[first]:.3g}")
