@@ -4,7 +4,10 @@ Per repetition, what does not depend on the goal or the method is computed once 
 samples, the LSCDE fit and its cross-validation, the linear map, and REIRL's sampled trajectories with their
 feature matrix. The condition and method axes are vmapped inside, so REIRL's matrix-vector products over the
 shared feature matrix become matrix-matrix products; the sweep axis (number of paired samples, padded and
-masked to one shape) and the repetition axis are vmapped outside. Outputs are shaped
+masked to one shape) is vmapped outside them. The repetitions of a chunk run one after another
+(``map_repetitions``), so a repetition's outputs are bitwise a function of its key and the settings, whatever the
+chunk holds (``experiment.repetitions=vmap`` vmaps them instead: faster on a GPU, but float32 reductions vectorised
+over the repetitions then round a repetition's last elements by its place in the chunk). Outputs are shaped
 ``[n_conditions, n_methods, n_sweep, n_reps, ...]``.
 
 With ``experiment.devices`` = N > 1 (or ``auto``) the repetition axis is sharded over N devices: the keys are
@@ -304,7 +307,8 @@ def map_repetitions(fn: Callable, keys: jax.Array):
 
 
 def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callable:
-    """``jit(vmap(one_repetition))`` over a chunk of repetition keys (``run_batch`` calls it once per chunk).
+    """``jit(map_repetitions(one_repetition))`` (or ``jit(vmap(...))`` with ``experiment.repetitions=vmap``) over a
+    chunk of repetition keys (``run_batch`` calls it once per chunk).
 
     With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
     values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch`` pads).
@@ -348,8 +352,8 @@ def _plan(s: Settings) -> _Plan:
         n_padded = -(-keys.shape[0] // n_devices) * n_devices  # copies of the last key; their outputs are dropped
         keys = keys[np.minimum(np.arange(n_padded), keys.shape[0] - 1)]
     # Equal chunks of repetitions, one call of the compiled batch each, logged as each one finishes
-    # (progress.run_in_chunks). The chunks give the numbers of one vmap over all the keys: REIRL runs each
-    # repetition in its own loops and no other stage mixes repetitions (tests/test_experiment.py).
+    # (progress.run_in_chunks). With the repetitions looped (map_repetitions) no chunking changes a number
+    # (tests/test_experiment.py).
     # With a mesh a chunk holds `size` repetitions per device; the serial shards all run on one device.
     n_split = n_devices if mesh is not None else 1
     size = progress.chunk_size(keys.shape[0] // n_split, s.experiment.max_batch) * n_split

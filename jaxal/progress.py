@@ -5,8 +5,8 @@ The chunks are driven from the host (``run_in_chunks``) rather than by a host ca
 program, because JAX's persistent compilation cache does not store programs that hold host callbacks: a logged
 scan over chunks recompiled every run. Every chunk has the same size (the keys are padded with copies of the last
 one, whose outputs are dropped), so the batch compiles once. ``chunk_size`` picks about a tenth of the
-repetitions a chunk, never fewer than 2 (a vmap over one key is a different program for XLA, whose float32
-rounding differs from a batch's; batches of 2 or more give the numbers of the whole batch, tests/test_experiment.py).
+repetitions a chunk, never fewer than 2 unless ``experiment.max_batch`` asks for fewer (a call's overhead is then
+shared). Under ``experiment.repetitions=loop`` the chunking changes no number (tests/test_experiment.py).
 """
 
 from __future__ import annotations

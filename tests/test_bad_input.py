@@ -134,6 +134,7 @@ LOAD_CASES = [
     (G, {"experiment.methods": []}, "experiment.methods"),
     (G, {"experiment.methods": "Proposed"}, "experiment.methods"),
     (G, {"experiment.max_batch": 0}, "experiment.max_batch"),
+    (G, {"experiment.repetitions": "scan"}, "experiment.repetitions"),
     (G, {"experiment.devices": "-1"}, "experiment.devices"),
     (G, {"experiment.figures": "yes"}, "experiment.figures"),
     (G, {"experiment.figure_format": "gif"}, "experiment.figure_format"),
