@@ -27,8 +27,10 @@ BATCH_AXES = ("condition", "method", "sweep", "repetition")
 MODEL_AXES = ("sweep", "repetition")
 # The trailing axes of the arrays every domain may write (the leading ones: BATCH_AXES, or MODEL_AXES for model_*).
 TRAILING_AXES = {
-    "theta": ("feature",),
-    "R_hat": ("state",),
+    "theta": ("feature",),  # the unit direction theta / |theta| (0 stays 0)
+    "theta_raw": ("feature",),  # as learned: its scale is defined only where reirl_scale_defined is 1
+    "R_hat": ("state",),  # theta_raw^T psi, as learned
+    "R_hat_normalised": ("state",),  # R_hat / max |R_hat| per instance, as the figures show it
     "greedy_policy": ("state",),
     "model_alpha": ("kernel",),
     "model_per_dim_alpha": ("kernel",),

@@ -29,7 +29,7 @@ from jaxal.version import __version__
 
 # The top-level keys of results.json, the same for every domain (jaxal/schemas/results.schema.json describes
 # them; SCHEMA_VERSION changes whenever a key or a field's meaning does).
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 RESULT_KEYS = ("schema_version", "domain", "experiment", "settings", "conditions", "methods", "sweep",
                "batch_shape", "batch_axes", "batch_coords", "per_repetition", "lscde", "summary", "timing",
                "sharding", "environment", "domain_results", "artifacts")
@@ -106,9 +106,12 @@ def batch_coords(domain, s: config.Settings) -> dict:
 def learned_arrays(res: experiment.BatchResult, forward: ForwardRLResult | None) -> dict[str, np.ndarray]:
     """What artifacts.npz holds: theta, the domain's learned outputs, the forward-RL stage's weights, and the
     chosen LSCDE models (their widths and lambda from the fit's diagnostics, the rest from ``res.learned``)."""
-    out = {"theta": np.asarray(res.theta)}
+    raw = np.asarray(res.theta)
+    out = {"theta": unit_direction(raw), "theta_raw": raw}
     learned = dict(res.learned or {})
     out.update({k: v for k, v in learned.items() if not k.startswith(experiment.MODEL_PREFIX)})
+    if "R_hat" in out:
+        out["R_hat_normalised"] = max_normalised(np.asarray(out["R_hat"]))
     if forward is not None and forward.artifacts:
         out.update({k: np.asarray(v) for k, v in forward.artifacts.items()})
     widths = {"sigma": "model_sigma", "lambda": "model_lambda", "per_dim_sigma": "model_per_dim_sigma",
@@ -116,6 +119,19 @@ def learned_arrays(res: experiment.BatchResult, forward: ForwardRLResult | None)
     out.update({name: np.asarray(res.fit[k]) for k, name in widths.items() if k in res.fit})
     out.update({k: v for k, v in learned.items() if k.startswith(experiment.MODEL_PREFIX)})
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def unit_direction(theta: np.ndarray) -> np.ndarray:
+    """theta / |theta| over the last axis (0 stays 0): the reward's direction, the result of every REIRL run (an
+    unbounded dual has no other; ``reirl_scale_defined``)."""
+    norm = np.linalg.norm(theta.astype(np.float64), axis=-1, keepdims=True)
+    return (theta / np.where(norm > 0, norm, 1.0)).astype(theta.dtype)
+
+
+def max_normalised(reward: np.ndarray) -> np.ndarray:
+    """reward / max |reward| over the last axis (0 stays 0), per instance: R_hat as the figures show it."""
+    scale = np.max(np.abs(reward), axis=-1, keepdims=True)
+    return (reward / np.where(scale > 0, scale, 1.0)).astype(reward.dtype)
 
 
 def include_by_condition(domain, s: config.Settings) -> np.ndarray:
@@ -173,6 +189,9 @@ def convergence(m: dict) -> dict:
         reasons = np.asarray(m["reirl_stop_reason"]).ravel()
         out["reirl_iters"] = _distribution(iters)
         out["reirl_stop_reasons"] = {name: int(np.sum(reasons == i)) for i, name in enumerate(reirl.STOP_REASONS)}
+        # Only a bounded dual's maximiser (the gradient stop) has a scale; elsewhere theta's direction is the result.
+        defined = int(np.sum(reasons == reirl.STOP_GRADIENT))
+        out["reward_scale"] = {"defined": defined, "direction_only": int(reasons.size) - defined}
     if "vi_sweeps" in m:
         out["vi_sweeps"] = _distribution(np.asarray(m["vi_sweeps"]).ravel())
     return out
@@ -185,6 +204,10 @@ def convergence_line(c: dict) -> str:
         it, why = c["reirl_iters"], c["reirl_stop_reasons"]
         stops = ", ".join(f"{k} {v}" for k, v in why.items())
         parts.append(f"reward-estimator iterations median {it['median']:g} (max {it['max']}); stopped by {stops}")
+        if "reward_scale" in c:
+            sc = c["reward_scale"]
+            parts.append(f"reward scale defined in {sc['defined']} of {sc['defined'] + sc['direction_only']} "
+                         "instances (the others report theta's direction only)")
     if "vi_sweeps" in c:
         parts.append(f"value-iteration sweeps median {c['vi_sweeps']['median']:g} (max {c['vi_sweeps']['max']})")
     return "; ".join(parts) or "no convergence counts"

@@ -27,7 +27,8 @@ EXACT = ("terminal_x", "terminal_y", "terminal_share", "constant_reward", "argma
 # How many iterations and sweeps were used, why REIRL stopped, and what depends on where it stopped (|theta| and the
 # proximal-gradient norm of an unbounded dual, which stops on its direction): precision-dependent by design, as
 # float32 reaches its rounding floor first (docs/convergence.md). The metrics computed from R_hat are compared.
-STOPS = ("reirl_iters", "reirl_stop_reason", "vi_sweeps", "reirl_theta_norm", "reirl_grad_norm")
+STOPS = ("reirl_iters", "reirl_stop_reason", "vi_sweeps", "reirl_theta_norm", "reirl_grad_norm",
+         "reirl_scale_defined")
 TOLERANCE = {
     "policy_loss_1e-2": (1e-5, 1e-6),
     "policy_loss_classic": (1e-4, 1e-6),

@@ -152,11 +152,14 @@ def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkey
     # Where a rounding difference moves an instance across a stopping threshold, the iterations used and the last
     # residual differ (not the results): those diagnostics are held to what a valid stop is at either level, the
     # residual to the other level's within its tolerance scale.
+    # |theta| follows the stopping iteration where the dual is unbounded: theta is compared by its direction.
     stops = {"vi_residual", "vi_sweeps", "reirl_iters", "reirl_stop_reason", "reirl_grad_norm", "reirl_step",
-             "reirl_ladder_chunks"}
+             "reirl_ladder_chunks", "reirl_theta_norm", "reirl_scale_defined"}
     for k, v in out["1"].metrics.items():
         if k not in stops:
             np.testing.assert_allclose(v, out["default"].metrics[k], rtol=1e-4, atol=1e-5, err_msg=k)
+    assert_same_direction(out["1"].theta, out["default"].theta, out["1"].metrics["reirl_iters"],
+                          out["default"].metrics["reirl_iters"], s.reirl.direction_tol, s.reirl.window)
     for m in out.values():
         iters, reason = np.asarray(m.metrics["reirl_iters"]), np.asarray(m.metrics["reirl_stop_reason"])
         assert np.all((iters >= 1) & (iters <= s.reirl.n_iters)), iters

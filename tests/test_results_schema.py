@@ -155,8 +155,15 @@ def test_load_run__round_trips_every_domain(run_dirs, results):
         for name, a in art.items():
             assert list(a.shape) == res["artifacts"]["arrays"][name]["shape"], (part, name)
             assert len(run.artifact_axes[name]) == a.ndim, (part, name)
-        theta, r_hat = art["theta"], art["R_hat"]
+        theta, r_hat = art["theta_raw"], art["R_hat"]
         assert theta.shape[:4] == shape and r_hat.shape[:4] == shape and np.all(np.isfinite(r_hat)), part
+        # theta is saved as its unit direction (the result of every run), theta_raw as learned
+        norm = np.linalg.norm(theta.astype(np.float64), axis=-1, keepdims=True)
+        np.testing.assert_allclose(art["theta"], np.where(norm > 0, theta / np.where(norm > 0, norm, 1), 0),
+                                   rtol=1e-6, atol=1e-7)
+        peak = np.max(np.abs(r_hat.astype(np.float64)), axis=-1, keepdims=True)
+        np.testing.assert_allclose(art["R_hat_normalised"], np.where(peak > 0, r_hat / np.where(peak > 0, peak, 1), 0),
+                                   rtol=1e-6, atol=1e-7)
         s = config.load(run.settings)
         domain = registry.get(s.domain.name).build(s)
         if part == "grid":  # R_hat over the agent's states: theta^T psi

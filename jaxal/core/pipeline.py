@@ -152,11 +152,17 @@ def estimate_reward_mce(f_hat: jax.Array, model: mce.TabularModel, gamma: jax.Ar
 
 def reward_diagnostics(res: reirl.REIRLResult | mce.MCEResult) -> dict:
     """A reward stage's record for the results, the same keys for both estimators (MCE has no line search: its
-    ``reirl_ladder_chunks`` is 0; its stop reasons index ``reirl.STOP_REASONS`` too)."""
+    ``reirl_ladder_chunks`` is 0; its stop reasons index ``reirl.STOP_REASONS`` too).
+
+    ``reirl_scale_defined`` is 1 where the stage stopped on the gradient rule (a bounded dual's maximiser, whose
+    theta has a scale) and 0 otherwise: an unbounded dual (the direction rule) has only a direction, and a run
+    stopped by the cap has not shown which it is. ``reirl_theta_norm`` is |theta| as learned, a property of the
+    problem only where the scale is defined (elsewhere it follows the stopping iteration)."""
     chunks = res.ladder_chunks if isinstance(res, reirl.REIRLResult) else jnp.zeros_like(res.grad_norm)
     return {
         "reirl_grad_norm": res.grad_norm,
         "reirl_theta_norm": jnp.linalg.norm(res.theta, axis=-1),
+        "reirl_scale_defined": (res.stop_reason == reirl.STOP_GRADIENT).astype(jnp.int32),
         "reirl_nonfinite_steps": res.nonfinite_steps,
         "reirl_step": res.step,
         "reirl_ladder_chunks": chunks,
