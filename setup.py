@@ -16,7 +16,8 @@ setup(
     packages=[*find_namespace_packages(include=["jaxal", "jaxal.*"], exclude=["*.__pycache__"]), *DATA,
               *DATA_PACKAGES],
     package_dir=DATA,
-    # jaxal/schemas/ (a data-only namespace package): the JSON Schema of results.json.
-    package_data={"jaxal": ["py.typed"], "jaxal.schemas": ["*.json"],
+    # jaxal/schemas/ (a data-only namespace package): the JSON Schema of results.json; paper_values.csv: the
+    # paper's reported cells (jaxal.paper).
+    package_data={"jaxal": ["py.typed", "paper_values.csv"], "jaxal.schemas": ["*.json"],
                   **{name: ["*.yaml"] for name in [*DATA, *DATA_PACKAGES]}},
 )

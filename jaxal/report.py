@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxal import paper
 from jaxal.io import atomic_write, save_figure  # noqa: F401  (re-exported: the writers of every output)
 
 CSV_HEADER = ("method", "condition", "metric", "mean", "sd", "n")
@@ -62,7 +63,7 @@ def long_rows(
 
 def rows_to_csv(rows: list[dict]) -> str:
     """``CSV_HEADER`` and the rows; columns beyond it (a sweep's variables) follow ``n``."""
-    extra = [k for k in (rows[0] if rows else {}) if k not in CSV_HEADER]
+    extra = [k for k in (rows[0] if rows else {}) if k not in CSV_HEADER and not k.startswith("_")]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow([*CSV_HEADER, *extra])
@@ -100,9 +101,36 @@ def per_repetition_csv(metrics: dict, conditions: Sequence[str], methods: Sequen
     return buf.getvalue()
 
 
-def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], digits: int = 2) -> str:
+def with_paper(rows: list[dict], ref, method_names: dict[str, str] | None = None) -> list[dict]:
+    """The rows with the paper's cell beside each (``paper.CSV_COLUMNS``; empty where the paper has none).
+
+    ``ref`` is the table's ``PaperRef`` (None: the rows as they are); ``method_names`` maps a row's method label
+    back to jaxal's method name where the table relabels them (``TableSpec.method_labels`` inverted).
+    """
+    if ref is None:
+        return rows
+    names = method_names or {}
+    out = []
+    for r in rows:
+        column = ref.columns.get(r["condition"])
+        cell = None if column is None else paper.lookup(ref.table, names.get(r["method"], r["method"]), column,
+                                                        r["metric"])
+        extra = dict.fromkeys(paper.CSV_COLUMNS, "")
+        if cell is not None:
+            extra.update(paper_mean=f"{cell.mean:g}", paper_sd=f"{cell.sd:g}", paper_n=cell.n,
+                         verdict=paper.verdict(r["mean"], cell), paper_source=cell.source)
+        out.append({**r, **extra, "_paper": cell})
+    return out
+
+
+def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], digits: int = 2, ref=None,
+                 note: str | None = None) -> str:
     """A Markdown table in the paper's layout: rows "<method> (mean)" / "<method> (sd)", a column per
-    condition (and per metric when a table has several, e.g. Table II's x and y)."""
+    condition (and per metric when a table has several, e.g. Table II's x and y).
+
+    Rows that carry the paper's cells (``with_paper``) add, under their method, the paper's mean and sd and a
+    verdict per cell, then the table's summary line, the rule behind the verdicts and ``note``, the reading.
+    """
     methods = list(dict.fromkeys(r["method"] for r in rows))
     conditions = list(dict.fromkeys(r["condition"] for r in rows))
     metric_names = list(dict.fromkeys(r["metric"] for r in rows))
@@ -113,6 +141,7 @@ def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], di
     else:
         header = [f"{c} {metric_labels.get(m, m)}" for c, m in columns]
     lines = [f"**{title}**", "", "| | " + " | ".join(header) + " |", "|---|" + "---|" * len(header)]
+    verdicts = []
     for method in methods:
         for stat in ("mean", "sd"):
             cells = []
@@ -120,13 +149,40 @@ def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], di
                 r = index.get((method, c, m))
                 cells.append("" if r is None or not math.isfinite(r[stat]) else f"{r[stat]:.{digits}f}")
             lines.append(f"| {method} ({stat}) | " + " | ".join(cells) + " |")
+        found = [index.get((method, c, m), {}).get("_paper") for c, m in columns]
+        if any(cell is not None for cell in found):
+            for stat in ("mean", "sd"):
+                lines.append(f"| {method}, paper ({stat}) | " + " | ".join(
+                    "" if cell is None else f"{getattr(cell, stat):.{cell.decimals}f}" for cell in found) + " |")
+            shown = []
+            for (c, m), cell in zip(columns, found, strict=True):
+                if cell is None:
+                    shown.append("")
+                    continue
+                mean = index[(method, c, m)]["mean"]
+                verdicts.append((method, paper.verdict(mean, cell)))
+                shown.append(paper.verdict_text(mean, cell, digits))
+            lines.append(f"| {method} vs paper | " + " | ".join(shown) + " |")
+    tail = []
+    if ref is not None:
+        tail.append(paper.summary(verdicts, ref.table) + ("." if verdicts else
+                    " (its conditions or settings are not the paper's)."))
+        if verdicts:
+            tail.append(f"Paper rows: the paper's {paper.label(ref.table)} (jaxal/paper_values.csv; each cell's "
+                        f"source in the CSV's `paper_source`). {paper.RULE}. Rows without paper values are methods "
+                        "the paper does not report.")
+    if note:
+        tail.append(f"Reading: {note}")
+    if tail:
+        lines += ["", *"\n\n".join(tail).split("\n")]
     return "\n".join(lines) + "\n"
 
 
 def write_table(out_dir: str, name: str, rows: list[dict], title: str, metric_labels: dict[str, str],
-                digits: int = 2) -> str:
-    """Write ``<name>.csv`` (long form) and ``<name>.md`` (paper layout); return the Markdown."""
-    md = paper_layout(rows, title, metric_labels, digits)
+                digits: int = 2, ref=None, note: str | None = None) -> str:
+    """Write ``<name>.csv`` (long form, with the paper's columns where ``rows`` carry them) and ``<name>.md``
+    (paper layout); return the Markdown."""
+    md = paper_layout(rows, title, metric_labels, digits, ref, note)
     atomic_write(os.path.join(out_dir, f"{name}.csv"), rows_to_csv(rows))
     atomic_write(os.path.join(out_dir, f"{name}.md"), md)
     return md

@@ -246,7 +246,9 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
     for spec in module.tables(settings):
         names = [spec.method_labels.get(m, m) for m in methods] if spec.method_labels else methods
         rows = report.long_rows(flat, names, labels, spec.metrics, include, columns)
-        console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits))
+        rows = report.with_paper(rows, spec.paper, dict(zip(names, methods, strict=True)))
+        console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits,
+                                          spec.paper, spec.note))
     figures = module.figures
     if settings.experiment.figures and figures is not None:
         if forward is None:

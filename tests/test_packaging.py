@@ -69,6 +69,7 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
           for d, _, files in os.walk(os.path.join(REPO, "jaxal")) for f in files if f.endswith(".py")}
     assert py <= names, sorted(py - names)  # every module, the namespace packages (core/, domains/) included
     assert "jaxal/py.typed" in names
+    assert "jaxal/paper_values.csv" in names  # the paper's reported cells (jaxal.paper)
     outside = sorted(n for n in names if n.split("/", 1)[0] in ("benchmarks", "tests", "examples", "scripts"))
     assert not outside, outside  # the harness, the tests and the example plug-in are not part of the package
     assert "jaxal/schemas/results.schema.json" in names  # results.json's JSON Schema (jaxal.artifacts)

@@ -29,11 +29,25 @@ if TYPE_CHECKING:
 LEARNED_OUTPUTS = ("R_hat", "greedy_policy")
 
 
+class PaperRef(NamedTuple):
+    """Which of the paper's tables an output table reproduces (``jaxal/paper_values.csv``, ``jaxal.paper``).
+
+    ``table`` is the paper's name for it (``I`` .. ``IV``, ``Fig. 5``); ``columns`` maps each of the run's
+    condition labels that is the paper's own task to the paper's column (a condition left out, e.g. a goal the
+    paper did not run, gets no paper value). The metrics and methods are matched by name.
+    """
+
+    table: str
+    columns: dict
+
+
 class TableSpec(NamedTuple):
     """One output table: its file name, title, metrics, column labels and printed digits.
 
     ``method_labels`` maps a method to the name its rows carry (e.g. ``Proposed`` -> ``LSCDE``); None keeps the
-    methods' own names.
+    methods' own names. ``paper``: the paper's table beside which this one is shown (its rows, a verdict per cell
+    and a summary line), or None. ``note``: a one-line reading printed under the table (why a row looks as it
+    does), or None.
     """
 
     name: str
@@ -42,6 +56,8 @@ class TableSpec(NamedTuple):
     labels: dict
     digits: int = 2
     method_labels: dict | None = None
+    paper: PaperRef | None = None
+    note: str | None = None
 
 
 class ForwardRLResult(NamedTuple):

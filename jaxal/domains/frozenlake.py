@@ -323,6 +323,12 @@ def build(s: Settings) -> Domain:
     )
 
 
+# The domain is beyond the paper, so its tables have no paper values; the reading says why two rows agree.
+NOTE = ("a domain beyond the paper (no paper values). The expert's positions are a rotated and scaled copy of the "
+        "learner's (row, col), an affine map, so LinearRegression recovers it exactly; Random is REIRL given "
+        "random walks, which carry no goal: the lower bound.")
+
+
 def tables(s: Settings) -> list:
     """Policy loss (the paper's and the classical form), the success rate under the environment's dynamics, and
     the terminal state; a sweep writes one policy-loss table per metric."""
@@ -334,7 +340,8 @@ def tables(s: Settings) -> list:
                       ("success_rate",), {}, 3),
         ]
     return [
-        TableSpec("table1", "FrozenLake: policy loss L [1e-2] (stochastic model)", ("policy_loss_1e-2",), {}, 2),
+        TableSpec("table1", "FrozenLake: policy loss L [1e-2] (stochastic model)", ("policy_loss_1e-2",), {}, 2,
+                  note=NOTE),
         TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*, stochastic model)",
                   ("policy_loss_classic",), {}, 4),
         TableSpec("table_success", f"Success rate: P(goal reached within {s.domain.eval_steps} steps from the "

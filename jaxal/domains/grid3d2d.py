@@ -18,7 +18,7 @@ from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mce, mdp, metrics
 from jaxal.domains import tabular
-from jaxal.domains.base import Domain, DomainSpec, TableSpec
+from jaxal.domains.base import Domain, DomainSpec, PaperRef, TableSpec
 from jaxal.io import new_figure, save_figure
 
 _SHAPE = rules.Rule(lambda shape: len(shape) >= 1 and all(isinstance(n, int) and n >= 1 for n in shape),
@@ -233,24 +233,66 @@ def build(s: Settings) -> Domain:
     )
 
 
+# The paper's task (sec. IV-A): a 15^3 expert grid over a 15^2 agent grid, its three goals and Table III's sweep.
+PAPER_SHAPES = ((15, 15, 15), (15, 15))
+PAPER_GOALS = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
+PAPER_SWEEP_GOAL = (12, 12, 12)
+PAPER_SWEEP = (10, 25, 50, 100, 150, 200)
+NOTE_LOSS = ("at the paper's sizes LinearRegression (jaxal's addition, as in sec. IV-C) scores as Optimal does "
+             "because the grid's true map is linear: the agent's (x, y) are the expert's first two coordinates, so "
+             "least squares on the paired samples recovers it exactly and the mapped demonstrations are the "
+             "expert's projected onto the agent's plane; Proposed's kernel estimate of the same map is close but not "
+             "exact, hence its small loss. Random is REIRL given random-walk demonstrations, which carry no goal: "
+             "the lower bound.")
+NOTE_TERMINAL = ("the terminal state is the state of highest estimated reward (ties averaged); Optimal and "
+                 "LinearRegression sit on the goal for the reason under Table I, and Random's reward, learned from "
+                 "goal-less random walks, peaks wherever those walks linger, not at the goal.")
+NOTE_SWEEP = ("in the paper the loss falls from 10 to 50 paired samples and levels off after; its column 100 is "
+              "Table I's setting at (12,12,12) run again (1.59 there against 1.83 in Table I), a measure of the "
+              "paper's own run-to-run spread.")
+
+
+def _paper_task(s: Settings) -> bool:
+    d = s.domain
+    return (tuple(d.expert_shape), tuple(d.agent_shape)) == PAPER_SHAPES
+
+
+def _paper_columns(s: Settings) -> dict:
+    """The run's table conditions that are the paper's task -> the paper's column (``PaperRef.columns``)."""
+    if not _paper_task(s):
+        return {}
+    goals = _goals(s)
+    if s.experiment.sweep.n_paired is None:
+        return {condition_label(g): condition_label(g) for g in goals if tuple(g) in PAPER_GOALS}
+    # The labels of jaxal.runner.condition_labels: the swept number alone for one goal, else goal and number.
+    single = len(goals) == 1
+    return {(str(n) if single else f"{condition_label(g)} n_paired={n}"): str(n)
+            for g in goals if tuple(g) == PAPER_SWEEP_GOAL for n in s.experiment.sweep.n_paired if n in PAPER_SWEEP}
+
+
 def tables(s: Settings) -> list:
-    """Table I (policy loss) and Table II (terminal state); a sweep writes its own table (Table III)."""
+    """Table I (policy loss) and Table II (terminal state); a sweep writes its own table (Table III). Each is
+    shown beside the paper's where the run's conditions are the paper's (``jaxal.paper``)."""
     loss = ("policy_loss_1e-2", "policy_loss_classic")
     axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
+    columns = _paper_columns(s)
     if s.experiment.sweep.n_paired is not None:
         # Table III's layout: one column per number of paired samples, mean and sd rows, one metric per table.
         goals = ", ".join(condition_label(g) for g in _goals(s))
         return [
             TableSpec(s.experiment.name, f"Table III: policy loss L [1e-2] for the number of paired samples "
-                      f"(goal {goals})", loss[:1], {}, 2),
+                      f"(goal {goals})", loss[:1], {}, 2, paper=PaperRef("III", columns), note=NOTE_SWEEP),
             TableSpec(f"{s.experiment.name}_classic", "Policy loss (classical form, V*-V^pi over max V*) for the "
-                      "number of paired samples", loss[1:], {}, 4),
+                      "number of paired samples", loss[1:], {}, 4,
+                      note="jaxal's addition: the classical policy loss, which the paper does not report."),
         ]
     return [
-        TableSpec("table1", "Table I: policy loss L [1e-2]", loss[:1], {}, 2),
-        TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*)", loss[1:], {}, 4),
+        TableSpec("table1", "Table I: policy loss L [1e-2]", loss[:1], {}, 2, paper=PaperRef("I", columns),
+                  note=NOTE_LOSS),
+        TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*)", loss[1:], {}, 4,
+                  note="jaxal's addition: the classical policy loss, which the paper does not report."),
         TableSpec("table2", "Table II: terminal state (state of highest estimated reward)", axes,
-                  {a: a.split("_")[1] for a in axes}, 1),
+                  {a: a.split("_")[1] for a in axes}, 1, paper=PaperRef("II", columns), note=NOTE_TERMINAL),
     ]
 
 

@@ -31,7 +31,7 @@ from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mce, mdp, metrics
 from jaxal.domains import tabular
-from jaxal.domains.base import Domain, DomainSpec, TableSpec
+from jaxal.domains.base import Domain, DomainSpec, PaperRef, TableSpec
 from jaxal.io import new_figure, save_figure
 
 N_BINS = 16
@@ -641,8 +641,28 @@ def _conditions_text(s: Settings) -> str:
     return f"expert goal {goals} deg"
 
 
+# The paper's Table IV (sec. IV-B 2): condition a), expert goal (90, 90) deg, rolled out from (-90, -90, -90) deg.
+PAPER_GOAL_A = (90.0, 90.0)
+PAPER_INIT = (-90.0, -90.0, -90.0)
+NOTE_ENDS = ("condition a's goal, the straight-up arm, is itself one of the paired samples, so a mapping that is "
+             "right at the pairs (LSCDE's; LinearRegression is jaxal's addition) leads to Optimal's terminal "
+             "state; Random's demonstrations carry no goal, so its end points scatter around the origin. Condition "
+             "b has no agent ground truth and no paper values (the paper shows it as Fig. 4).")
+
+
+def _paper_columns(s: Settings) -> dict:
+    """Condition a) when it is the paper's (its expert goal and the rollout's start) -> the paper's column."""
+    d = s.domain
+    if tuple(float(v) for v in d.agent_init) != PAPER_INIT:
+        return {}
+    labels = condition_labels(len(d.expert_goals))
+    return {lab: "a" for lab, g in zip(labels, d.expert_goals, strict=True)
+            if tuple(float(v) for v in g) == PAPER_GOAL_A}
+
+
 def tables(s: Settings) -> list:
-    """Table IV (end points of each link after the greedy rollout) and the direction share of condition b."""
+    """Table IV (end points of each link after the greedy rollout, beside the paper's for condition a) and the
+    direction share of condition b."""
     init = _degrees_text(s.domain.agent_init)
     return [
         TableSpec(
@@ -651,6 +671,8 @@ def tables(s: Settings) -> list:
             END_METRICS,
             END_LABELS,
             2,
+            paper=PaperRef("IV", _paper_columns(s)),
+            note=NOTE_ENDS,
         ),
         TableSpec(
             "table4_direction",
@@ -659,6 +681,8 @@ def tables(s: Settings) -> list:
             ("direction_match", "direction_error_deg"),
             {"direction_match": "match", "direction_error_deg": "error"},
             2,
+            note="jaxal's measure of Fig. 4 (condition b), which the paper judges by eye: 1 means the agent's tip "
+                 "points where the expert's does in every repetition.",
         ),
     ]
 

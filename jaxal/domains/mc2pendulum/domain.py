@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jaxal.config import Settings
 from jaxal.core import metrics
 from jaxal.core.features import FeatureMap
-from jaxal.domains.base import Domain, TableSpec
+from jaxal.domains.base import Domain, PaperRef, TableSpec
 from jaxal.domains.mc2pendulum.config import METHOD_LABELS
 from jaxal.domains.mc2pendulum.dynamics import PendulumParams
 from jaxal.domains.mc2pendulum.lattices import (
@@ -109,4 +109,11 @@ def tables(s: Settings) -> list:
                        "success_share": "greedy success (hanging)",
                        "final_ma_below": f"final MA{g.window} < {g.threshold:g}",
                        "starts_success_share": f"greedy success ({g.eval_starts} starts)"}, 2,
-                      METHOD_LABELS)]
+                      METHOD_LABELS, paper=PaperRef("Fig. 5", {label: label for label in CONDITION_LABELS}),
+                      note=NOTE)]
+
+
+# What the paper states of Fig. 5 in numbers: one sentence (its only paper value, jaxal/paper_values.csv).
+NOTE = ("Fig. 5 has no printed values; the paper's text says that the proposed method learned a successful "
+        "deterministic policy in all (5) trials, read here as the greedy policy's swing-up from hanging "
+        "(greedy success); that linear regression 'improved the policy slowly' gives no number to compare.")
