@@ -24,7 +24,7 @@ PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "paper_values.cs
 HEADER = ("table", "method", "column", "metric", "mean", "sd", "n", "decimals", "source")
 WITHIN, OUTSIDE = "within", "outside"
 # The columns a table's CSV gains where it has a paper reference (after its own columns).
-CSV_COLUMNS = ("paper_mean", "paper_sd", "paper_n", "verdict", "paper_source")
+CSV_COLUMNS = ("paper_table", "paper_mean", "paper_sd", "paper_n", "verdict", "paper_source")
 
 RULE = ("*within*: jaxal's mean lies in the paper's band, its mean +- its sd (at least +- half a unit of its last "
         "printed decimal); the number in brackets is jaxal's mean minus the paper's")
@@ -104,3 +104,15 @@ def summary(verdicts: Iterable[tuple[str, str]], table: str) -> str:
 def label(table: str) -> str:
     """``I`` -> ``Table I``; a figure's name stays as it is (``Fig. 5``)."""
     return table if table.startswith("Fig") else f"Table {table}"
+
+
+def summaries_from_csv(path: str) -> list[str]:
+    """The summary line of each paper table whose cells a written table CSV carries (``paper_table`` and
+    ``verdict`` columns); [] for a table without them."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    tables: dict[str, list[tuple[str, str]]] = {}
+    for r in rows:
+        if r.get("paper_table"):
+            tables.setdefault(r["paper_table"], []).append((r["method"], r["verdict"]))
+    return [summary(v, t) for t, v in tables.items()]

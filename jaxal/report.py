@@ -117,7 +117,7 @@ def with_paper(rows: list[dict], ref, method_names: dict[str, str] | None = None
                                                         r["metric"])
         extra = dict.fromkeys(paper.CSV_COLUMNS, "")
         if cell is not None:
-            extra.update(paper_mean=f"{cell.mean:g}", paper_sd=f"{cell.sd:g}", paper_n=cell.n,
+            extra.update(paper_table=cell.table, paper_mean=f"{cell.mean:g}", paper_sd=f"{cell.sd:g}", paper_n=cell.n,
                          verdict=paper.verdict(r["mean"], cell), paper_source=cell.source)
         out.append({**r, **extra, "_paper": cell})
     return out
@@ -186,6 +186,57 @@ def write_table(out_dir: str, name: str, rows: list[dict], title: str, metric_la
     atomic_write(os.path.join(out_dir, f"{name}.csv"), rows_to_csv(rows))
     atomic_write(os.path.join(out_dir, f"{name}.md"), md)
     return md
+
+
+# What each count of results.json's ``summary`` means, for the console and REPORT.md (README "Degenerate input").
+DIAGNOSTICS = {
+    "lscde_fallbacks": "demonstration samples with no LSCDE kernel mass near them, mapped to their nearest centre "
+                       "instead of by eq. 7",
+    "lscde_all_alpha_zero": "LSCDE fits whose weights alpha are all 0 (every factorisation failed)",
+    "reirl_nonfinite_steps": "REIRL steps refused because they overflowed",
+    "constant_rewards": "learned rewards that are constant (every state tied for the highest)",
+    "argmax_unstable": "learned rewards whose highest state(s) still changed in the second half of REIRL's "
+                       "iterations (not settled; raise reirl.n_iters)",
+    "vi_residual_max": "the largest change of the values in value iteration's last sweep, in the units of the "
+                       "unnormalised R_hat (it stops below vi.tol times the largest value, so a few units can be "
+                       "converged when the values are large)",
+    "sigma_at_edge": "LSCDE fits whose cross-validated sigma is an end of lscde.sigma_grid (a wider grid could fit "
+                     "better)",
+    "lambda_at_edge": "LSCDE fits whose cross-validated lambda is an end of lscde.lambda_grid",
+}
+# REIRL's stop reasons (``jaxal.core.reirl.STOP_REASONS``) in words (docs/convergence.md).
+STOP_WORDS = {
+    "cap": "ran up to the iteration cap reirl.n_iters",
+    "gradient": "converged (its gradient fell below reirl.tol: a bounded dual's maximiser)",
+    "direction": "stopped when theta's direction had settled (reirl.direction_tol: an unbounded dual, whose theta "
+                 "grows without changing the policy)",
+}
+
+
+def convergence_text(c: dict) -> str:
+    """``runner.convergence``'s counts in words (REIRL's iterations and why it stopped, value iteration's sweeps)."""
+    parts = []
+    if "reirl_iters" in c:
+        it, why = c["reirl_iters"], c["reirl_stop_reasons"]
+        stops = "; ".join(f"{v} {STOP_WORDS.get(k, k)}" for k, v in why.items())
+        parts.append(f"REIRL (the reward estimator) ran a median of {it['median']:g} iterations (max {it['max']}); "
+                     f"of its runs, {stops}")
+    if "vi_sweeps" in c:
+        parts.append(f"value iteration ran a median of {c['vi_sweeps']['median']:g} sweeps "
+                     f"(max {c['vi_sweeps']['max']})")
+    return ". ".join(parts) or "no convergence counts"
+
+
+def diagnostics_lines(summary: dict) -> list[str]:
+    """One line per count of results.json's ``summary``, its meaning in words (``DIAGNOSTICS``); counts without a
+    known meaning (a domain's own) keep their key."""
+    lines = []
+    for key, value in summary.items():
+        if isinstance(value, dict | list):
+            continue
+        shown = f"{value:.3g}" if isinstance(value, float) else str(value)
+        lines.append(f"{shown}: {DIAGNOSTICS[key]} (`{key}`)" if key in DIAGNOSTICS else f"`{key}`: {shown}")
+    return lines
 
 
 def jsonable(obj: Any) -> Any:

@@ -25,6 +25,7 @@ Exit code 0 when every part ran, 1 when one failed (the report says which and wh
 from __future__ import annotations
 
 import argparse
+import csv
 import datetime
 import json
 import logging
@@ -245,13 +246,33 @@ def _settings_lines(results: dict) -> str:
     return "\n".join(out) if out else "(not available)"
 
 
-def _summary_line(results: dict) -> str:
+def _diagnostics(results: dict) -> list[str]:
+    """The part's diagnostics in words (``report.DIAGNOSTICS``), as Markdown list items."""
+    from jaxal import report
+
     summary = results.get("summary") or {}
-    keep = {k: v for k, v in summary.items() if not isinstance(v, dict | list)}
-    text = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in keep.items())
+    items = [report.convergence_text(summary), *report.diagnostics_lines(summary)]
     if "success" in summary:
-        text += "; swings up: " + ", ".join(f"{k} {v}" for k, v in summary["success"].items())
-    return text
+        items.append("swings up (trials whose final greedy policy swings up from hanging): "
+                     + ", ".join(f"{k} {v}" for k, v in summary["success"].items()))
+    return [f"- {item}" for item in items]
+
+
+def _paper_lines(root: str, records: list[dict]) -> list[str]:
+    """Per part, the summary line of every table shown beside the paper's (from the tables' CSVs)."""
+    from jaxal import paper
+
+    lines = []
+    for r in records:
+        part_dir = os.path.join(root, r["name"])
+        csvs = sorted(f for f in os.listdir(part_dir) if f.endswith(".csv")) if os.path.isdir(part_dir) else []
+        for name in csvs:
+            try:
+                found = paper.summaries_from_csv(os.path.join(part_dir, name))
+            except (OSError, ValueError, csv.Error):
+                continue
+            lines += [f"- [{r['name']}](#{r['name']}) `{name}`: {line}." for line in found]
+    return lines
 
 
 def write_report(root: str, records: list[dict], meta: dict) -> str:
@@ -292,6 +313,16 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
             f"| {r['status']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {_fmt_s(timing.get('compile_s'))} "
             f"| {_fmt_s(timing.get('run_s'))} | [{r['name']}/]({r['name']}/) |"
         )
+    from jaxal import paper
+
+    compared = _paper_lines(root, records)
+    lines += ["", "## jaxal beside the paper", ""]
+    if compared:
+        lines += [f"Each table below shows the paper's rows under jaxal's with a verdict per cell; {paper.RULE}.",
+                  "", *compared]
+    else:
+        lines += ["No table of this run has a cell with a paper value: the paper reports its own task's "
+                  "conditions only" + (" and quick mode changes them." if meta["quick"] else ".")]
     env = meta["devices"]
     load0, load1 = meta["load_start"], meta["load_end"]
     lines += [
@@ -348,8 +379,9 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
             lines += [f"![{part.name}: {name}]({part.name}/{name})", "", f"`{part.name}/{name}`", ""]
         if res:
             if res.get("batch_shape"):
-                lines += [f"Batch shape {res['batch_shape']} ({', '.join(res.get('batch_axes') or [])}); "
-                          f"diagnostics: {_summary_line(res)}.", ""]
+                lines += [f"Batch shape {res['batch_shape']} ({', '.join(res.get('batch_axes') or [])}). "
+                          "Diagnostics, counted over the whole batch (results.json's `summary`):", "",
+                          *_diagnostics(res), ""]
             lines += ["<details><summary>Settings of this part (resolved, as overrides)</summary>", "", "```",
                       _settings_lines(res), "```", "", "</details>", ""]
     path = os.path.join(root, "REPORT.md")

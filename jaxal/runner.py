@@ -179,15 +179,8 @@ def convergence(m: dict) -> dict:
 
 
 def convergence_line(c: dict) -> str:
-    """One console line of ``convergence``."""
-    parts = []
-    if "reirl_iters" in c:
-        it, why = c["reirl_iters"], c["reirl_stop_reasons"]
-        stops = ", ".join(f"{k} {v}" for k, v in why.items())
-        parts.append(f"reward-estimator iterations median {it['median']:g} (max {it['max']}); stopped by {stops}")
-    if "vi_sweeps" in c:
-        parts.append(f"value-iteration sweeps median {c['vi_sweeps']['median']:g} (max {c['vi_sweeps']['max']})")
-    return "; ".join(parts) or "no convergence counts"
+    """One console line of ``convergence``, in words."""
+    return report.convergence_text(c)
 
 
 def _distribution(v: np.ndarray) -> dict:

@@ -24,12 +24,19 @@ def _fake_run(fail: str | None = None):
         with open(os.path.join(out_dir, f"table_{name}.md"), "w") as fh:
             fh.write(f"**Table of {name}**\n\n| | c |\n|---|---|\n| Proposed (mean) | 1.00 |\n")
         with open(os.path.join(out_dir, f"table_{name}.csv"), "w") as fh:
-            fh.write("method,condition,metric,mean,sd,n\n")
+            if name == "grid3d2d":  # a table shown beside the paper's (jaxal.report.with_paper's columns)
+                fh.write("method,condition,metric,mean,sd,n,paper_table,paper_mean,paper_sd,paper_n,verdict,"
+                         'paper_source\nProposed,"(7,7,7)",policy_loss_1e-2,1,0.5,20,I,1.62,0.73,20,within,s\n'
+                         'Proposed,"(12,12,3)",policy_loss_1e-2,3,0.5,20,I,1.45,0.64,20,outside,s\n')
+            else:
+                fh.write("method,condition,metric,mean,sd,n\n")
         with open(os.path.join(out_dir, f"fig_{name}.png"), "wb") as fh:
             fh.write(b"\x89PNG\r\n\x1a\n")
         results = {"settings": {"domain": {"name": cfg.domain.name}, "reirl": {"n_iters": cfg.reirl.n_iters}},
                    "timing": {"compile_s": 1.5, "run_s": 0.5}, "batch_shape": [1, 1, 1, 2],
-                   "batch_axes": ["condition", "method", "sweep", "repetition"], "summary": {"lscde_fallbacks": 0}}
+                   "batch_axes": ["condition", "method", "sweep", "repetition"], "summary": {"lscde_fallbacks": 0,
+                   "reirl_iters": {"median": 60.0, "max": 60}, "reirl_stop_reasons": {"cap": 2, "gradient": 0,
+                                                                                      "direction": 0}}}
         with open(os.path.join(out_dir, "results.json"), "w") as fh:
             json.dump(results, fh)
         return results
@@ -68,6 +75,14 @@ def test_reproduce__report_gathers_every_part(tmp_path, monkeypatch):
         assert needle in text, needle
     for link in _links(text):  # every relative link points at a file that exists
         assert os.path.exists(os.path.normpath(os.path.join(root, link))), link
+    # The paper beside jaxal, at the top: one summary line per table that has paper cells.
+    beside = text.split("## jaxal beside the paper", 1)[1].split("## Machine", 1)[0]
+    assert "- [grid](#grid) `table_grid3d2d.csv`: Table I: Proposed 1/2 cells within the paper's band." in beside
+    assert "table_linkarms" not in beside  # no paper columns there
+    # Diagnostics in words, not bare keys.
+    assert "- 0: demonstration samples with no LSCDE kernel mass near them" in text
+    assert "- REIRL (the reward estimator) ran a median of 60 iterations (max 60); of its runs, 2 ran up to" in text
+    assert "diagnostics: lscde_fallbacks" not in text
 
 
 def test_reproduce__a_failed_part_is_reported_and_the_others_still_run(tmp_path, monkeypatch):
@@ -96,6 +111,7 @@ def test_reproduce__quick_grid_runs_for_real(tmp_path):
     assert "[reproduce] (1/1) grid: ok in" in proc.stdout
     root, text = _report(tmp_path)
     assert "**Table I: policy loss L [1e-2]**" in text and "**Table II: terminal state" in text
+    assert "No table of this run has a cell with a paper value" in text  # quick sizes are not the paper's task
     assert "](grid/fig2_reward.png)" in text and os.path.getsize(os.path.join(root, "grid", "fig2_reward.png")) > 1000
     with open(os.path.join(root, "grid", "results.json")) as fh:
         assert json.load(fh)["batch_shape"] == [3, 6, 1, 2]
