@@ -105,7 +105,8 @@ def with_paper(rows: list[dict], ref, method_names: dict[str, str] | None = None
     """The rows with the paper's cell beside each (``paper.CSV_COLUMNS``; empty where the paper has none).
 
     ``ref`` is the table's ``PaperRef`` (None: the rows as they are); ``method_names`` maps a row's method label
-    back to jaxal's method name where the table relabels them (``TableSpec.method_labels`` inverted).
+    back to jaxal's method name where the table relabels them (``TableSpec.method_labels`` inverted). Where no
+    row has a paper cell (a run of other conditions) the rows stay as they are, ``CSV_HEADER`` exactly.
     """
     if ref is None:
         return rows
@@ -120,7 +121,7 @@ def with_paper(rows: list[dict], ref, method_names: dict[str, str] | None = None
             extra.update(paper_table=cell.table, paper_mean=f"{cell.mean:g}", paper_sd=f"{cell.sd:g}", paper_n=cell.n,
                          verdict=paper.verdict(r["mean"], cell), paper_source=cell.source)
         out.append({**r, **extra, "_paper": cell})
-    return out
+    return out if any(r["_paper"] is not None for r in out) else rows
 
 
 def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], digits: int = 2, ref=None,

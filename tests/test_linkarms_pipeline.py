@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config, experiment, paper
 from jaxal.core import mdp, reirl
 from jaxal.domains import linkarms as L
 
@@ -207,7 +207,8 @@ def test_linkarms_cli__writes_table4_and_figures(cli_run):
         assert (run_dir / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
         assert os.stat(run_dir / name).st_mode & 0o777 == 0o644, name  # from the umask, as every output
     with open(run_dir / "table4.csv") as fh:
-        assert fh.readline().strip() == "method,condition,metric,mean,sd,n"
+        # jaxal's columns, then the paper's (condition a is the paper's Table IV; jaxal.paper)
+        assert fh.readline().strip() == "method,condition,metric,mean,sd,n," + ",".join(paper.CSV_COLUMNS)
     rows = _csv(run_dir / "table4.csv")
     keys = {(r["method"], r["condition"], r["metric"]) for r in rows}
     expected = {(m, c, e) for m in METHODS for c in "ab" for e in L.END_METRICS if (m, c) != ("Optimal", "b")}

@@ -108,7 +108,9 @@ def test_paper_layout__relabelled_methods_match_and_no_match_says_so():
     rows = report.with_paper(rows, ref, {"LSCDE": "Proposed"})
     md = report.paper_layout(rows, "Fig. 5", {}, 2, ref)
     assert "| LSCDE vs paper | within (+0.00) |" in md and "Fig. 5: LSCDE 1/1 cells within" in md
-    plain = report.paper_layout(report.with_paper(_rows(), PaperRef("I", {})), "Table I", {}, 2, PaperRef("I", {}))
+    unmatched = report.with_paper(_rows(), PaperRef("I", {}))
+    assert report.rows_to_csv(unmatched).splitlines()[0] == ",".join(report.CSV_HEADER)  # no empty paper columns
+    plain = report.paper_layout(unmatched, "Table I", {}, 2, PaperRef("I", {}))
     assert "no cell with a paper value in this run (its conditions or settings are not the paper's)" in plain
     assert "paper (mean)" not in plain and "Paper rows" not in plain
     assert "Reading" not in report.paper_layout(_rows(), "t", {}, 2)  # no ref, no note: the table alone
