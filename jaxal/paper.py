@@ -4,7 +4,7 @@
 one row per (table, method, column, metric) with the paper's mean and sd, the number of repetitions behind them,
 the decimals the paper prints and where the cell is (table, row, column). It ships inside the package.
 
-What "matches" means (one rule for every table, stated in each table's footnote and in docs/design.md 6): jaxal's
+What "matches" means (one rule for every table, stated in each table's footnote and in docs/design.md 5): jaxal's
 mean is *within* the paper's band when |jaxal mean - paper mean| <= max(paper sd, half a unit of the paper's last
 printed decimal). The paper's sd is the spread of its own repetitions, so a mean inside it is one the paper's
 runs could have produced; the half unit keeps a printed 0.00 sd (Optimal) from demanding more digits than the
