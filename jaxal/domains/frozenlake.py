@@ -351,4 +351,64 @@ def tables(s: Settings) -> list:
     ]
 
 
-SPEC = DomainSpec(name="frozenlake", Config=Config, validate=validate, build=build, tables=tables)
+# FrozenLake's actions as arrows (d_col, d_row): LEFT, DOWN, RIGHT, UP.
+ARROWS = np.array([(-1, 0), (0, 1), (1, 0), (0, -1)], np.float64)
+
+
+def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
+    """``fig_lake``: per goal, the learned reward over the lake (the mean over repetitions of R_hat / max|R_hat|,
+    one colour scale) with the greedy policy's arrows (the action most repetitions chose; none on holes and G,
+    where the episode ends), the holes, S and G lettered and the goal marked. Proposed's rows (else the first
+    method's), at the largest number of paired samples of a sweep."""
+    import os
+
+    from matplotlib.patches import Rectangle
+
+    from jaxal import figures as jfig
+    from jaxal.io import new_figure, save_figure
+
+    methods = list(s.experiment.methods)
+    mi = methods.index("Proposed") if "Proposed" in methods else 0
+    cells = lake(s.domain.map_name)
+    n_rows, n_cols = cells.shape
+    reward = np.asarray(res.learned["R_hat"][:, mi, -1], np.float64)  # [C, R, S]
+    policy = np.asarray(res.learned["greedy_policy"][:, mi, -1])  # [C, R, S]
+    scale = np.max(np.abs(reward), axis=-1, keepdims=True)
+    mean = np.mean(np.where(scale > 0, reward / np.where(scale > 0, scale, 1.0), 0.0), axis=1)
+    images = [m.reshape(n_rows, n_cols) for m in mean]
+    vmin, vmax = jfig.shared_limits(images)
+    goals = list(s.domain.goals)
+    flat = cells.reshape(-1)
+    ends = np.isin(flat, [b"H", b"G"])
+    rows, cols = np.divmod(np.arange(flat.size), n_cols)
+    fig = new_figure(figsize=(3.4 * len(goals) + 1.2, 3.9), layout="constrained")
+    axes = fig.subplots(1, len(goals), squeeze=False, sharey=True)
+    for ci, ax in enumerate(axes[0]):
+        im = ax.imshow(images[ci], cmap="viridis", vmin=vmin, vmax=vmax,
+                       extent=(-0.5, n_cols - 0.5, n_rows - 0.5, -0.5))
+        votes = np.apply_along_axis(lambda a: np.bincount(a, minlength=len(ARROWS)), 0, policy[ci])  # [4, S]
+        action = np.argmax(votes, axis=0)
+        keep = ~ends
+        d = ARROWS[action[keep]]
+        ax.quiver(cols[keep], rows[keep], d[:, 0], d[:, 1], angles="xy", scale_units="xy", scale=2.2,
+                  pivot="middle", color="white", width=0.012)
+        for r, c in zip(*np.nonzero(np.isin(cells, [b"H", b"S", b"G"])), strict=True):  # in the cell's corner
+            ax.text(c - 0.42, r - 0.4, cells[r, c].decode(), ha="left", va="top", fontsize=7, fontweight="bold",
+                    color="white", bbox={"boxstyle": "square,pad=0.1", "fc": "black", "ec": "none"})
+        ax.add_patch(Rectangle((goals[ci][1] - 0.5, goals[ci][0] - 0.5), 1, 1, fill=False, ec="red", lw=2.5,
+                               label="goal of this condition"))
+        ax.set_title(f"goal {condition_label(goals[ci])}")
+        ax.set_xlabel("column")
+        jfig.integer_ticks(ax)
+    axes[0][0].set_ylabel("row")
+    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="outside lower center", fontsize=7)
+    jfig.shared_colorbar(fig, im, axes, "mean normalised reward")
+    sweep = s.experiment.sweep.n_paired
+    fig.suptitle(f"FrozenLake {s.domain.map_name}: learned reward and greedy policy ({methods[mi]}, "
+                 f"{s.experiment.n_reps} repetitions{f', {max(sweep)} paired samples' if sweep else ''})\n"
+                 "arrows: the greedy action most repetitions chose; H hole, S start, G the lake's goal",
+                 fontsize=9)
+    save_figure(fig, os.path.join(out_dir, f"fig_lake.{s.experiment.figure_format}"))
+
+
+SPEC = DomainSpec(name="frozenlake", Config=Config, validate=validate, build=build, tables=tables, figures=figures)

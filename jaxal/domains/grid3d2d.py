@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import figures as jfig
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mce, mdp, metrics
@@ -297,7 +298,8 @@ def tables(s: Settings) -> list:
 
 
 def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
-    """Fig. 2: mean over repetitions of the normalised estimated reward theta^T psi / max|.|, per goal."""
+    """Fig. 2: mean over repetitions of the normalised estimated reward theta^T psi / max|.|, per goal, on one
+    colour scale (one labelled colour bar), integer ticks on the grid's cells."""
     import os
 
     if len(s.domain.agent_shape) != 2:
@@ -313,35 +315,48 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     scale = np.max(np.abs(reward), axis=-1, keepdims=True)
     mean_reward = np.mean(np.where(scale > 0, reward / np.where(scale > 0, scale, 1.0), 0.0), axis=1)
     goals = _goals(s)
-    fig = new_figure(figsize=(4.2 * len(goals), 3.8))
-    axes = fig.subplots(1, len(goals), squeeze=False)
     nx, ny = s.domain.agent_shape
+    images = [mean_reward[ci].reshape(nx, ny).T for ci in range(len(goals))]  # rows = y, columns = x
+    vmin, vmax = jfig.shared_limits(images)
+    fig = new_figure(figsize=(3.3 * len(goals) + 1.2, 3.7), layout="constrained")
+    axes = fig.subplots(1, len(goals), squeeze=False, sharey=True)
     for ci, ax in enumerate(axes[0]):
-        img = mean_reward[ci].reshape(nx, ny).T  # rows = y, columns = x
-        im = ax.imshow(img, origin="lower", extent=(0.5, nx + 0.5, 0.5, ny + 0.5), cmap="viridis")
-        ax.plot(goals[ci][0], goals[ci][1], marker="x", color="red", markersize=10, mew=2, label="true goal")
+        im = ax.imshow(images[ci], origin="lower", extent=(0.5, nx + 0.5, 0.5, ny + 0.5), cmap="viridis",
+                       vmin=vmin, vmax=vmax)
+        ax.plot(goals[ci][0], goals[ci][1], marker="x", color="red", markersize=10, mew=2, ls="none",
+                label="true goal (x, y)")
         ax.set_title(f"goal {condition_label(goals[ci])}")
         ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        fig.colorbar(im, ax=ax, fraction=0.046)
+        jfig.integer_ticks(ax)
+    axes[0][0].set_ylabel("y")
     axes[0][0].legend(loc="lower left", fontsize=8)
-    fig.suptitle(f"Fig. 2: mean estimated reward ({methods[method]}, {s.experiment.n_reps} repetitions)")
+    jfig.shared_colorbar(fig, im, axes, "mean normalised reward")
+    fig.suptitle(f"Fig. 2: mean estimated reward ({methods[method]}, {s.experiment.n_reps} repetitions; "
+                 "each normalised by its max |R_hat|)")
     save_figure(fig, os.path.join(out_dir, f"fig2_reward.{s.experiment.figure_format}"))
 
 
 def _sweep_figure(res, s: Settings, out_dir: str) -> None:
-    """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III)."""
+    """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III); the paper's
+    Table III beside it (mean and sd bars) where the run is the paper's task."""
     import os
+
+    from jaxal import paper
 
     sweep = np.asarray(s.experiment.sweep.n_paired)
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
-    fig = new_figure(figsize=(5.5, 3.8))
+    fig = new_figure(figsize=(6.0, 4.0), layout="constrained")
     ax = fig.subplots()
     for ci, goal in enumerate(_goals(s)):
         for mi, method in enumerate(s.experiment.methods):
             mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
             (line,) = ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
             ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25, color=line.get_color())
+    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
+    cells = [(n, c) for n, c in cells if c is not None]
+    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
+        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
+                    color="black", capsize=3, label=f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)}")
     ax.set_xscale("log")
     ax.set_xticks(sweep, [str(n) for n in sweep])  # the sweep values themselves, not powers of ten
     ax.minorticks_off()

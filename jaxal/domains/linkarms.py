@@ -388,9 +388,21 @@ def _draw_arm_points(ax, features, **kw):
     ax.plot(pts[:, 0], pts[:, 1], "-o", markersize=3, **kw)
 
 
-def _figure(ncols: int):
-    fig = new_figure(figsize=(4.5 * ncols, 4.5))
+POSTURE_NAMES = ("straight (bend 0)", "bent +90 deg", "bent -90 deg")  # BASIC_BENDS, in POSTURE_COLOURS
+
+
+def _figure(ncols: int, height: float = 4.5):
+    fig = new_figure(figsize=(4.5 * ncols, height), layout="constrained")
     return fig, fig.subplots(1, ncols, squeeze=False)
+
+
+def _arm_axes(ax, reach: float) -> None:
+    ax.set_aspect("equal")
+    ax.set_xlim(-reach - 0.3, reach + 0.3)
+    ax.set_ylim(-reach - 0.3, reach + 0.3)
+    ax.set_xlabel("x [link lengths]")
+    ax.set_ylabel("y [link lengths]")
+    ax.grid(True, linewidth=0.3)
 
 
 def plot_pairs(path, pairs, posture=None) -> None:
@@ -401,18 +413,23 @@ def plot_pairs(path, pairs, posture=None) -> None:
     """
     x, y = (np.asarray(v, dtype=np.float64) for v in pairs)
     posture = np.arange(x.shape[0]) // N_BINS if posture is None else np.asarray(posture)
-    fig, axes = _figure(2)
+    from matplotlib.lines import Line2D
+
+    fig, axes = _figure(2, 5.0)
     panels = ((axes[0, 0], x, "expert (2 links)", 2), (axes[0, 1], y, "agent (3 links)", 3))
     for ax, feats, title, reach in panels:
         for f, p in zip(feats, posture, strict=True):
             colour = POSTURE_COLOURS[int(p) % len(POSTURE_COLOURS)]
             _draw_arm_points(ax, f, color=colour, linewidth=1, alpha=0.8)
         ax.set_title(title)
-        ax.set_aspect("equal")
-        ax.set_xlim(-reach - 0.3, reach + 0.3)
-        ax.set_ylim(-reach - 0.3, reach + 0.3)
-        ax.grid(True, linewidth=0.3)
-    fig.tight_layout()
+        _arm_axes(ax, reach)
+    present = sorted({int(p) % len(POSTURE_COLOURS) for p in posture})
+    handles = [Line2D([], [], color=POSTURE_COLOURS[p], marker="o", markersize=3, label=POSTURE_NAMES[p])
+               for p in present]
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8,
+               title=f"basic posture of each pair, rotated through {N_BINS} angles (agent: the bend spread evenly)",
+               title_fontsize=8)
+    fig.suptitle(f"Fig. 3: the {x.shape[0]} paired samples")
     save_figure(fig, path, tight=False)
 
 
@@ -433,12 +450,8 @@ def plot_postures(path, expert_angles, agent_init_angles, agent_mean_angles, age
     _draw_arm(ax, expert_angles, color="black", linewidth=2, label="expert terminal")
     _draw_arm(ax, agent_init_angles, color="red", linewidth=2, label="agent initial")
     _draw_arm(ax, agent_mean_angles, color="blue", linewidth=2, label="agent mean terminal")
-    ax.set_aspect("equal")
-    ax.set_xlim(-3.3, 3.3)
-    ax.set_ylim(-3.3, 3.3)
-    ax.grid(True, linewidth=0.3)
+    _arm_axes(ax, 3.0)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
     save_figure(fig, path, tight=False)
 
 

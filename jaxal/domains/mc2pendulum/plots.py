@@ -11,6 +11,7 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import figures as jfig
 from jaxal.config import Settings
 from jaxal.domains.base import Domain, ForwardRLResult
 from jaxal.domains.mc2pendulum.config import METHOD_LABELS
@@ -30,7 +31,7 @@ def figure_learning(path: str, moving: np.ndarray, s: Settings, methods, labels)
     """Fig. 5: steps per episode (moving average), mean line and a +-1 sd band over trials, per method."""
     g = s.domain.dpg
     episodes = np.arange(1, moving.shape[-1] + 1)
-    fig = new_figure(figsize=(6.4, 4.0))
+    fig = new_figure(figsize=(6.4, 4.0), layout="constrained")
     ax = fig.subplots()
     for mi, (method, label) in enumerate(zip(methods, labels, strict=True)):
         colour = METHOD_COLOURS.get(method, None)
@@ -60,7 +61,7 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
         ("agent", "y", ("angle phi from hanging [rad]", "angular velocity [rad/s]"),
          f"pendulum ({s.domain.explore_policy} exploration)"),
     ]
-    fig = new_figure(figsize=(13.0, 6.4))
+    fig = new_figure(figsize=(13.0, 6.6), layout="constrained")
     axes = fig.subplots(2, 3)
     for col, (traj_key, pts_key, names, title) in enumerate(panels):
         feats = data[traj_key].features[trial]
@@ -72,12 +73,11 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
             ax.plot(t_norm, feats[: last + 1, row], color="0.3", lw=1.2, label=f"trajectory ({last} steps)")
             ax.scatter(tau, pts[:, row], c=tau, cmap="viridis", s=12, zorder=3, label=f"{k} corresponding points")
             ax.set_ylabel(names[row])
+            ax.set_xlabel("normalised time")
             if row == 0:
                 reached = bool(data[traj_key].reached[trial])
                 ax.set_title(title + ("" if reached else " - goal NOT reached"))
                 ax.legend(fontsize=7, loc="best")
-            else:
-                ax.set_xlabel("normalised time")
         ax = axes[col, 2]
         ax.plot(feats[: last + 1, 0], feats[: last + 1, 1], color="0.3", lw=1.0)
         ax.scatter(pts[:, 0], pts[:, 1], c=tau, cmap="viridis", s=12, zorder=3)
@@ -87,7 +87,6 @@ def figure_pairs(path: str, data: dict, s: Settings, trial: int = 0) -> None:
     mode = "drawn once for all trials" if s.domain.pairs == "shared" else "drawn per trial"
     fig.suptitle(f"Corresponding points of trial {trial + 1} ({mode}; exploration policy "
                  f"{s.domain.explore_policy})")
-    fig.tight_layout()
     save_figure(fig, path)
 
 
@@ -98,21 +97,26 @@ def figure_reward(path: str, params: MC2PendulumParams, theta: np.ndarray, data:
     grid = np.stack(np.meshgrid(phis, dots, indexing="xy"), axis=-1)  # [81, 91, 2]
     psi = np.asarray(agent_psi(params, jnp.asarray(grid, jnp.float32)), np.float64)  # [81, 91, K]
     scale = np.max(np.abs(np.asarray(lattice_rewards(params, jnp.asarray(theta, jnp.float32)))), axis=-1)
-    fig = new_figure(figsize=(5.2 * len(methods), 3.9), layout="constrained")
-    axes = fig.subplots(1, len(methods), squeeze=False)
-    for mi, ax in enumerate(axes[0]):
+    rewards = []
+    for mi in range(len(methods)):
         sc = np.where(scale[mi] > 0, scale[mi], 1.0)
-        reward = np.mean(np.einsum("abk,rk->rab", psi, theta[mi]) / sc[:, None, None], axis=0)
-        im = ax.imshow(reward, origin="lower", extent=(phis[0], phis[-1], dots[0], dots[-1]), aspect="auto",
-                       cmap="viridis")
+        rewards.append(np.mean(np.einsum("abk,rk->rab", psi, theta[mi]) / sc[:, None, None], axis=0))
+    vmin, vmax = jfig.shared_limits(rewards)  # one scale: the panels are compared
+    fig = new_figure(figsize=(4.6 * len(methods) + 1.2, 3.9), layout="constrained")
+    axes = fig.subplots(1, len(methods), squeeze=False, sharey=True)
+    for mi, ax in enumerate(axes[0]):
+        im = ax.imshow(rewards[mi], origin="lower", extent=(phis[0], phis[-1], dots[0], dots[-1]), aspect="auto",
+                       cmap="viridis", vmin=vmin, vmax=vmax)
         last = int(data["agent"].last[0])
         y = data["agent"].features[0][: last + 1]
         ax.plot(y[:, 0], y[:, 1], color="white", lw=0.6, alpha=0.7, label="exploration trajectory (trial 1)")
-        ax.set_title(f"{labels[mi]}: mean normalised R_hat")
+        ax.set_title(labels[mi])
         ax.set_xlabel("angle phi from hanging [rad]")
-        ax.set_ylabel("angular velocity [rad/s]")
-        fig.colorbar(im, ax=ax, fraction=0.046)
+    axes[0][0].set_ylabel("angular velocity [rad/s]")
     axes[0][0].legend(fontsize=7, loc="lower left")
+    jfig.shared_colorbar(fig, im, axes, "mean normalised reward")
+    fig.suptitle(f"Estimated reward on the pendulum's plane (mean over {theta.shape[1]} trials, each normalised by "
+                 "its max |R_hat|)")
     save_figure(fig, path)
 
 
