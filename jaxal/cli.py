@@ -358,11 +358,115 @@ def _hydra_main(cfg: DictConfig) -> None:
         exit_interrupted()
 
 
+# ---------------------------------------------------------------------------------------------------------
+# --version and the head of --help (Hydra's own help follows it)
+
+DESCRIPTION = (
+    "jaxal: apprenticeship learning in an incompatible feature space. An expert is observed in its own features, a "
+    "learner acts in others; a conditional density (LSCDE) maps the expert's demonstrations into the learner's "
+    "feature space, REIRL estimates a reward there, and forward RL learns the learner's policy. Every condition, "
+    "method and repetition of a domain runs as one batched JAX program; the run prints its tables beside the "
+    "paper's and writes them, results.json and the figures into Hydra's run directory."
+)
+EXAMPLES = (
+    ("jaxal domain=grid3d2d", "Tables I and II, Fig. 2 (the paper's settings)"),
+    ("jaxal domain=grid3d2d experiment=table3", "Table III: policy loss against the number of paired samples"),
+    ("jaxal domain=linkarms experiment.n_reps=5 experiment.seed=1", "Table IV, 5 repetitions, another seed"),
+    ("jaxal -m +sweep=seeds", "a multirun (one job per seed); then python -m jaxal.collect <its folder>"),
+    ("jaxal domain=mc2pendulum --cfg job", "print the composed config, run nothing"),
+    ("python -m jaxal.reproduce --quick", "every table and figure at tiny sizes, with REPORT.md"),
+)
+
+
+def version_text() -> str:
+    """``jaxal --version``: jaxal's version, then JAX's and the rest of the stack (from the installed metadata: no
+    JAX start-up)."""
+    import importlib.metadata as md
+    import platform
+
+    from jaxal.version import __version__
+
+    def version(name: str) -> str:
+        try:
+            return md.version(name)
+        except md.PackageNotFoundError:
+            return "not installed"
+
+    stack = ", ".join(f"{name} {version(name)}" for name in ("jax", "jaxlib", "hydra-core"))
+    return f"jaxal {__version__}\n{stack}, Python {platform.python_version()}"
+
+
+def _summary(module: str) -> str:
+    """The first line of a module's docstring, read from its source without importing it ("" if unknown)."""
+    import ast
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec(module)
+        if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+            return ""
+        with open(spec.origin, encoding="utf-8") as fh:
+            doc = ast.get_docstring(ast.parse(fh.read())) or ""
+    except (ImportError, OSError, SyntaxError, ValueError):
+        return ""
+    return doc.strip().splitlines()[0].rstrip(".") if doc.strip() else ""
+
+
+def domain_lines() -> list[str]:
+    """One line per registered domain (built-in or an installed plug-in): its name, the package that provides it
+    and the first line of its module's docstring."""
+    from jaxal import registry
+
+    lines = []
+    for name in registry.names():
+        ep = registry.entry_points()[name][0]
+        package = registry._distribution(ep) or registry.DISTRIBUTION  # noqa: SLF001 - the same module's helper
+        summary = _summary(ep.module)
+        lines.append(f"  {name:<14} ({package}){': ' + summary if summary else ''}")
+    return lines
+
+
+def help_header() -> str:
+    """What ``jaxal --help`` prints before Hydra's own help: a description, the domains, examples."""
+    import textwrap
+
+    width = 100
+    examples = [f"  {cmd}\n      {what}" for cmd, what in EXAMPLES]
+    return "\n".join([
+        textwrap.fill(DESCRIPTION, width),
+        "",
+        "Domains (domain=<name>; plug-ins register through the entry-point group jaxal.domains, docs/domains.md):",
+        *domain_lines(),
+        "",
+        "Examples:",
+        *examples,
+        "",
+        "Any key of the configuration below is an override (key=value); 'jaxal domain=<name> --help' shows that "
+        "domain's keys.",
+        "Shell completion: eval \"$(jaxal -sc install=bash)\" (docs/sweeps.md). Version: jaxal --version.",
+        "",
+        "-" * width,
+    ])
+
+
+def print_version_or_help(argv: list[str]) -> bool:
+    """``--version``: print ``version_text`` and return True (nothing else runs; Hydra's own ``--version`` would
+    name only Hydra). ``--help``: print ``help_header`` and return False, so Hydra's help follows."""
+    if "--version" in argv:
+        print(version_text(), flush=True)
+        return True
+    if "--help" in argv or "-h" in argv:
+        print(help_header(), flush=True)
+    return False
+
+
 def main() -> None:
     """``jaxal`` / ``python -m jaxal``: Hydra's command line, whole (``--help``, ``--info``, ``--cfg``, ``-sc``,
     sweeps), with one-line errors for unknown options and keys."""
     from hydra._internal.utils import get_args_parser  # the parser hydra.main itself uses
 
+    if print_version_or_help(sys.argv[1:]):
+        return
     args = get_args_parser().parse_args(sys.argv[1:])
     if args.shell_completion:
         from jaxal import registry

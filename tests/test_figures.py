@@ -65,14 +65,27 @@ def _run(name: str, out_dir: str, monkeypatch) -> dict:
     return saved
 
 
+class Rendered(dict):
+    """name -> (folder, saved figures), each run once, when first asked for (``-k`` selects fewer runs)."""
+
+    def __init__(self, factory):
+        super().__init__()
+        self.factory = factory
+
+    def __missing__(self, name):
+        with pytest.MonkeyPatch.context() as monkeypatch:
+            folder = str(self.factory.mktemp(name))
+            self[name] = (folder, _run(name, folder, monkeypatch))
+        return self[name]
+
+    def figure(self, file: str):
+        (name,) = [n for n, files in EXPECTED.items() if file in files]
+        return self[name][1][file]
+
+
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    out = {}
-    with pytest.MonkeyPatch.context() as monkeypatch:
-        for name in RUNS:
-            folder = str(tmp_path_factory.mktemp(name))
-            out[name] = (folder, _run(name, folder, monkeypatch))
-    return out
+    return Rendered(tmp_path_factory)
 
 
 @pytest.mark.parametrize("name", list(RUNS))
@@ -92,8 +105,8 @@ def test_figures__every_figure_is_written_and_no_text_overlaps(rendered, name):
 
 
 @pytest.mark.parametrize("file", sorted(SHARED_SCALE))
-def test_figures__compared_panels_share_one_labelled_colour_bar(rendered, file):
-    (fig,) = [saved[file] for _, saved in rendered.values() if file in saved]
+def test_shared_scale__compared_panels_share_one_labelled_colour_bar(rendered, file):
+    fig = rendered.figure(file)
     bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
     assert len(bars) == 1 and bars[0].get_ylabel() == "mean normalised reward"
     images = [im for ax in fig.axes for im in ax.get_images()]
@@ -101,8 +114,8 @@ def test_figures__compared_panels_share_one_labelled_colour_bar(rendered, file):
 
 
 @pytest.mark.parametrize("file", sorted(GRIDS))
-def test_figures__grid_ticks_are_whole_numbers(rendered, file):
-    (fig,) = [saved[file] for _, saved in rendered.values() if file in saved]
+def test_grid_ticks__are_whole_numbers(rendered, file):
+    fig = rendered.figure(file)
     fig.canvas.draw()
     for ax in fig.axes:
         if ax.get_label() == "<colorbar>":
