@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment, runner
+from jaxal import config, experiment, paper, runner
 from jaxal.core import dpg
 from jaxal.domains import mc2pendulum as mp
 
@@ -61,7 +61,10 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
 
     with open(tmp_path / "table_mc2pendulum.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == ["method", "condition", "metric", "mean", "sd", "n"]
+    # jaxal's columns, then the paper's: the text's one number for Fig. 5 (Proposed swings up in all trials)
+    assert list(rows[0]) == ["method", "condition", "metric", "mean", "sd", "n", *paper.CSV_COLUMNS]
+    with_paper = [(r["method"], r["metric"], r["paper_mean"]) for r in rows if r["paper_table"]]
+    assert with_paper == [("LSCDE", "success_share", "1")]
     got = {(r["method"], r["metric"]) for r in rows}
     assert got == {(m, k) for m in ("LSCDE", "LSCDE (per-dim)", "LinearRegression") for k in mp.TABLE_METRICS}
     assert len(rows) == 3 * len(mp.TABLE_METRICS) and {r["condition"] for r in rows} == {"swing-up"}
