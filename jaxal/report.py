@@ -223,7 +223,7 @@ def convergence_text(c: dict) -> str:
         parts.append(f"REIRL (the reward estimator) ran a median of {it['median']:g} iterations (max {it['max']}); "
                      f"of its runs, {stops}")
     if "vi_sweeps" in c:
-        parts.append(f"value iteration ran a median of {c['vi_sweeps']['median']:g} sweeps "
+        parts.append(f"Value iteration ran a median of {c['vi_sweeps']['median']:g} sweeps "
                      f"(max {c['vi_sweeps']['max']})")
     return ". ".join(parts) or "no convergence counts"
 

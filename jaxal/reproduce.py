@@ -318,7 +318,9 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
     compared = _paper_lines(root, records)
     lines += ["", "## jaxal beside the paper", ""]
     if compared:
-        lines += [f"Each table below shows the paper's rows under jaxal's with a verdict per cell; {paper.RULE}.",
+        lines += [f"Each table below shows the paper's rows under jaxal's with a verdict per cell; {paper.RULE}. "
+                  "A cell is compared wherever the run's condition is the paper's task; with other sizes than the "
+                  "paper's (each part's settings below) the verdicts compare those sizes, not a reproduction.",
                   "", *compared]
     else:
         lines += ["No table of this run has a cell with a paper value: the paper reports its own task's "

@@ -193,5 +193,8 @@ def test_diagnostics__every_count_in_words():
                                     "reirl_stop_reasons": {"cap": 0, "gradient": 60, "direction": 300},
                                     "vi_sweeps": {"median": 500.0, "max": 650}})
     assert "0 ran up to the iteration cap reirl.n_iters; 60 converged" in text
-    assert "300 stopped when theta's direction had settled" in text and "median of 500 sweeps (max 650)" in text
-    assert set(report.STOP_WORDS) == set(__import__("jaxal.core.reirl", fromlist=["x"]).STOP_REASONS)
+    assert "300 stopped when theta's direction had settled" in text
+    assert ". Value iteration ran a median of 500 sweeps (max 650)" in text
+    from jaxal.core import reirl
+
+    assert set(report.STOP_WORDS) == set(reirl.STOP_REASONS)  # every stop reason has its words
