@@ -149,3 +149,30 @@ def test_overlapping_texts__finds_a_colour_bar_over_the_next_panel():
 
     assert jfig.overlapping_texts(draw(None))
     assert jfig.overlapping_texts(draw("constrained")) == []
+
+
+@pytest.mark.parametrize("paper_grid", [True, False])
+def test_sweep_figure__shows_the_papers_table_iii_only_on_its_task(tmp_path, monkeypatch, paper_grid):
+    """The Table III figure carries the paper's six points (mean, sd bars) on the paper's grid and goal only."""
+    import types
+
+    from jaxal import config
+    from jaxal.domains import grid3d2d
+
+    cfg = {"domain": {"name": "grid3d2d", "goals": [[12, 12, 12]]},
+           "experiment": {"name": "table3", "methods": ["Proposed"],
+                          "sweep": {"n_paired": [10, 25, 50, 100, 150, 200]}}}
+    if not paper_grid:
+        cfg["domain"].update(expert_shape=[13, 13, 13], agent_shape=[13, 13])
+    s = config.load(cfg)
+    saved = {}
+    monkeypatch.setattr(grid3d2d, "save_figure", lambda fig, path, tight=True: saved.setdefault("fig", fig))
+    res = types.SimpleNamespace(metrics={"policy_loss_1e-2": np.linspace(1, 2, 6 * 3).reshape(1, 1, 6, 3)})
+    grid3d2d._sweep_figure(res, s, str(tmp_path))
+    (ax,) = saved["fig"].axes
+    labels = ax.get_legend_handles_labels()[1]
+    assert ("paper, Table III (12,12,12) (mean, sd)" in labels) is paper_grid
+    if paper_grid:
+        (points,) = [ln for ln in ax.get_lines() if ln.get_marker() == "s"]
+        np.testing.assert_array_equal(points.get_ydata(), [4.49, 2.84, 1.35, 1.59, 1.54, 1.31])
+    assert jfig.overlapping_texts(saved["fig"]) == []

@@ -356,7 +356,8 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     cells = [(n, c) for n, c in cells if c is not None]
     if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
         ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
-                    color="black", capsize=3, label=f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)}")
+                    color="black", capsize=3,
+                    label=f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)} (mean, sd)")
     ax.set_xscale("log")
     ax.set_xticks(sweep, [str(n) for n in sweep])  # the sweep values themselves, not powers of ten
     ax.minorticks_off()
