@@ -198,19 +198,8 @@ def convergence(m: dict) -> dict:
 
 
 def convergence_line(c: dict) -> str:
-    """One console line of ``convergence``."""
-    parts = []
-    if "reirl_iters" in c:
-        it, why = c["reirl_iters"], c["reirl_stop_reasons"]
-        stops = ", ".join(f"{k} {v}" for k, v in why.items())
-        parts.append(f"reward-estimator iterations median {it['median']:g} (max {it['max']}); stopped by {stops}")
-        if "reward_scale" in c:
-            sc = c["reward_scale"]
-            parts.append(f"reward scale defined in {sc['defined']} of {sc['defined'] + sc['direction_only']} "
-                         "instances (the others report theta's direction only)")
-    if "vi_sweeps" in c:
-        parts.append(f"value-iteration sweeps median {c['vi_sweeps']['median']:g} (max {c['vi_sweeps']['max']})")
-    return "; ".join(parts) or "no convergence counts"
+    """One console line of ``convergence``, in words."""
+    return report.convergence_text(c)
 
 
 def _distribution(v: np.ndarray) -> dict:
@@ -269,7 +258,9 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
     for spec in module.tables(settings):
         names = [spec.method_labels.get(m, m) for m in methods] if spec.method_labels else methods
         rows = report.long_rows(flat, names, labels, spec.metrics, include, columns)
-        console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits))
+        rows = report.with_paper(rows, spec.paper, dict(zip(names, methods, strict=True)))
+        console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits,
+                                          spec.paper, spec.note))
     figures = module.figures
     if settings.experiment.figures and figures is not None:
         if forward is None:

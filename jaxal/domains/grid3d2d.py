@@ -14,11 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import figures as jfig
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
 from jaxal.core import features, mce, mdp, metrics
 from jaxal.domains import tabular
-from jaxal.domains.base import Domain, DomainSpec, TableSpec
+from jaxal.domains.base import Domain, DomainSpec, PaperRef, TableSpec
 from jaxal.io import new_figure, save_figure
 
 _SHAPE = rules.Rule(lambda shape: len(shape) >= 1 and all(isinstance(n, int) and n >= 1 for n in shape),
@@ -233,29 +234,72 @@ def build(s: Settings) -> Domain:
     )
 
 
+# The paper's task (sec. IV-A): a 15^3 expert grid over a 15^2 agent grid, its three goals and Table III's sweep.
+PAPER_SHAPES = ((15, 15, 15), (15, 15))
+PAPER_GOALS = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
+PAPER_SWEEP_GOAL = (12, 12, 12)
+PAPER_SWEEP = (10, 25, 50, 100, 150, 200)
+NOTE_LOSS = ("at the paper's sizes LinearRegression (jaxal's addition, as in sec. IV-C) scores as Optimal does "
+             "because the grid's true map is linear: the agent's (x, y) are the expert's first two coordinates, so "
+             "least squares on the paired samples recovers it exactly and the mapped demonstrations are the "
+             "expert's projected onto the agent's plane; Proposed's kernel estimate of the same map is close but not "
+             "exact, hence its small loss. Random is REIRL given random-walk demonstrations, which carry no goal: "
+             "the lower bound.")
+NOTE_TERMINAL = ("the terminal state is the state of highest estimated reward (ties averaged); Optimal and "
+                 "LinearRegression sit on the goal for the reason under Table I, and Random's reward, learned from "
+                 "goal-less random walks, peaks wherever those walks linger, not at the goal.")
+NOTE_SWEEP = ("in the paper the loss falls from 10 to 50 paired samples and levels off after; its column 100 is "
+              "Table I's setting at (12,12,12) run again (1.59 there against 1.83 in Table I), a measure of the "
+              "paper's own run-to-run spread.")
+
+
+def _paper_task(s: Settings) -> bool:
+    d = s.domain
+    return (tuple(d.expert_shape), tuple(d.agent_shape)) == PAPER_SHAPES
+
+
+def _paper_columns(s: Settings) -> dict:
+    """The run's table conditions that are the paper's task -> the paper's column (``PaperRef.columns``)."""
+    if not _paper_task(s):
+        return {}
+    goals = _goals(s)
+    if s.experiment.sweep.n_paired is None:
+        return {condition_label(g): condition_label(g) for g in goals if tuple(g) in PAPER_GOALS}
+    # The labels of jaxal.runner.condition_labels: the swept number alone for one goal, else goal and number.
+    single = len(goals) == 1
+    return {(str(n) if single else f"{condition_label(g)} n_paired={n}"): str(n)
+            for g in goals if tuple(g) == PAPER_SWEEP_GOAL for n in s.experiment.sweep.n_paired if n in PAPER_SWEEP}
+
+
 def tables(s: Settings) -> list:
-    """Table I (policy loss) and Table II (terminal state); a sweep writes its own table (Table III)."""
+    """Table I (policy loss) and Table II (terminal state); a sweep writes its own table (Table III). Each is
+    shown beside the paper's where the run's conditions are the paper's (``jaxal.paper``)."""
     loss = ("policy_loss_1e-2", "policy_loss_classic")
     axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
+    columns = _paper_columns(s)
     if s.experiment.sweep.n_paired is not None:
         # Table III's layout: one column per number of paired samples, mean and sd rows, one metric per table.
         goals = ", ".join(condition_label(g) for g in _goals(s))
         return [
             TableSpec(s.experiment.name, f"Table III: policy loss L [1e-2] for the number of paired samples "
-                      f"(goal {goals})", loss[:1], {}, 2),
+                      f"(goal {goals})", loss[:1], {}, 2, paper=PaperRef("III", columns), note=NOTE_SWEEP),
             TableSpec(f"{s.experiment.name}_classic", "Policy loss (classical form, V*-V^pi over max V*) for the "
-                      "number of paired samples", loss[1:], {}, 4),
+                      "number of paired samples", loss[1:], {}, 4,
+                      note="jaxal's addition: the classical policy loss, which the paper does not report."),
         ]
     return [
-        TableSpec("table1", "Table I: policy loss L [1e-2]", loss[:1], {}, 2),
-        TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*)", loss[1:], {}, 4),
+        TableSpec("table1", "Table I: policy loss L [1e-2]", loss[:1], {}, 2, paper=PaperRef("I", columns),
+                  note=NOTE_LOSS),
+        TableSpec("table1_classic", "Policy loss (classical form, V*-V^pi over max V*)", loss[1:], {}, 4,
+                  note="jaxal's addition: the classical policy loss, which the paper does not report."),
         TableSpec("table2", "Table II: terminal state (state of highest estimated reward)", axes,
-                  {a: a.split("_")[1] for a in axes}, 1),
+                  {a: a.split("_")[1] for a in axes}, 1, paper=PaperRef("II", columns), note=NOTE_TERMINAL),
     ]
 
 
 def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
-    """Fig. 2: mean over repetitions of the normalised estimated reward theta^T psi / max|.|, per goal."""
+    """Fig. 2: mean over repetitions of the normalised estimated reward theta^T psi / max|.|, per goal, on one
+    colour scale (one labelled colour bar), integer ticks on the grid's cells."""
     import os
 
     if len(s.domain.agent_shape) != 2:
@@ -271,35 +315,49 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     scale = np.max(np.abs(reward), axis=-1, keepdims=True)
     mean_reward = np.mean(np.where(scale > 0, reward / np.where(scale > 0, scale, 1.0), 0.0), axis=1)
     goals = _goals(s)
-    fig = new_figure(figsize=(4.2 * len(goals), 3.8))
-    axes = fig.subplots(1, len(goals), squeeze=False)
     nx, ny = s.domain.agent_shape
+    images = [mean_reward[ci].reshape(nx, ny).T for ci in range(len(goals))]  # rows = y, columns = x
+    vmin, vmax = jfig.shared_limits(images)
+    fig = new_figure(figsize=(3.3 * len(goals) + 1.2, 3.7), layout="constrained")
+    axes = fig.subplots(1, len(goals), squeeze=False, sharey=True)
     for ci, ax in enumerate(axes[0]):
-        img = mean_reward[ci].reshape(nx, ny).T  # rows = y, columns = x
-        im = ax.imshow(img, origin="lower", extent=(0.5, nx + 0.5, 0.5, ny + 0.5), cmap="viridis")
-        ax.plot(goals[ci][0], goals[ci][1], marker="x", color="red", markersize=10, mew=2, label="true goal")
+        im = ax.imshow(images[ci], origin="lower", extent=(0.5, nx + 0.5, 0.5, ny + 0.5), cmap="viridis",
+                       vmin=vmin, vmax=vmax)
+        ax.plot(goals[ci][0], goals[ci][1], marker="x", color="red", markersize=10, mew=2, ls="none",
+                label="true goal (x, y)")
         ax.set_title(f"goal {condition_label(goals[ci])}")
         ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        fig.colorbar(im, ax=ax, fraction=0.046)
+        jfig.integer_ticks(ax)
+    axes[0][0].set_ylabel("y")
     axes[0][0].legend(loc="lower left", fontsize=8)
-    fig.suptitle(f"Fig. 2: mean estimated reward ({methods[method]}, {s.experiment.n_reps} repetitions)")
+    jfig.shared_colorbar(fig, im, axes, "mean normalised reward")
+    fig.suptitle(f"Fig. 2: mean estimated reward ({methods[method]}, {s.experiment.n_reps} repetitions; "
+                 "each normalised by its max |R_hat|)")
     save_figure(fig, os.path.join(out_dir, f"fig2_reward.{s.experiment.figure_format}"))
 
 
 def _sweep_figure(res, s: Settings, out_dir: str) -> None:
-    """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III)."""
+    """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III); the paper's
+    Table III beside it (mean and sd bars) where the run is the paper's task."""
     import os
+
+    from jaxal import paper
 
     sweep = np.asarray(s.experiment.sweep.n_paired)
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
-    fig = new_figure(figsize=(5.5, 3.8))
+    fig = new_figure(figsize=(6.0, 4.0), layout="constrained")
     ax = fig.subplots()
     for ci, goal in enumerate(_goals(s)):
         for mi, method in enumerate(s.experiment.methods):
             mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
             (line,) = ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
             ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25, color=line.get_color())
+    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
+    cells = [(n, c) for n, c in cells if c is not None]
+    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
+        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
+                    color="black", capsize=3,
+                    label=f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)} (mean, sd)")
     ax.set_xscale("log")
     ax.set_xticks(sweep, [str(n) for n in sweep])  # the sweep values themselves, not powers of ten
     ax.minorticks_off()
