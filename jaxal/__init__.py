@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from jaxal.api import tabular_mdp as tabular_mdp
     from jaxal.api import trajectory_features as trajectory_features
     from jaxal.api import value_iteration as value_iteration
+    from jaxal.artifacts import RunFileError as RunFileError
     from jaxal.artifacts import load_run as load_run
     from jaxal.gym import GymnasiumMDP as GymnasiumMDP
     from jaxal.gym import from_gymnasium as from_gymnasium
@@ -73,8 +74,8 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
 )
 
 _GYM = ("GymnasiumMDP", "from_gymnasium")  # jaxal.gym: gymnasium environments as tabular learners
-# A run directory read back (results.json and artifacts.npz as named arrays; docs/api.md).
-_LOADERS = ("load_run",)
+# A run directory read back (results.json and artifacts.npz as named arrays; docs/api.md), and its error type.
+_LOADERS = ("RunFileError", "load_run")
 
 __all__ = ["__version__", *_API, *_GYM, *_LOADERS]
 

@@ -388,10 +388,15 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
 
 def validate_sections(s: Settings) -> None:
     """The rules that need nothing of the domain (``load`` checks them before importing the domain and JAX): each
-    section's field rules (declared beside its fields), then the cross-field rules of the sections (none yet:
-    ``lscde.n_folds`` against the paired samples needs the domain, see ``validate_common``)."""
+    section's field rules (declared beside its fields), then the cross-field rules of the sections
+    (``experiment.max_batch`` at most ``experiment.n_reps``; ``lscde.n_folds`` against the paired samples needs the
+    domain, see ``validate_common``)."""
     for name in SECTIONS:
         rules.check_fields(getattr(s, name), name)
+    e = s.experiment
+    if e.max_batch is not None:  # a chunk larger than the batch is a typo for another value, not a cap
+        _check(e.max_batch <= e.n_reps, "experiment.max_batch", e.max_batch,
+               f"null or an integer in [1, experiment.n_reps = {e.n_reps}]")
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:

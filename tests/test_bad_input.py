@@ -134,6 +134,8 @@ LOAD_CASES = [
     (G, {"experiment.methods": []}, "experiment.methods"),
     (G, {"experiment.methods": "Proposed"}, "experiment.methods"),
     (G, {"experiment.max_batch": 0}, "experiment.max_batch"),
+    (G, {"experiment.max_batch": -3}, "experiment.max_batch"),
+    (G, {"experiment.max_batch": 3}, "experiment.max_batch"),  # above the grid's n_reps of 2
     (G, {"experiment.devices": "-1"}, "experiment.devices"),
     (G, {"experiment.figures": "yes"}, "experiment.figures"),
     (G, {"experiment.figure_format": "gif"}, "experiment.figure_format"),
@@ -260,6 +262,7 @@ def test_bad_input__load_rejects_and_names_the_key(domain, overrides, key):
         (G, {"lscde.n_folds": 20, "domain.n_paired": 20}),
         (G, {"reirl.tol": 1.0, "reirl.direction_tol": 1e-30, "vi.tol": 1e-30, "reirl.window": 1}),
         (G, {"experiment.name": "my-run_1.b", "experiment.devices": "auto"}),
+        (G, {"experiment.max_batch": 2}),  # = n_reps: one chunk
         (A, {"domain.expert_goals": [[90, 90], [0, 22.5]], "domain.agent_goals": [None, None]}),
         (P, {"domain.dpg": {"n_episodes": 10, "window": 10, "sigma_b": 0.0}}),
     ],

@@ -73,7 +73,8 @@ def _synthetic_run(path, n_c=2, n_m=2, n_s=3, n_r=2):
                                      for m in range(n_m)} for c in range(n_c) for s in range(n_s)}
     theta = np.arange(n_c * n_m * n_s * n_r * 3, dtype=np.float32).reshape(n_c, n_m, n_s, n_r, 3)
     arrays = {"theta": theta, "model_alpha": np.ones((n_s, n_r, 4), np.float32), "extra": np.zeros((n_c, n_m))}
-    results = {"settings": {"domain": {"name": "toy"}}, "conditions": labels, "methods": methods,
+    results = {"schema_version": artifacts.schema_version(), "settings": {"domain": {"name": "toy"}},
+               "conditions": labels, "methods": methods,
                "batch_axes": list(artifacts.BATCH_AXES),
                "batch_coords": {"condition": conds, "method": methods, "sweep": sweep, "repetition": list(range(n_r))},
                "per_repetition": per_rep, "artifacts": artifacts.describe(arrays)}
@@ -137,6 +138,7 @@ def test_git_revision__the_checkout_commit_and_none_outside_one(tmp_path, monkey
 def _job(root, name, seed, rows):
     job = root / name
     (job / ".hydra").mkdir(parents=True)
+    _synthetic_run(job)  # results.json: the job finished
     (job / ".hydra" / "overrides.yaml").write_text(f"- experiment.seed={seed}\n")
     (job / "table3.csv").write_text(",".join([*report.CSV_HEADER, "condition_label", "n_paired"]) + "\n"
                                     + "P,6,loss,1,0,2,g,6\n")
