@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: install run test lint bench reproduce mutate clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py  # an editable install maps the packages setup.py lists
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e ".[test]"
@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check jaxal tests benchmarks scripts
+	$(BIN)/ruff check jaxal hydra_plugins tests benchmarks scripts
 
 # The benchmarks (benchmarks/, not installed; docs/bench.md), run from the repository root; outputs go to bench/ under
 # the current directory. Flags through BENCH_ARGS, e.g. `make bench BENCH_ARGS="--quick --only vi,reirl"`.

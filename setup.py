@@ -13,7 +13,10 @@ DATA_PACKAGES = [f"{name}.{sub}" for name, folder in DATA.items() for sub in fin
 
 setup(
     # jaxal.core and jaxal.domains have no __init__.py (namespace packages), hence the namespace search.
-    packages=[*find_namespace_packages(include=["jaxal", "jaxal.*"], exclude=["*.__pycache__"]), *DATA,
+    # hydra_plugins/jaxal_sweeper: jaxal's multirun sweeper, where Hydra looks for plug-ins (hydra_plugins stays a
+    # namespace package, shared with the other installed Hydra plug-ins).
+    packages=[*find_namespace_packages(include=["jaxal", "jaxal.*"], exclude=["*.__pycache__"]),
+              *find_namespace_packages(include=["hydra_plugins.*"], exclude=["*.__pycache__"]), *DATA,
               *DATA_PACKAGES],
     package_dir=DATA,
     # jaxal/schemas/ (a data-only namespace package): the JSON Schema of results.json.

@@ -5,6 +5,7 @@ defaults:
   - domain: grid3d2d
   - experiment: default
   - override hydra/job_logging: jaxal   # configs/hydra/job_logging/jaxal.yaml
+  - override hydra/sweeper: jaxal       # configs/hydra/sweeper/jaxal.yaml: a failed job does not end the sweep
 
 experiment:                 # base values; configs/experiment/<name>.yaml sets the rest of this section
   n_reps: 20                # repetitions per condition (sec. IV-A); a domain config may override it

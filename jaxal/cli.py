@@ -1,9 +1,10 @@
 """``jaxal`` / ``python -m jaxal``: Hydra config -> validated settings -> one batched run -> files in Hydra's run dir.
 
 Bad input stops before any work with ONE line naming the key, the value and what is allowed (exit code 2). In a
-multirun a job with a bad value (or any failure) is recorded in its folder's ``error.txt``, the other jobs run,
-and the multirun ends with one line naming the failed jobs (exit code 1). Option names and keys are checked
-before Hydra composes, with Hydra's own override parser; values inside each job.
+multirun a job with a bad value (or any failure) is recorded in its folder's ``error.txt`` and reported to Hydra as
+a failed job (``JobFailed``: its JobReturn's status is FAILED); jaxal's sweeper (configs/hydra/sweeper/jaxal.yaml)
+runs the other jobs, and the multirun ends with one line naming the failed jobs (exit code 1). Option names and keys
+are checked before Hydra composes, with Hydra's own override parser; values inside each job.
 """
 
 from __future__ import annotations
@@ -239,6 +240,12 @@ def run_checked(cfg: DictConfig, out_dir: str) -> dict:
 # A multirun goes on past a bad job
 
 
+class JobFailed(Exception):
+    """A multirun job that failed, as its task function raises it for Hydra (which records the job as FAILED, with
+    this as its return value); the message is the job's one line, also in its ``error.txt``. Only the line travels
+    (it pickles from a launcher's worker process to the sweeper); the traceback, if any, is in ``error.txt``."""
+
+
 def record_failure(out_dir: str, num: int, err: Exception) -> str:
     """Write why a multirun job failed into its folder (``error.txt``: the one line, then a traceback unless it is
     a ``ConfigError``) and log it; returns the line."""
@@ -297,6 +304,22 @@ class FailedJobs(Callback):
         FailedJobs.failed = sorted(failed, key=lambda f: (f[0] is None, f[0] or 0, f[1]))
 
 
+def register_sweeper(multirun: bool, overrides: list[str]) -> None:
+    """Register jaxal's sweeper (configs/hydra/sweeper/jaxal.yaml) with Hydra by name. Hydra finds plug-ins by
+    listing the ``hydra_plugins`` folders on the path, which misses a package that an editable install maps (its
+    import hook lists no modules); registering the imported class does not depend on that. A multirun that needs
+    the sweeper and cannot import it (an editable install made before it existed) stops with one line."""
+    from hydra.core.plugins import Plugins
+
+    try:
+        from hydra_plugins.jaxal_sweeper.jaxal_sweeper import JaxalSweeper
+    except ImportError as err:
+        if multirun and not any(o.lstrip("+~").startswith("hydra/sweeper=") for o in overrides):
+            _fail(f"jaxal's multirun sweeper cannot be imported ({err}): reinstall jaxal (pip install -e .)")
+        return
+    Plugins.instance().register(JaxalSweeper)
+
+
 def failed_jobs_line(failed: list[tuple[int | None, str, str]]) -> str:
     """The one line a multirun with failed jobs ends with: each job's number, overrides and error."""
     jobs = "; ".join(f"#{num} ({overrides}): {line}" if num is not None else f"{overrides}: {line}"
@@ -352,8 +375,8 @@ def _hydra_main(cfg: DictConfig) -> None:
             os.remove(stale)
         try:
             run_checked(cfg, out_dir)
-        except Exception as err:  # noqa: BLE001  (one bad job must not end the sweep; it is recorded)
-            record_failure(out_dir, hydra_cfg.job.num, err)
+        except Exception as err:  # noqa: BLE001  (recorded, then reported to Hydra as this job's failure)
+            raise JobFailed(record_failure(out_dir, hydra_cfg.job.num, err)) from None
     except KeyboardInterrupt:
         exit_interrupted()
 
@@ -372,6 +395,7 @@ def main() -> None:
         domains = precheck_groups(args.overrides)
         precheck_overrides(args.overrides, domains)
     add_domain_configs(domains)
+    register_sweeper(args.multirun, args.overrides)
     watch_interrupts()
     try:
         _hydra_main()

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from hydra.experimental.callback import Callback
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -68,3 +69,17 @@ def run_cli(args: list[str], run_dir, timeout: float = 300) -> subprocess.Comple
 @pytest.fixture
 def tiny_grid():
     return list(TINY_GRID)
+
+
+class JobStatusProbe(Callback):
+    """A Hydra callback for tests: writes each job's ``JobReturn.status`` (what Hydra recorded for the job: COMPLETED
+    or FAILED) into ``<job dir>/job_status.txt``. Hydra calls ``on_job_end`` where the job ran (this process, or a
+    launcher's worker), so the file is the launcher's own record. Add it with ``STATUS_PROBE``."""
+
+    def on_job_end(self, config, job_return, **kwargs) -> None:
+        path = os.path.join(config.hydra.runtime.output_dir, "job_status.txt")
+        with open(path, "w") as fh:
+            fh.write(job_return.status.name + "\n")
+
+
+STATUS_PROBE = "+hydra.callbacks.status_probe._target_=tests.conftest.JobStatusProbe"

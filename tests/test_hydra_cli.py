@@ -15,7 +15,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from jaxal import cli, config, registry
-from tests.conftest import REPO, TINY_GRID
+from tests.conftest import REPO, STATUS_PROBE, TINY_GRID
 
 DOMAINS = registry.names()  # the built-in domains, sorted (configs/domain/ has each one's YAML)
 
@@ -56,10 +56,33 @@ def test_multirun__every_bad_job_is_recorded_and_named(tmp_path):
         assert N_REPS_LINE in (tmp_path / job / "jaxal.log").read_text()
 
 
+def test_multirun__a_failed_job_is_failed_for_hydra_and_later_batches_still_run(tmp_path):
+    """Each bad job's JobReturn is FAILED (Hydra's record, read by a callback where the job ran), and with one job
+    per batch (Hydra's own basic sweeper would stop after the first) every batch runs and one line names them."""
+    proc = _jaxal(["-m", "experiment.seed=range(0,3)", "experiment.n_reps=0", "hydra.sweeper.max_batch_size=1",
+                   STATUS_PROBE, f"hydra.sweep.dir={tmp_path}"])
+    assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr + proc.stdout
+    (line,) = _stderr_lines(proc)
+    assert line.startswith("jaxal: error: 3 job(s) of the multirun failed") and "#2 (experiment.seed=2" in line, line
+    for job in ("0", "1", "2"):
+        assert (tmp_path / job / "job_status.txt").read_text() == "FAILED\n", job
+        assert _error(tmp_path / job) == N_REPS_LINE
+
+
+def test_multirun__jaxals_sweeper_is_the_default():
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=cli.CONFIG_DIR, version_base="1.3"):
+        cfg = compose("config", overrides=["+sweep=seeds"], return_hydra_config=True)
+    assert cfg.hydra.sweeper._target_ == "hydra_plugins.jaxal_sweeper.jaxal_sweeper.JaxalSweeper"
+    assert list(cfg.hydra.sweeper.params) == ["experiment.seed"] and cfg.hydra.sweeper.max_batch_size is None
+
+
 def test_multirun__a_bad_job_does_not_stop_the_good_one(tmp_path):
     """n_paired=3 cannot take 4 folds (job #0 fails inside the job); n_paired=4 runs and writes its results."""
     args = [a for a in TINY_GRID if not a.startswith("domain.n_paired")]
-    proc = _jaxal(["-m", "domain.n_paired=3,4", "lscde.n_folds=4", *args, f"hydra.sweep.dir={tmp_path}"])
+    proc = _jaxal(["-m", "domain.n_paired=3,4", "lscde.n_folds=4", *args, STATUS_PROBE, f"hydra.sweep.dir={tmp_path}"])
     assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
     lines = _stderr_lines(proc)
     assert len(lines) == 1 and lines[0].startswith("jaxal: error: 1 job(s) of the multirun failed"), lines
@@ -67,6 +90,7 @@ def test_multirun__a_bad_job_does_not_stop_the_good_one(tmp_path):
     assert lines[0].endswith("invalid config: lscde.n_folds=4: at most the number of paired samples (3)")
     assert _error(tmp_path / "0").startswith("invalid config: lscde.n_folds=4")
     assert not (tmp_path / "0" / "results.json").exists() and not (tmp_path / "1" / cli.ERROR_FILE).exists()
+    assert [(tmp_path / j / "job_status.txt").read_text() for j in ("0", "1")] == ["FAILED\n", "COMPLETED\n"]
     res = json.loads((tmp_path / "1" / "results.json").read_text())
     assert res["settings"]["domain"]["n_paired"] == 4 and res["batch_shape"] == [2, 6, 1, 2]
     assert "Table I" in proc.stdout
@@ -144,6 +168,22 @@ def test_cli__bash_completion_through_the_console_script():
 
 # ---------------------------------------------------------------------------------------------------------
 # In-process: what a failed job leaves, and which failures the multirun reports
+
+
+def test_register_sweeper__a_multirun_without_it_is_one_line(monkeypatch, capsys):
+    from hydra.core.plugins import Plugins
+
+    cli.register_sweeper(True, [])
+    name = "hydra_plugins.jaxal_sweeper.jaxal_sweeper.JaxalSweeper"
+    assert Plugins.instance().class_name_to_class[name].__name__ == "JaxalSweeper"
+    monkeypatch.setitem(sys.modules, "hydra_plugins.jaxal_sweeper.jaxal_sweeper", None)  # as if not installed
+    cli.register_sweeper(False, [])  # a single run does not need it
+    cli.register_sweeper(True, ["hydra/sweeper=basic"])  # nor a multirun with another sweeper
+    with pytest.raises(SystemExit) as exit_:
+        cli.register_sweeper(True, ["experiment.seed=0,1"])
+    assert exit_.value.code == cli.EXIT_BAD_CONFIG
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("jaxal: error: jaxal's multirun sweeper cannot be imported") and "reinstall" in line
 
 
 def test_record_failure__a_crash_keeps_its_traceback(tmp_path):

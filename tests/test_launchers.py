@@ -1,7 +1,9 @@
-"""Hydra launcher configs (configs/hydra/launcher/): joblib for real, submitit and Ray composed.
+"""Hydra launcher configs (configs/hydra/launcher/): joblib and submitit's local executor for real, SLURM and Ray
+composed.
 
 A test whose launcher plugin is not installed is skipped: the plugins come with the ``cluster`` extra
-(hydra-joblib-launcher is also in ``test``, so CI runs the real joblib sweep); Ray's is installed by hand.
+(hydra-joblib-launcher and hydra-submitit-launcher are also in ``test``, so CI runs both real sweeps); Ray's is
+installed by hand.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from tests.conftest import REPO, TINY_GRID
+from jaxal import cli
+from tests.conftest import REPO, STATUS_PROBE, TINY_GRID
 
 CONFIG_DIR = os.path.join(REPO, "configs")
 LAUNCHERS = {
@@ -82,3 +85,37 @@ def test_launchers__joblib_runs_a_two_job_sweep_in_processes_sharing_the_compila
     assert (sweep_dir / "multirun.yaml").exists()
     # The jobs compiled in their own processes and wrote the persistent cache given by JAXAL_CACHE_DIR.
     assert cache.is_dir() and any(cache.iterdir()), "multirun jobs did not use the compilation cache"
+
+
+def test_launchers__submitit_runs_a_sweep_in_processes_sharing_the_cache_and_reports_a_failed_job(tmp_path):
+    """Three jobs through submitit's local executor (what SLURM would run, each job its own process): two that
+    write their results and the compilation cache given by JAXAL_CACHE_DIR, and one whose seed is out of range.
+    Hydra records the bad job as FAILED (its JobReturn, seen where the job ran) and the good ones as COMPLETED; the
+    multirun waits for all three and ends with exit code 1 and one line naming the bad one."""
+    _need("hydra_plugins.hydra_submitit_launcher")
+    sweep_dir, cache = tmp_path / "sweep", tmp_path / "cache"
+    cmd = [sys.executable, "-m", "jaxal", "-m", "hydra/launcher=local_submitit", "hydra.launcher.timeout_min=5",
+           *TINY_GRID, "experiment.methods=[Proposed]", "domain.goals=[[3,3,3]]", "experiment.seed=0,1,4294967296",
+           STATUS_PROBE, f"hydra.sweep.dir={sweep_dir}"]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAXAL_CACHE_DIR=str(cache), HYDRA_FULL_ERROR="0",
+               PYTHONPATH=os.pathsep.join(p for p in (REPO, os.environ.get("PYTHONPATH")) if p))
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == cli.EXIT_JOBS_FAILED, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr + proc.stdout
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("jaxal: error: 1 job(s) of the multirun failed (each one's error.txt says why): #2 (")
+    assert " experiment.seed=4294967296)" in lines[0] and "): invalid config: experiment.seed=4294967296: " in lines[0]
+    assert (sweep_dir / ".submitit").is_dir() and any((sweep_dir / ".submitit").iterdir())  # submitit ran them
+    seeds = {}
+    for job in ("0", "1"):
+        results = json.loads((sweep_dir / job / "results.json").read_text())
+        seeds[job] = results["settings"]["experiment"]["seed"]
+        assert results["batch_shape"] == [1, 1, 1, 2]
+        assert (sweep_dir / job / "job_status.txt").read_text() == "COMPLETED\n"
+    assert seeds == {"0": 0, "1": 1}
+    assert (sweep_dir / "2" / "job_status.txt").read_text() == "FAILED\n"
+    assert (sweep_dir / "2" / cli.ERROR_FILE).read_text().startswith("invalid config: experiment.seed=4294967296")
+    assert not (sweep_dir / "2" / "results.json").exists()
+    # Both good jobs' processes compiled and wrote the persistent cache at JAXAL_CACHE_DIR.
+    assert cache.is_dir() and any(cache.iterdir()), "the submitit jobs did not use the compilation cache"

@@ -20,8 +20,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # What a source distribution holds (setup.py maps configs/ and sweeps/ into the package).
 # The checkout's folders beside the package (benchmarks, tests, examples, scripts) are copied too: the wheel must
 # leave them out.
-SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "jaxal", "configs", "sweeps", "benchmarks", "tests",
-           "examples", "scripts")
+SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "jaxal", "hydra_plugins", "configs", "sweeps",
+           "benchmarks", "tests", "examples", "scripts")
 
 
 def _setuptools_version() -> tuple[int, ...] | None:
@@ -69,6 +69,9 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
           for d, _, files in os.walk(os.path.join(REPO, "jaxal")) for f in files if f.endswith(".py")}
     assert py <= names, sorted(py - names)  # every module, the namespace packages (core/, domains/) included
     assert "jaxal/py.typed" in names
+    # jaxal's multirun sweeper, in Hydra's plug-in namespace, which the wheel must not turn into a regular package
+    # (an hydra_plugins/__init__.py would hide every other installed Hydra plug-in).
+    assert "hydra_plugins/jaxal_sweeper/jaxal_sweeper.py" in names and "hydra_plugins/__init__.py" not in names
     outside = sorted(n for n in names if n.split("/", 1)[0] in ("benchmarks", "tests", "examples", "scripts"))
     assert not outside, outside  # the harness, the tests and the example plug-in are not part of the package
     assert "jaxal/schemas/results.schema.json" in names  # results.json's JSON Schema (jaxal.artifacts)
@@ -107,6 +110,12 @@ def test_installed_package_finds_its_configs_outside_the_checkout(wheel, tmp_pat
     bad = subprocess.run([sys.executable, "-m", "jaxal", "+sweep=nope"], cwd=cwd, env=env, capture_output=True,
                          text=True, timeout=120)
     assert bad.returncode == 2 and "allowed: horizon, seeds" in bad.stderr
+    # A multirun instantiates the shipped sweeper (two jobs that fail validation: no JAX work).
+    multi = subprocess.run([sys.executable, "-m", "jaxal", "-m", "experiment.seed=0,1", "experiment.n_reps=0",
+                            f"hydra.sweep.dir={tmp_path / 'multi'}"], cwd=cwd, env=env, capture_output=True, text=True,
+                           timeout=120)
+    lines = [ln for ln in multi.stderr.splitlines() if ln.strip()]
+    assert multi.returncode == 1 and len(lines) == 1 and "2 job(s) of the multirun failed" in lines[0], multi.stderr
 
 
 def test_lazy_api_is_visible_to_type_checkers():
