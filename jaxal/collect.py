@@ -100,8 +100,9 @@ def _first_line(path: str) -> str:
         return f"(error.txt cannot be read: {err.strerror})"
 
 
-def _natural_key(path: str) -> list:
-    return [int(p) if p.isdigit() else p for p in path.replace(os.sep, "/").split("/")]
+def _natural_key(path: str) -> list[tuple[int, int, str]]:
+    """Job 2 before job 10; a number and a name compare too (numbers first)."""
+    return [(0, int(p), "") if p.isdigit() else (1, 0, p) for p in path.replace(os.sep, "/").split("/")]
 
 
 def job_overrides(folder: str) -> dict[str, str]:

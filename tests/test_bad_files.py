@@ -256,6 +256,15 @@ def test_collect__a_job_with_only_its_per_repetition_rows_still_counts(tmp_path,
     assert not (tmp_path / collect.DEFAULT_NAME).exists() and (tmp_path / "collected_per_repetition.csv").exists()
 
 
+def test_collect__jobs_in_natural_order_named_folders_after_numbers(tmp_path):
+    for name in ("10", "2", "extra"):
+        _write_job(tmp_path / name, [f"experiment.seed={len(name)}"], "grid3d2d", _grid_specs(), ["(3,3,3)"],
+                   ["Proposed"])
+    assert collect.main([str(tmp_path)]) == 0
+    jobs = [r["job"] for r in _read(tmp_path / collect.DEFAULT_NAME)]
+    assert list(dict.fromkeys(jobs)) == ["2", "10", "extra"]
+
+
 def _table_without(folder, column):
     path = folder / "table1.csv"
     rows = _read(path)
