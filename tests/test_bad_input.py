@@ -136,6 +136,7 @@ LOAD_CASES = [
     (G, {"experiment.max_batch": 0}, "experiment.max_batch"),
     (G, {"experiment.max_batch": -3}, "experiment.max_batch"),
     (G, {"experiment.max_batch": 3}, "experiment.max_batch"),  # above the grid's n_reps of 2
+    (G, {"experiment.repetitions": "scan"}, "experiment.repetitions"),
     (G, {"experiment.devices": "-1"}, "experiment.devices"),
     (G, {"experiment.figures": "yes"}, "experiment.figures"),
     (G, {"experiment.figure_format": "gif"}, "experiment.figure_format"),
