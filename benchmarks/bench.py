@@ -245,13 +245,16 @@ def dynamic(s: config.Settings):
     return jax.tree.map(jnp.asarray, config.dynamic(s))
 
 
-def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None):
+def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, repetitions: str | None = None):
     """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it
     (``experiment.compile_batch``): compiled once for a chunk of keys (``max_batch`` caps it, else
-    ``progress.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged."""
+    ``progress.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged;
+    ``repetitions`` sets ``experiment.repetitions`` (loop or vmap)."""
     exp = dataclasses.replace(s.experiment, n_reps=n_reps)
     if max_batch is not None:
         exp = dataclasses.replace(exp, max_batch=max_batch)
+    if repetitions is not None:
+        exp = dataclasses.replace(exp, repetitions=repetitions)
     s = dataclasses.replace(s, experiment=exp)
     batch = experiment.compile_batch(dom, s, config.dynamic(s))
     return batch.run, batch.compile_s
@@ -577,18 +580,25 @@ def bench_grid(b: Bench) -> None:
 
 
 def bench_progress(b: Bench) -> None:
-    """The batch in its default chunks of repetitions (one call each, each logged when done) against one vmap over
-    all the repetitions in one call; the numbers are the same (tests/test_experiment.py)."""
+    """The batch in its default chunks of repetitions (one call each, each logged when done) against one call over
+    all the repetitions, and the repetitions looped (the default) against vmapped; the chunks change no number
+    (tests/test_experiment.py)."""
     plan = b.plan
     s, dom = b.shared["grid_settings"], b.shared["grid_domain"]
     n_reps = plan.n_reps
     chunk = progress.chunk_size(n_reps)
-    default, _ = compile_batch(dom, s, n_reps)
+    default, compile_loop = compile_batch(dom, s, n_reps)
     one_vmap, _ = compile_batch(dom, s, n_reps, max_batch=n_reps)
-    fns = {"default": default, "one vmap": one_vmap}
+    vmapped, compile_vmap = compile_batch(dom, s, n_reps, repetitions="vmap")
+    fns = {"default": default, "one vmap": one_vmap, "vmapped": vmapped}
     first = {k: _seconds(f) for k, f in fns.items()}
     t = alternate(fns, plan.runs, warmup=False)
-    b.add("grid_chunks_vs_one_vmap", med(t["default"]), "one vmap over all the repetitions in one call (silent)",
+    b.add("grid_loop_vs_vmap_reps", med(t["default"]), "the repetitions of each chunk vmapped "
+          "(experiment.repetitions=vmap)", med(t["vmapped"]), runs=plan.runs,
+          what=f"the grid batch of {n_reps} repetitions, each chunk's repetitions one after another (the default: "
+               "a repetition's numbers depend on its key only)",
+          note=f"run only; compile {compile_loop:.1f} s vs {compile_vmap:.1f} s")
+    b.add("grid_chunks_vs_one_vmap", med(t["default"]), "all the repetitions in one call (silent)",
           med(t["one vmap"]), runs=plan.runs,
           what=f"the grid batch of {n_reps} repetitions in its default chunks of {chunk}, one call each, logging "
                "each chunk's progress",
