@@ -120,7 +120,7 @@ QUICK = dataclasses.replace(
 TINY_GRID = {
     "domain": {"n_paired": 20, "n_demos": 5, "horizon": 10},
     "lscde": {"n_kernels": 20, "sigma_grid": [0.3, 1.0, 3.0], "lambda_grid": [0.01, 0.1, 1.0]},
-    "reirl": {"n_samples": 100, "n_iters": 40},
+    "reirl": {"n_samples": 100},  # the paper's cap: REIRL stops by its own rules, as a real run does
     "irl": {"mce_n_iters": 40},
     "vi": {"n_sweeps": 100},
 }
@@ -128,7 +128,7 @@ TINY = dataclasses.replace(
     FULL, name="tiny", runs=2, n_reps=2, loop_reps=1, grid=TINY_GRID, methods=("Random",), table3_sweep=None,
     table3_reps=2, cold_runs=1, vi_shape=(7, 7, 7), vi_goals=3, lscde_n=20,
     lscde_grids=((0.3, 1.0, 3.0), (0.01, 0.1, 1.0)), lscde_reps=3, scaling_reps=(1, 2),
-    scaling_grids=((15, (15, 15, 15), 2, 2),), cond_loop=False, share_cache=True, budget_s=0.0, matmul_n=256,
+    scaling_grids=((15, (15, 15, 15), 2, 2),), cond_loop=False, share_cache=True, budget_s=0.0, matmul_n=2048,
     copy_mib=8,
 )
 PLANS = {"full": FULL, "quick": QUICK, "tiny": TINY}
@@ -276,26 +276,30 @@ def _build(s: config.Settings):
 
 @contextlib.contextmanager
 def count_reirl_candidates():
-    """Count the line-search candidates reirl_ref evaluates (one soft-threshold each) and its iterations."""
+    """Count the line-search candidates reirl_ref evaluates (one soft-threshold each) and the iterations it ran
+    (its own count, ``info["n_iters"]``: with a stopping rule that is not ``n_iters``)."""
     counts = {"candidates": 0, "iterations": 0, "instances": 0}
-    st, run = reirl_ref.soft_threshold, reirl_ref.reirl
+    st, pgn, run = reirl_ref.soft_threshold, reirl_ref.prox_grad_norm, reirl_ref.reirl
 
     def counting_st(z, tau):
         counts["candidates"] += 1
         return st(z, tau)
 
-    def counting_reirl(f_hat, F, epsilon, step_size=1.0, n_iters=1000, max_backtracks=12, return_info=False):
-        out = run(f_hat, F, epsilon, step_size, n_iters, max_backtracks, return_info)
-        counts["instances"] += 1
-        counts["iterations"] += n_iters
-        counts["candidates"] -= int(return_info)  # prox_grad_norm's final soft-threshold is not a candidate
-        return out
+    def counting_pgn(*args, **kwargs):
+        counts["candidates"] -= 1  # the reported residual's soft-threshold is not a candidate
+        return pgn(*args, **kwargs)
 
-    reirl_ref.soft_threshold, reirl_ref.reirl = counting_st, counting_reirl
+    def counting_reirl(*args, return_info=False, **kwargs):
+        theta, info = run(*args, return_info=True, **kwargs)
+        counts["instances"] += 1
+        counts["iterations"] += info["n_iters"]
+        return (theta, info) if return_info else theta
+
+    reirl_ref.soft_threshold, reirl_ref.prox_grad_norm, reirl_ref.reirl = counting_st, counting_pgn, counting_reirl
     try:
         yield counts
     finally:
-        reirl_ref.soft_threshold, reirl_ref.reirl = st, run
+        reirl_ref.soft_threshold, reirl_ref.prox_grad_norm, reirl_ref.reirl = st, pgn, run
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -304,10 +308,21 @@ def count_reirl_candidates():
 # the floor in seconds is max(flops / matmul rate, bytes / copy bandwidth), with both rates measured below.
 
 
-def reirl_flops(n: int, k: int, iters: int, candidates_per_iter: float) -> float:
-    """One REIRL instance, F [N, K]: per iteration the gradient F^T softmax(F theta) (2NK, softmax ~4N, K) and
-    per line-search candidate evaluated: the prox step (5K), F cand (2NK), logsumexp (3N), the test (5K)."""
-    return iters * (2 * n * k + 4 * n + k + candidates_per_iter * (2 * n * k + 3 * n + 10 * k))
+def reirl_flops(n: int, k: int, iters: float, candidates: float) -> float:
+    """REIRL instances against F [N, K] that ran ``iters`` iterations and evaluated ``candidates`` line-search
+    candidates in all (the run's own counts, ``reirl_work``): per iteration the gradient F^T softmax(F y) (2NK,
+    softmax ~4N, K; F y is carried, a combination of F theta and F theta_prev), per candidate the prox step (5K),
+    F cand (2NK), logsumexp (3N), the test (5K)."""
+    return iters * (2 * n * k + 4 * n + k) + candidates * (2 * n * k + 3 * n + 10 * k)
+
+
+def reirl_work(n_iters, ladder_chunks, chunk: int) -> tuple[int, int]:
+    """(iterations, candidates) that REIRL runs made, from their own diagnostics: ``n_iters`` per instance and
+    ``ladder_chunks`` (the mean number of [chunk, K] x [K, N] products per iteration), so chunk x ladder_chunks x
+    n_iters candidates were evaluated (all of a chunk, the one accepted and those after it)."""
+    it = np.asarray(n_iters, np.float64)
+    chunks = np.rint(np.asarray(ladder_chunks, np.float64) * it)  # the exact integer total, from a float32 mean
+    return int(it.sum()), int(chunk * chunks.sum())
 
 
 def reirl_bytes(n: int, k: int, instances: int) -> float:
@@ -343,18 +358,28 @@ def vi_bytes(n_states: int, n_actions: int, goals: int) -> float:
     return 4.0 * (n_states * n_actions + 2 * goals * n_states)
 
 
-def grid_flops(s: config.Settings, n_reps: int, candidates_per_iter: float, n_conditions: int = 3) -> dict:
-    """The grid experiment's floor, by component, for n_reps repetitions (docs/design.md 4.1; shapes from ``s``).
+def grid_work(out: dict, chunk: int) -> dict:
+    """What a grid batch's run made, from its outputs (``experiment.compile_batch``'s ``run()[0]``): REIRL
+    iterations and line-search candidates (``reirl_work``) and value-iteration sweeps, summed over every instance
+    (repetitions x sweep points x conditions x methods), and the number of instances."""
+    iters, cand = reirl_work(out["reirl_iters"], out["reirl_ladder_chunks"], chunk)
+    sweeps = np.asarray(out["vi_sweeps"])
+    return {"reirl_iters": iters, "reirl_candidates": cand, "vi_sweeps": int(sweeps.sum()),
+            "instances": int(np.asarray(out["reirl_iters"]).size)}
 
-    Per repetition and sweep point: one LSCDE CV fit (``lscde_flops``); C x M REIRL instances (``reirl_flops``,
-    with the line-search candidates per iteration that the NumPy reference evaluated); per instance the
-    evaluation: value iteration on the agent grid for vi.n_sweeps sweeps, R_hat = psi theta (2 S K), Q (2 S A),
-    the greedy rollout of H steps from every state (S H) and pointer-doubling policy evaluation (12 doublings,
-    ~3 S each); per condition the mappings of the M x H demonstration samples: eq. 7's weights over b kernels
-    (3 dx + 4 each), the nearest agent state (S (3 dy + 1)) for Proposed and LinearRegression, the kernel table
-    [b, S] (3 dy + 2 each) and one [b] x [b, S] product per sample for Proposed (density), the discounted sum
-    (2 K per sample and method); the sampled trajectories: N x H steps, and the demonstrations, of a categorical
-    over A actions (~5 A flops a step).
+
+def grid_flops(s: config.Settings, n_reps: int, work: dict, n_conditions: int = 3) -> dict:
+    """The grid experiment's floor, by component, for n_reps repetitions (docs/design.md 4.1; shapes from ``s``,
+    the counts of the loops from ``work``, what the run made: ``grid_work``).
+
+    Per repetition and sweep point: one LSCDE CV fit (``lscde_flops``); C x M REIRL instances (``reirl_flops`` with
+    the iterations and candidates the run made); per instance the evaluation: value iteration on the agent grid for
+    the sweeps it ran, R_hat = psi theta (2 S K), Q (2 S A), the greedy rollout of H steps from every state (S H) and
+    pointer-doubling policy evaluation (12 doublings, ~3 S each); per condition the mappings of the M x H
+    demonstration samples: eq. 7's weights over b kernels (3 dx + 4 each), the nearest agent state (S (3 dy + 1))
+    for Proposed and LinearRegression, the kernel table [b, S] (3 dy + 2 each) and one [b] x [b, S] product per
+    sample for Proposed (density), the discounted sum (2 K per sample and method); the sampled trajectories:
+    N x H steps, and the demonstrations, of a categorical over A actions (~5 A flops a step).
     """
     d = s.domain
     methods = s.experiment.methods
@@ -365,13 +390,13 @@ def grid_flops(s: config.Settings, n_reps: int, candidates_per_iter: float, n_co
     sweep = experiment.sweep_values(s)
     k = n_agent  # onehot features
     instances = n_conditions * len(methods)
+    if work["instances"] != n_reps * len(sweep) * instances:
+        raise ValueError(f"grid_flops: {work['instances']} REIRL instances in the run's outputs, expected "
+                         f"{n_reps} x {len(sweep)} x {instances}")
     lc = s.lscde
     lscde_f = sum(lscde_flops(n, min(lc.n_kernels, n), dx, dy, len(lc.sigma_grid), lc.n_folds, len(lc.lambda_grid))
                   for n in sweep)
-    reirl_f = len(sweep) * instances * reirl_flops(s.reirl.n_samples, k, s.reirl.n_iters, candidates_per_iter)
-    evaluate = vi_flops(n_agent, a_agent, s.vi.n_sweeps) + 2 * n_agent * k + 2 * n_agent * a_agent
-    evaluate += n_agent * d.horizon + 12 * 3 * n_agent
-    evaluate_f = len(sweep) * instances * evaluate
+    evaluate = 2 * n_agent * k + 2 * n_agent * a_agent + n_agent * d.horizon + 12 * 3 * n_agent
     samples = d.n_demos * d.horizon
     mapping_f = 0.0
     for n in sweep:
@@ -385,9 +410,11 @@ def grid_flops(s: config.Settings, n_reps: int, candidates_per_iter: float, n_co
             per_condition += samples * (2 * dx * dy + n_agent * (3 * dy + 1) + 2 * k)
         mapping_f += n_conditions * per_condition
     sampling_f = 5 * d.horizon * (s.reirl.n_samples * a_agent + n_conditions * d.n_demos * (a_expert + 2 * a_agent))
-    per_rep = {"lscde": lscde_f, "reirl": reirl_f, "evaluate": evaluate_f, "mapping": mapping_f,
-               "sampling": sampling_f}
-    return {name: n_reps * v for name, v in per_rep.items()}
+    per_rep = {"lscde": lscde_f, "mapping": mapping_f, "sampling": sampling_f}
+    out = {name: n_reps * v for name, v in per_rep.items()}
+    out["reirl"] = reirl_flops(s.reirl.n_samples, k, work["reirl_iters"], work["reirl_candidates"])
+    out["evaluate"] = vi_flops(n_agent, a_agent, work["vi_sweeps"]) + work["instances"] * evaluate
+    return {name: out[name] for name in ("lscde", "reirl", "evaluate", "mapping", "sampling")}
 
 
 def floor_seconds(flops: float, nbytes: float, rates: dict) -> float:
@@ -545,9 +572,9 @@ def bench_grid(b: Bench) -> None:
     t = alternate(fns, plan.runs, warmup=warm)
     batch_s = med(t["batch"])
     per_rep = batch_s / n_reps
-    chunks = float(np.mean(np.asarray(last["out"][0]["reirl_ladder_chunks"])))
+    work = grid_work(last["out"][0], s.reirl.ladder_chunk)  # what the last timed run made
     b.shared.update(grid_batch_s=batch_s, grid_one=one, grid_batch_runs=t["batch"],
-                    floor_grid=(s, n_reps, batch_s, cand, chunks))
+                    floor_grid=(s, n_reps, batch_s, cand, work))
     C, M = len(goals), len(s.experiment.methods)
     b.add("grid_batch_s", batch_s, runs=plan.runs,
           what=f"the grid experiment as ONE jitted batch: {C} conditions x {M} methods x {n_reps} repetitions",
@@ -813,8 +840,9 @@ def bench_vi(b: Bench) -> None:
     r32 = r64.astype(np.float32)
     ns_j, r_j, R_j, g_j = jnp.asarray(next_state), jnp.asarray(r32), jnp.asarray(R20), jnp.float32(gamma)
 
-    def vi(ns, r, g):
-        return mdp.value_iteration(ns, r, g, n_sweeps)
+    def vi(ns, r, g):  # tol 0: the sweeps stop early only at an exact float32 fixed point (counted for the floor)
+        out = mdp.solve_values(ns, r, g, n_sweeps, 0.0)
+        return out.values, out.residual, out.sweeps
 
     ours1 = jax.jit(vi).lower(ns_j, r_j, g_j).compile()
     ours20 = jax.jit(jax.vmap(vi, in_axes=(None, 0, None))).lower(ns_j, R_j, g_j).compile()
@@ -830,13 +858,17 @@ def bench_vi(b: Bench) -> None:
                    "ours20": lambda: ours20(ns_j, R_j, g_j), "np20": lambda: numpy_vi(R20)}, plan.runs)
     what = f"value iteration on the {'x'.join(map(str, shape))} grid ({S} states x {A} actions, gamma {gamma}), " \
            f"{n_sweeps} sweeps (= first sweep with max|dV| < 1e-6 in float64, found once, then fixed)"
+    swept = np.asarray(ours20(ns_j, R_j, g_j)[2])  # the sweeps each goal ran (its own count)
+    ran = (f"; jaxal ran {swept.min()}-{swept.max()} sweeps (tol 0 stops only at an exact float32 fixed point), "
+           f"NumPy all {n_sweeps}")
     b.add("vi1_vs_numpy", med(t["ours1"]), "vectorised NumPy (float32, same sweeps)", med(t["np1"]), runs=plan.runs,
-          what=what + ", one goal", note="jit(mdp.value_iteration)")
+          what=what + ", one goal", note=f"jit(mdp.solve_values), {int(ours1(ns_j, r_j, g_j)[2])} sweeps")
     b.add("vi20_vs_numpy", med(t["ours20"]), "vectorised NumPy over [goals, S] (float32)", med(t["np20"]),
-          runs=plan.runs, what=what + f", {len(goals)} goals", note="jit(vmap(mdp.value_iteration))")
+          runs=plan.runs, what=what + f", {len(goals)} goals", note="jit(vmap(mdp.solve_values))" + ran)
     b.add("vi20_s", med(t["ours20"]), runs=plan.runs, what=what + f", {len(goals)} goals (vmap)")
     b.shared["vi"] = dict(S=S, A=A, n_sweeps=n_sweeps, goals=len(goals), seconds=med(t["ours20"]),
-                          compiled=ours20)
+                          compiled=ours20, sweeps=int(swept.sum()), sweeps_min=int(swept.min()),
+                          sweeps_max=int(swept.max()))
 
     # pymdptoolbox: sparse P[a] (S x S) and R[S, A]; its constructor is slow, so it is timed once.
     P = [sp.csr_matrix((np.ones(S), (np.arange(S), next_state[:, a])), shape=(S, S)) for a in range(A)]
@@ -983,7 +1015,7 @@ def bench_reirl(b: Bench) -> None:
 
     def solve(f, F, e, t0):
         res = reirl.reirl(f, F, reirl.REIRLHyper(e, t0), reirl.REIRLStatic(T, bt, chunk))
-        return res.theta, res.ladder_chunks
+        return res.theta, res.ladder_chunks, res.n_iters
 
     ours = jax.jit(jax.vmap(solve, in_axes=(0, None, None, None))).lower(f32, F32, eps, step).compile()
 
@@ -994,20 +1026,26 @@ def bench_reirl(b: Bench) -> None:
         theta_np = numpy_loop()  # NumPy's warm-up, counting the line-search candidates
     cand = counts["candidates"] / max(counts["iterations"], 1)
     t = alternate({"ours": lambda: ours(f32, F32, eps, step), "numpy": lambda: (numpy_loop(), None)[1]}, plan.runs)
-    theta, chunks = ours(f32, F32, eps, step)
+    theta, chunks, iters = ours(f32, F32, eps, step)
+    iters_total, cand_total = reirl_work(iters, chunks, chunk)
+    iters = np.asarray(iters)
     theta, chunks = np.asarray(theta, np.float64), float(np.mean(np.asarray(chunks)))
-    ours_cand = f" (jaxal: {chunks:.2f} chunks of {chunk} candidates per iteration)"
+    ours_cand = (f"; jaxal ran {iters.tolist()} iterations (cap {T}) with {chunks:.2f} chunks of {chunk} candidates "
+                 "per iteration")
     same_argmax = int(np.sum(np.argmax(theta, axis=1) == np.argmax(theta_np, axis=1)))
     rel = float(np.max(np.abs(theta - theta_np)) / max(np.max(np.abs(theta_np)), 1e-30))
     b.add("reirl_vs_numpy", med(t["ours"]), f"tests/reference/reirl_ref.reirl (float64) in a loop x {len(f64)}",
           med(t["numpy"]), runs=plan.runs,
           what=f"REIRL, {len(f64)} instances of one repetition (3 goals x {', '.join(REIRL_METHODS)}), F [{N}, {K}] "
                f"one-hot counts, {T} iterations (vmap over the instances)",
-          note=f"NumPy evaluated {cand:.2f} line-search candidates per iteration{ours_cand}; argmax theta equal in "
-               f"{same_argmax}/{len(f64)}, max|dtheta| / max|theta| = {rel:.2g}", candidates_per_iter=cand)
-    flops = len(f64) * reirl_flops(N, K, T, cand)
-    b.shared["floor_reirl"] = (med(t["ours"]), flops, reirl_bytes(N, K, len(f64)), xla_flops(ours), cand, T,
-                               ours_cand)
+          note=f"NumPy (plain proximal gradient, {counts['iterations'] // max(counts['instances'], 1)} iterations "
+               f"an instance) evaluated {cand:.2f} line-search candidates per iteration{ours_cand}; argmax theta "
+               f"equal in {same_argmax}/{len(f64)}, max|dtheta| / max|theta| = {rel:.2g}", candidates_per_iter=cand,
+          iters=iters.tolist())
+    work = {"reirl_iters": iters_total, "reirl_candidates": cand_total, "instances": len(f64),
+            "iters_min": int(iters.min()), "iters_max": int(iters.max()), "chunk": chunk}
+    flops = reirl_flops(N, K, iters_total, cand_total)
+    b.shared["floor_reirl"] = (med(t["ours"]), flops, reirl_bytes(N, K, len(f64)), xla_flops(ours), work)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -1244,17 +1282,20 @@ def plot_scaling(data: dict, path: str) -> None:
 def bench_floors(b: Bench, rates: dict) -> None:
     pending = b.shared.get("floor_grid")
     if pending is not None:
-        s, n_reps, batch_s, cand, chunks = pending
-        parts = grid_flops(s, n_reps, cand)
+        s, n_reps, batch_s, cand, work = pending
+        parts = grid_flops(s, n_reps, work)
         flops = sum(parts.values())
         nbytes = 4.0 * n_reps * 3 * len(s.experiment.methods) * int(np.prod(s.domain.agent_shape)) * 2  # theta out
         floor = floor_seconds(flops, nbytes, rates)
         share = ", ".join(f"{k} {v / flops:.0%}" for k, v in parts.items() if v > 0)
+        n = work["instances"]
         b.add("floor_grid_batch", batch_s, FLOOR, floor, ratio=batch_s / floor, runs=len(b.shared["grid_batch_runs"]),
               what="grid batch (grid_batch_s) against its floor",
-              note=f"{flops:.3g} flops ({share}; REIRL with {cand:.2f} candidates per iteration as NumPy needed"
-                   + f", jaxal evaluated {chunks:.2f} chunks of {s.reirl.ladder_chunk} candidates), "
-                   f"{nbytes:.3g} bytes; ratio = achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts)
+              note=f"{flops:.3g} flops ({share}; counted from what the run made: {n} REIRL instances, "
+                   f"{work['reirl_iters'] / n:.1f} iterations and {work['reirl_candidates'] / n:.1f} line-search "
+                   f"candidates each on average (chunks of {s.reirl.ladder_chunk}; NumPy needed {cand:.2f} per "
+                   f"iteration), {work['vi_sweeps'] / n:.1f} value-iteration sweeps each), {nbytes:.3g} bytes; ratio "
+                   "= achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts, counted=work)
     elif "grid" in b.groups:
         b.skip("floor_grid_batch", "no grid row")
     for key, row, what, counted in (
@@ -1273,23 +1314,28 @@ def bench_floors(b: Bench, rates: dict) -> None:
               note=f"{flops:.3g} flops ({counted}), {nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops, LAPACK calls "
                    "(eigh, Cholesky) not included; ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
     if "floor_reirl" in b.shared:
-        seconds, flops, nbytes, xla, cand, T, ours_cand = b.shared["floor_reirl"]
+        seconds, flops, nbytes, xla, work = b.shared["floor_reirl"]
         floor = floor_seconds(flops, nbytes, rates)
+        n = work["instances"]
         b.add("floor_reirl", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
-              what="REIRL, 9 instances (reirl_vs_numpy) against its floor",
-              note=f"{flops:.3g} flops ({T} iterations x (1 gradient + {cand:.2f} candidates{ours_cand}) x 2NK per "
-                   "instance), "
-                   f"{nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops (each loop body once); ratio = achieved / floor",
-              flops=flops, bytes=nbytes, xla_flops=xla)
+              what=f"REIRL, {n} instances (reirl_vs_numpy) against its floor",
+              note=f"{flops:.3g} flops (counted from what the run made: {work['reirl_iters']} iterations in all "
+                   f"({work['iters_min']}-{work['iters_max']} an instance) x 1 gradient, and "
+                   f"{work['reirl_candidates']} line-search candidates evaluated ({work['chunk']} per product), "
+                   f"2NK each), {nbytes:.3g} bytes; XLA counts {_fmt(xla)} flops (each loop body once); ratio = "
+                   "achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla, counted=work)
     if "vi" in b.shared:
         v = b.shared["vi"]
-        flops = v["goals"] * vi_flops(v["S"], v["A"], v["n_sweeps"])
+        flops = vi_flops(v["S"], v["A"], v["sweeps"])
         nbytes = vi_bytes(v["S"], v["A"], v["goals"])
         floor = floor_seconds(flops, nbytes, rates)
         b.add("floor_vi20", v["seconds"], FLOOR, floor, ratio=v["seconds"] / floor, runs=b.plan.runs,
               what=f"value iteration, {v['goals']} goals (vi20_s) against its floor",
-              note=f"{flops:.3g} flops, {nbytes:.3g} bytes (the gathers cannot run at the matmul rate: this floor "
-                   "is far below what a gather-max can reach); ratio = achieved / floor", flops=flops, bytes=nbytes)
+              note=f"{flops:.3g} flops (counted from what the run made: {v['sweeps']} sweeps in all, "
+                   f"{v['sweeps_min']}-{v['sweeps_max']} a goal, cap {v['n_sweeps']}), {nbytes:.3g} bytes (the "
+                   "gathers cannot run at the matmul rate: this floor is far below what a gather-max can reach); "
+                   "ratio = achieved / floor", flops=flops, bytes=nbytes,
+              counted={"vi_sweeps": v["sweeps"], "goals": v["goals"], "cap": v["n_sweeps"]})
 
 
 # ---------------------------------------------------------------------------------------------------------

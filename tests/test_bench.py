@@ -38,9 +38,34 @@ def test_bench__tiny_run_writes_the_schema(tmp_path):
         assert rows[rid]["vs"] is None and rows[rid]["ratio"] is None
     floors = [r for r in data["rows"] if r["id"].startswith("floor_")]
     assert floors
-    for r in floors:  # ratio = achieved / floor
+    for r in floors:  # ratio = achieved / floor, and nothing runs faster than the machine's limit
         assert math.isclose(r["ratio"], r["seconds"] / r["vs_seconds"], rel_tol=1e-9)
+        assert r["ratio"] >= 1, (r["id"], r["ratio"], r["note"])
+    _assert_floors_count_the_run(rows)
     md = (out / "latest.md").read_text()
     assert "| id | seconds | vs | vs seconds | ratio | runs |" in md
     assert data["machine"]["cpu"] in md
     assert (out / "scaling.png").stat().st_size > 0
+
+
+def _assert_floors_count_the_run(rows):
+    """The floor rows count the iterations, candidates and sweeps the run made (its own diagnostics), not the caps:
+    the tiny bench runs REIRL with its default cap, which its stopping rules end well before."""
+    s = bench.grid_settings(bench.TINY)
+    cap, n_samples, chunk = s.reirl.n_iters, s.reirl.n_samples, s.reirl.ladder_chunk
+    n_features = int(math.prod(s.domain.agent_shape))  # one-hot
+    ran = rows["reirl_vs_numpy"]["iters"]
+    got = rows["floor_reirl"]["counted"]
+    assert got["reirl_iters"] == sum(ran) < cap * len(ran), (got, ran)
+    assert got["reirl_iters"] <= got["reirl_candidates"] <= chunk * (s.reirl.max_backtracks // chunk + 1) * sum(ran)
+    flops = bench.reirl_flops(n_samples, n_features, got["reirl_iters"], got["reirl_candidates"])
+    assert math.isclose(rows["floor_reirl"]["flops"], flops, rel_tol=1e-12)
+    grid = rows["floor_grid_batch"]["counted"]
+    assert grid["instances"] == bench.TINY.n_reps * len(s.domain.goals) * len(bench.TINY.methods)
+    assert grid["instances"] <= grid["reirl_iters"] < cap * grid["instances"], grid
+    assert grid["instances"] <= grid["vi_sweeps"] <= s.vi.n_sweeps * grid["instances"], grid
+    assert math.isclose(rows["floor_grid_batch"]["flops_parts"]["reirl"],
+                        bench.reirl_flops(n_samples, n_features, grid["reirl_iters"], grid["reirl_candidates"]),
+                        rel_tol=1e-12)
+    vi = rows["floor_vi20"]["counted"]
+    assert vi["goals"] <= vi["vi_sweeps"] <= vi["goals"] * vi["cap"], vi
