@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint bench reproduce mutate clean
+.PHONY: install run test lint bench bench-peers reproduce mutate clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,20 @@ lint: $(STAMP)
 BENCH_ARGS ?=
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.bench $(BENCH_ARGS)
+
+# The rows against peer libraries (group `peers`: mce_vs_imitation, imitation 1.0.1's MCE IRL on torch, CPU;
+# docs/bench.md 4b), which `make bench` skips: their Python is its own virtualenv, .venv-peers/ (git-ignored, about
+# 1.7 GB), built once from the pinned benchmarks/requirements-peers.txt; outputs go to bench/peers/.
+PEERS_VENV := .venv-peers
+PEERS_STAMP := $(PEERS_VENV)/.installed
+$(PEERS_STAMP): benchmarks/requirements-peers.txt
+	test -x $(PEERS_VENV)/bin/python || $(PYTHON) -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/python -m pip install -q -r benchmarks/requirements-peers.txt
+	touch $(PEERS_STAMP)
+
+bench-peers: $(STAMP) $(PEERS_STAMP)
+	JAXAL_IMITATION_PYTHON=$(abspath $(PEERS_VENV))/bin/python $(BIN)/python -m benchmarks.bench --only peers \
+		--out bench/peers $(BENCH_ARGS)
 
 reproduce: $(STAMP)
 	$(BIN)/python -m jaxal.reproduce

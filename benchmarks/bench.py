@@ -6,7 +6,7 @@ not of the installed package); the outputs go under the current directory, or ``
     python -m benchmarks.bench                 # the full bench (paper settings), a few minutes on 2 idle cores
     python -m benchmarks.bench --quick         # fewer repetitions and runs, the paper's shapes: a smoke check
     python -m benchmarks.bench --tiny          # tiny loops and counts (tests/test_bench.py); numbers mean nothing
-    python -m benchmarks.bench --only vi,reirl # a subset of the groups: grid cold table3 vi lscde reirl scaling
+    python -m benchmarks.bench --only vi,reirl # a subset of the groups (GROUPS below)
     python -m benchmarks.bench --out DIR       # where latest.json, latest.md and scaling.png go (default bench/)
 
 Every row that compares two things measures both in this run, after one warm-up call of each, ALTERNATING
@@ -61,7 +61,7 @@ from tests.reference import grid_ref, lscde_ref, reirl_ref  # noqa: E402
 # The checkout this file lives in (benchmarks/ is not installed): git revision, cwd of the CLI subprocesses.
 REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-GROUPS = ("grid", "cold", "table3", "vi", "lscde", "reirl", "mce", "scaling", "converged")
+GROUPS = ("grid", "cold", "table3", "vi", "lscde", "reirl", "mce", "peers", "scaling", "converged")
 REQUIRED_IDS = ("grid_batch_vs_loop", "grid_batch_vs_numpy", "grid_cold_s", "vi20_s", "lscde20_vs_numpy",
                 "reirl_vs_numpy", "floor_grid_batch", "floor_lscde20", "floor_reirl")
 ROW_KEYS = ("id", "seconds", "vs", "vs_seconds", "ratio")
@@ -1056,7 +1056,7 @@ PEER_ITERS = 100  # a fixed iteration count for both sides of mce_vs_imitation (
 
 
 def bench_mce(b: Bench) -> None:
-    """Rows ``mce_instance``, ``mce_batch_vs_reirl`` and ``mce_vs_imitation`` (the grid's 15 x 15 agent MDP)."""
+    """Rows ``mce_instance`` and ``mce_batch_vs_reirl`` (the grid's 15 x 15 agent MDP)."""
     plan = b.plan
     s, F64, f64 = _grid_reirl_instances(b)
     f32, F32 = jnp.asarray(f64, jnp.float32), jnp.asarray(F64, jnp.float32)
@@ -1091,7 +1091,13 @@ def bench_mce(b: Bench) -> None:
                "trajectories; each until converged",
           note=f"MCE iterations {np.asarray(rm.n_iters).tolist()}, REIRL {np.asarray(rr.n_iters).tolist()}; argmax "
                f"R_hat equal in {agree}/{len(f64)}")
-    _mce_vs_imitation(b, ns, np.asarray(f32[3], np.float64), s)
+
+
+def bench_peers(b: Bench) -> None:
+    """The rows against peer libraries (``make bench-peers`` builds their Python): ``mce_vs_imitation``."""
+    s, _, f64 = _grid_reirl_instances(b)
+    ns, _, _ = mdp.grid_next_state(tuple(s.domain.agent_shape))
+    _mce_vs_imitation(b, ns, np.asarray(np.asarray(f64[3], np.float32), np.float64), s)
 
 
 def _mce_vs_imitation(b: Bench, ns: np.ndarray, f_hat: np.ndarray, s: config.Settings) -> None:
@@ -1102,7 +1108,8 @@ def _mce_vs_imitation(b: Bench, ns: np.ndarray, f_hat: np.ndarray, s: config.Set
             f"H = {s.domain.horizon}, gamma = {s.reirl.gamma:g}, the same demonstration occupancy (Optimal, goal "
             f"{PAPER_GOALS[1]})")
     if not peer:
-        b.skip("mce_vs_imitation", f"{IMITATION_PYTHON_ENV} is not set (a Python with imitation and torch)", what)
+        b.skip("mce_vs_imitation", f"{IMITATION_PYTHON_ENV} is not set (a Python with imitation and torch: "
+                                   "`make bench-peers` builds one and runs this row)", what)
         return
     H, gamma, lr = s.domain.horizon, float(s.reirl.gamma), float(s.irl.mce_learning_rate)
     S, A = ns.shape
@@ -1411,6 +1418,8 @@ def run(plan: Plan, out_dir: str, groups: tuple = GROUPS) -> dict:
             bench_reirl(b)
         elif group == "mce":
             bench_mce(b)
+        elif group == "peers":
+            bench_peers(b)
         elif group == "scaling":
             scaling = bench_scaling(b)
         elif group == "converged":
