@@ -1080,7 +1080,7 @@ def bench_mce(b: Bench) -> None:
     it1 = int(r1.n_iters)
     b.add("mce_instance", med(t["one"]), runs=plan.runs,
           what=f"MCE IRL, one instance (Proposed, goal {PAPER_GOALS[0]}): {ns.shape[0]} states, {ns.shape[1]} actions, "
-               f"H = {H}, until converged (sgd, l1 eps = {s.reirl.epsilon:g})",
+               f"H = {H}, until converged ({s.irl.mce_optimizer}, l1 eps = {s.reirl.epsilon:g})",
           note=f"{it1} iterations, {1e3 * med(t['one']) / max(it1, 1):.3g} ms per iteration",
           iters=it1)
     agree = int(np.sum(np.argmax(np.asarray(rm.theta), 1) == np.argmax(np.asarray(rr.theta), 1)))
@@ -1089,8 +1089,15 @@ def bench_mce(b: Bench) -> None:
           what=f"the reward stage of one grid repetition: {len(f64)} instances (3 goals x "
                f"{', '.join(REIRL_METHODS)}), MCE against the model, REIRL against {F32.shape[0]} sampled "
                "trajectories; each until converged",
-          note=f"MCE iterations {np.asarray(rm.n_iters).tolist()}, REIRL {np.asarray(rr.n_iters).tolist()}; argmax "
-               f"R_hat equal in {agree}/{len(f64)}")
+          note=f"MCE iterations {np.asarray(rm.n_iters).tolist()} (stopped by {_reasons(rm.stop_reason)}), REIRL "
+               f"{np.asarray(rr.n_iters).tolist()} ({_reasons(rr.stop_reason)}); argmax R_hat equal in "
+               f"{agree}/{len(f64)}", mce_iters=np.asarray(rm.n_iters).tolist(),
+          reirl_iters=np.asarray(rr.n_iters).tolist())
+
+
+def _reasons(stop_reason) -> dict:
+    why = np.asarray(stop_reason).ravel()
+    return {n: int(np.sum(why == i)) for i, n in enumerate(reirl.STOP_REASONS) if np.any(why == i)}
 
 
 def bench_peers(b: Bench) -> None:

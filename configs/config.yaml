@@ -38,7 +38,8 @@ irl:
   mce_n_iters: 1000         # cap on MCE IRL's iterations
   mce_tol: 1.0e-3           # stop when the proximal-gradient norm <= tol |f_hat|
   mce_learning_rate: 0.3    # the optimiser's step
-  mce_optimizer: sgd        # sgd (exact proximal gradient with the l1 term) | adam
+  mce_optimizer: fista      # fista (accelerated proximal gradient) | sgd (proximal gradient) | adam
+  mce_direction_tol: 1.0e-3 # stop when theta / |theta| moved <= this over 25 iterations (an unbounded dual); 0: off
   mce_penalty: l1           # l1: reirl.epsilon |theta|_1 (REIRL's margin) | l2: reirl.epsilon |theta|^2 / 2 | none
 mapping:
   expectation: mean         # mean: psi(E[y|x]) (Algorithm 1) | density: E_{p(y|x)} psi(y)

@@ -177,7 +177,11 @@ class IRLSettings:
     mce_learning_rate: float = rules.field(
         0.3, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE) and v > 0, f"a step in (0, {FLOAT32_SAFE:g}]")
     )
-    mce_optimizer: str = rules.field("sgd", rules.one_of(MCE_OPTIMIZERS))
+    mce_optimizer: str = rules.field("fista", rules.one_of(MCE_OPTIMIZERS))
+    # stop where theta / |theta| moved at most this over 25 iterations (an unbounded dual's ray); 0: off
+    mce_direction_tol: float = rules.field(
+        1e-3, rules.Rule(lambda v: rules.real_in(v, 0.0, 1.0), "a tolerance in [0, 1] (0 switches the rule off)")
+    )
     # eps |theta|_1 with eps = reirl.epsilon (REIRL's margin), eps |theta|^2 / 2, or none
     mce_penalty: str = rules.field("l1", rules.one_of(MCE_PENALTIES))
 

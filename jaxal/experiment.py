@@ -95,7 +95,7 @@ def row_methods(s: Settings) -> tuple[str, ...]:
 def mce_settings(s: Settings, horizon: int) -> mce.MCEStatic:
     """The static settings of MCE IRL for trajectories of ``horizon`` states."""
     i = s.irl
-    return mce.MCEStatic(horizon, i.mce_n_iters, i.mce_tol, i.mce_optimizer, i.mce_penalty)
+    return mce.MCEStatic(horizon, i.mce_n_iters, i.mce_tol, i.mce_optimizer, i.mce_penalty, i.mce_direction_tol)
 
 
 def check_solvers(domain: Domain, s: Settings) -> None:

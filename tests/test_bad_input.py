@@ -178,6 +178,7 @@ LOAD_CASES = [
     (G, {"irl.mce_tol": 0.0}, "irl.mce_tol"),
     (G, {"irl.mce_learning_rate": 0.0}, "irl.mce_learning_rate"),
     (G, {"irl.mce_optimizer": "lbfgs"}, "irl.mce_optimizer"),
+    (G, {"irl.mce_direction_tol": -1e-3}, "irl.mce_direction_tol"),
     (G, {"irl.mce_penalty": "l3"}, "irl.mce_penalty"),
     (G, {"mapping.expectation": "mode"}, "mapping.expectation"),
     (G, {"mapping.typo": 1}, "mapping.typo"),

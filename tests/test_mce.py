@@ -65,16 +65,29 @@ def ref_expected_features(nxt, prob, psi, d0, theta, gamma, H):
     return total @ feats, V
 
 
-def ref_mce_irl(nxt, prob, psi, d0, f_hat, gamma, H, eps, lr, n_iters, tol):
-    """Proximal gradient ascent (optax.sgd + soft thresholding), the kernel's loop written out."""
+def ref_mce_irl(nxt, prob, psi, d0, f_hat, gamma, H, eps, lr, n_iters, tol, fista=False, direction_tol=0.0,
+                window=mce.WINDOW):
+    """Proximal gradient ascent (optax.sgd + soft thresholding) or FISTA without restart, with the gradient and
+    direction stopping rules: the kernel's loop written out."""
     theta = np.zeros_like(f_hat)
+    theta_prev, m, u_window = theta.copy(), 1.0, theta.copy()
     soft = lambda z, t: np.sign(z) * np.maximum(np.abs(z) - t, 0.0)  # noqa: E731
     for it in range(n_iters):
-        g = f_hat - ref_expected_features(nxt, prob, psi, d0, theta, gamma, H)[0]
-        G = np.linalg.norm(soft(theta + lr * g, lr * eps) - theta) / lr
+        if fista:
+            m_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * m * m))
+            y, m = theta + (m - 1.0) / m_next * (theta - theta_prev), m_next
+        else:
+            y = theta
+        g = f_hat - ref_expected_features(nxt, prob, psi, d0, y, gamma, H)[0]
+        G = np.linalg.norm(soft(y + lr * g, lr * eps) - y) / lr
         if G <= tol * np.linalg.norm(f_hat):
             return theta, it, mce.STOP_GRADIENT
-        theta = soft(theta + lr * g, lr * eps)
+        theta_prev, theta = theta, soft(y + lr * g, lr * eps)
+        u = theta / np.linalg.norm(theta)
+        if (it + 1) % window == 0:
+            if direction_tol > 0 and it + 1 >= 2 * window and np.linalg.norm(u - u_window) <= direction_tol:
+                return theta, it + 1, mce.STOP_DIRECTION
+            u_window = u
     return theta, n_iters, mce.STOP_CAP
 
 
@@ -104,16 +117,39 @@ def test_gradient__is_the_autodiff_gradient_of_the_dual(x64):
                                rtol=1e-6, atol=1e-10)
 
 
+@pytest.mark.parametrize("optimizer", ["sgd", "fista"])
 @pytest.mark.parametrize("eps", [0.0, 0.05])
-def test_mce_irl__matches_reference_loop(x64, eps):
+def test_mce_irl__matches_reference_loop(x64, eps, optimizer):
     nxt, prob, psi, d0 = random_model(3)
     f_hat = ref_expected_features(nxt, prob, psi, d0, np.array([1.0, -0.5, 0.3]), 0.9, 5)[0]
-    want, it, reason = ref_mce_irl(nxt, prob, psi, d0, f_hat, 0.9, 5, eps, 0.1, 300, 1e-4)
+    want, it, reason = ref_mce_irl(nxt, prob, psi, d0, f_hat, 0.9, 5, eps, 0.1, 300, 1e-4, optimizer == "fista")
     penalty = "l1" if eps else "none"
     res = mce.mce_irl(jnp.asarray(f_hat), as_model(nxt, prob, psi, d0), jnp.asarray(0.9),
-                      mce.MCEHyper(jnp.asarray(eps), jnp.asarray(0.1)), mce.MCEStatic(5, 300, 1e-4, "sgd", penalty))
+                      mce.MCEHyper(jnp.asarray(eps), jnp.asarray(0.1)),
+                      mce.MCEStatic(5, 300, 1e-4, optimizer, penalty, 0.0))
     np.testing.assert_allclose(np.asarray(res.theta), want, rtol=1e-6, atol=1e-9)
     assert (int(res.n_iters), int(res.stop_reason)) == (it, reason)
+
+
+@pytest.mark.parametrize("optimizer", ["sgd", "fista"])
+def test_mce_irl__an_unbounded_dual_stops_on_its_direction(x64, optimizer):
+    # f_hat with twice the visits any policy makes (sum_t gamma^t D_t sums to sum_t gamma^t): no theta matches it
+    # within eps, the dual grows without bound along a ray, G stays away from 0; the direction rule ends the run.
+    nxt, prob, psi, d0 = random_model(7, onehot=True)
+    reach = ref_expected_features(nxt, prob, psi, d0, np.linspace(-1.0, 1.0, len(d0)), 0.9, 6)[0]
+    f_hat = 2.0 * reach
+    fista = optimizer == "fista"
+    want, it, reason = ref_mce_irl(nxt, prob, psi, d0, f_hat, 0.9, 6, 0.05, 0.3, 3000, 1e-3, fista, 1e-3)
+    assert reason == mce.STOP_DIRECTION and it < 3000
+    model, hyper = as_model(nxt, prob, psi, d0), mce.MCEHyper(jnp.asarray(0.05), jnp.asarray(0.3))
+    res = mce.mce_irl(jnp.asarray(f_hat), model, jnp.asarray(0.9), hyper,
+                      mce.MCEStatic(6, 3000, 1e-3, optimizer, "l1", 1e-3))
+    assert (int(res.n_iters), int(res.stop_reason)) == (it, reason)
+    np.testing.assert_allclose(np.asarray(res.theta), want, rtol=1e-6, atol=1e-9)
+    off = mce.mce_irl(jnp.asarray(f_hat), model, jnp.asarray(0.9), hyper,
+                      mce.MCEStatic(6, 3000, 1e-3, optimizer, "l1", 0.0))  # the rule off: to the cap
+    assert (int(off.n_iters), int(off.stop_reason)) == (3000, mce.STOP_CAP)
+    assert float(off.grad_norm) > 1e-3 * np.linalg.norm(f_hat)
 
 
 def test_gradient__vanishes_at_the_experts_reward_and_the_solver_finds_it(x64):
@@ -128,7 +164,7 @@ def test_gradient__vanishes_at_the_experts_reward_and_the_solver_finds_it(x64):
     assert float(jnp.max(jnp.linalg.eigvalsh(hess))) < -1e-3
     for opt in mce.OPTIMIZERS:
         res = mce.mce_irl(f_hat, model, gamma, mce.MCEHyper(jnp.asarray(0.0), jnp.asarray(0.1)),
-                          mce.MCEStatic(H, 5000, 1e-8, opt, "none"))
+                          mce.MCEStatic(H, 5000, 1e-8, opt, "none", 0.0))
         assert int(res.stop_reason) == mce.STOP_GRADIENT, opt
         np.testing.assert_allclose(np.asarray(res.theta), np.asarray(theta_star), atol=1e-5)
 
@@ -169,6 +205,8 @@ def test_bad_settings_are_value_errors():
         mce.mce_irl(jnp.zeros(3), model, jnp.float32(0.9), hyper, mce.MCEStatic(3, optimizer="lbfgs"))
     with pytest.raises(ValueError, match="mce_penalty"):
         mce.mce_irl(jnp.zeros(3), model, jnp.float32(0.9), hyper, mce.MCEStatic(3, penalty="l3"))
+    with pytest.raises(ValueError, match="mce_direction_tol"):
+        mce.mce_irl(jnp.zeros(3), model, jnp.float32(0.9), hyper, mce.MCEStatic(3, direction_tol=-1.0))
 
 
 # --- the engine: MCE rows beside REIRL's on the same f_hat ------------------------------------------------------
@@ -211,7 +249,7 @@ def test_engine__mce_on_the_optimal_demonstrations_finds_the_goal(both_solvers):
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, 1, R]
     np.testing.assert_array_equal(loss[:, 4], 0.0)  # Optimal [MCE]
     assert np.all(loss[:, 5] > 0)  # Random [MCE]: a uniform walk's visits point nowhere in particular
-    assert np.all(res.metrics["reirl_stop_reason"][:, 3:] <= mce.STOP_GRADIENT)
+    assert np.all(res.metrics["reirl_stop_reason"][:, 3:] <= mce.STOP_DIRECTION)
 
 
 def test_engine__a_domain_without_a_tabular_model_refuses_mce(both_solvers):

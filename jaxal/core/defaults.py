@@ -26,5 +26,5 @@ LSCDE_SCORES = ("nll", "squared")  # held-out score of the cross-validation
 BANDWIDTHS = ("shared", "per_dim")  # eq. 5's one sigma, or a width per dimension
 SOLVERS = ("reirl", "mce")  # reward estimators (Algorithm 1, line 5): REIRL (sec. III-D), MCE IRL (docs/design.md 3.7)
 SOLVER_SUFFIX = {"reirl": "", "mce": " [MCE]"}  # what a solver's rows add to the method names in the tables
-MCE_OPTIMIZERS = ("sgd", "adam")
+MCE_OPTIMIZERS = ("fista", "sgd", "adam")
 MCE_PENALTIES = ("l1", "l2", "none")

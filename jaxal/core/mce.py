@@ -29,17 +29,20 @@ import optax
 from jaxal.core import defaults
 
 # Why an instance stopped (``MCEResult.stop_reason``): the indices of REIRL's ``reirl.STOP_REASONS`` (cap,
-# gradient), so the engine counts both estimators' stops alike; MCE has no direction rule.
+# gradient, direction), so the engine counts both estimators' stops alike.
 STOP_CAP = 0
 STOP_GRADIENT = 1
+STOP_DIRECTION = 2
 
 OPTIMIZERS = defaults.MCE_OPTIMIZERS
 PENALTIES = defaults.MCE_PENALTIES
 
-# Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.7.
+# Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.7 and docs/bench.md 4b.
 LEARNING_RATE = 0.3
 TOL = 1e-3
 N_ITERS = 1000
+DIRECTION_TOL = 1e-3  # REIRL's: theta / |theta| moved at most this over WINDOW iterations
+WINDOW = 25
 
 
 class TabularModel(NamedTuple):
@@ -68,8 +71,9 @@ class MCEStatic:
     horizon: int  # H, states per trajectory (the horizon of f_hat)
     n_iters: int = N_ITERS  # cap on the optimiser's iterations
     tol: float = TOL  # stop: proximal-gradient norm <= tol |f_hat|
-    optimizer: str = "sgd"  # one of OPTIMIZERS
+    optimizer: str = "fista"  # one of OPTIMIZERS
     penalty: str = "l1"  # eps |theta|_1 (REIRL's margin), eps |theta|^2 / 2, or none
+    direction_tol: float = DIRECTION_TOL  # stop: theta / |theta| moved <= this over WINDOW iterations (0: off)
 
 
 class MCEHyper(NamedTuple):
@@ -88,7 +92,8 @@ class MCEResult(NamedTuple):
     step: jax.Array  # [] the optimiser's learning rate
     nonfinite_steps: jax.Array  # [] int32 iterations whose gradient was not finite (the step was refused)
     n_iters: jax.Array  # [] int32 iterations used
-    stop_reason: jax.Array  # [] int32 index into reirl.STOP_REASONS (cap or gradient)
+    stop_reason: jax.Array  # [] int32 index into reirl.STOP_REASONS (cap, gradient or direction)
+    n_evals: jax.Array  # [] int32 gradient evaluations (one soft value iteration and one forward pass each)
 
 
 def state_reward(model: TabularModel, theta: jax.Array) -> jax.Array:
@@ -158,6 +163,11 @@ def visitation(model: TabularModel, log_pi: jax.Array, gamma: jax.Array) -> jax.
 def soft_visitation(model: TabularModel, reward: jax.Array, gamma: jax.Array, horizon: int) -> jax.Array:
     """``visitation`` of the soft policies of ``reward`` (recomputed per step from the kept values) -> [S]."""
     _, V_next = next_values(model, reward, gamma, horizon)
+    return visitation_from_values(model, reward, V_next, gamma)
+
+
+def visitation_from_values(model: TabularModel, reward: jax.Array, V_next: jax.Array, gamma: jax.Array) -> jax.Array:
+    """The forward pass of ``soft_visitation`` from the values ``next_values`` returned for ``reward`` -> [S]."""
 
     def step(D, v):
         D_next = _push_forward(model, D, policy_from_values(model, reward, v, gamma))
@@ -192,36 +202,58 @@ def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
 def _optimizer(name: str, learning_rate: jax.Array) -> optax.GradientTransformation:
     if name == "adam":
         return optax.adam(learning_rate)
-    if name == "sgd":
+    if name in ("sgd", "fista"):  # "fista" takes its own steps (its optimiser state stays unused)
         return optax.sgd(learning_rate)
     raise ValueError(f"irl.mce_optimizer={name!r} is not one of {OPTIMIZERS}")
 
 
 def mce_irl(f_hat: jax.Array, model: TabularModel, gamma: jax.Array, hyper: MCEHyper,
             static: MCEStatic) -> MCEResult:
-    """Ascend the MCE dual from theta_0 = 0 with an optax optimiser until converged (docs/design.md 3.7).
+    """Ascend the MCE dual from theta_0 = 0 until converged (docs/design.md 3.7, docs/bench.md 4b).
 
-    Each iteration takes the smooth gradient g = f_hat - mu(theta) (minus eps theta for ``penalty="l2"``), an
-    optimiser step on -g, and for ``penalty="l1"`` the proximal map of lr eps |.|_1 (soft thresholding): the
-    same eps |theta|_1 as REIRL's margin, the dual of |f_hat - mu|_inf <= eps. Stops at the first iteration
-    whose proximal-gradient norm G = |theta - prox(theta + lr g)| / lr is at most tol |f_hat| (then theta is
-    kept), or after ``n_iters`` iterations. A non-finite gradient refuses the step and is counted.
+    Each iteration takes the smooth gradient g = f_hat - mu(y) (minus eps y for ``penalty="l2"``) at a point y and a
+    step of the learning rate lr, then for ``penalty="l1"`` the proximal map of lr eps |.|_1 (soft thresholding):
+      * ``"fista"`` (default): accelerated proximal gradient ascent (Beck and Teboulle 2009), y = theta +
+        (m_k - 1) / m_(k+1) (theta - theta_prev), m_(k+1) = (1 + sqrt(1 + 4 m_k^2)) / 2, theta+ = prox(y + lr g).
+        No restart: where the dual is unbounded (below) the momentum is what carries theta along its ray fast
+        enough for the direction to settle within the cap; a gradient restart (O'Donoghue and Candes 2015) stopped
+        it there, and a function-value restart, or a backtracking line search on the dual, needs the dual's rise
+        near the maximum, which float32 cannot resolve (docs/bench.md 4b measures all three);
+      * ``"sgd"`` / ``"adam"``: an optax step on -g at y = theta (exact proximal gradient ascent for sgd).
+    Stops at the first iteration whose proximal-gradient norm G = |prox(y + lr g) - y| / lr is at most tol |f_hat|
+    (then theta is kept), or where, at a multiple of WINDOW iterations from the second on, theta / |theta| moved at
+    most ``direction_tol`` over the window (REIRL's direction rule: where f_hat lies farther than eps outside what
+    the model can reach the dual is unbounded, theta runs along a ray, G stays away from 0, and only the
+    direction, which fixes every quantity the engine computes from R_hat, has a limit; 0 switches the rule off),
+    or after ``n_iters`` iterations. A non-finite gradient refuses the step and is counted.
     """
     if static.penalty not in PENALTIES:
         raise ValueError(f"irl.mce_penalty={static.penalty!r} is not one of {PENALTIES}")
+    if static.optimizer not in OPTIMIZERS:
+        raise ValueError(f"irl.mce_optimizer={static.optimizer!r} is not one of {OPTIMIZERS}")
     if static.horizon < 1:
         raise ValueError(f"horizon={static.horizon} must be >= 1")
+    if not static.direction_tol >= 0:
+        raise ValueError(f"irl.mce_direction_tol={static.direction_tol!r} must be >= 0 (0: off)")
     dtype = f_hat.dtype
+    H = static.horizon
     lr = jnp.asarray(hyper.learning_rate, dtype)
     eps = jnp.asarray(hyper.epsilon, dtype)
     gamma = jnp.asarray(gamma, dtype)
+    fista = static.optimizer == "fista"
     opt = _optimizer(static.optimizer, lr)
     grad_tol = static.tol * jnp.linalg.norm(f_hat)
     l1, l2 = static.penalty == "l1", static.penalty == "l2"
 
     def ascent(theta):
-        g = gradient(f_hat, model, theta, gamma, static.horizon)
+        # One soft value iteration and its forward pass (``gradient`` would run the value iteration twice).
+        reward = state_reward(model, theta)
+        _, V_next = next_values(model, reward, gamma, H)
+        g = f_hat - features_of(model, visitation_from_values(model, reward, V_next, gamma))
         return g - eps * theta if l2 else g
+
+    def prox(z, t):
+        return soft_threshold(z, t * eps) if l1 else z
 
     def mapping_norm(theta, g):
         if not l1:
@@ -231,40 +263,56 @@ def mce_irl(f_hat: jax.Array, model: TabularModel, gamma: jax.Array, hyper: MCEH
     class Carry(NamedTuple):
         it: jax.Array
         theta: jax.Array
+        theta_prev: jax.Array
+        momentum: jax.Array  # FISTA's m_k (1: none)
         opt_state: optax.OptState
+        u_window: jax.Array  # theta / |theta| at the last direction check
         snap: jax.Array
         snap_prev: jax.Array
         nonfinite: jax.Array
-        gnorm: jax.Array
+        evals: jax.Array
         reason: jax.Array  # -1 while running
 
     def iteration(c: Carry) -> Carry:
-        g = ascent(c.theta)
+        if fista:
+            momentum = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * c.momentum * c.momentum))
+            y = c.theta + (c.momentum - 1.0) / momentum * (c.theta - c.theta_prev)
+        else:
+            momentum, y = c.momentum, c.theta
+        g = ascent(y)
         finite = jnp.all(jnp.isfinite(g))
         g = jnp.where(finite, g, 0.0)
-        gnorm = mapping_norm(c.theta, g)
+        gnorm = mapping_norm(y, g)
+        if fista:
+            theta, opt_state = prox(y + lr * g, lr), c.opt_state
+        else:
+            updates, opt_state = opt.update(-g, c.opt_state, c.theta)
+            theta = prox(c.theta + updates, lr)
         converged = finite & (gnorm <= grad_tol)
-        updates, opt_state = opt.update(-g, c.opt_state, c.theta)
-        theta = c.theta + updates
-        if l1:
-            theta = soft_threshold(theta, lr * eps)
         move = finite & ~converged
         theta = jnp.where(move, theta, c.theta)
         opt_state = jax.tree.map(lambda a, b: jnp.where(move, a, b), opt_state, c.opt_state)
-        it = c.it + move.astype(jnp.int32)
-        reason = jnp.where(converged, STOP_GRADIENT, jnp.where(it >= static.n_iters, STOP_CAP, -1))
+        # Momentum restarts only after a refused step (see the docstring: no restart on the dual's value).
+        momentum = jnp.where(move, momentum, jnp.ones_like(momentum))
+        theta_prev = jnp.where(move, c.theta, theta)
         # A refused step counts as an iteration for the cap, so a non-finite gradient cannot loop for ever.
-        it = jnp.where(finite, it, it + 1)
-        reason = jnp.where(~finite & (it >= static.n_iters), STOP_CAP, reason)
+        it = c.it + (move | ~finite).astype(jnp.int32)
+        norm = jnp.linalg.norm(theta)
+        u = theta / jnp.where(norm > 0, norm, 1.0)
+        check = move & ((it % WINDOW) == 0)
+        stalled = check & (c.it >= WINDOW) & (jnp.linalg.norm(u - c.u_window) <= static.direction_tol)
+        stalled = stalled & (static.direction_tol > 0)
+        reason = jnp.where(converged, STOP_GRADIENT,
+                           jnp.where(stalled, STOP_DIRECTION, jnp.where(it >= static.n_iters, STOP_CAP, -1)))
         pow2 = move & ((it & (it - 1)) == 0)
-        return Carry(it, theta, opt_state, jnp.where(pow2, theta, c.snap), jnp.where(pow2, c.snap, c.snap_prev),
-                     c.nonfinite + (~finite).astype(jnp.int32), gnorm, reason.astype(jnp.int32))
+        return Carry(it, theta, theta_prev, momentum, opt_state, jnp.where(check, u, c.u_window),
+                     jnp.where(pow2, theta, c.snap), jnp.where(pow2, c.snap, c.snap_prev),
+                     c.nonfinite + (~finite).astype(jnp.int32), c.evals + 1, reason.astype(jnp.int32))
 
     theta0 = jnp.zeros_like(f_hat)
-    carry0 = Carry(jnp.int32(0), theta0, opt.init(theta0), theta0, theta0, jnp.int32(0),
-                   jnp.asarray(jnp.inf, dtype), jnp.int32(-1))
+    carry0 = Carry(jnp.int32(0), theta0, theta0, jnp.ones((), dtype), opt.init(theta0), theta0, theta0, theta0,
+                   jnp.int32(0), jnp.int32(0), jnp.int32(-1))
     out = jax.lax.while_loop(lambda c: c.reason < 0, iteration, carry0)
-    # The norm at the returned theta (the last iteration measured it before its step).
-    g = ascent(out.theta)
-    grad_norm = mapping_norm(out.theta, g)
-    return MCEResult(out.theta, out.snap_prev, grad_norm, lr, out.nonfinite, out.it, out.reason)
+    # The norm at the returned theta (the last iteration measured it at y, before its step).
+    grad_norm = mapping_norm(out.theta, ascent(out.theta))
+    return MCEResult(out.theta, out.snap_prev, grad_norm, lr, out.nonfinite, out.it, out.reason, out.evals)
