@@ -203,3 +203,19 @@ def mdptoolbox_check(shape=(15, 15), goal=(7, 7), gamma: float = 0.98, n_sweeps:
         shift_span=float(diff.max() - diff.min()),
         toolbox_iters=int(vi.iter),
     )
+
+
+def follow_policy(next_state, policy, starts, n_steps: int) -> np.ndarray:
+    """The states reached after n_steps steps of a deterministic policy [S] from each of starts [...]."""
+    succ = np.asarray(next_state)[np.arange(np.asarray(next_state).shape[0]), np.asarray(policy)]
+    s = np.asarray(starts, dtype=np.int64)
+    for _ in range(int(n_steps)):
+        s = succ[s]
+    return s
+
+
+def argmax_ties(reward, rtol: float) -> np.ndarray:
+    """Boolean [S]: states whose reward lies within rtol max |R| of the maximum (all states for a constant one)."""
+    r = np.asarray(reward, dtype=np.float64)
+    scale = max(float(np.abs(r).max()), 1e-30)
+    return r >= r.max() - rtol * scale
