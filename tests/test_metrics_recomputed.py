@@ -435,12 +435,14 @@ def pendulum_final_ma_below(ctx):
 # ------------------------------------------------------------------------------------------ the table
 
 # A solver diagnostic that the saved arrays cannot reproduce: the test that checks it against a reference.
+LINE_SEARCH = ("tests.test_metrics_recomputed::"
+               "test_metrics__reirl_step_and_ladder_chunks_follow_the_reference_line_search")
 REIRL_ELSEWHERE = {
     "reirl_iters": "tests.test_reirl::test_reirl__stopping_rules_match_reference",
     "reirl_stop_reason": "tests.test_reirl::test_reirl__stopping_rules_match_reference",
     "reirl_grad_norm": "tests.test_reirl::test_reirl__matches_reference",
-    "reirl_step": "tests.test_reirl::test_reirl__matches_reference",
-    "reirl_ladder_chunks": "tests.test_reirl::test_reirl__chunked_line_search_is_the_same_ladder",
+    "reirl_step": LINE_SEARCH,
+    "reirl_ladder_chunks": LINE_SEARCH,
     "reirl_nonfinite_steps": "tests.test_reirl::test_reirl__overflowing_candidates_are_refused_and_counted",
     "lscde_fallbacks": "tests.test_mapping::test_mapping__fallbacks_are_counted_not_nan",
     "argmax_stable": "tests.test_metrics_recomputed::test_metrics__argmax_stable_compares_the_half_way_ties",
@@ -559,6 +561,90 @@ def test_metrics__recomputed_from_the_saved_arrays(runs, domain):
             want, atol = want
         want = np.asarray(want, np.float64)
         assert want.shape == got.shape, (domain, metric, want.shape, got.shape)
-        np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, equal_nan=True, err_msg=f"{domain} {metric}")
+        ok = np.isclose(got, want, rtol=rtol, atol=atol, equal_nan=True)
+        bad = np.argwhere(~ok)
+        assert not bad.size, (domain, metric, [(tuple(i), got[tuple(i)], want[tuple(i)]) for i in bad[:4]])
         checked += 1
     assert checked >= 4, domain
+
+
+# A greedy outcome whose float64 trajectory passes this close (rad) to the upright window's edge could flip with the
+# engine's float32 rounding; such an instance is counted, not compared.
+EDGE_RAD = 1e-4
+
+
+def test_metrics__pendulum_greedy_episode_from_the_saved_actor(runs):
+    """greedy_steps, success_share and starts_success_share: the saved final actor weights rolled out by the float64
+    pendulum reference, from hanging and from each evaluation start."""
+    from jaxal.domains.mc2pendulum.task import eval_start_angles
+
+    ctx = runs["mc2pendulum"]
+    p, g = ctx.domain.params, ctx.s.domain.dpg
+    centres, widths = np.asarray(p.dpg_centres, np.float64), np.asarray(p.dpg_widths, np.float64)
+    starts = eval_start_angles(g.eval_starts).astype(np.float64)
+    compared = borderline = 0
+    for idx in np.ndindex(*ctx.shape):
+        actor = ctx.run.artifacts["dpg_actor_theta"][idx]
+        steps, reached, margin = pendulum_ref.greedy_episode(actor, centres, widths, p.pendulum, 0.0, g.max_steps)
+        outcomes = [pendulum_ref.greedy_episode(actor, centres, widths, p.pendulum, phi, g.max_steps)
+                    for phi in starts]
+        if min([margin] + [o[2] for o in outcomes]) < EDGE_RAD:
+            borderline += 1
+            continue
+        assert ctx.run.metrics["greedy_steps"][idx] == steps, idx
+        assert ctx.run.metrics["success_share"][idx] == float(reached), idx
+        np.testing.assert_allclose(ctx.run.metrics["starts_success_share"][idx], np.mean([o[1] for o in outcomes]),
+                                   rtol=1e-12, err_msg=str(idx))
+        compared += 1
+    assert compared >= 1 and borderline <= compared, (compared, borderline)
+
+
+@pytest.mark.parametrize("domain", DOMAINS)
+def test_metrics__argmax_stable_compares_the_half_way_ties(runs, domain):
+    """argmax_stable is 1 exactly where the states tied for max R_hat under theta and under the half-way iterate
+    theta_half are the same: each domain's evaluate on a saved theta with theta_half = theta / 2 (the same ties),
+    -theta (others), 0 (a constant reward) and both 0, against the ties of the R_hat evaluate returns for each."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxal.core import metrics
+
+    ctx = runs[domain]
+    theta = np.asarray(ctx.run.artifacts["theta_raw"][(0,) * len(ctx.shape)])
+    thetas = np.stack([theta, theta, theta, np.zeros_like(theta)])
+    halves = np.stack([theta / 2, -theta, np.zeros_like(theta), np.zeros_like(theta)])
+    gamma = jnp.asarray(ctx.s.reirl.gamma, theta.dtype)
+    evaluate = jax.jit(jax.vmap(lambda th, h: ctx.domain.evaluate(ctx.domain.params, 0, th, h, gamma)))
+    out, half_out = evaluate(thetas, halves), evaluate(halves, halves)
+    stable = np.asarray(out["argmax_stable"]).astype(bool)
+    for i in range(len(thetas)):
+        ties = mdp_ref.argmax_ties(np.asarray(out["R_hat"][i]), metrics.ARGMAX_RTOL)
+        half_ties = mdp_ref.argmax_ties(np.asarray(half_out["R_hat"][i]), metrics.ARGMAX_RTOL)
+        assert stable[i] == np.array_equal(ties, half_ties), (domain, i)
+    assert stable.tolist() == [True, False, False, True], (domain, stable)  # the cases meant what they say
+
+
+@pytest.mark.parametrize("accelerate", [False, True])
+@pytest.mark.parametrize("chunk", [1, 4])
+def test_metrics__reirl_step_and_ladder_chunks_follow_the_reference_line_search(chunk, accelerate):
+    """reirl_step (the step accepted at the last iteration) and reirl_ladder_chunks (the mean number of candidate
+    chunks evaluated per iteration, ceil(candidates / chunk)) against the float64 reference's line search, in float64
+    on a problem whose curvature makes every iteration backtrack, away from the optimum (where rounding decides)."""
+    import jax
+
+    from jaxal.core import reirl
+    from tests.reference import reirl_ref
+
+    rng = np.random.default_rng(1)
+    F = 10.0 * rng.uniform(0, 3, (60, 6))
+    f_hat = F[:15].mean(0)
+    with jax.enable_x64(True):
+        res = jax.jit(reirl.reirl, static_argnames=("static",))(
+            f_hat, F, reirl.REIRLHyper(0.05, 1.0),
+            static=reirl.REIRLStatic(n_iters=8, max_backtracks=12, ladder_chunk=chunk, accelerate=accelerate,
+                                     until_converged=False))
+        step, chunks = float(res.step), float(res.ladder_chunks)
+    _, info = reirl_ref.reirl(f_hat, F, 0.05, 1.0, 8, 12, return_info=True, accelerate=accelerate)
+    assert info["step"] < 0.1  # it backtracked
+    assert step == info["step"]
+    np.testing.assert_allclose(chunks, np.mean(-(-info["candidates"] // chunk)), rtol=1e-12)

@@ -103,6 +103,7 @@ def reirl(
     u_window = np.zeros_like(theta)
     n_exhausted = 0
     argmax_trace = []
+    candidates = []  # line-search candidates evaluated at each iteration (the accepted one's 1-based index)
     reason, t = "cap", step_size
 
     def g_of(th):
@@ -128,6 +129,7 @@ def reirl(
                 t *= 0.5
         else:
             n_exhausted += 1
+        candidates.append(j + 1)
         gmap = float(np.linalg.norm(cand - y) / t)
         if g_of(cand) < g_of(theta):
             m, theta_prev = 1.0, cand
@@ -155,5 +157,7 @@ def reirl(
         stop_reason=reason,
         n_backtrack_exhausted=n_exhausted,
         argmax_trace=np.asarray(argmax_trace, dtype=np.int64),
+        step=t,  # the step accepted at the last iteration
+        candidates=np.asarray(candidates, dtype=np.int64),
     )
     return theta, info
