@@ -648,3 +648,52 @@ def test_metrics__reirl_step_and_ladder_chunks_follow_the_reference_line_search(
     assert info["step"] < 0.1  # it backtracked
     assert step == info["step"]
     np.testing.assert_allclose(chunks, np.mean(-(-info["candidates"] // chunk)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("domain", DOMAINS)
+def test_metrics__recomputed_on_tied_and_constant_rewards(runs, domain):
+    """The runs' rewards have one argmax state; here each domain's evaluate scores rewards with ties for the
+    maximum (a saved theta with its maximum copied to other states, on the one-hot domains) and a constant one
+    (theta = 0), and the same recomputes as above check every metric it reports: ties are averaged over, a
+    constant reward ties everything."""
+    import types
+
+    import jax
+    import jax.numpy as jnp
+
+    ctx = runs[domain]
+    theta = np.asarray(ctx.run.artifacts["theta_raw"][(0,) * len(ctx.shape)])
+    cases = [np.zeros_like(theta)]
+    if ctx.s.features.kind == "onehot":  # R_hat = theta: copying the maximum ties those states exactly
+        order = np.argsort(theta)[::-1]
+        for n_tied in (2, 5):
+            tied = theta.copy()
+            tied[order[:n_tied]] = theta.max()
+            cases.append(tied)
+    thetas = np.stack(cases)
+    gamma = jnp.asarray(ctx.s.reirl.gamma, theta.dtype)
+    n_cond = ctx.shape[0]
+    evaluate = jax.jit(jax.vmap(jax.vmap(lambda c, th: ctx.domain.evaluate(ctx.domain.params, c, th, th, gamma),
+                                         in_axes=(None, 0)), in_axes=(0, None)))
+    out = {k: np.asarray(v) for k, v in evaluate(jnp.arange(n_cond), thetas).items()}  # [C, cases, ...]
+    shape = (n_cond, 1, 1, len(cases))
+    arrays = {"R_hat": out.pop("R_hat"), "theta_raw": np.broadcast_to(thetas, (n_cond,) + thetas.shape)}
+    if "greedy_policy" in out:
+        arrays["greedy_policy"] = out.pop("greedy_policy")
+    arrays = {k: v.reshape(shape + v.shape[2:]) for k, v in arrays.items()}
+    reported = {k: v.reshape(shape).astype(np.float64) for k, v in out.items()}
+    fake = Ctx(types.SimpleNamespace(artifacts=arrays, metrics=reported), ctx.s, {"batch_shape": list(shape)},
+               ctx.domain)
+    checked = []
+    for metric, got in reported.items():
+        check = CHECKS[domain][metric]
+        if not callable(check):
+            continue
+        want, (rtol, atol) = check(fake), TOLERANCE.get(metric, (0.0, 0.0))
+        if isinstance(want, tuple):
+            want, atol = want
+        ok = np.isclose(got, np.asarray(want, np.float64), rtol=rtol, atol=atol, equal_nan=True)
+        assert ok.all(), (domain, metric, got.ravel(), np.asarray(want).ravel())
+        checked.append(metric)
+    assert "constant_reward" in checked and np.all(reported["constant_reward"][..., 0] == 1), domain
+    assert np.all(reported["constant_reward"][..., 1:] == 0), domain
