@@ -551,21 +551,22 @@ def test_metrics__each_pointer_names_a_test_that_checks_the_metric():
 @pytest.mark.parametrize("domain", DOMAINS)
 def test_metrics__recomputed_from_the_saved_arrays(runs, domain):
     ctx = runs[domain]
-    checked = 0
-    for metric, check in CHECKS[domain].items():
-        if not callable(check):
-            continue
-        want, got = check(ctx), ctx.run.metrics[metric]
-        rtol, atol = TOLERANCE.get(metric, (0.0, 0.0))
-        if isinstance(want, tuple):  # (value, a tolerance per instance that the recompute derived)
-            want, atol = want
-        want = np.asarray(want, np.float64)
-        assert want.shape == got.shape, (domain, metric, want.shape, got.shape)
-        ok = np.isclose(got, want, rtol=rtol, atol=atol, equal_nan=True)
-        bad = np.argwhere(~ok)
-        assert not bad.size, (domain, metric, [(tuple(i), got[tuple(i)], want[tuple(i)]) for i in bad[:4]])
-        checked += 1
-    assert checked >= 4, domain
+    recomputed = [m for m, check in CHECKS[domain].items() if callable(check)]
+    failing = {m: bad for m in recomputed if (bad := mismatch(ctx, m, ctx.run.metrics[m]))}
+    assert not failing, sorted(failing)
+    assert len(recomputed) >= 4, domain
+
+
+def mismatch(ctx, metric: str, got: np.ndarray) -> list:
+    """The first few instances [(index, reported, recomputed)] where ``got`` differs from the recompute."""
+    want = CHECKS[ctx.s.domain.name][metric](ctx)
+    rtol, atol = TOLERANCE.get(metric, (0.0, 0.0))
+    if isinstance(want, tuple):  # (value, a tolerance per instance that the recompute derived)
+        want, atol = want
+    want = np.asarray(want, np.float64)
+    assert want.shape == got.shape, (metric, want.shape, got.shape)
+    bad = np.argwhere(~np.isclose(got, want, rtol=rtol, atol=atol, equal_nan=True))
+    return [(tuple(int(j) for j in i), float(got[tuple(i)]), float(want[tuple(i)])) for i in bad[:3]]
 
 
 # A greedy outcome whose float64 trajectory passes this close (rad) to the upright window's edge could flip with the
@@ -684,16 +685,8 @@ def test_metrics__recomputed_on_tied_and_constant_rewards(runs, domain):
     reported = {k: v.reshape(shape).astype(np.float64) for k, v in out.items()}
     fake = Ctx(types.SimpleNamespace(artifacts=arrays, metrics=reported), ctx.s, {"batch_shape": list(shape)},
                ctx.domain)
-    checked = []
-    for metric, got in reported.items():
-        check = CHECKS[domain][metric]
-        if not callable(check):
-            continue
-        want, (rtol, atol) = check(fake), TOLERANCE.get(metric, (0.0, 0.0))
-        if isinstance(want, tuple):
-            want, atol = want
-        ok = np.isclose(got, np.asarray(want, np.float64), rtol=rtol, atol=atol, equal_nan=True)
-        assert ok.all(), (domain, metric, got.ravel(), np.asarray(want).ravel())
-        checked.append(metric)
+    checked = [m for m in reported if callable(CHECKS[domain][m])]
+    failing = {m: bad for m in checked if (bad := mismatch(fake, m, reported[m]))}
+    assert not failing, sorted(failing)
     assert "constant_reward" in checked and np.all(reported["constant_reward"][..., 0] == 1), domain
     assert np.all(reported["constant_reward"][..., 1:] == 0), domain
