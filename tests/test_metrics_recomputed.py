@@ -516,9 +516,12 @@ TOLERANCE = {
 
 
 def test_metrics__the_table_covers_every_built_in_domain():
-    from jaxal import registry
+    """The domains jaxal's pyproject.toml registers are the ones this test runs and lists."""
+    import tomllib
 
-    assert set(CHECKS) == set(DOMAINS) and set(registry.names()) <= set(DOMAINS), registry.names()
+    with open(os.path.join(REPO, "pyproject.toml"), "rb") as fh:
+        built_in = tomllib.load(fh)["project"]["entry-points"]["jaxal.domains"]
+    assert set(CHECKS) == set(DOMAINS) == set(built_in), sorted(built_in)
 
 
 def test_metrics__every_reported_metric_is_listed(runs):
