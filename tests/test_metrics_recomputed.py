@@ -693,3 +693,39 @@ def test_metrics__recomputed_on_tied_and_constant_rewards(runs, domain):
     assert not failing, sorted(failing)
     assert "constant_reward" in checked and np.all(reported["constant_reward"][..., 0] == 1), domain
     assert np.all(reported["constant_reward"][..., 1:] == 0), domain
+
+
+def _greedy_q(ctx, idx):
+    """(Q [S, A] of the saved R_hat by float64 value iteration to vi.tol, its error bound): the model the domain's
+    greedy stage solves (the lake with the cells of highest R_hat absorbing)."""
+    from jaxal.core import metrics
+
+    reward, gamma = ctx.run.artifacts["R_hat"][idx].astype(np.float64), ctx.s.reirl.gamma
+    if ctx.s.domain.name == "frozenlake":
+        P = lake_ref.absorbing(_lake(ctx)[0], mdp_ref.argmax_ties(reward, metrics.ARGMAX_RTOL))
+        V, res, _ = lake_ref.value_iteration(P, reward, gamma, ctx.s.vi.n_sweeps, ctx.s.vi.tol)
+        q = reward[:, None] + gamma * (P @ V).T
+    else:
+        nxt = _grid(ctx)[0] if ctx.s.domain.name == "grid3d2d" else np.asarray(ctx.domain.params.arms.agent_next)
+        V, res = mdp_ref.value_iteration(nxt, reward, gamma, ctx.s.vi.n_sweeps, return_residual=True,
+                                         tol=ctx.s.vi.tol)
+        q = reward[:, None] + gamma * V[nxt]
+    return q, gamma * res / (1 - gamma)  # |V - V*| <= gamma r / (1 - gamma) after a sweep of residual r
+
+
+@pytest.mark.parametrize("domain", ["grid3d2d", "linkarms", "frozenlake"])
+def test_metrics__the_saved_greedy_policy_is_greedy_for_the_saved_reward(runs, domain):
+    """The recomputes above evaluate the saved greedy policy; here it is checked to be greedy for the saved R_hat:
+    in every state its action is within the tie tolerance (mdp.TIE_RTOL of the best Q) and the two value
+    iterations' convergence error of the best action under the float64 reference's Q."""
+    from jaxal.core import mdp
+
+    ctx = runs[domain]
+    for idx in np.ndindex(*ctx.shape):
+        q, err = _greedy_q(ctx, idx)
+        policy = ctx.run.artifacts["greedy_policy"][idx]
+        best = q.max(axis=1)
+        chosen = q[np.arange(q.shape[0]), policy]
+        slack = mdp.TIE_RTOL * np.abs(best) + 2 * ctx.s.reirl.gamma * err
+        bad = np.flatnonzero(chosen < best - slack)
+        assert not bad.size, (domain, idx, bad[:5], (best - chosen)[bad[:5]], slack[bad[:5]])
