@@ -447,6 +447,7 @@ REIRL_ELSEWHERE = {
     "lscde_fallbacks": "tests.test_mapping::test_mapping__fallbacks_are_counted_not_nan",
     "argmax_stable": "tests.test_metrics_recomputed::test_metrics__argmax_stable_compares_the_half_way_ties",
 }
+PENDULUM_GREEDY = "tests.test_metrics_recomputed::test_metrics__pendulum_greedy_episode_from_the_saved_actor"
 COMMON = {"reirl_theta_norm": theta_norm, "reirl_scale_defined": scale_defined, "constant_reward": constant_reward,
           **REIRL_ELSEWHERE}
 CHECKS = {
@@ -491,10 +492,10 @@ CHECKS = {
         "first_below_episode": pendulum_first_below,
         "final_moving_average": pendulum_final_moving_average,
         "final_ma_below": pendulum_final_ma_below,
-        "success_share": "tests.test_metrics_recomputed::test_metrics__pendulum_greedy_episode_from_the_saved_actor",
-        "greedy_steps": "tests.test_metrics_recomputed::test_metrics__pendulum_greedy_episode_from_the_saved_actor",
-        "starts_success_share":
-            "tests.test_metrics_recomputed::test_metrics__pendulum_greedy_episode_from_the_saved_actor",
+        # from the saved actor weights (and, on actors that swing up, the same rollout)
+        "success_share": PENDULUM_GREEDY,
+        "greedy_steps": PENDULUM_GREEDY,
+        "starts_success_share": PENDULUM_GREEDY,
     },
 }
 # (rtol, atol) of a recompute against the engine's float32 metric; absent: exact. The policy losses and R_hat
@@ -729,3 +730,41 @@ def test_metrics__the_saved_greedy_policy_is_greedy_for_the_saved_reward(runs, d
         slack = mdp.TIE_RTOL * np.abs(best) + 2 * ctx.s.reirl.gamma * err
         bad = np.flatnonzero(chosen < best - slack)
         assert not bad.size, (domain, idx, bad[:5], (best - chosen)[bad[:5]], slack[bad[:5]])
+
+
+def test_metrics__pendulum_greedy_episodes_of_pumping_actors_match_the_reference(runs):
+    """At the runs' tiny sizes the learned actors do not swing up from hanging, so the greedy episode that gives
+    greedy_steps and success_share is also checked on actors that do: energy pumping mu = u sign(phi_dot) on the
+    DPG lattice, at several gains, through the stage's own compiled rollout (copdac.greedy_fn) against the float64
+    pendulum reference."""
+    import jax.numpy as jnp
+
+    from jaxal.core import dpg
+    from jaxal.domains.mc2pendulum import copdac
+    from jaxal.domains.mc2pendulum.task import PendulumTaskParams
+
+    ctx = runs["mc2pendulum"]
+    p, g = ctx.domain.params, ctx.s.domain.dpg
+    centres, widths = np.asarray(p.dpg_centres, np.float64), np.asarray(p.dpg_widths, np.float64)
+    max_steps = 200
+    gains = np.linspace(0.4, 2.0, 9)
+    pump = np.sign(centres[:, 1])
+    actors = np.asarray([np.append(gain * pump, 0.5) for gain in gains], np.float32)  # [B, K + 1]: a push
+    n = len(gains)
+    hyper = dpg.DPGHyper(*(jnp.asarray(v, jnp.float32) for v in (
+        g.sigma_b, g.a_theta, g.a_w, g.a_v, g.gamma, p.pendulum.max_torque)))
+    zeros = jnp.zeros(actors.shape, jnp.float32)
+    carry = dpg.DPGCarry(dpg.DPGWeights(jnp.asarray(actors), zeros, zeros), hyper,
+                         PendulumTaskParams(p, jnp.zeros((n, p.reward_centres.shape[0]), jnp.float32),
+                                            jnp.zeros(n, jnp.float32)))
+    out = copdac.greedy_fn(dpg.DPGStatic(max_steps=max_steps, project_actor=g.project_actor))(carry)
+    steps, reached = np.asarray(out.steps), np.asarray(out.reached)
+    compared = []
+    for i in range(n):
+        ref_steps, ref_reached, margin = pendulum_ref.greedy_episode(actors[i], centres, widths, p.pendulum, 0.0,
+                                                                     max_steps)
+        if margin < EDGE_RAD:
+            continue
+        assert (int(steps[i]), bool(reached[i])) == (ref_steps, ref_reached), (gains[i], steps[i], ref_steps)
+        compared.append(ref_steps)
+    assert len(compared) >= n - 1 and len(set(compared)) > 2, compared  # reached at different steps, or not
