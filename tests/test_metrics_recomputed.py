@@ -4,13 +4,15 @@ references (tests/reference/), for every built-in domain.
 The grid, the link arms and the pendulum run as ``python -m jaxal.reproduce --quick`` runs them (the command of
 tests/test_results_schema.py, so the compilation cache serves both), FrozenLake at its CLI test's tiny sizes.
 ``load_run`` gives each run's metrics [C, M, n_sweep, n_reps] and artifacts.npz (R_hat, theta_raw, the greedy
-policy); a recompute reads only those, the settings and the domain's fixed tables (their own tests check them), and
-returns the metric in the same layout.
+policy, the pendulum's actor weights); results.json keeps the pendulum's learning curves. A recompute reads only
+those, the settings and the domain's fixed tables (their own tests check them), and returns the metric in the same
+layout. The saved greedy policy is itself checked to be greedy for the saved R_hat, and the recomputes run again on
+rewards with tied maxima and a constant reward, which the runs do not produce.
 
-``CHECKS`` says, for each domain and metric, which recompute here checks it, or, for a solver diagnostic that the
-saved arrays cannot reproduce (REIRL's iteration count needs the sampled F, argmax_stable the half-way iterate,
-the pendulum's greedy episodes the DPG simulation), which test elsewhere checks it against a reference. A metric
-that a run reports and ``CHECKS`` does not list fails ``test_metrics__every_reported_metric_is_listed``.
+``CHECKS`` says, for each domain and metric, which recompute checks it, or, where one number per instance cannot be
+recomputed from the saved arrays alone (REIRL's iterations need the sampled F, argmax_stable the half-way iterate,
+the pendulum's greedy episodes a simulation), which test checks it against a reference instead. A metric that a
+run reports and ``CHECKS`` does not list fails ``test_metrics__every_reported_metric_is_listed``.
 """
 
 from __future__ import annotations
