@@ -770,3 +770,33 @@ def test_metrics__pendulum_greedy_episodes_of_pumping_actors_match_the_reference
         assert (int(steps[i]), bool(reached[i])) == (ref_steps, ref_reached), (gains[i], steps[i], ref_steps)
         compared.append(ref_steps)
     assert len(compared) >= n - 1 and len(set(compared)) > 2, compared  # reached at different steps, or not
+
+
+def test_metrics__every_table_cell_is_the_mean_and_sd_of_the_per_repetition_values(run_dirs, runs):
+    """The tables (*.csv beside results.json) summarise the per-repetition values checked above: each cell's mean,
+    sample sd (ddof 1) and n of the finite values, to the 6 significant digits the CSV keeps."""
+    import csv
+    import glob
+
+    from jaxal import config
+
+    for name, folder in run_dirs.items():
+        ctx = runs[name]
+        per_rep = ctx.res["per_repetition"]
+        labels = {}  # a table's method label -> the engine's method name
+        for spec in config.domain_module(ctx.s.domain.name).tables(ctx.s):
+            labels.update({(spec.method_labels or {}).get(m, m): m for m in ctx.res["methods"]})
+        tables = [f for f in sorted(glob.glob(os.path.join(folder, "*.csv"))) if not f.endswith("per_repetition.csv")]
+        assert tables, name
+        for path in tables:
+            with open(path, newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            assert rows, path
+            for r in rows:
+                v = np.asarray([np.nan if x is None else x
+                                for x in per_rep[r["condition"]][labels[r["method"]]][r["metric"]]], np.float64)
+                v = v[np.isfinite(v)]
+                want = (v.mean(), v.std(ddof=1) if v.size > 1 else 0.0, v.size)
+                np.testing.assert_allclose([float(r["mean"]), float(r["sd"])], want[:2], rtol=1e-5, atol=1e-12,
+                                           err_msg=f"{path} {r}")
+                assert int(r["n"]) == want[2], (path, r)
