@@ -219,8 +219,10 @@ def run(cfg: DictConfig, out_dir: str) -> dict:
         _fail(str(err))
 
 
-def run_checked(cfg: DictConfig, out_dir: str) -> dict:
-    """``run``, raising ``ConfigError`` on a bad value (a multirun job records it and the sweep goes on)."""
+def run_checked(cfg: DictConfig, out_dir: str, job_line: str | None = None) -> dict:
+    """``run``, raising ``ConfigError`` on a bad value (a multirun job records it and the sweep goes on). With a
+    ``job_line`` (a multirun job's number and overrides) the run prints that one line with its headline, time and
+    folder instead of its tables."""
     t_start = time.perf_counter()
     settings = config.load(cfg)
     import jax
@@ -233,7 +235,8 @@ def run_checked(cfg: DictConfig, out_dir: str) -> dict:
     resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
     runner.experiment.cpu_opt_level()  # JAXAL_XLA_CPU_OPT_LEVEL, checked before the build
-    return runner.run(settings, resolved, out_dir, t_start)  # ConfigError once JAX knows its devices too
+    # ConfigError once JAX knows its devices too
+    return runner.run(settings, resolved, out_dir, t_start, tables_to_console=job_line is None, job_line=job_line)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -286,10 +289,12 @@ class FailedJobs(Callback):
 
     before: dict[str, int] = {}
     failed: list[tuple[int | None, str, str]] = []  # (job number, overrides, error line)
+    sweep_dir: str | None = None  # the multirun's folder, for its closing line
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         FailedJobs.before = _error_files(str(config.hydra.sweep.dir))
         FailedJobs.failed = []
+        FailedJobs.sweep_dir = None
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
         sweep_dir = str(config.hydra.sweep.dir)
@@ -302,6 +307,7 @@ class FailedJobs(Callback):
             num, overrides = _job_of(os.path.dirname(path), sweep_dir)
             failed.append((num, overrides, line))
         FailedJobs.failed = sorted(failed, key=lambda f: (f[0] is None, f[0] or 0, f[1]))
+        FailedJobs.sweep_dir = sweep_dir
 
 
 def register_sweeper(multirun: bool, overrides: list[str]) -> None:
@@ -374,7 +380,8 @@ def _hydra_main(cfg: DictConfig) -> None:
         if os.path.exists(stale):
             os.remove(stale)
         try:
-            run_checked(cfg, out_dir)
+            overrides = " ".join(hydra_cfg.overrides.task)
+            run_checked(cfg, out_dir, job_line=f"job #{hydra_cfg.job.num} ({overrides or 'defaults'})")
         except Exception as err:  # noqa: BLE001  (recorded, then reported to Hydra as this job's failure)
             raise JobFailed(record_failure(out_dir, hydra_cfg.job.num, err)) from None
     except KeyboardInterrupt:
@@ -505,6 +512,9 @@ def main() -> None:
         _hydra_main()
     except KeyboardInterrupt:
         exit_interrupted()
+    if FailedJobs.sweep_dir is not None:
+        print(f"jaxal: multirun written to {FailedJobs.sweep_dir}; its tables in one file: "
+              f"python -m jaxal.collect {FailedJobs.sweep_dir}", flush=True)
     if FailedJobs.failed:
         print(f"jaxal: error: {failed_jobs_line(FailedJobs.failed)}", file=sys.stderr, flush=True)
         sys.exit(EXIT_JOBS_FAILED)

@@ -227,7 +227,24 @@ def merge_metrics(res: experiment.BatchResult, extra: dict) -> experiment.BatchR
     return res._replace(metrics={**res.metrics, **extra})
 
 
-def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float) -> dict:
+def headline(spec, flat: dict, labels: list[str], methods: list[str], include: np.ndarray) -> str:
+    """One line of a run's first table: its first metric's mean over the repetitions, per condition, for the first
+    method (what a multirun prints per job in place of the full tables)."""
+    metric = spec.metrics[0]
+    values = np.asarray(flat[metric], np.float64)[:, 0]  # [C', R] of the first method
+    cells = [f"{np.nanmean(v):.{spec.digits}f}" if include[c, 0] else "-" for c, v in enumerate(values)]
+    shown = " / ".join(cells) if len(cells) <= 6 else f"{' / '.join(cells[:6])} / ... ({len(cells)} conditions)"
+    name = spec.method_labels.get(methods[0], methods[0]) if spec.method_labels else methods[0]
+    return f"{name} {metric} {shown} ({', '.join(labels[:6])}{', ...' if len(labels) > 6 else ''})"
+
+
+def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float, tables_to_console: bool = True,
+        job_line: str | None = None) -> dict:
+    """Run ``settings``' experiment and write every output into ``out_dir``; returns results.json's content.
+
+    The tables go to the console, unless ``tables_to_console`` is False (a multirun job): the run then prints one
+    line, ``job_line`` (the job's number and overrides) with its first table's headline, its time and its folder;
+    the full tables are in the folder either way."""
     experiment.request_cpu_devices(settings)
     experiment.device_count(settings)  # more devices than JAX sees: a ConfigError before any work
     module = config.domain_module(settings.domain.name)
@@ -297,6 +314,11 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float)
         "artifacts": artifacts.describe(learned),
     }
     report.write_json(os.path.join(out_dir, "results.json"), results)
-    print("\n".join(console), flush=True)
-    stage(f"wrote results to {out_dir} (total {total_s:.1f} s)")
+    if tables_to_console:
+        print("\n".join(console), flush=True)
+        stage(f"wrote results to {out_dir} (total {total_s:.1f} s)")
+    else:
+        specs = module.tables(settings)
+        line = headline(specs[0], flat, labels, methods, include) if specs else "no table"
+        print(f"{job_line or 'job'}: {line}; {total_s:.1f} s; {out_dir}", flush=True)
     return results

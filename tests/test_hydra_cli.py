@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import yaml
 from omegaconf import OmegaConf
@@ -93,7 +94,15 @@ def test_multirun__a_bad_job_does_not_stop_the_good_one(tmp_path):
     assert [(tmp_path / j / "job_status.txt").read_text() for j in ("0", "1")] == ["FAILED\n", "COMPLETED\n"]
     res = json.loads((tmp_path / "1" / "results.json").read_text())
     assert res["settings"]["domain"]["n_paired"] == 4 and res["batch_shape"] == [2, 6, 1, 2]
-    assert "Table I" in proc.stdout
+    # One line per finished job (overrides, headline, time, folder) instead of its tables, then the sweep's folder
+    # and the collect command; the tables are in the job's folder.
+    assert "Table I" not in proc.stdout and (tmp_path / "1" / "table1.md").exists()
+    (job,) = [ln for ln in proc.stdout.splitlines() if ln.startswith("job #")]
+    loss = np.mean(res["per_repetition"]["(3,3,3)"]["Proposed"]["policy_loss_1e-2"])
+    assert job.startswith("job #1 (domain.n_paired=4 lscde.n_folds=4 ") and f"policy_loss_1e-2 {loss:.2f} / " in job
+    assert job.endswith(f" s; {tmp_path / '1'}"), job
+    assert proc.stdout.splitlines()[-1] == (f"jaxal: multirun written to {tmp_path}; its tables in one file: "
+                                            f"python -m jaxal.collect {tmp_path}")
 
 
 def test_multirun__choice_over_domains_runs_each(tmp_path):
