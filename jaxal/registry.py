@@ -40,6 +40,16 @@ def entry_points() -> dict[str, tuple[metadata.EntryPoint, ...]]:
     return {name: tuple(v) for name, v in found.items()}
 
 
+def package_of(name: str) -> dict:
+    """The installed distribution that registers domain ``name``: ``{"name", "version"}`` (jaxal itself for the
+    built-ins; both None where the entry has no installed metadata, e.g. a checkout run in place)."""
+    eps = entry_points().get(name, ())
+    dist = getattr(eps[0], "dist", None) if eps else None
+    if dist is None:
+        return {"name": DISTRIBUTION if eps and eps[0].value.startswith("jaxal.") else None, "version": None}
+    return {"name": dist.metadata["Name"], "version": dist.version}
+
+
 def names() -> list[str]:
     """The registered domain names, sorted."""
     return sorted(entry_points())

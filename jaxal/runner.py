@@ -46,12 +46,16 @@ def stage(message: str) -> float:
     return time.perf_counter()
 
 
-def environment() -> dict:
-    """Versions, the source revision and the device, for results.json."""
+def environment(domain: str | None = None) -> dict:
+    """Versions, the source revision and the device, for results.json; ``domain_package``: the distribution that
+    registers ``domain`` and its version (a plug-in's own package)."""
+    from jaxal import registry
+
     dev = jax.devices()[0]
     commit, dirty = git_revision()
     return {
         "jaxal": __version__,
+        "domain_package": registry.package_of(domain) if domain else {"name": None, "version": None},
         "jax": jax.__version__,
         "jaxlib": _dist_version("jaxlib"),
         "numpy": np.__version__,
@@ -309,7 +313,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         "timing": {"build_s": build_s, "batch_compile_s": batch_compile_s, "batch_run_s": batch_run_s,
                    "compile_s": compile_s, "run_s": run_s, "total_s": total_s},
         "sharding": {"devices": res.n_devices, "mode": res.sharding},
-        "environment": environment(),
+        "environment": environment(settings.domain.name),
         "domain_results": forward.domain_results if forward is not None else {},
         "artifacts": artifacts.describe(learned),
     }

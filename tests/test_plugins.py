@@ -165,6 +165,10 @@ def test_plugin__example_runs_by_name_and_writes_its_tables(plugin_site, tmp_pat
     hydra_cfg = (run_dir / ".hydra" / "hydra.yaml").read_text()
     assert "path: jaxal_example_domain.configs\n      schema: pkg\n      provider: jaxal-domain" in hydra_cfg
     assert "Corridor: greedy rollouts reaching the true goal" in proc.stdout
+    # the plug-in's own distribution and version, as its pyproject.toml gives them
+    with open(os.path.join(EXAMPLE, "pyproject.toml"), "rb") as fh:
+        project = tomllib.load(fh)["project"]
+    assert res["environment"]["domain_package"] == {"name": project["name"], "version": project["version"]}
 
 
 @pytest.mark.parametrize("args, line", [

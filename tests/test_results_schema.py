@@ -126,6 +126,7 @@ def test_results_schema__records_the_versions_the_commit_and_the_schema_version(
         assert res["schema_version"] == runner.SCHEMA_VERSION, part
         assert (env["jaxal"], env["numpy"], env["jaxlib"]) == (jaxal.__version__, np.__version__,
                                                                 jaxlib.__version__), part
+        assert env["domain_package"] == {"name": "jaxal", "version": jaxal.__version__}, part  # a built-in domain
         if head.returncode == 0:  # a source checkout: its commit (None in an installed package)
             assert env["git_commit"] == head.stdout.strip() and isinstance(env["git_dirty"], bool), part
 
