@@ -8,6 +8,7 @@ enters jit. Every rule a user can break raises ``ConfigError`` naming the key, t
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 import typing
 from collections.abc import Sequence
@@ -264,11 +265,76 @@ def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
 # Conversion from Hydra's DictConfig
 
 
+# The field types a config dataclass (a domain's ``Config`` included) may use (docs/domains.md).
+SUPPORTED_TYPES = ("bool", "int", "float", "str", "tuple[T, ...] of these", "tuple[tuple[T, ...], ...] of these",
+                   "tuple[Any, ...]", "T | None of these", "a nested dataclass")
+
+
+def _nested(hint) -> bool:
+    """tuple[tuple[T, ...], ...] (or lists): a container of containers, which OmegaConf cannot type itself."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    return origin in (tuple, list) and bool(args) and typing.get_origin(args[0]) in (tuple, list)
+
+
+@functools.cache
+def _omegaconf_schema(cls):
+    """``cls`` for OmegaConf: nested containers typed ``tuple[Any, ...]`` (their items are checked by
+    ``_check_nested``); ``cls`` itself when it has none."""
+    hints = typing.get_type_hints(cls)
+    if not any(_nested(hints[f.name]) for f in dataclasses.fields(cls)):
+        return cls
+    fields = []
+    for f in dataclasses.fields(cls):
+        hint = tuple[Any, ...] if _nested(hints[f.name]) else hints[f.name]
+        default = (dataclasses.field(default=f.default) if f.default is not dataclasses.MISSING
+                   else dataclasses.field(default_factory=f.default_factory))
+        fields.append((f.name, hint, default))
+    return dataclasses.make_dataclass(cls.__name__, fields, frozen=True)
+
+
+def _holdable(hint) -> bool:
+    """Whether OmegaConf can hold a field of type ``hint`` (after ``_omegaconf_schema``)."""
+    try:
+        OmegaConf.structured(dataclasses.make_dataclass(
+            "Probe", [("v", tuple[Any, ...] if _nested(hint) else hint, dataclasses.field(default=None))]))
+    except OmegaConfBaseException:
+        return False
+    return True
+
+
+def _check_nested(cls, plain: dict, prefix: str) -> None:
+    """The items of every nested-container field of ``cls`` have the declared inner type."""
+    hints = typing.get_type_hints(cls)
+    kinds = {int: (int,), float: (int, float), str: (str,), bool: (bool,)}
+    for f in dataclasses.fields(cls):
+        hint, value = hints[f.name], plain.get(f.name)
+        if not _nested(hint) or value is None:
+            continue
+        inner = typing.get_args(typing.get_args(hint)[0])
+        allowed = kinds.get(inner[0]) if inner and inner[0] is not Any else None
+        ok = isinstance(value, list | tuple) and all(
+            isinstance(v, list | tuple) and (allowed is None or all(
+                isinstance(x, allowed) and not (isinstance(x, bool) and bool not in allowed) for x in v))
+            for v in value)
+        if not ok:
+            raise ConfigError(f"{prefix}.{f.name}", value, describe(hint))
+
+
 def _freeze(cls, data: Any, prefix: str):
     """Build frozen dataclass ``cls`` from plain ``data`` (lists -> tuples), type-checked by OmegaConf."""
     _check_keys(cls, data, prefix)
     try:
-        schema = _writable(OmegaConf.structured(cls))
+        schema = _writable(OmegaConf.structured(_omegaconf_schema(cls)))
+    except OmegaConfBaseException as err:  # the dataclass's own field types, not the user's values
+        key = getattr(err, "full_key", None) or ""
+        hints = typing.get_type_hints(cls)
+        name = key if key in hints else next((f.name for f in dataclasses.fields(cls)
+                                              if not _holdable(hints[f.name])), "")
+        declared = str(hints[name]) if name else str(err).splitlines()[0]
+        raise ConfigError(f"{prefix}.{name}".rstrip("."), declared,
+                          f"{cls.__qualname__} declares a field type a config cannot hold; supported: "
+                          f"{', '.join(SUPPORTED_TYPES)}") from None
+    try:
         node = OmegaConf.merge(schema, OmegaConf.create(data if data is not None else {}))
         plain = OmegaConf.to_container(node, resolve=True)
     except OmegaConfBaseException as err:
@@ -277,6 +343,7 @@ def _freeze(cls, data: Any, prefix: str):
         hint = _field_hint(cls, key)
         allowed = describe(hint) if hint is not None else msg
         raise ConfigError(f"{prefix}.{key}".rstrip("."), getattr(err, "value", None), allowed) from None
+    _check_nested(cls, plain, prefix)
     return _build(cls, plain)
 
 
@@ -328,6 +395,8 @@ def describe(hint) -> str:
         return "a string"
     if origin in (tuple, list):
         item = describe(args[0]) if args and args[0] is not Any else "a value"
+        if item.startswith("a list of "):
+            return "a list of lists of " + item[len("a list of "):]
         return "a list of " + {"an integer": "integers", "a number": "numbers", "a string": "strings"}.get(
             item, "values"
         )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import pytest
@@ -94,3 +95,32 @@ def test_cli__bad_input_exits_2_with_one_line(args, fragment, tmp_path):
     assert fragment in lines[0] and "Traceback" not in proc.stderr
     produced = set(os.listdir(run_dir)) if run_dir.exists() else set()
     assert produced <= {".hydra", "jaxal.log"}, produced
+
+
+@dataclasses.dataclass(frozen=True)
+class _Nested:
+    name: str = "x"
+    goals: tuple[tuple[int, ...], ...] = ((1, 2), (3, 4))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Unholdable:
+    weights: set = dataclasses.field(default_factory=set)
+
+
+def test_config__nested_tuple_fields_hold_lists_of_lists():
+    """A Config may declare tuple[tuple[int, ...], ...]: a YAML list of lists, frozen to tuples, each item checked."""
+    assert config._freeze(_Nested, {"goals": [[5, 6], [7, 8, 9]]}, "domain").goals == ((5, 6), (7, 8, 9))
+    assert config._freeze(_Nested, None, "domain").goals == ((1, 2), (3, 4))
+    for bad in ([[5, "a"]], [5, 6], [[1.5]], [[True]]):
+        with pytest.raises(config.ConfigError) as err:
+            config._freeze(_Nested, {"goals": bad}, "domain")
+        assert str(err.value) == f"invalid config: domain.goals={bad!r}: a list of lists of integers"
+
+
+def test_config__an_unholdable_field_type_is_named_not_the_users_value():
+    with pytest.raises(config.ConfigError) as err:
+        config._freeze(_Unholdable, None, "domain")
+    msg = str(err.value)
+    assert msg.startswith("invalid config: domain.weights=\"<class 'set'>\": _Unholdable declares a field type")
+    assert "supported: bool, int, float, str" in msg and "\n" not in msg
