@@ -1,6 +1,6 @@
 """Bad input, tried systematically: every user-settable key is validated at start-up.
 
-Each rule of README's "Bad input" table gets a violating value. About 25 of them go through the real CLI
+Each rule of the "Bad input" table of docs/reference.md gets a violating value. About 25 of them go through the real CLI
 (``python -m jaxal`` in a subprocess): exit code 2, ONE line on stderr naming the key, the value and what is allowed,
 no traceback, and nothing in the run directory beyond Hydra's own files. The CLI cases run a few subprocesses at a
 time (one module fixture), so the whole set costs about as much as ten sequential runs. The other rules are checked
@@ -116,7 +116,7 @@ def _config(domain: str, overrides: dict) -> dict:
 
 
 G, A, P, F = "grid3d2d", "linkarms", "mc2pendulum", "frozenlake"
-BUILT_IN = (G, A, P, F)  # the README documents these; a plug-in installed beside them documents its own keys
+BUILT_IN = (G, A, P, F)  # docs/reference.md documents these; a plug-in installed beside them documents its own keys
 # (domain, overrides, the key the error must name)
 LOAD_CASES = [
     (G, {"domain.name": "gridworld"}, "domain"),
@@ -274,14 +274,14 @@ def test_bad_input__boundary_values_are_accepted(domain, overrides):
 
 
 def test_bad_input__more_kernels_than_paired_samples_is_capped_not_rejected():
-    """Decided (README "Bad input"): b = min(n_kernels, n_c), as docs/design.md 3.1 and Table III (100 kernels for
-    10..200 samples) need; the run records the kernels it used (results.json ``lscde.n_kernels``)."""
+    """Decided (docs/reference.md "Bad input"): b = min(n_kernels, n_c), as docs/design.md 3.1 and Table III (100
+    kernels for 10..200 samples) need; the run records the kernels it used (results.json ``lscde.n_kernels``)."""
     s = config.load(_config(G, {"lscde.n_kernels": 500, "domain.n_paired": 20}))
     assert s.lscde.n_kernels == 500  # accepted as given; experiment.make_repetition uses min(500, 20) kernels
 
 
 # ---------------------------------------------------------------------------------------------------------
-# The README table covers every user-settable key, and every key it lists is tried above
+# The reference table (docs/reference.md) covers every user-settable key, and every key it lists is tried above
 
 
 def _leaf_keys(cls, prefix: str) -> set[str]:
@@ -295,8 +295,9 @@ def _leaf_keys(cls, prefix: str) -> set[str]:
     return keys
 
 
-def _readme_keys() -> set[str]:
-    text = open(os.path.join(REPO, "README.md")).read()
+def _reference_keys() -> set[str]:
+    """The keys of docs/reference.md's "Bad input" table (the reference the README links to)."""
+    text = open(os.path.join(REPO, "docs", "reference.md")).read()
     section = text.split("## Bad input", 1)[1].split("\n## ", 1)[0]
     keys = set()
     for line in section.splitlines():
@@ -305,14 +306,14 @@ def _readme_keys() -> set[str]:
     return keys
 
 
-def test_bad_input__readme_table_lists_every_settable_key():
+def test_bad_input__reference_table_lists_every_settable_key():
     settable = set()
     for section, cls in config.SECTIONS.items():
         settable |= _leaf_keys(cls, section)
     for name in BUILT_IN:
         settable |= _leaf_keys(registry.get(name).Config, "domain")
-    missing = settable - _readme_keys()
-    assert not missing, f"README 'Bad input' table lacks {sorted(missing)}"
+    missing = settable - _reference_keys()
+    assert not missing, f"docs/reference.md 'Bad input' table lacks {sorted(missing)}"
 
 
 def test_bad_input__every_rule_key_is_tried():
@@ -320,8 +321,8 @@ def test_bad_input__every_rule_key_is_tried():
     tried |= {fragments[0].split("=")[0].split("'")[-1] for _, fragments in CLI_CASES}
     tried |= {"experiment", "domain.n_paired", "lscde.n_kernels", "reirl.gamma"}  # CLI cases of tests/test_config.py
     # Booleans share one rule (true or false), tried on several of them above.
-    untried = {k for k in _readme_keys() - tried if not _is_bool_key(k)}
-    assert not untried, f"README rules never tried: {sorted(untried)}"
+    untried = {k for k in _reference_keys() - tried if not _is_bool_key(k)}
+    assert not untried, f"docs/reference.md rules never tried: {sorted(untried)}"
 
 
 def _is_bool_key(key: str) -> bool:

@@ -1,4 +1,4 @@
-"""Degenerate data never gives a NaN or an Inf, and what fell back is counted (README "Bad input").
+"""Degenerate data never gives a NaN or an Inf, and what fell back is counted (docs/reference.md "Degenerate data").
 
 The pipeline cases run the real ``runner.run`` (results.json, tables) on the tiny grid with the paired samples, the
 demonstrations or REIRL's samples replaced by degenerate ones. The replacement is switched by flags carried in the

@@ -1,4 +1,4 @@
-"""Determinism and precision through the real CLI (README "Determinism, precision, interruption").
+"""Determinism and precision through the real CLI (docs/reproduction.md "Determinism, precision, interruption").
 
 Four tiny grid runs in three processes: seed 0 twice (bit-identical results.json metrics and tables), seed 1
 (different numbers), and seed 0 in float64 (``experiment.x64=true``), which must agree with float32 on every

@@ -1,5 +1,5 @@
 """A float64 run (experiment.x64=true) draws the random numbers of a float32 run, so the two see the same data and
-differ only by rounding (README "Determinism, precision, interruption"): the arms and the pendulum."""
+differ only by rounding (docs/reproduction.md "Determinism, precision, interruption"): the arms and the pendulum."""
 
 import jax
 import jax.numpy as jnp

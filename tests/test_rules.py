@@ -1,5 +1,5 @@
-"""Validation rules declared beside their fields (jaxal.rules): how a rule reports, and that the README's
-"Bad input" table lists every key that declares one."""
+"""Validation rules declared beside their fields (jaxal.rules): how a rule reports, and that the
+"Bad input" table of docs/reference.md lists every key that declares one."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import pytest
 
 from jaxal import config, registry, rules
-from tests.test_bad_input import BUILT_IN, _readme_keys
+from tests.test_bad_input import BUILT_IN, _reference_keys
 
 
 @dataclass(frozen=True)
@@ -54,12 +54,12 @@ def test_rules__declared_lists_nested_keys_with_their_rules():
     assert "experiment.sweep.n_paired" in rules.declared(config.ExperimentSettings, "experiment")
 
 
-def test_rules__every_key_with_a_rule_is_in_the_readme_table():
+def test_rules__every_key_with_a_rule_is_in_the_reference_table():
     keyed = set()
     for section, cls in config.SECTIONS.items():
         keyed |= set(rules.declared(cls, section))
     for name in BUILT_IN:
         keyed |= set(rules.declared(registry.get(name).Config, "domain"))
     assert {"experiment.sweep.n_paired", "reirl.gamma", "domain.goals", "domain.eval_steps"} <= keyed
-    missing = keyed - _readme_keys()
-    assert not missing, f"README 'Bad input' table lacks {sorted(missing)}"
+    missing = keyed - _reference_keys()
+    assert not missing, f"docs/reference.md 'Bad input' table lacks {sorted(missing)}"
