@@ -79,3 +79,30 @@ def test_docs__python_blocks_run_as_one_script(page, page_runs):
         page_runs[page].kill()
         pytest.fail(f"{page}'s python blocks did not finish in 600 s")
     assert page_runs[page].returncode == 0, f"{page}'s python blocks failed:\n{err[-3000:]}"
+
+
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def _anchors(text: str) -> set[str]:
+    """GitHub's anchors of a page's headings: lower case, punctuation dropped, spaces to hyphens."""
+    heads = re.findall(r"^#+ (.+)$", re.sub(r"^```.*?^```$", "", text, flags=re.M | re.S), flags=re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+
+def test_docs__relative_links_resolve():
+    """Every relative link of README.md and docs/*.md names a file of the repository (and a heading of it where it
+    names one), so moving a section cannot leave a link behind."""
+    pages = ["README.md"] + [f"docs/{n}" for n in sorted(os.listdir(os.path.join(REPO, "docs"))) if n.endswith(".md")]
+    broken = []
+    for page in pages:
+        for target in LINK.findall(open(os.path.join(REPO, page)).read()):
+            if re.match(r"[a-z]+:", target):
+                continue  # http(s), mailto: not checked here
+            path, _, anchor = target.partition("#")
+            full = os.path.normpath(os.path.join(REPO, os.path.dirname(page), path or os.path.basename(page)))
+            if not os.path.exists(full):
+                broken.append(f"{page}: {target} (no such file)")
+            elif anchor and full.endswith(".md") and anchor not in _anchors(open(full).read()):
+                broken.append(f"{page}: {target} (no such heading)")
+    assert not broken, "\n".join(broken)
