@@ -34,9 +34,9 @@ from jaxal.core.defaults import (  # noqa: F401
 
 REPETITION_LAYOUTS = ("loop", "vmap")  # experiment.repetitions: how a chunk's repetitions run
 FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplotlib writes without extras
-# Ranges of the user-set reals that become float32 arrays (see docs/reference.md, "Bad input"): beyond them the kernels are
-# already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value itself is
-# not representable in float32.
+# Ranges of the user-set reals that become float32 arrays (docs/reference.md, "Bad input"): beyond them the
+# kernels are already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value
+# itself is not representable in float32.
 SIGMA_RANGE = (1e-6, 1e6)
 LAMBDA_RANGE = (1e-12, 1e12)
 WIDTH_RANGE = (1e-6, 1e6)

@@ -189,7 +189,8 @@ def write_table(out_dir: str, name: str, rows: list[dict], title: str, metric_la
     return md
 
 
-# What each count of results.json's ``summary`` means, for the console and REPORT.md (docs/reference.md, "Degenerate input").
+# What each count of results.json's ``summary`` means, for the console and REPORT.md (docs/reference.md,
+# "Degenerate data").
 DIAGNOSTICS = {
     "lscde_fallbacks": "demonstration samples with no LSCDE kernel mass near them, mapped to their nearest centre "
                        "instead of by eq. 7",
