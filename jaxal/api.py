@@ -18,8 +18,12 @@ The pieces, in the order of Algorithm 1 (paper sec. III):
   the returned ``LSCDEMap`` gives ``conditional_mean`` (eq. 7 before averaging), ``density`` (p(y|x), eq. 6's
   integrand) and ``feature_expectation`` (eq. 7, generalised to reward features psi);
 * ``reirl``: relative-entropy IRL on a feature expectation and sampled trajectories' features;
-* ``value_iteration`` / ``solve``: forward RL on a deterministic tabular MDP;
+* ``value_iteration`` / ``solve``: forward RL on a tabular MDP (deterministic, or stochastic: ``tabular_mdp``
+  with outcome probabilities, e.g. a gymnasium environment read by ``jaxal.from_gymnasium``);
 * ``apprenticeship``: all of it end to end.
+
+Every function checks its arguments' shapes and dtypes first (``jaxal.api_checks``; static under jit) and raises
+one ``ValueError`` naming the argument, the shape it needs and the shape it got.
 
 Documentation with a worked example: ``docs/api.md``; a complete new domain: ``examples/custom_domain.py``.
 """
@@ -33,7 +37,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal import api_checks as _checks
 from jaxal import config as _config
+from jaxal import gym as _gym
 from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
 from jaxal.core import lscde as _lscde
@@ -97,6 +103,7 @@ def onehot_features(state_features: jax.Array) -> Features:
     Returns:
       ``Features`` with K = S.
     """
+    _checks.Dims().array("state_features", state_features, ("S", "dy"))
     centres = _float(state_features)
     return Features("onehot", centres, jnp.ones((), centres.dtype))
 
@@ -110,6 +117,12 @@ def rbf_features(centres: jax.Array, width) -> Features:
     Returns:
       ``Features`` with K = centres.shape[0].
     """
+    dims = _checks.Dims()
+    dims.array("centres", centres, ("K", "dy"))
+    if np.ndim(width) == 0:
+        _checks.scalar("width", width)
+    else:
+        dims.array("width", width, ("dy",), hint="one width, or one per agent dimension")
     centres = _float(centres)
     return Features("rbf", centres, _float(width))
 
@@ -122,6 +135,8 @@ def identity_features(dy: int) -> Features:
     Returns:
       ``Features`` with K = dy.
     """
+    if isinstance(dy, bool) or not isinstance(dy, int | np.integer) or dy < 1:
+        raise ValueError(f"dy: expected an integer >= 1 (the agent features' dimension), got {dy!r}")
     return Features("identity", jnp.zeros((0, dy), jnp.result_type(float)), jnp.ones((), jnp.result_type(float)))
 
 
@@ -182,9 +197,12 @@ def fit_mapping(
     Returns:
       ``LSCDEMap``.
     """
+    _checks.key("key", key)
+    _check_pairs(x_pairs, y_pairs, sample_weight)
+    for name, grid in (("sigma_grid", sigma_grid), ("lambda_grid", lambda_grid)):
+        if grid is not None:
+            _checks.Dims().array(name, grid, (name.split("_")[0] + "s",), hint="a 1-D grid of candidates")
     x, y = _float(x_pairs), _float(y_pairs)
-    if x.ndim != 2 or y.ndim != 2 or x.shape[0] != y.shape[0]:
-        raise ValueError(f"x_pairs [n, dx] and y_pairs [n, dy] with the same n: got {x.shape} and {y.shape}")
     n = x.shape[0]
     if not 2 <= n_folds <= n:
         raise ValueError(f"n_folds={n_folds}: needs 2 <= n_folds <= n = {n}")
@@ -210,6 +228,16 @@ def fit_mapping(
     return _pipeline.proposed_mapping(maps, bandwidth)
 
 
+def _check_pairs(x_pairs, y_pairs, sample_weight=None) -> _checks.Dims:
+    """Paired samples x [n, dx], y [n, dy] and optional weights [n]; the Dims they fix (n, dx, dy)."""
+    dims = _checks.Dims()
+    dims.array("x_pairs", x_pairs, ("n", "dx"), hint="one row per paired sample")
+    dims.array("y_pairs", y_pairs, ("n", "dy"), hint="one row per paired sample, as x_pairs")
+    if sample_weight is not None:
+        dims.array("sample_weight", sample_weight, ("n",))
+    return dims
+
+
 def _check_bandwidth(bandwidth: str, scale_grid, n_passes: int) -> jax.Array:
     """The per-dimension search's static arguments, checked (ValueError naming the argument); the scales."""
     if bandwidth not in _lscde.BANDWIDTHS:
@@ -233,6 +261,7 @@ def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=Non
     Returns:
       ``LinearMap`` (minimum-norm solution where the samples are degenerate).
     """
+    _check_pairs(x_pairs, y_pairs, sample_weight)
     x, y = _float(x_pairs), _float(y_pairs)
     weight = jnp.ones((x.shape[0],), x.dtype) if sample_weight is None else _float(sample_weight)
     return _mapping.fit_linear(x, y, weight)
@@ -243,20 +272,27 @@ def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=Non
 
 
 class TabularMDP(NamedTuple):
-    """A deterministic tabular MDP as a next-state table (docs/design.md 3.4), with the agent features of its states.
+    """A tabular MDP as a successor table (docs/design.md 3.4), with the agent features of its states.
+
+    Deterministic (``prob`` None): ``next_state`` int32[S, A] is the successor of each state under each action.
+    Stochastic: ``next_state`` int32[S, A, B] and ``prob`` [S, A, B] are successor lists, branch b of (s, a) leading
+    to ``next_state[s, a, b]`` with probability ``prob[s, a, b]`` (the form of ``jaxal.core.mdp``'s stochastic
+    kernels and of ``jaxal.from_gymnasium``; padding branches have probability 0).
 
     Fields:
-      next_state: int32[S, A] the successor of each state under each action (a move into a wall: stay).
+      next_state: int32[S, A] (deterministic) or int32[S, A, B] (stochastic) successors (a move into a wall: stay).
       state_features: [S, dy] the agent features y(s) of each state.
       initial: [S] the initial-state distribution d_0 (REIRL's sampled trajectories start from it).
       stay_action: int32 [] the action that stays put, which wins ties in the greedy policy; -1 if none
         (then the lowest action index wins).
+      prob: None (deterministic) or [S, A, B] the probabilities of the successors.
     """
 
     next_state: jax.Array
     state_features: jax.Array
     initial: jax.Array
     stay_action: jax.Array
+    prob: jax.Array | None = None
 
     @property
     def n_states(self) -> int:
@@ -267,21 +303,88 @@ class TabularMDP(NamedTuple):
         return self.next_state.shape[1]
 
 
-def tabular_mdp(next_state, state_features, initial=None, stay_action: int = -1) -> TabularMDP:
-    """Build a ``TabularMDP``.
+_TABULAR = "a jaxal.TabularMDP (jaxal.tabular_mdp, jaxal.grid_mdp)"
+_NO_FEATURES = ("agent_mdp: a GymnasiumMDP has no agent features y(s); make the learner with "
+                "jaxal.tabular_mdp(model, state_features)")
+
+
+def _check_mdp(agent_mdp, name: str = "agent_mdp", need_features: bool = True) -> _checks.Dims:
+    """A TabularMDP whose arrays agree (S, A, B, dy); a GymnasiumMDP where no agent features are needed."""
+    if isinstance(agent_mdp, _gym.GymnasiumMDP):
+        if need_features:
+            raise ValueError(_NO_FEATURES)
+        agent_mdp = _from_model(agent_mdp)
+    _checks.instance(name, agent_mdp, TabularMDP, _TABULAR)
+    dims = _checks.Dims()
+    if agent_mdp.prob is None:
+        dims.array(f"{name}.next_state", agent_mdp.next_state, ("S", "A"), "int")
+    else:
+        dims.array(f"{name}.next_state", agent_mdp.next_state, ("S", "A", "B"), "int")
+        dims.array(f"{name}.prob", agent_mdp.prob, ("S", "A", "B"))
+    if need_features:
+        dims.array(f"{name}.state_features", agent_mdp.state_features, ("S", "dy"))
+    dims.array(f"{name}.initial", agent_mdp.initial, ("S",))
+    return dims
+
+
+def _from_model(model) -> TabularMDP:
+    """A GymnasiumMDP's transition model and start distribution, without agent features (solve, sampling)."""
+    return TabularMDP(jnp.asarray(model.next_state, jnp.int32), jnp.zeros((model.n_states, 0)),
+                      _float(model.start), jnp.asarray(-1, jnp.int32), _float(model.prob))
+
+
+def _concrete(*arrays) -> bool:
+    return not any(isinstance(a, jax.core.Tracer) for a in arrays)
+
+
+def tabular_mdp(next_state, state_features, initial=None, stay_action: int = -1, prob=None) -> TabularMDP:
+    """Build a ``TabularMDP``, deterministic or stochastic.
+
+    A 3-D successor table is a stochastic model and needs its probabilities: ``prob`` of the same shape (checked
+    as a transition model: successors in 0..S-1, each row (s, a) summing to 1). A 3-D table alone is rejected: read
+    as a deterministic one it would mean nothing.
 
     Args:
-      next_state: int[S, A] successor table.
-      state_features: [S, dy] agent features of each state.
-      initial: [S] non-negative start weights (normalised here); default uniform over the states.
+      next_state: int[S, A] successor table, or int[S, A, B] successor lists (with ``prob``), or a
+        ``jaxal.GymnasiumMDP`` (``jaxal.from_gymnasium(env)``: its successor lists, probabilities and start
+        distribution; ``prob`` and ``initial`` default to them).
+      state_features: [S, dy] agent features of each state (gymnasium gives none: e.g. FrozenLake's (row, col)).
+      initial: [S] non-negative start weights (normalised here); default uniform over the states (a GymnasiumMDP's
+        ``start``).
       stay_action: the index of the "stay" action, or -1.
+      prob: None (a deterministic table) or [S, A, B] the successors' probabilities.
     Returns:
       ``TabularMDP``.
     """
+    if isinstance(next_state, _gym.GymnasiumMDP):
+        model = next_state
+        next_state = model.next_state
+        prob = model.prob if prob is None else prob
+        initial = model.start if initial is None else initial
+    dims = _checks.Dims()
+    if prob is None:
+        if np.ndim(next_state) == 3:
+            raise ValueError(f"next_state: a 3-D table {_checks._shape_text(np.shape(next_state))} is a stochastic "
+                             "model [S, A, B]: pass its probabilities prob [S, A, B] too (a deterministic table is "
+                             "[S, A])")
+        dims.array("next_state", next_state, ("S", "A"), "int")
+    else:
+        dims.array("next_state", next_state, ("S", "A", "B"), "int", hint="successor lists, with prob")
+        dims.array("prob", prob, ("S", "A", "B"))
+        if _concrete(next_state, prob):
+            _mdp.check_successor_lists(next_state, prob, "prob")
+    dims.array("state_features", state_features, ("S", "dy"), hint="one row per state")
+    if initial is not None:
+        dims.array("initial", initial, ("S",))
+    if isinstance(stay_action, bool) or not isinstance(stay_action, int | np.integer) or not (
+            -1 <= stay_action < dims.sizes["A"][0]):
+        raise ValueError(f"stay_action: expected -1 (none) or an action index in 0..{dims.sizes['A'][0] - 1}, got "
+                         f"{stay_action!r}")
     next_state = jnp.asarray(next_state, jnp.int32)
     n_states = next_state.shape[0]
     init = jnp.ones((n_states,)) if initial is None else _float(initial)
-    return TabularMDP(next_state, _float(state_features), init / jnp.sum(init), jnp.asarray(stay_action, jnp.int32))
+    return TabularMDP(next_state, _float(state_features), init / jnp.sum(init), jnp.asarray(stay_action, jnp.int32),
+                      None if prob is None else _float(prob))
 
 
 def grid_mdp(shape: tuple[int, ...]) -> TabularMDP:
@@ -294,6 +397,9 @@ def grid_mdp(shape: tuple[int, ...]) -> TabularMDP:
     Returns:
       ``TabularMDP`` with S = prod(shape) states and 3^d actions.
     """
+    if not (isinstance(shape, tuple | list) and shape and all(
+            isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1 for n in shape)):
+        raise ValueError(f"shape: expected a non-empty tuple of integers >= 1 (cells per axis), got {shape!r}")
     next_state, coords, stay = _mdp.grid_next_state(tuple(int(n) for n in shape))
     return tabular_mdp(next_state, coords + 1, stay_action=stay)
 
@@ -302,25 +408,41 @@ class MDPSolution(NamedTuple):
     """Value iteration's outcome for one reward."""
 
     values: jax.Array  # [S] V when value iteration stopped
-    q: jax.Array  # [S, A] Q(s, a) = R(s) + gamma V(next_state[s, a])
+    q: jax.Array  # [S, A] Q(s, a) = R(s) + gamma E[V(next state)]
     policy: jax.Array  # int32[S] greedy policy (stay wins ties, then the lowest index)
     residual: jax.Array  # [] max |V_n - V_{n-1}| of the last sweep
 
 
 @functools.partial(jax.jit, static_argnames=("n_sweeps", "tol"))
 def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
-                    tol: float = _mdp.VI_TOL):
-    """Classical value iteration V <- max_a R + gamma V[next] until converged (paper sec. III-D).
+                    tol: float = _mdp.VI_TOL, prob=None):
+    """Classical value iteration V <- max_a R + gamma E[V(s')] until converged (paper sec. III-D).
 
     Args:
-      next_state: int32[S, A] successor table; reward: [S] reward received in each state; gamma: [] discount.
+      next_state: int32[S, A] successor table, or int32[S, A, B] successor lists with ``prob``; reward: [S] reward
+        received in each state; gamma: [] discount.
       n_sweeps: static cap on the sweeps; tol: static relative tolerance, stop at max|V_n - V_(n-1)| <= tol max|V_n|
         (> 0; a tiny value runs to the cap or an exact fixed point, the fixed-count algorithm).
+      prob: None (deterministic) or [S, A, B] the successors' probabilities.
     Returns:
       (V [S], residual []).
     """
     _check_tolerance("tol", tol)
-    return _mdp.value_iteration(jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma), n_sweeps, tol)
+    dims = _checks.Dims()
+    if prob is None:
+        if np.ndim(next_state) == 3:
+            raise ValueError("next_state: a 3-D table [S, A, B] is a stochastic model: pass prob [S, A, B] too")
+        dims.array("next_state", next_state, ("S", "A"), "int")
+    else:
+        dims.array("next_state", next_state, ("S", "A", "B"), "int")
+        dims.array("prob", prob, ("S", "A", "B"))
+    dims.array("reward", reward, ("S",), hint="one reward per state")
+    _checks.scalar("gamma", gamma)
+    next_state, reward, gamma = jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma)
+    if prob is None:
+        return _mdp.value_iteration(next_state, reward, gamma, n_sweeps, tol)
+    out = _mdp.solve_values_stochastic(next_state, _float(prob), reward, gamma, n_sweeps, tol)
+    return out.values, out.residual
 
 
 def _check_tolerance(name: str, tol) -> None:
@@ -334,19 +456,30 @@ def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int
     """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
 
     Ties among actions (within a relative 1e-5 of the best) go to the stay action, then the lowest index, so a
-    constant reward leaves the agent still (docs/design.md 3.4).
+    constant reward leaves the agent still (docs/design.md 3.4). A stochastic MDP (``agent_mdp.prob``) uses the
+    expected next value sum_b prob[s, a, b] V(next_state[s, a, b]).
 
     Args:
-      agent_mdp: the MDP; reward: [S]; gamma: [] discount; n_sweeps: static cap on the sweeps; tol: static relative
-        tolerance (see ``value_iteration``).
+      agent_mdp: the MDP (a ``TabularMDP``, or a ``GymnasiumMDP`` as read); reward: [S]; gamma: [] discount;
+        n_sweeps: static cap on the sweeps; tol: static relative tolerance (see ``value_iteration``).
     Returns:
       ``MDPSolution``.
     """
     _check_tolerance("tol", tol)
+    dims = _check_mdp(agent_mdp, need_features=False)
+    dims.array("reward", reward, ("S",), hint="one reward per state of agent_mdp")
+    _checks.scalar("gamma", gamma)
+    if isinstance(agent_mdp, _gym.GymnasiumMDP):
+        agent_mdp = _from_model(agent_mdp)
     reward = _float(reward)
     gamma = _float(gamma)
-    V, residual = _mdp.value_iteration(agent_mdp.next_state, reward, gamma, n_sweeps, tol)
-    q = _mdp.bellman_q(agent_mdp.next_state, reward, V, gamma)
+    if agent_mdp.prob is None:
+        V, residual = _mdp.value_iteration(agent_mdp.next_state, reward, gamma, n_sweeps, tol)
+        q = _mdp.bellman_q(agent_mdp.next_state, reward, V, gamma)
+    else:
+        out = _mdp.solve_values_stochastic(agent_mdp.next_state, agent_mdp.prob, reward, gamma, n_sweeps, tol)
+        V, residual = out.values, out.residual
+        q = _mdp.bellman_q_stochastic(agent_mdp.next_state, agent_mdp.prob, reward, V, gamma)
     stay = agent_mdp.stay_action
     policy = _mdp.greedy_policy(q, jnp.maximum(stay, 0))
     lowest = jnp.argmax(_mdp.near_optimal_actions(q), axis=1).astype(jnp.int32)
@@ -359,9 +492,12 @@ def sample_trajectories(
 ) -> jax.Array:
     """Trajectories of states in a tabular MDP (for REIRL's samples, or an expert's demonstrations).
 
+    In a stochastic MDP each step draws the action as in a deterministic one (the same draws from the same key),
+    then the outcome from ``prob[s, a, :]``.
+
     Args:
       key: PRNG key.
-      agent_mdp: the MDP.
+      agent_mdp: the MDP (a ``TabularMDP``, or a ``GymnasiumMDP`` as read).
       n: static number of trajectories; horizon: static number of states per trajectory (t = 0 is the start).
       policy: None (a uniform random policy: REIRL's sampling policy), int[S] (a deterministic policy), or
         bool[S, A] (uniform among the allowed actions of each state, e.g. all optimal actions).
@@ -369,8 +505,22 @@ def sample_trajectories(
     Returns:
       int32[n, horizon] visited states.
     """
+    _checks.key("key", key)
+    dims = _check_mdp(agent_mdp, need_features=False)
+    for name, size in (("n", n), ("horizon", horizon)):
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {size!r}")
+    if policy is not None:
+        if np.ndim(policy) == 2:
+            dims.array("policy", policy, ("S", "A"), "bool", hint="allowed actions per state")
+        else:
+            dims.array("policy", policy, ("S",), "int", hint="one action per state, or a bool [S, A] mask")
+    if starts is not None:
+        _checks.Dims(n=(n, "n")).array("starts", starts, ("n",), "int")
+    if isinstance(agent_mdp, _gym.GymnasiumMDP):
+        agent_mdp = _from_model(agent_mdp)
     k_start, k_walk = jax.random.split(key)
-    n_states, n_actions = agent_mdp.next_state.shape
+    n_states, n_actions = agent_mdp.next_state.shape[:2]
     if starts is None:
         starts = jax.random.categorical(k_start, jnp.log(agent_mdp.initial), shape=(n,))
     if policy is None:
@@ -378,7 +528,17 @@ def sample_trajectories(
     else:
         policy = jnp.asarray(policy)
         mask = policy.astype(bool) if policy.ndim == 2 else jax.nn.one_hot(policy, n_actions, dtype=bool)
-    return _mdp.sample_trajectories(k_walk, agent_mdp.next_state, mask, jnp.asarray(starts, jnp.int32), horizon)
+    starts = jnp.asarray(starts, jnp.int32)
+    if agent_mdp.prob is None:
+        return _mdp.sample_trajectories(k_walk, agent_mdp.next_state, mask, starts, horizon)
+    return _mdp.sample_trajectories_stochastic(k_walk, agent_mdp.next_state, agent_mdp.prob, mask, starts, horizon)
+
+
+def _check_features(features, dims: _checks.Dims, name: str = "features") -> None:
+    """Reward features whose centres live in the agent space of ``dims`` (dy)."""
+    _checks.instance(name, features, Features, "reward features (jaxal.onehot_features, rbf_features, "
+                                                 "identity_features)")
+    dims.array(f"{name}.centres", features.centres, ("K", "dy"), hint="the agent features' dimension")
 
 
 def trajectory_features(
@@ -396,6 +556,10 @@ def trajectory_features(
     Returns:
       [N, K] dense counts, or ``VisitCounts``.
     """
+    dims = _check_mdp(agent_mdp)
+    _check_features(features, dims)
+    dims.array("trajectories", trajectories, ("N", "H"), "int", hint="states, one row per trajectory")
+    _checks.scalar("gamma", gamma)
     gamma = _float(gamma)
     traj = jnp.asarray(trajectories, jnp.int32)
     psi_table = features.psi(agent_mdp.state_features)  # [S, K]
@@ -450,11 +614,25 @@ def reirl(
     """
     _check_tolerance("tol", tol)
     _check_tolerance("direction_tol", direction_tol)
+    _check_counts(f_hat, F)
+    _checks.scalar("epsilon", epsilon)
+    _checks.scalar("step_size", step_size)
     f_hat = _float(f_hat)
     hyper = _reirl.REIRLHyper(_float(epsilon), _float(step_size))
     static = _reirl.REIRLStatic(n_iters, max_backtracks, ladder_chunk, tol, direction_tol, window, accelerate,
                                 until_converged)
     return _pipeline.estimate_reward(f_hat, F, hyper, static)
+
+
+def _check_counts(f_hat, F) -> None:
+    """f_hat [K] and the samples' counts F: dense [N, K], or ``VisitCounts`` (states int[N, H], discount [H])."""
+    dims = _checks.Dims()
+    dims.array("f_hat", f_hat, ("K",), hint="the demonstrations' feature expectation")
+    if isinstance(F, VisitCounts):
+        dims.array("F.states", F.states, ("N", "H"), "int")
+        dims.array("F.discount", F.discount, ("H",))
+    else:
+        dims.array("F", F, ("N", "K"), hint="feature counts of N sampled trajectories, or VisitCounts")
 
 
 class ApprenticeshipResult(NamedTuple):
@@ -524,7 +702,8 @@ def apprenticeship(
       pairs: (x_pairs [n, dx], y_pairs [n, dy]) paired samples.
       demos_x: [M, H, dx] expert demonstrations in the expert feature space (pad a demonstration that ends
         early with its final state).
-      agent_mdp: the agent's ``TabularMDP``.
+      agent_mdp: the agent's ``TabularMDP``, deterministic or stochastic (``tabular_mdp``; a gymnasium environment:
+        ``jaxal.tabular_mdp(jaxal.from_gymnasium(env), state_features)``).
       features: the agent's reward features psi.
       mapping: static, ``"lscde"`` (the proposed method) or ``"linear"`` (the sec. IV-C baseline).
       expectation: static, ``"mean"`` (psi(E[y|x]), Algorithm 1) or ``"density"`` (E_{p(y|x)} psi(y)).
@@ -541,8 +720,23 @@ def apprenticeship(
         raise ValueError(f"mapping={mapping!r}: 'lscde' or 'linear'")
     if mapping == "linear" and expectation != "mean":
         raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
-    k_map, k_samples = jax.random.split(key)
+    _checks.key("key", key)
+    if not (isinstance(pairs, tuple | list) and len(pairs) == 2):
+        raise ValueError(f"pairs: expected a tuple (x_pairs [n, dx], y_pairs [n, dy]), got {type(pairs).__name__}"
+                         + (f" of length {len(pairs)}" if isinstance(pairs, tuple | list) else ""))
     x_pairs, y_pairs = pairs
+    dims = _check_pairs(x_pairs, y_pairs)
+    dims.array("demos_x", demos_x, ("M", "H", "dx"), hint="one [H, dx] walk per demonstration; pad short ones "
+               "with their final state")
+    dims.sizes.pop("n")  # the agent MDP's axes are its own, only dy is shared with y_pairs
+    mdp_dims = _check_mdp(agent_mdp)
+    dims.array("agent_mdp.state_features", agent_mdp.state_features, ("S", "dy"))
+    _check_features(features, mdp_dims)
+    for name, value in (("gamma", gamma), ("epsilon", epsilon), ("step_size", step_size)):
+        _checks.scalar(name, value)
+    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
+        raise ValueError(f"horizon: expected None (the demonstrations' H) or an integer >= 1, got {horizon!r}")
+    k_map, k_samples = jax.random.split(key)
     demos_x = _float(demos_x)
     gamma = _float(gamma)
     if mapping == "lscde":
