@@ -6,8 +6,9 @@ estimates a reward, and value iteration (or DPG) turns it into a policy.
 
 The public Python API (``jaxal.fit_mapping``, ``jaxal.reirl``, ``jaxal.value_iteration``,
 ``jaxal.apprenticeship``, ...) lives in ``jaxal.api`` and is documented in ``docs/api.md``; ``jaxal.from_gymnasium``
-(``jaxal.gym``, docs/gymnasium.md) reads a gymnasium environment's transition model. It is loaded on
-first use, so ``python -m jaxal`` (and a bad-config exit) does not pay for importing JAX up front.
+(``jaxal.gym``, docs/gymnasium.md) reads a gymnasium environment's transition model; ``jaxal.run(domain,
+overrides)`` (``jaxal.run_api``) runs a domain by name as the CLI does and returns ``jaxal.load_run``'s result. It
+is all loaded on first use, so ``python -m jaxal`` (and a bad-config exit) does not pay for importing JAX up front.
 """
 
 from typing import TYPE_CHECKING
@@ -45,6 +46,7 @@ if TYPE_CHECKING:
     from jaxal.artifacts import load_run as load_run
     from jaxal.gym import GymnasiumMDP as GymnasiumMDP
     from jaxal.gym import from_gymnasium as from_gymnasium
+    from jaxal.run_api import run as run
 
 _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packaging.py holds them equal)
     "DEFAULT_LAMBDA_GRID",
@@ -76,8 +78,9 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
 _GYM = ("GymnasiumMDP", "from_gymnasium")  # jaxal.gym: gymnasium environments as tabular learners
 # A run directory read back (results.json and artifacts.npz as named arrays; docs/api.md), and its error type.
 _LOADERS = ("RunFileError", "load_run")
+_RUN = ("run",)  # jaxal.run_api: a domain by name from Python, as the CLI runs it (imports Hydra when called)
 
-__all__ = ["__version__", *_API, *_GYM, *_LOADERS]
+__all__ = ["__version__", *_API, *_GYM, *_LOADERS, *_RUN]
 
 
 def __getattr__(name: str):
@@ -93,8 +96,12 @@ def __getattr__(name: str):
         from jaxal import artifacts
 
         return getattr(artifacts, name)
+    if name in _RUN:
+        from jaxal import run_api
+
+        return getattr(run_api, name)
     raise AttributeError(f"module 'jaxal' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_API) | set(_GYM) | set(_LOADERS))
+    return sorted(set(globals()) | set(_API) | set(_GYM) | set(_LOADERS) | set(_RUN))
