@@ -31,6 +31,7 @@ Documentation with a worked example: ``docs/api.md``; a complete new domain: ``e
 from __future__ import annotations
 
 import functools
+import inspect
 from typing import NamedTuple
 
 import jax
@@ -90,6 +91,30 @@ VisitCounts = _reirl.VisitCounts
 _float = _features.as_float
 
 
+def _public(check, static_argnames=()):
+    """``jax.jit`` with ``check`` run on the bound arguments first, outside the trace: a wrong type (a string, a
+    bare array for a tuple) fails there with the check's one line instead of inside jit's argument handling, and
+    under a caller's jit or vmap the shapes it reads are static. The wrapper keeps the jitted function's
+    ``_cache_size`` and ``lower``."""
+
+    def wrap(fn):
+        signature = inspect.signature(fn)
+        jitted = jax.jit(fn, static_argnames=static_argnames)
+
+        @functools.wraps(fn)
+        def public(*args, **kwargs):
+            bound = signature.bind(*args, **kwargs)
+            bound.apply_defaults()
+            check(**bound.arguments)
+            return jitted(*args, **kwargs)
+
+        public._cache_size = jitted._cache_size
+        public.lower = jitted.lower
+        return public
+
+    return wrap
+
+
 # ---------------------------------------------------------------------------------------------------------
 # Reward features psi(y)
 
@@ -144,8 +169,17 @@ def identity_features(dy: int) -> Features:
 # Mappings: LSCDE (the proposed method) and linear regression (the sec. IV-C baseline)
 
 
-@functools.partial(
-    jax.jit,
+def _check_fit_mapping(x_pairs, y_pairs, key, sample_weight, sigma_grid, lambda_grid, **_) -> None:
+    """``fit_mapping``'s arguments, checked before it is traced."""
+    _checks.key("key", key)
+    _check_pairs(x_pairs, y_pairs, sample_weight)
+    for name, grid in (("sigma_grid", sigma_grid), ("lambda_grid", lambda_grid)):
+        if grid is not None:
+            _checks.Dims().array(name, grid, (name.split("_")[0] + "s",), hint="a 1-D grid of candidates")
+
+
+@_public(
+    _check_fit_mapping,
     static_argnames=("n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
                      "bandwidth", "scale_grid", "n_passes"),
 )
@@ -197,11 +231,6 @@ def fit_mapping(
     Returns:
       ``LSCDEMap``.
     """
-    _checks.key("key", key)
-    _check_pairs(x_pairs, y_pairs, sample_weight)
-    for name, grid in (("sigma_grid", sigma_grid), ("lambda_grid", lambda_grid)):
-        if grid is not None:
-            _checks.Dims().array(name, grid, (name.split("_")[0] + "s",), hint="a 1-D grid of candidates")
     x, y = _float(x_pairs), _float(y_pairs)
     n = x.shape[0]
     if not 2 <= n_folds <= n:
@@ -252,7 +281,12 @@ def _check_bandwidth(bandwidth: str, scale_grid, n_passes: int) -> jax.Array:
     return _float(grid)
 
 
-@jax.jit
+def _check_fit_linear_mapping(x_pairs, y_pairs, sample_weight, **_) -> None:
+    """``fit_linear_mapping``'s arguments, checked before it is traced."""
+    _check_pairs(x_pairs, y_pairs, sample_weight)
+
+
+@_public(_check_fit_linear_mapping)
 def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=None) -> LinearMap:
     """Least squares y = A x + b on paired samples (the baseline of sec. IV-C).
 
@@ -261,7 +295,6 @@ def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=Non
     Returns:
       ``LinearMap`` (minimum-norm solution where the samples are degenerate).
     """
-    _check_pairs(x_pairs, y_pairs, sample_weight)
     x, y = _float(x_pairs), _float(y_pairs)
     weight = jnp.ones((x.shape[0],), x.dtype) if sample_weight is None else _float(sample_weight)
     return _mapping.fit_linear(x, y, weight)
@@ -413,7 +446,21 @@ class MDPSolution(NamedTuple):
     residual: jax.Array  # [] max |V_n - V_{n-1}| of the last sweep
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps", "tol"))
+def _check_value_iteration(next_state, reward, gamma, prob, **_) -> None:
+    """``value_iteration``'s arguments, checked before it is traced."""
+    dims = _checks.Dims()
+    if prob is None:
+        if np.ndim(next_state) == 3:
+            raise ValueError("next_state: a 3-D table [S, A, B] is a stochastic model: pass prob [S, A, B] too")
+        dims.array("next_state", next_state, ("S", "A"), "int")
+    else:
+        dims.array("next_state", next_state, ("S", "A", "B"), "int")
+        dims.array("prob", prob, ("S", "A", "B"))
+    dims.array("reward", reward, ("S",), hint="one reward per state")
+    _checks.scalar("gamma", gamma)
+
+
+@_public(_check_value_iteration, static_argnames=("n_sweeps", "tol"))
 def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
                     tol: float = _mdp.VI_TOL, prob=None):
     """Classical value iteration V <- max_a R + gamma E[V(s')] until converged (paper sec. III-D).
@@ -428,16 +475,6 @@ def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_s
       (V [S], residual []).
     """
     _check_tolerance("tol", tol)
-    dims = _checks.Dims()
-    if prob is None:
-        if np.ndim(next_state) == 3:
-            raise ValueError("next_state: a 3-D table [S, A, B] is a stochastic model: pass prob [S, A, B] too")
-        dims.array("next_state", next_state, ("S", "A"), "int")
-    else:
-        dims.array("next_state", next_state, ("S", "A", "B"), "int")
-        dims.array("prob", prob, ("S", "A", "B"))
-    dims.array("reward", reward, ("S",), hint="one reward per state")
-    _checks.scalar("gamma", gamma)
     next_state, reward, gamma = jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma)
     if prob is None:
         return _mdp.value_iteration(next_state, reward, gamma, n_sweeps, tol)
@@ -450,7 +487,14 @@ def _check_tolerance(name: str, tol) -> None:
         raise ValueError(f"{name}={tol!r}: a tolerance in (0, 1]")
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps", "tol"))
+def _check_solve(agent_mdp, reward, gamma, **_) -> None:
+    """``solve``'s arguments, checked before it is traced."""
+    dims = _check_mdp(agent_mdp, need_features=False)
+    dims.array("reward", reward, ("S",), hint="one reward per state of agent_mdp")
+    _checks.scalar("gamma", gamma)
+
+
+@_public(_check_solve, static_argnames=("n_sweeps", "tol"))
 def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
           tol: float = _mdp.VI_TOL) -> MDPSolution:
     """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
@@ -466,9 +510,6 @@ def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int
       ``MDPSolution``.
     """
     _check_tolerance("tol", tol)
-    dims = _check_mdp(agent_mdp, need_features=False)
-    dims.array("reward", reward, ("S",), hint="one reward per state of agent_mdp")
-    _checks.scalar("gamma", gamma)
     if isinstance(agent_mdp, _gym.GymnasiumMDP):
         agent_mdp = _from_model(agent_mdp)
     reward = _float(reward)
@@ -486,7 +527,23 @@ def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int
     return MDPSolution(V, q, jnp.where(stay >= 0, policy, lowest), residual)
 
 
-@functools.partial(jax.jit, static_argnames=("n", "horizon"))
+def _check_sample_trajectories(key, agent_mdp, n, horizon, policy, starts, **_) -> None:
+    """``sample_trajectories``'s arguments, checked before it is traced."""
+    _checks.key("key", key)
+    dims = _check_mdp(agent_mdp, need_features=False)
+    for name, size in (("n", n), ("horizon", horizon)):
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {size!r}")
+    if policy is not None:
+        if np.ndim(policy) == 2:
+            dims.array("policy", policy, ("S", "A"), "bool", hint="allowed actions per state")
+        else:
+            dims.array("policy", policy, ("S",), "int", hint="one action per state, or a bool [S, A] mask")
+    if starts is not None:
+        _checks.Dims(n=(n, "n")).array("starts", starts, ("n",), "int")
+
+
+@_public(_check_sample_trajectories, static_argnames=("n", "horizon"))
 def sample_trajectories(
     key: jax.Array, agent_mdp: TabularMDP, *, n: int, horizon: int, policy=None, starts=None
 ) -> jax.Array:
@@ -505,18 +562,6 @@ def sample_trajectories(
     Returns:
       int32[n, horizon] visited states.
     """
-    _checks.key("key", key)
-    dims = _check_mdp(agent_mdp, need_features=False)
-    for name, size in (("n", n), ("horizon", horizon)):
-        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
-            raise ValueError(f"{name}: expected an integer >= 1, got {size!r}")
-    if policy is not None:
-        if np.ndim(policy) == 2:
-            dims.array("policy", policy, ("S", "A"), "bool", hint="allowed actions per state")
-        else:
-            dims.array("policy", policy, ("S",), "int", hint="one action per state, or a bool [S, A] mask")
-    if starts is not None:
-        _checks.Dims(n=(n, "n")).array("starts", starts, ("n",), "int")
     if isinstance(agent_mdp, _gym.GymnasiumMDP):
         agent_mdp = _from_model(agent_mdp)
     k_start, k_walk = jax.random.split(key)
@@ -573,7 +618,14 @@ def trajectory_features(
 # REIRL and Algorithm 1 end to end
 
 
-@functools.partial(jax.jit, static_argnames=("n_iters", "max_backtracks", "ladder_chunk", "tol", "direction_tol",
+def _check_reirl(f_hat, F, epsilon, step_size, **_) -> None:
+    """``reirl``'s arguments, checked before it is traced."""
+    _check_counts(f_hat, F)
+    _checks.scalar("epsilon", epsilon)
+    _checks.scalar("step_size", step_size)
+
+
+@_public(_check_reirl, static_argnames=("n_iters", "max_backtracks", "ladder_chunk", "tol", "direction_tol",
                                              "window", "accelerate", "until_converged"))
 def reirl(
     f_hat: jax.Array,
@@ -614,9 +666,6 @@ def reirl(
     """
     _check_tolerance("tol", tol)
     _check_tolerance("direction_tol", direction_tol)
-    _check_counts(f_hat, F)
-    _checks.scalar("epsilon", epsilon)
-    _checks.scalar("step_size", step_size)
     f_hat = _float(f_hat)
     hyper = _reirl.REIRLHyper(_float(epsilon), _float(step_size))
     static = _reirl.REIRLStatic(n_iters, max_backtracks, ladder_chunk, tol, direction_tol, window, accelerate,
@@ -649,8 +698,28 @@ class ApprenticeshipResult(NamedTuple):
     vi_residual: jax.Array  # [] value iteration's last-sweep residual
 
 
-@functools.partial(
-    jax.jit,
+def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, gamma, epsilon, step_size, horizon, **_) -> None:
+    """``apprenticeship``'s arguments, checked before it is traced."""
+    _checks.key("key", key)
+    if not (isinstance(pairs, tuple | list) and len(pairs) == 2):
+        raise ValueError(f"pairs: expected a tuple (x_pairs [n, dx], y_pairs [n, dy]), got {type(pairs).__name__}"
+                         + (f" of length {len(pairs)}" if isinstance(pairs, tuple | list) else ""))
+    x_pairs, y_pairs = pairs
+    dims = _check_pairs(x_pairs, y_pairs)
+    dims.array("demos_x", demos_x, ("M", "H", "dx"), hint="one [H, dx] walk per demonstration; pad short ones "
+               "with their final state")
+    dims.sizes.pop("n")  # the agent MDP's axes are its own, only dy is shared with y_pairs
+    mdp_dims = _check_mdp(agent_mdp)
+    dims.array("agent_mdp.state_features", agent_mdp.state_features, ("S", "dy"))
+    _check_features(features, mdp_dims)
+    for name, value in (("gamma", gamma), ("epsilon", epsilon), ("step_size", step_size)):
+        _checks.scalar(name, value)
+    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
+        raise ValueError(f"horizon: expected None (the demonstrations' H) or an integer >= 1, got {horizon!r}")
+
+
+@_public(
+    _check_apprenticeship,
     static_argnames=(
         "mapping", "expectation", "n_samples", "horizon", "n_iters", "max_backtracks", "ladder_chunk", "n_sweeps",
         "n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
@@ -720,22 +789,7 @@ def apprenticeship(
         raise ValueError(f"mapping={mapping!r}: 'lscde' or 'linear'")
     if mapping == "linear" and expectation != "mean":
         raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
-    _checks.key("key", key)
-    if not (isinstance(pairs, tuple | list) and len(pairs) == 2):
-        raise ValueError(f"pairs: expected a tuple (x_pairs [n, dx], y_pairs [n, dy]), got {type(pairs).__name__}"
-                         + (f" of length {len(pairs)}" if isinstance(pairs, tuple | list) else ""))
     x_pairs, y_pairs = pairs
-    dims = _check_pairs(x_pairs, y_pairs)
-    dims.array("demos_x", demos_x, ("M", "H", "dx"), hint="one [H, dx] walk per demonstration; pad short ones "
-               "with their final state")
-    dims.sizes.pop("n")  # the agent MDP's axes are its own, only dy is shared with y_pairs
-    mdp_dims = _check_mdp(agent_mdp)
-    dims.array("agent_mdp.state_features", agent_mdp.state_features, ("S", "dy"))
-    _check_features(features, mdp_dims)
-    for name, value in (("gamma", gamma), ("epsilon", epsilon), ("step_size", step_size)):
-        _checks.scalar(name, value)
-    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
-        raise ValueError(f"horizon: expected None (the demonstrations' H) or an integer >= 1, got {horizon!r}")
     k_map, k_samples = jax.random.split(key)
     demos_x = _float(demos_x)
     gamma = _float(gamma)
