@@ -169,8 +169,11 @@ def identity_features(dy: int) -> Features:
 # Mappings: LSCDE (the proposed method) and linear regression (the sec. IV-C baseline)
 
 
-def _check_fit_mapping(x_pairs, y_pairs, key, sample_weight, sigma_grid, lambda_grid, **_) -> None:
+def _check_fit_mapping(x_pairs, y_pairs, key, sample_weight, sigma_grid, lambda_grid, n_kernels, score,
+                       **_) -> None:
     """``fit_mapping``'s arguments, checked before it is traced."""
+    _positive_ints(n_kernels=n_kernels)
+    _one_of("score", score, _lscde.SCORES)
     _checks.key("key", key)
     _check_pairs(x_pairs, y_pairs, sample_weight)
     for name, grid in (("sigma_grid", sigma_grid), ("lambda_grid", lambda_grid)):
@@ -255,6 +258,18 @@ def fit_mapping(
     data = _lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
     maps = _pipeline.fit_mappings(data, hyper, static, linear=False, per_dim=bandwidth == "per_dim")
     return _pipeline.proposed_mapping(maps, bandwidth)
+
+
+def _positive_ints(**sizes) -> None:
+    """Static sizes (iterations, samples, kernels, ...): integers >= 1, or one line naming the first bad one."""
+    for name, size in sizes.items():
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {size!r}")
+
+
+def _one_of(name: str, value, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name}={value!r}: one of {list(allowed)}")
 
 
 def _check_pairs(x_pairs, y_pairs, sample_weight=None) -> _checks.Dims:
@@ -446,8 +461,9 @@ class MDPSolution(NamedTuple):
     residual: jax.Array  # [] max |V_n - V_{n-1}| of the last sweep
 
 
-def _check_value_iteration(next_state, reward, gamma, prob, **_) -> None:
+def _check_value_iteration(next_state, reward, gamma, prob, n_sweeps, **_) -> None:
     """``value_iteration``'s arguments, checked before it is traced."""
+    _positive_ints(n_sweeps=n_sweeps)
     dims = _checks.Dims()
     if prob is None:
         if np.ndim(next_state) == 3:
@@ -487,8 +503,9 @@ def _check_tolerance(name: str, tol) -> None:
         raise ValueError(f"{name}={tol!r}: a tolerance in (0, 1]")
 
 
-def _check_solve(agent_mdp, reward, gamma, **_) -> None:
+def _check_solve(agent_mdp, reward, gamma, n_sweeps, **_) -> None:
     """``solve``'s arguments, checked before it is traced."""
+    _positive_ints(n_sweeps=n_sweeps)
     dims = _check_mdp(agent_mdp, need_features=False)
     dims.array("reward", reward, ("S",), hint="one reward per state of agent_mdp")
     _checks.scalar("gamma", gamma)
@@ -531,9 +548,7 @@ def _check_sample_trajectories(key, agent_mdp, n, horizon, policy, starts, **_) 
     """``sample_trajectories``'s arguments, checked before it is traced."""
     _checks.key("key", key)
     dims = _check_mdp(agent_mdp, need_features=False)
-    for name, size in (("n", n), ("horizon", horizon)):
-        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
-            raise ValueError(f"{name}: expected an integer >= 1, got {size!r}")
+    _positive_ints(n=n, horizon=horizon)
     if policy is not None:
         if np.ndim(policy) == 2:
             dims.array("policy", policy, ("S", "A"), "bool", hint="allowed actions per state")
@@ -618,8 +633,9 @@ def trajectory_features(
 # REIRL and Algorithm 1 end to end
 
 
-def _check_reirl(f_hat, F, epsilon, step_size, **_) -> None:
+def _check_reirl(f_hat, F, epsilon, step_size, n_iters, max_backtracks, ladder_chunk, window, **_) -> None:
     """``reirl``'s arguments, checked before it is traced."""
+    _positive_ints(n_iters=n_iters, max_backtracks=max_backtracks, ladder_chunk=ladder_chunk, window=window)
     _check_counts(f_hat, F)
     _checks.scalar("epsilon", epsilon)
     _checks.scalar("step_size", step_size)
@@ -698,8 +714,12 @@ class ApprenticeshipResult(NamedTuple):
     vi_residual: jax.Array  # [] value iteration's last-sweep residual
 
 
-def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, gamma, epsilon, step_size, horizon, **_) -> None:
+def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, gamma, epsilon, step_size, horizon, expectation,
+                          n_samples, n_iters, max_backtracks, ladder_chunk, n_sweeps, **_) -> None:
     """``apprenticeship``'s arguments, checked before it is traced."""
+    _one_of("expectation", expectation, _defaults.EXPECTATIONS)
+    _positive_ints(n_samples=n_samples, n_iters=n_iters, max_backtracks=max_backtracks, ladder_chunk=ladder_chunk,
+                   n_sweeps=n_sweeps)
     _checks.key("key", key)
     if not (isinstance(pairs, tuple | list) and len(pairs) == 2):
         raise ValueError(f"pairs: expected a tuple (x_pairs [n, dx], y_pairs [n, dy]), got {type(pairs).__name__}"

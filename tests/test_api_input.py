@@ -208,3 +208,21 @@ def test_every_public_function_is_covered():
         obj = getattr(jaxal, name)
         if callable(obj) and not name[0].isupper() and name not in ("run", "from_gymnasium", "load_run"):
             assert re.search(rf"jaxal\.{name}\(", source), name
+
+
+@pytest.mark.parametrize("kw, line", [
+    (dict(expectation="foo"), "expectation='foo': one of ['mean', 'density']"),
+    (dict(score="foo"), "score='foo': one of ['nll', 'squared']"),
+    (dict(bandwidth="foo"), "bandwidth='foo': one of ['shared', 'per_dim']"),
+    (dict(mapping="foo"), "mapping='foo': 'lscde' or 'linear'"),
+    (dict(n_samples=0), "n_samples: expected an integer >= 1, got 0"),
+    (dict(n_iters=-1), "n_iters: expected an integer >= 1, got -1"),
+    (dict(n_kernels=0), "n_kernels: expected an integer >= 1, got 0"),
+    (dict(n_sweeps=2.5), "n_sweeps: expected an integer >= 1, got 2.5"),
+    (dict(horizon=0), "horizon: expected None (the demonstrations' H) or an integer >= 1, got 0"),
+])
+def test_apprenticeship__static_settings_named(kw, line):
+    settings = dict(SMALL)
+    settings.update(kw)
+    with raises(line):
+        jaxal.apprenticeship(KEY, (X, Y), DEMOS, AGENT, FEATS, **settings)
