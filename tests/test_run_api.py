@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -14,6 +16,8 @@ from omegaconf import OmegaConf
 import jaxal
 from jaxal import config
 from tests.conftest import REPO, TINY_GRID, run_cli
+from tests.test_plugins import SMALL as PLUGIN_SMALL
+from tests.test_plugins import plugin_site  # noqa: F401  (the example plug-in installed in a folder: a fixture)
 
 TINY = TINY_GRID[1:]  # without "domain=grid3d2d": jaxal.run takes the domain as its first argument
 
@@ -48,8 +52,6 @@ def test_run__same_settings_as_the_cli(tmp_path):
     run = jaxal.run("grid3d2d", TINY, out_dir=tmp_path / "run")
     assert run.path == str(tmp_path / "run")
     ours = run.settings
-    import dataclasses
-
     for section in ("domain", "lscde", "reirl", "irl", "vi", "features", "mapping"):
         want = dataclasses.asdict(getattr(cli_settings, section))
         got = {k: v for k, v in ours[section].items() if k in want}
@@ -91,3 +93,16 @@ def test_import_jaxal_run_needs_no_hydra():
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, JAX_PLATFORMS="cpu"))
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_run__a_plugin_domain_with_its_own_yaml(plugin_site, tmp_path):  # noqa: F811
+    # The example plug-in's YAML (its config_dir) sets goals [2, 7]: composed as the CLI composes it.
+    code = ("import json, sys, jaxal\n"
+            f"run = jaxal.run('corridor', {PLUGIN_SMALL!r}, out_dir={str(tmp_path / 'run')!r})\n"
+            "print(json.dumps([run.settings['domain'], list(run.coords['condition'])]))\n")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.pathsep.join([plugin_site, REPO]))
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    domain, conditions = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert domain["goals"] == [2, 7] and domain["length"] == 9 and conditions == ["y=2", "y=7"]
