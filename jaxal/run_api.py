@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import os
 from collections.abc import Sequence
 
@@ -39,6 +40,28 @@ def _as_cli(check, *args):
         raise OverrideError(line.removeprefix("jaxal: error: ")) from None
 
 
+@contextlib.contextmanager
+def _run_log(run_dir: str):
+    """jaxal's progress lines into ``<run_dir>/jaxal.log`` while the run lasts, as the CLI's job logging writes them
+    (configs/hydra/job_logging/jaxal.yaml). The file opens with the first line, which the runner logs once it has
+    made the folder: a config that fails validation leaves nothing behind. The console is left to the caller's
+    logging setup."""
+    logger = logging.getLogger("jaxal")
+    handler = logging.FileHandler(os.path.join(run_dir, "jaxal.log"), delay=True)
+    handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    handler.setLevel(logging.INFO)
+    level = logger.level
+    logger.addHandler(handler)
+    if logger.getEffectiveLevel() > logging.INFO:
+        logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+        handler.close()
+
+
 def _check_arguments(domain, overrides) -> list[str]:
     if not isinstance(domain, str) or not domain:
         raise ValueError(f"domain: expected a domain name (a str, e.g. 'grid3d2d'), got {domain!r}")
@@ -61,6 +84,10 @@ def run(domain: str, overrides: Sequence[str] = (), *, out_dir: str | os.PathLik
         directory unless an override sets it).
     Returns:
       ``jaxal.artifacts.Run`` of the folder, as ``jaxal.load_run(out_dir)`` returns it (``.path`` is the folder).
+    A run with ``experiment.x64=true`` switches JAX to float64 for the rest of the process (``jax_enable_x64``), as
+    it does for the CLI's one process; the console gets the run's tables, and its progress lines go to the folder's
+    ``jaxal.log`` (and to the console where the caller's logging shows INFO).
+
     Raises:
       ``jaxal.config.ConfigError`` (one line, the CLI's: an unknown domain, option or key, a bad value) before
       anything is written; ``ValueError`` for a ``domain`` or ``overrides`` of the wrong type.
@@ -89,7 +116,8 @@ def run(domain: str, overrides: Sequence[str] = (), *, out_dir: str | os.PathLik
     with open_dict(cfg):
         del cfg["hydra"]  # the CLI drops it too (run_checked); its ${hydra:} values exist only inside a Hydra app
     run_dir = os.path.abspath(run_dir)
-    cli.run_checked(cfg, run_dir)
+    with _run_log(run_dir):
+        cli.run_checked(cfg, run_dir)
     # Hydra's record of the job, as the CLI leaves it: collect reads a run's overrides from it.
     os.makedirs(os.path.join(run_dir, ".hydra"), exist_ok=True)
     atomic_write(os.path.join(run_dir, ".hydra", "config.yaml"), OmegaConf.to_yaml(cfg))

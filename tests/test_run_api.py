@@ -37,6 +37,8 @@ def test_run__composes_the_yaml_defaults_runs_and_returns_load_run(tmp_path, mon
     composed = yaml.safe_load(open(os.path.join(REPO, "configs", "config.yaml")))
     assert s["reirl"]["n_iters"] == 60 and s["lscde"]["score"] == composed["lscde"]["score"]
     assert s["experiment"]["methods"] == composed["experiment"]["methods"]
+    with open(os.path.join(run.path, "jaxal.log")) as fh:  # the progress lines, as the CLI's job logging writes
+        assert "[jaxal.runner][INFO] - domain grid3d2d: building" in fh.read()
     with open(os.path.join(run.path, ".hydra", "overrides.yaml")) as fh:
         assert yaml.safe_load(fh) == ["domain=grid3d2d", *TINY, "reirl.epsilon=0.1"]
 
