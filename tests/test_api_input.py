@@ -47,7 +47,7 @@ def raises(*parts):
 
 
 # ---------------------------------------------------------------------------------------------------------
-# apprenticeship: the two cases first
+# apprenticeship: demonstrations of the wrong dimension, and flattened ones, first
 
 
 def test_apprenticeship__demos_of_the_wrong_feature_dimension():
