@@ -18,7 +18,8 @@ import sys
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PAGES = ("README.md", "docs/api.md", "docs/gymnasium.md")
+# docs/gymnasium.md's blocks run in tests/test_docs_gymnasium.py, which also checks what its example prints.
+PAGES = ("README.md", "docs/api.md")
 BLOCK = re.compile(r"^```python\n(.*?)^```$", re.MULTILINE | re.DOTALL)
 
 
