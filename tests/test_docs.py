@@ -9,7 +9,6 @@ defined, as a reader running them one after another would) and run in a fresh in
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import subprocess
@@ -57,8 +56,6 @@ def page_runs(tmp_path_factory):
     """Every page's script started at once (each compiles mostly on one core), then waited for by its test."""
     procs = {}
     for page in PAGES:
-        if page == "docs/gymnasium.md" and importlib.util.find_spec("gymnasium") is None:
-            continue
         folder = tmp_path_factory.mktemp(page.replace("/", "_").replace(".", "_"))
         (folder / "page.py").write_text(page_script(page))
         procs[page] = subprocess.Popen([sys.executable, "page.py"], cwd=folder, env=_env(), text=True,
@@ -72,8 +69,6 @@ def page_runs(tmp_path_factory):
 
 @pytest.mark.parametrize("page", PAGES)
 def test_docs__python_blocks_run_as_one_script(page, page_runs):
-    if page not in page_runs:
-        pytest.skip(f"{page} needs gymnasium")
     try:
         _, err = page_runs[page].communicate(timeout=600)
     except subprocess.TimeoutExpired:
