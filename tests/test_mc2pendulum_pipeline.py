@@ -57,16 +57,16 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     # Progress per chunk, with the moving average of each mapping.
     assert f"DPG episodes {N_EPISODES}/{N_EPISODES}" in proc.stdout
-    assert "DPG episodes 5/12" in proc.stdout and "LSCDE" in proc.stdout and "LinearRegression" in proc.stdout
+    assert "DPG episodes 5/12" in proc.stdout and "Proposed" in proc.stdout and "LinearRegression" in proc.stdout
 
     with open(tmp_path / "table_mc2pendulum.csv") as fh:
         rows = list(csv.DictReader(fh))
     # jaxal's columns, then the paper's: the text's one number for Fig. 5 (Proposed swings up in all trials)
     assert list(rows[0]) == ["method", "condition", "metric", "mean", "sd", "n", *paper.CSV_COLUMNS]
     with_paper = [(r["method"], r["metric"], r["paper_mean"]) for r in rows if r["paper_table"]]
-    assert with_paper == [("LSCDE", "success_share", "1")]
+    assert with_paper == [("Proposed", "success_share", "1")]
     got = {(r["method"], r["metric"]) for r in rows}
-    assert got == {(m, k) for m in ("LSCDE", "LSCDE (per-dim)", "LinearRegression") for k in mp.TABLE_METRICS}
+    assert got == {(m, k) for m in ("Proposed", "Proposed (per-dim)", "LinearRegression") for k in mp.TABLE_METRICS}
     assert len(rows) == 3 * len(mp.TABLE_METRICS) and {r["condition"] for r in rows} == {"swing-up"}
     for r in rows:
         if r["metric"] != "first_below_episode":  # n counts only trials that got below the threshold
@@ -82,7 +82,7 @@ def test_cli__tiny_run_writes_table_json_and_figures(tmp_path):
     extra = res["domain_results"]
     methods = ["Proposed", "Proposed (per-dim)", "LinearRegression"]
     assert res["methods"] == methods and res["conditions"] == ["swing-up"]
-    assert extra["labels"] == dict(zip(methods, ["LSCDE", "LSCDE (per-dim)", "LinearRegression"], strict=True))
+    assert extra["labels"] == dict(zip(methods, ["Proposed", "Proposed (per-dim)", "LinearRegression"], strict=True))
     assert res["batch_shape"] == [1, 3, 1, N_TRIALS]
     for key in ("batch_compile_s", "batch_run_s", "compile_s", "run_s", "total_s"):
         assert res["timing"][key] >= 0.0
@@ -258,7 +258,7 @@ def pipeline(policy: str):
     })
     domain = mp.build(s)
     res = experiment.run_batch(domain, s, config.dynamic(s, np.float32))
-    out = mp.run_dpg(domain.params, s, np.asarray(res.theta[0, :, 0]), ["LSCDE"], stage=lambda _: None)
+    out = mp.run_dpg(domain.params, s, np.asarray(res.theta[0, :, 0]), ["Proposed"], stage=lambda _: None)
     per_trial, _ = mp.dpg_metrics(out, s)
     return {k: v[0] for k, v in per_trial.items()}
 

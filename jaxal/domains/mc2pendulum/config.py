@@ -30,11 +30,13 @@ PAIRS_MODES = ("per_trial", "shared")
 REIRL_STARTS = ("hanging", "uniform")
 EXPLORE_SELECT = ("first", "shortest")
 EXPLORE_POLICIES = ("pump", "gaussian")
-# Engine methods this domain runs (there is no agent ground truth, so no Optimal baseline), with their labels.
+# Engine methods this domain runs (there is no agent ground truth, so no Optimal baseline), with their labels: the
+# engine's own names, as in every other domain's tables, per_repetition.csv and artifacts (Proposed is the LSCDE
+# mapping of the paper's Fig. 5).
 METHOD_LABELS = {
-    "Proposed": "LSCDE",
-    "Proposed (density)": "LSCDE (density)",
-    "Proposed (per-dim)": "LSCDE (per-dim)",
+    "Proposed": "Proposed",
+    "Proposed (density)": "Proposed (density)",
+    "Proposed (per-dim)": "Proposed (per-dim)",
     "LinearRegression": "LinearRegression",
     "Random": "Random",
 }
