@@ -39,7 +39,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal import api_checks as _checks
-from jaxal import config as _config
 from jaxal import gym as _gym
 from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
@@ -287,7 +286,7 @@ def _check_bandwidth(bandwidth: str, scale_grid, n_passes: int) -> jax.Array:
     if bandwidth not in _lscde.BANDWIDTHS:
         raise ValueError(f"bandwidth={bandwidth!r}: one of {list(_lscde.BANDWIDTHS)}")
     grid = DEFAULT_SCALE_GRID if scale_grid is None else tuple(scale_grid)
-    lo, hi = _config.SCALE_RANGE
+    lo, hi = _defaults.SCALE_RANGE
     bad = [v for v in grid if not (isinstance(v, int | float) and np.isfinite(v) and lo <= v <= hi)]
     if not grid or bad:
         raise ValueError(f"scale_grid={scale_grid!r}: a non-empty tuple of scales in [{lo:g}, {hi:g}]")

@@ -31,6 +31,7 @@ from jaxal.core.defaults import (  # noqa: F401
     METHODS,
     SOLVERS,
 )
+from jaxal.errors import ConfigError  # noqa: F401  (re-exported: jaxal.config.ConfigError)
 
 REPETITION_LAYOUTS = ("loop", "vmap")  # experiment.repetitions: how a chunk's repetitions run
 FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplotlib writes without extras
@@ -40,18 +41,10 @@ FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplot
 SIGMA_RANGE = (1e-6, 1e6)
 LAMBDA_RANGE = (1e-12, 1e12)
 WIDTH_RANGE = (1e-6, 1e6)
-SCALE_RANGE = (1e-6, 1e6)  # per-dimension multiples of sigma; the widths stay in SIGMA_RANGE (clipped)
+SCALE_RANGE = defaults.SCALE_RANGE
 FLOAT32_SAFE = 1e30  # the largest step size or margin accepted (float32 overflows at 3.4e38)
 SEED_MAX = 2**32 - 1  # jax.random.key keeps 32 bits of the seed: 2**32 would be seed 0 again
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]*"  # experiment.name names output files (table3.csv, ...)
-
-
-class ConfigError(ValueError):
-    """A user-settable value breaks a rule: names the key, the value and what is allowed."""
-
-    def __init__(self, key: str, value: Any, allowed: str):
-        self.key, self.value, self.allowed = key, value, allowed
-        super().__init__(f"invalid config: {key}={value!r}: {allowed}")
 
 
 def logspace(start: float, stop: float, num: int) -> list[float]:

@@ -20,7 +20,7 @@ import tomllib
 from importlib import metadata
 from typing import Any
 
-from jaxal import config
+from jaxal.errors import ConfigError
 
 GROUP = "jaxal.domains"
 DISTRIBUTION = "jaxal"
@@ -60,9 +60,9 @@ def get(name: str) -> Any:
     registered names."""
     eps = entry_points()
     if name not in eps:
-        raise config.ConfigError("domain", name, f"allowed: {', '.join(names())}")
+        raise ConfigError("domain", name, f"allowed: {', '.join(names())}")
     if len(eps[name]) > 1:
-        raise config.ConfigError("domain", name, "registered more than once: " + ", ".join(
+        raise ConfigError("domain", name, "registered more than once: " + ", ".join(
             f"{ep.value} ({_distribution(ep) or 'unknown package'})" for ep in eps[name]))
     return _load(eps[name][0])
 

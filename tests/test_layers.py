@@ -21,6 +21,9 @@ LAYERS = {
     "jaxal.io": 1,
     "jaxal.paths": 1,
     "jaxal.version": 1,
+    "jaxal.errors": 1,  # ConfigError, raised by every layer above
+    "jaxal.paper": 1,  # the paper's values and the verdict rule (imports nothing of jaxal): the domains' tables
+    "jaxal.figures": 1,  # saving a figure and checking its text does not overlap (imports nothing of jaxal)
     "jaxal.progress": 1,  # chunked batches with a progress callback (imports nothing of jaxal)
     "jaxal.config": 2,
     "jaxal.rules": 2,

@@ -91,10 +91,12 @@ def test_run__bad_arguments_one_line(tmp_path, domain, overrides, match):
 
 
 def test_import_jaxal_run_needs_no_hydra():
-    code = "import sys, jaxal, jaxal.api; jaxal.run; print('hydra' in sys.modules)"
+    """The API needs neither Hydra nor OmegaConf (the config machinery); ``jaxal.run`` imports Hydra when called."""
+    code = ("import sys, jaxal, jaxal.api; print('omegaconf' in sys.modules, 'hydra' in sys.modules); jaxal.run; "
+            "print('hydra' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, JAX_PLATFORMS="cpu"))
-    assert out.stdout.strip() == "False", out.stderr
+    assert out.stdout.split() == ["False", "False", "False"], out.stdout + out.stderr
 
 
 def test_run__a_plugin_domain_with_its_own_yaml(plugin_site, tmp_path):  # noqa: F811

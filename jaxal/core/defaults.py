@@ -28,3 +28,4 @@ SOLVERS = ("reirl", "mce")  # reward estimators (Algorithm 1, line 5): REIRL (se
 SOLVER_SUFFIX = {"reirl": "", "mce": " [MCE]"}  # what a solver's rows add to the method names in the tables
 MCE_OPTIMIZERS = ("fista", "sgd", "adam")
 MCE_PENALTIES = ("l1", "l2", "none")
+SCALE_RANGE = (1e-6, 1e6)  # per-dimension multiples of sigma; the widths stay in the sigma range (clipped)
