@@ -20,8 +20,10 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# ruff, then mypy on jaxal/ as pyproject.toml's [tool.mypy] configures it (CI runs both before the tests).
 lint: $(STAMP)
 	$(BIN)/ruff check jaxal hydra_plugins tests benchmarks scripts
+	$(BIN)/mypy
 
 # The benchmarks (benchmarks/, not installed; docs/bench.md), run from the repository root; outputs go to bench/ under
 # the current directory. Flags through BENCH_ARGS, e.g. `make bench BENCH_ARGS="--quick --only vi,reirl"`.

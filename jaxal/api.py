@@ -85,7 +85,7 @@ Features = _features.Features  # reward features psi: kind (static), centres, wi
 LSCDEMap = _mapping.LSCDEMapping  # fit_mapping's result: .conditional_mean, .density, .feature_expectation, ...
 LinearMap = _mapping.LinearMapping  # fit_linear_mapping's result: .conditional_mean, .feature_expectation
 REIRLResult = _reirl.REIRLResult
-VisitCounts = _reirl.VisitCounts
+from jaxal.core.reirl import VisitCounts  # noqa: E402  (re-exported beside the API's own types)
 
 _float = _features.as_float
 

@@ -124,7 +124,7 @@ def _log_kernel(a: jax.Array, b: jax.Array, width: jax.Array, factor: float) -> 
     return -_sq_dists(a / width, b / width) / factor
 
 
-def _log_gauss_norm(width: jax.Array, dy: int, scale: float) -> jax.Array:
+def _log_gauss_norm(width: jax.Array, dy: int, scale: float | jax.Array) -> jax.Array:
     """log prod_e (scale width_e): dy log(scale sigma) shared, the sum of the logs per dimension."""
     if width.ndim == 0:
         return dy * jnp.log(scale * width)
@@ -456,6 +456,7 @@ def refine_per_dim(
     model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, _widths(sigma0, scales),
                 lambda_grid[li])
     # "Off" means widened to the grid's top; a grid that never widens (top <= 1) switches nothing off.
+    assert scale_grid is not None  # checked on entry
     top = jnp.max(scale_grid)
     off = (scales >= top) & (top > 1)
     return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score)

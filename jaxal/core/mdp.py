@@ -146,7 +146,7 @@ def near_optimal_actions(Q: jax.Array, rtol: float = TIE_RTOL) -> jax.Array:
     return Q >= best - rtol * jnp.maximum(jnp.abs(best), 1e-30)
 
 
-def greedy_policy(Q: jax.Array, stay_action: int, rtol: float = TIE_RTOL) -> jax.Array:
+def greedy_policy(Q: jax.Array, stay_action: int | jax.Array, rtol: float = TIE_RTOL) -> jax.Array:
     """Deterministic greedy policy int32[S]: the stay action wins ties, then the lowest index (docs/design.md 3.4).
 
     ``stay_action`` = -1 (a static int): the MDP has no stay action, the lowest tied index wins.

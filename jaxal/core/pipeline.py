@@ -75,7 +75,11 @@ def proposed_mapping(mappings: Mappings, bandwidth: str) -> mapping.LSCDEMapping
     widths with ``bandwidth="per_dim"``."""
     if bandwidth not in defaults.BANDWIDTHS:
         raise ValueError(f"lscde.bandwidth={bandwidth!r} is not one of {defaults.BANDWIDTHS}")
-    return mappings.per_dim if bandwidth == "per_dim" else mappings.shared
+    if bandwidth != "per_dim":
+        return mappings.shared
+    if mappings.per_dim is None:
+        raise ValueError("lscde.bandwidth='per_dim' needs the per-dimension fit (fit_mappings(per_dim=True))")
+    return mappings.per_dim
 
 
 def demo_feature_expectation(
@@ -119,13 +123,17 @@ def method_feature_expectation(
     """
     if method in BASELINES:
         f = baselines.optimal if method == "Optimal" else baselines.random
+        if f is None:
+            raise ValueError(f"the {method} baseline's feature expectation was not computed")
         return f, jnp.zeros((), jnp.int32)
     if method == "LinearRegression":
+        if mappings.linear is None:
+            raise ValueError("LinearRegression needs the linear mapping (fit_mappings(linear=True))")
         return demo_feature_expectation(mappings.linear, feats, x_demos, gamma)
     if method not in LSCDE_METHODS:
         raise ValueError(f"experiment.methods: {method!r} is not one of {METHODS}")
     mode = "density" if method == "Proposed (density)" else expectation
-    fitted = mappings.per_dim if method == "Proposed (per-dim)" else proposed_mapping(mappings, bandwidth)
+    fitted = proposed_mapping(mappings, "per_dim" if method == "Proposed (per-dim)" else bandwidth)
     return demo_feature_expectation(fitted, feats, x_demos, gamma, mode)
 
 
@@ -193,7 +201,7 @@ def fit_diagnostics(mappings: Mappings, kernel_mask: jax.Array) -> dict:
         "model_y_scale": shared.units.y_scale,
     }
     pd = mappings.per_dim
-    if pd is not None:
+    if pd is not None and pd.per_dim is not None:
         fit.update(
             per_dim_sigma=pd.model.sigma,  # [dx + dy] expert dimensions first
             per_dim_scale=pd.per_dim.scales,
