@@ -105,7 +105,8 @@ def copy_repo(root: str, dest: str) -> None:
 
 def run_tests(copy: str, tests, timeout: float) -> tuple[str, float]:
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=copy)
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+    # -n 0: one process (pyproject's addopts ask for two workers; a mutant's subset is small and runs alone)
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-n", "0", *tests]
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout)
