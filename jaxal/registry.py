@@ -47,7 +47,7 @@ def package_of(name: str) -> dict:
     dist = getattr(eps[0], "dist", None) if eps else None
     if dist is None:
         return {"name": DISTRIBUTION if eps and eps[0].value.startswith("jaxal.") else None, "version": None}
-    return {"name": dist.metadata["Name"], "version": dist.version}
+    return {"name": _distribution(eps[0]), "version": dist.version}
 
 
 def names() -> list[str]:
