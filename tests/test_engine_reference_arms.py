@@ -51,7 +51,7 @@ def arms():
 
 def reference_table4(s, dom, theta, c):
     """Table IV's metrics of R_hat(s) = theta_s (onehot features) for condition c, by the references."""
-    a = dom.params.arms
+    a = dom.params
     nxt = np.asarray(a.agent_next)
     feats = np.asarray(a.agent_features, np.float64)
     scale = max(np.max(np.abs(theta)), 1e-30)
@@ -105,7 +105,7 @@ def test_arms_reference__demonstrations_follow_their_policies(arms):
     """Expert steps are optimal for each condition's goal and end there; Optimal's are optimal agent moves;
     Random's are moves of the agent's table, not all optimal."""
     s, dom, _, inputs = arms
-    a = dom.params.arms
+    a = dom.params
     g = s.reirl.gamma
     ex_next, ag_next = np.asarray(a.expert_next), np.asarray(a.agent_next)
     ex_feats = np.asarray(a.expert_features, np.float64)

@@ -47,7 +47,8 @@ def _run(name: str, out_dir: str, monkeypatch) -> dict:
     from hydra import compose, initialize_config_dir
 
     from jaxal import cli
-    from jaxal.domains import grid3d2d, linkarms
+    from jaxal.domains import grid3d2d
+    from jaxal.domains.linkarms import plots as arms_plots
     from jaxal.domains.mc2pendulum import plots
     from jaxal.paths import CONFIG_DIR
 
@@ -57,7 +58,7 @@ def _run(name: str, out_dir: str, monkeypatch) -> dict:
         saved[os.path.basename(path)] = fig
         SAVE_FIGURE(fig, path, tight)
 
-    for module in (io, grid3d2d, linkarms, plots):
+    for module in (io, grid3d2d, arms_plots, plots):
         monkeypatch.setattr(module, "save_figure", capture)
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3", job_name="jaxal"):
         cfg = compose(config_name="config", overrides=RUNS[name])

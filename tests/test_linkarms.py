@@ -9,6 +9,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxal import config
 from jaxal.domains import linkarms as L
 
 PI = np.pi
@@ -21,7 +22,7 @@ def tables():
 
 @pytest.fixture(scope="module")
 def params():
-    return L.build_params()
+    return L.build_params(config.load({"domain": {"name": "linkarms"}}))
 
 
 # --- independent float64 reference for the conflict test ----------------------------------------------------

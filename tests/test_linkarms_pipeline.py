@@ -77,10 +77,10 @@ def test_linkarms__expert_demos_reach_and_stay_at_the_goal(arms):
 def test_linkarms__agent_demos_and_samples_follow_the_tables(arms):
     _, dom = arms
     p = dom.params
-    nxt = np.asarray(p.arms.agent_next)
+    nxt = np.asarray(p.agent_next)
     opt = np.asarray(jax.jit(dom.agent_demos, static_argnums=3)(p, jax.random.key(0), 0, "optimal"))
     assert opt.shape == (30, 50)
-    np.testing.assert_array_equal(opt[:, -1], int(p.arms.agent_goal[0]))
+    np.testing.assert_array_equal(opt[:, -1], int(p.agent_goal[0]))
     samples = np.asarray(jax.jit(dom.reirl_samples)(p, jax.random.key(1)))
     assert samples.shape == (64, 50) and samples.min() >= 0 and samples.max() < 3344
     for traj in (opt, samples):
@@ -104,7 +104,7 @@ def test_linkarms__visit_counts_equal_the_dense_counts(arms):
 def test_linkarms__dense_counts_option():
     s = arms_settings(**{"domain.visit_counts": False})
     dom = L.build(s)
-    obs = jnp.asarray(np.asarray(dom.params.arms.pair_agent)[None, :50])
+    obs = jnp.asarray(np.asarray(dom.params.pair_agent)[None, :50])
     dense = dom.trajectory_features(dom.params, obs, jnp.float32(0.5))
     assert dense.shape == (1, 3344)
     np.testing.assert_allclose(float(dense.sum()), (1 - 0.5**48) / 0.5, rtol=1e-6)
@@ -121,7 +121,7 @@ def _evaluate(dom, c, theta):
 def test_linkarms__evaluate_hand_made_rewards(arms):
     _, dom = arms
     p = dom.params
-    goal = int(p.arms.agent_goal[0])
+    goal = int(p.agent_goal[0])
     out = _evaluate(dom, 0, 5.0 * jax.nn.one_hot(goal, 3344))
     np.testing.assert_array_equal([out[m] for m in L.END_METRICS], STRAIGHT_UP)  # exact, no rounding residue
     assert out["goal_reached"] == 1 and out["terminal_fixed"] and out["terminal_at_argmax"]
@@ -132,7 +132,7 @@ def test_linkarms__evaluate_hand_made_rewards(arms):
     assert out["constant_reward"] and np.isnan(out["goal_reached"])
     np.testing.assert_allclose([out[m] for m in L.END_METRICS], [0, -1, 0, -2, 0, -3], atol=1e-6)
     # condition b: the posture (45, 67.5, 90) deg points its tip where the expert's (45, 90) does (67.5 deg)
-    target = int(np.flatnonzero((np.asarray(p.arms.agent_states) == [2, 3, 4]).all(1))[0])
+    target = int(np.flatnonzero((np.asarray(p.agent_states) == [2, 3, 4]).all(1))[0])
     out = _evaluate(dom, 1, jax.nn.one_hot(target, 3344))
     assert out["direction_match"] == 1 and out["direction_error_deg"] < 1e-3
     out = _evaluate(dom, 0, jax.nn.one_hot(target, 3344))  # 22.5 deg off vertical: outside half a bin
