@@ -168,6 +168,23 @@ def test_linkarms__configurable_goals_are_accepted():
     assert s.domain.agent_goals[1:] == (None, None)
 
 
+def test_linkarms__params_follow_the_configured_goals():
+    """The one params pytree is built from the settings: goals, start, tip directions and optimal policies move
+    with them (the third goal's tip, (1 + cos 22.5, sin 22.5), points at 11.25 deg)."""
+    s = arms_settings(**{"domain.expert_goals": [[90, 90], [45, 90], [0, 22.5]],
+                         "domain.agent_goals": [[90, 90, 90], None, None], "domain.agent_init": [-90, -90, -67.5]})
+    p = L.build_params(s)
+    np.testing.assert_array_equal(np.asarray(p.expert_states)[np.asarray(p.expert_goal)], [[4, 4], [2, 4], [0, 1]])
+    np.testing.assert_array_equal(np.asarray(p.agent_goal)[1:], [-1, -1])
+    np.testing.assert_array_equal(np.asarray(p.agent_states)[int(p.agent_init)], [12, 12, 13])
+    np.testing.assert_allclose(np.rad2deg(np.asarray(p.expert_direction)), [90.0, 67.5, 11.25], atol=1e-4)
+    assert p.expert_opt_mask.shape == (3, 240, 9) and p.agent_opt_mask.shape == (3, 3344, 27)
+    assert bool(jnp.all(p.agent_opt_mask[1:])) and not bool(jnp.all(p.agent_opt_mask[0]))
+    for c in range(3):  # staying at its goal is optimal for the expert, and not everywhere else
+        assert bool(p.expert_opt_mask[c, int(p.expert_goal[c]), L.EXPERT_STAY])
+        assert not bool(jnp.all(p.expert_opt_mask[c, :, L.EXPERT_STAY]))
+
+
 @pytest.mark.parametrize("arg, key", [("domain.n_paired=49", "domain.n_paired"),
                                       ("domain.expert_goals=[[90,80],[45,90]]", "domain.expert_goals")])
 def test_linkarms__cli_rejects_bad_config_with_one_line(tmp_path, arg, key):

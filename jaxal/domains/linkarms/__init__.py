@@ -60,8 +60,8 @@ from jaxal.domains.linkarms.geometry import (
     folded,
     forbidden,
     segments_intersect,
-    stay_action,
     state_index,
+    stay_action,
     wrap_angle,
 )
 from jaxal.domains.linkarms.pairs import BASIC_BENDS, N_PAIRS, basic_pair_bins, paired_samples
