@@ -25,7 +25,8 @@ import tempfile
 import time
 
 MODULES = ("jaxal/experiment.py", "jaxal/core/metrics.py", "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py",
-           *(f"jaxal/domains/linkarms/{m}.py" for m in ("geometry", "transitions", "pairs", "params", "domain")),
+           *(f"jaxal/domains/linkarms/{m}.py" for m in ("geometry", "transitions", "pairs", "config", "params",
+                                                          "domain", "plots")),
            *(f"jaxal/domains/mc2pendulum/{m}.py" for m in ("dynamics", "lattices", "trajectories", "pairs", "task",
                                                              "copdac", "domain")))
 TESTS = ("tests/test_engine_reference.py", "tests/test_dpg_episode.py", "tests/test_dpg.py",
