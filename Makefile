@@ -22,7 +22,7 @@ test: $(STAMP)
 
 # ruff, then mypy on jaxal/ as pyproject.toml's [tool.mypy] configures it (CI runs both before the tests).
 lint: $(STAMP)
-	$(BIN)/ruff check jaxal hydra_plugins tests benchmarks scripts
+	$(BIN)/ruff check jaxal hydra_plugins reference tests benchmarks scripts
 	$(BIN)/mypy
 
 # The benchmarks (benchmarks/, not installed; docs/bench.md), run from the repository root; outputs go to bench/ under

@@ -12,7 +12,7 @@ import os
 PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 _PARENT = os.path.dirname(PACKAGE_DIR)
 # The repository root when this package is a source checkout (run in place or installed editable), else None:
-# only then do git revisions, docs links and the benchmark's NumPy references (tests/reference/) exist.
+# only then do git revisions, docs links and the benchmark's NumPy references (reference/) exist.
 CHECKOUT_DIR = (_PARENT if os.path.isfile(os.path.join(_PARENT, "pyproject.toml"))
                 and os.path.isfile(os.path.join(_PARENT, "configs", "config.yaml")) else None)
 

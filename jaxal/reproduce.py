@@ -32,13 +32,12 @@ import logging
 import os
 import platform
 import resource
-import subprocess
 import sys
 import time
 import traceback
 from typing import NamedTuple
 
-from jaxal import __version__
+from jaxal import __version__, machine
 from jaxal.io import atomic_write
 from jaxal.paths import CHECKOUT_DIR, CONFIG_DIR
 
@@ -96,55 +95,17 @@ def cpu_seconds() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def load_average() -> tuple[float, float, float] | None:
-    try:
-        return os.getloadavg()
-    except OSError:
-        return None
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def git_revision() -> str:
-    if CHECKOUT_DIR is None:  # an installed package: no repository to ask (and never the one around a venv)
-        return "unknown"
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=CHECKOUT_DIR, capture_output=True, text=True,
-                             timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=CHECKOUT_DIR,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return f"{rev}{' (with uncommitted changes)' if dirty else ''}" if rev else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    """The checkout's short commit, marked when tracked files differ from it; "unknown" for an installed package."""
+    commit, dirty = machine.git_revision(short=True)
+    return f"{commit}{' (with uncommitted changes)' if dirty else ''}" if commit else "unknown"
 
 
 def versions() -> dict:
-    import importlib.metadata as md
-
     out = {"jaxal": __version__, "python": platform.python_version()}
     for pkg in ("jax", "jaxlib", "optax", "hydra-core", "omegaconf", "numpy", "matplotlib"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            out[pkg] = "not installed"
+        out[pkg] = machine.dist_version(pkg) or "not installed"
     return out
-
-
-def devices() -> dict:
-    import jax
-
-    devs = jax.devices()
-    return {"platform": devs[0].platform, "devices": [str(d) for d in devs], "device_kind": devs[0].device_kind,
-            "x64": bool(jax.config.jax_enable_x64)}
 
 
 def compose(part: Part, quick: bool, extra: list[str]):
@@ -418,8 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     meta = {
         "quick": args.quick, "extra": list(args.overrides),
         "started": datetime.datetime.now().isoformat(timespec="seconds"),
-        "git": git_revision(), "versions": versions(), "cpu": cpu_model(), "cores": usable_cores(),
-        "load_start": load_average(),
+        "git": git_revision(), "versions": versions(), "cpu": machine.cpu_model(), "cores": usable_cores(),
+        "load_start": machine.load_average(),
         "cache": os.environ.get("JAXAL_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxal", "jax")),
     }
     load = meta["load_start"]
@@ -445,8 +406,8 @@ def main(argv: list[str] | None = None) -> int:
             elapsed = time.perf_counter() - t_all
             say(f"({i}/{len(names)}) {name}: {rec['status']} in {rec['wall_s']:.1f} s (CPU {rec['cpu_s']:.1f} s); "
                 f"{elapsed:.0f} s so far")
-            meta["devices"] = devices()  # JAX is initialised by now
-            meta["load_end"] = load_average()
+            meta["devices"] = machine.devices()  # JAX is initialised by now
+            meta["load_end"] = machine.load_average()
             write_report(root, records, meta)  # after every part, so an interrupted run still has a report
     except KeyboardInterrupt:
         exit_interrupted()  # at once, as the CLI does: not after a compile running in the background

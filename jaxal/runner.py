@@ -12,17 +12,15 @@ fields under ``domain_results``.
 
 from __future__ import annotations
 
-import importlib.metadata
 import logging
 import os
 import platform
-import subprocess
 import time
 
 import jax
 import numpy as np
 
-from jaxal import artifacts, config, experiment, paths, report
+from jaxal import artifacts, config, experiment, machine, report
 from jaxal.core import reirl
 from jaxal.domains.base import ForwardRLResult, TableSpec  # noqa: F401  (TableSpec re-exported)
 from jaxal.version import __version__
@@ -51,46 +49,24 @@ def environment(domain: str | None = None) -> dict:
     registers ``domain`` and its version (a plug-in's own package)."""
     from jaxal import registry
 
-    dev = jax.devices()[0]
-    commit, dirty = git_revision()
+    dev = machine.devices()
+    commit, dirty = machine.git_revision()
     return {
         "jaxal": __version__,
         "domain_package": registry.package_of(domain) if domain else {"name": None, "version": None},
         "jax": jax.__version__,
-        "jaxlib": _dist_version("jaxlib"),
+        "jaxlib": machine.dist_version("jaxlib"),
         "numpy": np.__version__,
         "git_commit": commit,
         "git_dirty": dirty,
         "python": platform.python_version(),
-        "device": str(dev),
-        "platform": dev.platform,
-        "n_devices": jax.device_count(),
-        "x64": bool(jax.config.jax_enable_x64),
+        "device": dev["devices"][0],
+        "platform": dev["platform"],
+        "n_devices": dev["n_devices"],
+        "x64": dev["x64"],
         "machine": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
     }
-
-
-def _dist_version(name: str) -> str | None:
-    try:
-        return importlib.metadata.version(name)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def git_revision() -> tuple[str | None, bool | None]:
-    """(commit, whether tracked files differ from it) of the source checkout jaxal runs from; (None, None) for an
-    installed package, without git, or outside a repository."""
-    if paths.CHECKOUT_DIR is None:
-        return None, None
-    try:
-        def git(*args):
-            return subprocess.run(["git", "-C", paths.CHECKOUT_DIR, *args], capture_output=True, text=True,
-                                  timeout=10, check=True).stdout.strip()
-
-        return git("rev-parse", "HEAD"), bool(git("status", "--porcelain", "--untracked-files=no"))
-    except (OSError, subprocess.SubprocessError):
-        return None, None
 
 
 def sweep_columns(domain, s: config.Settings) -> list[dict] | None:

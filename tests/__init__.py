@@ -1,3 +1,3 @@
-"""The test suite, a regular package so that ``tests.reference`` (the float64 NumPy oracles) and ``tests.conftest``
-import by name from the repository root, for the tests (pyproject's ``pythonpath = ["."]``) and for the benchmarks
-(``python -m benchmarks.bench``) alike, and a ``tests`` package installed elsewhere cannot shadow them."""
+"""The test suite, a regular package so that ``tests.conftest`` imports by name from the repository root (pyproject's
+``pythonpath = ["."]``) and a ``tests`` package installed elsewhere cannot shadow it. The float64 NumPy oracles the
+tests compare against are the top-level ``reference`` package beside it, which the benchmarks time too."""

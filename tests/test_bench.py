@@ -9,7 +9,7 @@ import os
 import subprocess
 import sys
 
-from benchmarks import bench
+from benchmarks import cost, harness, plans, problems
 from tests.conftest import REPO
 
 
@@ -26,8 +26,8 @@ def test_bench__tiny_run_writes_the_schema(tmp_path):
     rows = {r["id"]: r for r in data["rows"]}
     assert len(rows) == len(data["rows"]), "row ids are unique"
     for row in data["rows"]:
-        assert set(bench.ROW_KEYS) <= set(row), row
-    for rid in bench.REQUIRED_IDS:
+        assert set(harness.ROW_KEYS) <= set(row), row
+    for rid in harness.REQUIRED_IDS:
         assert rid in rows, rid
         assert rows[rid]["seconds"] is not None and math.isfinite(rows[rid]["seconds"]), rid
     for rid in ("grid_batch_vs_loop", "grid_batch_vs_numpy", "lscde20_vs_numpy", "reirl_vs_numpy"):
@@ -51,21 +51,21 @@ def test_bench__tiny_run_writes_the_schema(tmp_path):
 def _assert_floors_count_the_run(rows):
     """The floor rows count the iterations, candidates and sweeps the run made (its own diagnostics), not the caps:
     the tiny bench runs REIRL with its default cap, which its stopping rules end well before."""
-    s = bench.grid_settings(bench.TINY)
+    s = problems.grid_settings(plans.TINY)
     cap, n_samples, chunk = s.reirl.n_iters, s.reirl.n_samples, s.reirl.ladder_chunk
     n_features = int(math.prod(s.domain.agent_shape))  # one-hot
     ran = rows["reirl_vs_numpy"]["iters"]
     got = rows["floor_reirl"]["counted"]
     assert got["reirl_iters"] == sum(ran) < cap * len(ran), (got, ran)
     assert got["reirl_iters"] <= got["reirl_candidates"] <= chunk * (s.reirl.max_backtracks // chunk + 1) * sum(ran)
-    flops = bench.reirl_flops(n_samples, n_features, got["reirl_iters"], got["reirl_candidates"])
+    flops = cost.reirl_flops(n_samples, n_features, got["reirl_iters"], got["reirl_candidates"])
     assert math.isclose(rows["floor_reirl"]["flops"], flops, rel_tol=1e-12)
     grid = rows["floor_grid_batch"]["counted"]
-    assert grid["instances"] == bench.TINY.n_reps * len(s.domain.goals) * len(bench.TINY.methods)
+    assert grid["instances"] == plans.TINY.n_reps * len(s.domain.goals) * len(plans.TINY.methods)
     assert grid["instances"] <= grid["reirl_iters"] < cap * grid["instances"], grid
     assert grid["instances"] <= grid["vi_sweeps"] <= s.vi.n_sweeps * grid["instances"], grid
     assert math.isclose(rows["floor_grid_batch"]["flops_parts"]["reirl"],
-                        bench.reirl_flops(n_samples, n_features, grid["reirl_iters"], grid["reirl_candidates"]),
+                        cost.reirl_flops(n_samples, n_features, grid["reirl_iters"], grid["reirl_candidates"]),
                         rel_tol=1e-12)
     vi = rows["floor_vi20"]["counted"]
     assert vi["goals"] <= vi["vi_sweeps"] <= vi["goals"] * vi["cap"], vi

@@ -2,7 +2,7 @@
 
 ``run_batch`` runs Algorithm 1 in float64; the test takes the engine's own inputs (the paired samples, the kernel
 centres, the expert and baseline demonstrations and REIRL's sampled trajectories, drawn from the repetition's
-named keys through the Domain's functions) and runs them through ``tests/reference`` alone: LSCDE's
+named keys through the Domain's functions) and runs them through ``reference/`` alone: LSCDE's
 cross-validation and eq. 7 (``lscde_ref``), the feature expectations, REIRL solved to convergence
 (``reirl_ref``), value iteration and the policy losses (``mdp_ref``). It then compares, per condition and
 method, what the converged problem determines:
@@ -32,8 +32,8 @@ import pytest
 from jaxal import config, experiment
 from jaxal.core import lscde
 from jaxal.domains import grid3d2d
+from reference import grid_ref, lscde_ref, mdp_ref, reirl_ref
 from tests.conftest import tiny_grid_dict
-from tests.reference import grid_ref, lscde_ref, mdp_ref, reirl_ref
 
 # Value iteration converged on the 5x5 grid (gamma^2000 ~ 3e-18), so the engine's and the references' values do
 # not depend on how either stops iterating.

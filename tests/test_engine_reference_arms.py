@@ -19,7 +19,7 @@ import pytest
 from jaxal import config, experiment
 from jaxal.core import lscde
 from jaxal.domains import linkarms as L
-from tests.reference import lscde_ref, mdp_ref
+from reference import lscde_ref, mdp_ref
 
 VI_SWEEPS = 400
 N_REPS = 2

@@ -1,5 +1,5 @@
 """Reward feature maps psi and their expectation under the LSCDE model (jaxal/core/features.py; docs/design.md 3.2):
-closed forms against numerical integration and the float64 oracle tests/reference/lscde_ref.py."""
+closed forms against numerical integration and the float64 oracle reference/lscde_ref.py."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from jaxal.core import features, lscde
-from tests.reference import lscde_ref, mdp_ref
+from reference import lscde_ref, mdp_ref
 
 
 @pytest.fixture

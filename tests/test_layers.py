@@ -25,6 +25,7 @@ LAYERS = {
     "jaxal.paper": 1,  # the paper's values and the verdict rule (imports nothing of jaxal): the domains' tables
     "jaxal.figures": 1,  # saving a figure and checking its text does not overlap (imports nothing of jaxal)
     "jaxal.progress": 1,  # chunked batches with a progress callback (imports nothing of jaxal)
+    "jaxal.machine": 1,  # the machine, versions and git revision a run records (imports paths alone)
     "jaxal.config": 2,
     "jaxal.rules": 2,
     "jaxal.registry": 2,

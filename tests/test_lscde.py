@@ -1,4 +1,4 @@
-"""LSCDE kernels (jaxal/core/lscde.py) against the float64 NumPy oracle tests/reference/lscde_ref.py, the literal
+"""LSCDE kernels (jaxal/core/lscde.py) against the float64 NumPy oracle reference/lscde_ref.py, the literal
 formulas of eq. 5-7, numerical integrals, and a known conditional density (docs/design.md 3.1-3.2)."""
 
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxal.core import lscde
-from tests.reference import lscde_ref
+from reference import lscde_ref
 
 SIGMA_GRID = np.logspace(-1.5, 1.5, 9)
 LAMBDA_GRID = np.logspace(-3, 1, 9)

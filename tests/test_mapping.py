@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxal.core import features, lscde, mapping, pipeline
-from tests.reference import lscde_ref, mdp_ref
+from reference import lscde_ref, mdp_ref
 
 N, DX, DY, B = 40, 3, 2, 15
 # Sigmas from 0.3 up: below, with every held-out sample also a centre, the CV score of a held-out sample depends on

@@ -1,4 +1,4 @@
-"""Tabular MDP kernels (jaxal/core/mdp.py; docs/design.md 3.4) against tests/reference/mdp_ref.py, the closed
+"""Tabular MDP kernels (jaxal/core/mdp.py; docs/design.md 3.4) against reference/mdp_ref.py, the closed
 form of the king-move grid, pymdptoolbox, and NumPy loops."""
 
 import warnings
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxal.core import mdp
-from tests.reference import mdp_ref
+from reference import mdp_ref
 
 GAMMA = 0.98
 _vi = jax.jit(mdp.value_iteration, static_argnums=3)

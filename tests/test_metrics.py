@@ -1,5 +1,5 @@
 """Metrics (jaxal/core/metrics.py; docs/design.md 3.5): the paper's policy loss with ties, the classical policy
-loss, tied maxima, and the moving average, against tests/reference/mdp_ref.py and NumPy."""
+loss, tied maxima, and the moving average, against reference/mdp_ref.py and NumPy."""
 
 import jax
 import jax.numpy as jnp
@@ -8,7 +8,7 @@ import pytest
 
 from jaxal.core import mdp, metrics
 from jaxal.domains import grid3d2d
-from tests.reference import mdp_ref
+from reference import mdp_ref
 
 GAMMA = 0.98
 SHAPE = (6, 5)

@@ -1,5 +1,5 @@
 """Every per-repetition metric the runner writes, recomputed from the run's own saved arrays by the float64 NumPy
-references (tests/reference/), for every built-in domain.
+references (reference/), for every built-in domain.
 
 The grid, the link arms and the pendulum run as ``python -m jaxal.reproduce --quick`` runs them (the command of
 tests/test_results_schema.py, so the compilation cache serves both), FrozenLake at its CLI test's tiny sizes.
@@ -29,8 +29,8 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
+from reference import lake_ref, mdp_ref, pendulum_ref
 from tests.conftest import REPO
-from tests.reference import lake_ref, mdp_ref, pendulum_ref
 
 PARTS = ("grid", "linkarms", "mc2pendulum")
 METHODS = ("Proposed", "LinearRegression")
@@ -640,7 +640,7 @@ def test_metrics__reirl_step_and_ladder_chunks_follow_the_reference_line_search(
     import jax
 
     from jaxal.core import reirl
-    from tests.reference import reirl_ref
+    from reference import reirl_ref
 
     rng = np.random.default_rng(1)
     F = 10.0 * rng.uniform(0, 3, (60, 6))

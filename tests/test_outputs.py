@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from jaxal import artifacts, collect, report, runner
+from jaxal import artifacts, collect, machine, report, runner
 from tests.conftest import REPO
 
 
@@ -125,14 +125,19 @@ def test_axes_of__names_unknown_trailing_axes():
 
 
 def test_git_revision__the_checkout_commit_and_none_outside_one(tmp_path, monkeypatch):
-    commit, dirty = runner.git_revision()
+    commit, dirty = machine.git_revision()
     head = subprocess.run(["git", "-C", REPO, "rev-parse", "HEAD"], capture_output=True, text=True)
     if head.returncode == 0:
         assert commit == head.stdout.strip() and re.fullmatch("[0-9a-f]{40}", commit) and isinstance(dirty, bool)
-    monkeypatch.setattr(runner.paths, "CHECKOUT_DIR", str(tmp_path))  # a folder that is no repository
-    assert runner.git_revision() == (None, None)
-    monkeypatch.setattr(runner.paths, "CHECKOUT_DIR", None)  # an installed package
-    assert runner.git_revision() == (None, None)
+        short, _ = machine.git_revision(REPO, short=True)
+        assert short is not None and commit.startswith(short) and len(short) < len(commit)
+        assert runner.environment()["git_commit"] == commit
+    monkeypatch.setattr(machine.paths, "CHECKOUT_DIR", str(tmp_path))  # a folder that is no repository
+    assert machine.git_revision() == (None, None)
+    assert machine.git_revision(str(tmp_path), short=True) == (None, None)
+    monkeypatch.setattr(machine.paths, "CHECKOUT_DIR", None)  # an installed package
+    assert machine.git_revision() == (None, None)
+    assert runner.environment()["git_commit"] is None
 
 
 def _job(root, name, seed, rows):

@@ -18,10 +18,10 @@ import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # What a source distribution holds (setup.py maps configs/ and sweeps/ into the package).
-# The checkout's folders beside the package (benchmarks, tests, examples, scripts) are copied too: the wheel must
-# leave them out.
-SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "jaxal", "hydra_plugins", "configs", "sweeps",
-           "benchmarks", "tests", "examples", "scripts")
+# The checkout's folders beside the package (the benchmarks, the float64 references, tests, examples, scripts) are
+# copied too: the wheel must leave them out.
+BESIDE = ("benchmarks", "reference", "tests", "examples", "scripts")
+SOURCES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "jaxal", "hydra_plugins", "configs", "sweeps", *BESIDE)
 
 
 def _setuptools_version() -> tuple[int, ...] | None:
@@ -73,8 +73,8 @@ def test_wheel_ships_configs_sweeps_script_and_license(wheel):
     # jaxal's multirun sweeper, in Hydra's plug-in namespace, which the wheel must not turn into a regular package
     # (an hydra_plugins/__init__.py would hide every other installed Hydra plug-in).
     assert "hydra_plugins/jaxal_sweeper/jaxal_sweeper.py" in names and "hydra_plugins/__init__.py" not in names
-    outside = sorted(n for n in names if n.split("/", 1)[0] in ("benchmarks", "tests", "examples", "scripts"))
-    assert not outside, outside  # the harness, the tests and the example plug-in are not part of the package
+    outside = sorted(n for n in names if n.split("/", 1)[0] in BESIDE)
+    assert not outside, outside  # the harness, the references, the tests and the example plug-in are not in it
     assert "jaxal/schemas/results.schema.json" in names  # results.json's JSON Schema (jaxal.artifacts)
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     info = os.path.dirname(meta)

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxal.core import features, lscde, mapping, mdp, reirl
-from tests.reference import lscde_ref, reirl_ref
+from reference import lscde_ref, reirl_ref
 
 N, DX, B = 30, 2, 12
 SETTINGS = settings(max_examples=8, deadline=None, derandomize=True)

@@ -1,11 +1,11 @@
-"""Self-checks of the float64 NumPy oracles in tests/reference against closed forms, numerical integrals,
+"""Self-checks of the float64 NumPy oracles in reference/ against closed forms, numerical integrals,
 finite differences and pymdptoolbox, so that a disagreement with a JAX kernel points at the kernel."""
 
 import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from tests.reference import grid_ref, lscde_ref, mdp_ref, reirl_ref
+from reference import grid_ref, lscde_ref, mdp_ref, reirl_ref
 
 GAMMA = 0.98
 
@@ -274,3 +274,28 @@ def test_run_one_smoke():
     assert out["methods"]["Optimal"]["terminal"] == (12.0, 12.0)
     assert 0.0 <= out["policy_loss"] < 20.0
     assert out["sigma"] in st.sigma_grid and out["lam"] in st.lambda_grid
+
+
+def test_run_one__reports_the_reirl_work_it_did(monkeypatch):
+    """Each method's ``reirl_iters`` and ``reirl_candidates`` are the iterations REIRL ran and the soft-thresholded
+    line-search candidates it evaluated (the bench's floor notes read them): counted here by watching the calls."""
+    calls = {"soft_threshold": 0, "prox_grad_norm": 0}
+    st, pgn = reirl_ref.soft_threshold, reirl_ref.prox_grad_norm
+
+    def counting_st(z, tau):
+        calls["soft_threshold"] += 1
+        return st(z, tau)
+
+    def counting_pgn(*args, **kwargs):
+        calls["prox_grad_norm"] += 1  # the reported residuals: one soft-threshold each, not a candidate
+        return pgn(*args, **kwargs)
+
+    monkeypatch.setattr(reirl_ref, "soft_threshold", counting_st)
+    monkeypatch.setattr(reirl_ref, "prox_grad_norm", counting_pgn)
+    st_ = grid_ref.Settings(reirl_iters=40, n_samples=200, reirl_step=4.0)  # a long first step: some backtracking
+    out = grid_ref.run_one(np.random.default_rng(3), (12, 12, 3), 40, st_, methods=("Proposed", "Random"))
+    work = out["methods"]
+    assert [m["reirl_iters"] for m in work.values()] == [40, 40]  # no stopping rule: the fixed count
+    assert sum(m["reirl_candidates"] for m in work.values()) == calls["soft_threshold"] - calls["prox_grad_norm"]
+    assert all(m["reirl_candidates"] >= m["reirl_iters"] for m in work.values())
+    assert sum(m["reirl_candidates"] for m in work.values()) > 80, "the line search backtracked somewhere"

@@ -1,4 +1,4 @@
-"""REIRL (jaxal/core/reirl.py; docs/design.md 3.3) against the float64 NumPy oracle tests/reference/reirl_ref.py,
+"""REIRL (jaxal/core/reirl.py; docs/design.md 3.3) against the float64 NumPy oracle reference/reirl_ref.py,
 autodiff, and the implicit one-hot feature matrix (VisitCounts) against the dense one."""
 
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxal.core import mdp, reirl
-from tests.reference import reirl_ref
+from reference import reirl_ref
 
 N, K = 60, 6
 _reirl = jax.jit(reirl.reirl, static_argnames=("static",))

@@ -3,8 +3,8 @@
 One repetition and one goal condition at a time, written as a researcher would: Algorithm 1 with LSCDE
 (lscde_ref), the onehot feature expectation (docs/design.md 3.2), REIRL (reirl_ref) and value iteration (mdp_ref).
 This is the statistical cross-check of jaxal's batched experiment (random streams differ, so compare means
-against sds) and the baseline that the benchmark times. Run ``python -m tests.reference.grid_ref --reps 20``
-from the repository root for Table I.
+against sds) and the baseline that the benchmark times. Run ``python -m reference.grid_ref --reps 20`` from
+the repository root for Table I.
 
 Time it with ``OPENBLAS_NUM_THREADS=1``: the matrices are small (100 x 100 solves, 1000 x 225 products); on
 a loaded 2-core machine multi-threaded OpenBLAS made the LSCDE cross-validation 5-30x slower and erratic
@@ -209,7 +209,9 @@ def run_one(
     """One repetition of Algorithm 1 for one goal condition (sec. IV-A; docs/design.md 4.1).
 
     Returns dict(policy_loss, terminal=(x, y), sigma, lam) for Proposed (the `mean` mapping of docs/design.md 3.2),
-    with the per-method metrics under "methods" and timings under "seconds". shared (from prepare_repetition)
+    with the per-method metrics under "methods" (with REIRL's work: its iterations, ``reirl_iters``, and the
+    line-search candidates it evaluated, ``reirl_candidates``, which the benchmark's floor rows count) and timings
+    under "seconds". shared (from prepare_repetition)
     lets the goal conditions of one repetition share the paired samples, LSCDE fit and REIRL samples, as
     docs/design.md 4.1 does.
     """
@@ -239,6 +241,8 @@ def run_one(
             prox_grad_norm=info["prox_grad_norm"],
             n_backtrack_exhausted=info["n_backtrack_exhausted"],
             ghat_stable=bool(np.all(half == half[-1])),
+            reirl_iters=info["n_iters"],
+            reirl_candidates=int(info["candidates"].sum()),
         )
     t3 = time.perf_counter()
     mod = shared["lscde"]

@@ -1,0 +1,87 @@
+"""Row 3, LSCDE: the cross-validated fit against the float64 reference (``reference.lscde_ref``), and the
+per-dimension search against the shared cross-validation."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks.cost import lscde_flops, xla_flops
+from benchmarks.harness import Bench, alternate, med
+from jaxal import config
+from jaxal.core import lscde
+from reference import lscde_ref
+
+
+def bench_lscde(b: Bench) -> None:
+    plan = b.plan
+    n = b_ = plan.lscde_n
+    n_folds = 5
+    s = config.LSCDESettings()
+    sigma_grid, lambda_grid = plan.lscde_grids or (s.sigma_grid, s.lambda_grid)
+    rng = np.random.default_rng(0)
+    coords = np.stack(np.unravel_index(np.arange(225), (15, 15)), axis=1) + 1.0
+    X, Y, Cidx = [], [], []
+    for _ in range(plan.lscde_reps):  # the grid's paired samples: y uniform on the agent states, x = (y, z)
+        y = coords[rng.integers(225, size=n)]
+        X.append(np.column_stack([y, rng.integers(1, 16, size=n)]).astype(np.float64))
+        Y.append(y)
+        Cidx.append(rng.choice(n, size=b_, replace=False))
+    X, Y, Cidx = np.stack(X), np.stack(Y), np.stack(Cidx)
+    fold_np = np.arange(n) % n_folds
+    Xj, Yj, Cj = jnp.asarray(X, jnp.float32), jnp.asarray(Y, jnp.float32), jnp.asarray(Cidx, jnp.int32)
+    sg, lg = jnp.asarray(sigma_grid, jnp.float32), jnp.asarray(lambda_grid, jnp.float32)
+    w, kmask, folds = jnp.ones(n, jnp.float32), jnp.ones(b_, jnp.float32), jnp.asarray(fold_np, jnp.int32)
+    hyper = lscde.LSCDEHyper(sg, lg, jnp.asarray(s.scale_grid, jnp.float32))
+    static = lscde.LSCDEStatic(n_folds, fold_size=-(-n // n_folds), per_dim_passes=s.per_dim_passes)
+
+    def fit(x, y, c):
+        model, cv = lscde.cross_validate(lscde.LSCDEData(x, y, w, folds, c, kmask), hyper, static)
+        return model.alpha, cv.sigma_index, cv.lambda_index
+
+    ours1 = jax.jit(fit).lower(Xj[0], Yj[0], Cj[0]).compile()
+    oursR = jax.jit(jax.vmap(fit)).lower(Xj, Yj, Cj).compile()
+
+    def fit_per_dim(x, y, c):  # the shared CV, then the per-dimension search from its optimum (Proposed (per-dim))
+        data = lscde.LSCDEData(x, y, w, folds, c, kmask)
+        _, cv = lscde.cross_validate(data, hyper, static)
+        model, pd = lscde.refine_per_dim(data, cv, hyper, static)
+        return model.alpha, pd.scales
+
+    pdR = jax.jit(jax.vmap(fit_per_dim)).lower(Xj, Yj, Cj).compile()
+
+    def np_fit(r):
+        return lscde_ref.fit_cv(X[r], Y[r], fold_np, Cidx[r], sigma_grid, lambda_grid, n_folds)
+
+    def np_all():
+        return [np_fit(r) for r in range(plan.lscde_reps)]
+
+    t = alternate({"ours1": lambda: ours1(Xj[0], Yj[0], Cj[0]), "np1": lambda: (np_fit(0), None)[1],
+                   "oursR": lambda: oursR(Xj, Yj, Cj), "npR": lambda: (np_all(), None)[1],
+                   "pdR": lambda: pdR(Xj, Yj, Cj)}, plan.runs)
+    _, si, li = oursR(Xj, Yj, Cj)
+    ref = np_all()
+    same = sum(int(np.isclose(sigma_grid[int(si[r])], m["sigma"]) and np.isclose(lambda_grid[int(li[r])], m["lam"]))
+               for r, m in enumerate(ref))
+    what = (f"LSCDE {n_folds}-fold CV over {len(sigma_grid)} sigmas x {len(lambda_grid)} lambdas and the refit, "
+            f"{n} samples, {b_} kernels")
+    algo = "NumPy solves (H + lambda I) alpha = h once per (sigma, fold, lambda): the same closed form"
+    b.add("lscde1_vs_numpy", med(t["ours1"]), "reference/lscde_ref.fit_cv (float64)", med(t["np1"]),
+          runs=plan.runs, what=what + ", one repetition", note=f"jit(lscde.cross_validate); {algo}")
+    b.add("lscde20_vs_numpy", med(t["oursR"]), f"lscde_ref.fit_cv in a loop x {plan.lscde_reps}", med(t["npR"]),
+          runs=plan.runs, what=what + f", {plan.lscde_reps} repetitions (vmap)",
+          note=f"same (sigma, lambda) chosen in {same}/{plan.lscde_reps}; {algo}")
+    flops = plan.lscde_reps * lscde_flops(n, b_, 3, 2, len(sigma_grid), n_folds, len(lambda_grid))
+    nbytes = 4.0 * plan.lscde_reps * (n * 5 + b_ + 2 * b_)  # samples and centres in, alpha and choices out
+    b.shared["floor_lscde"] = (med(t["oursR"]), flops, nbytes, xla_flops(oursR), plan.lscde_reps)
+    steps = s.per_dim_passes * 5 * len(s.scale_grid)  # candidate widths scored, as many (fold x lambda) fits each
+    b.add("lscde20_per_dim", med(t["pdR"]), "lscde20 (the shared CV alone)", med(t["oursR"]),
+          ratio=med(t["pdR"]) / med(t["oursR"]), runs=plan.runs,
+          what=what + f", then the per-dimension search ({s.per_dim_passes} passes x 5 dimensions x "
+                      f"{len(s.scale_grid)} scales), {plan.lscde_reps} repetitions (vmap)",
+          note=f"ratio = per-dim / shared: the search scores {steps} candidate widths against the shared grid's "
+               f"{len(sigma_grid)}, so {(steps + len(sigma_grid)) / len(sigma_grid):.1f}x the shared CV's work is "
+               "its floor in units of the shared CV")
+    pd_flops = plan.lscde_reps * lscde_flops(n, b_, 3, 2, len(sigma_grid) + steps, n_folds, len(lambda_grid))
+    b.shared["floor_lscde_per_dim"] = (med(t["pdR"]), pd_flops, nbytes, xla_flops(pdR), plan.lscde_reps)
