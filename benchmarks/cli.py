@@ -8,6 +8,7 @@ import dataclasses
 import os
 import tempfile
 import time
+from collections.abc import Callable
 
 import jax
 
@@ -19,6 +20,20 @@ from jaxal import report
 
 DESCRIPTION = ("``make bench`` = ``python -m benchmarks.bench``: jaxal against a Python loop, NumPy and pymdptoolbox, "
                "in ONE run.")
+
+
+def _grid(b: Bench) -> None:
+    grid.bench_grid(b)
+    grid.bench_progress(b)
+
+
+# Each group's rows but the cold run's, which takes the compilation cache the run shares with it; the scaling group
+# returns its figure's data.
+GROUP_RUNS: dict[str, Callable[[Bench], object]] = {
+    "grid": _grid, "table3": table3.bench_table3, "vi": vi.bench_vi, "lscde": lscde.bench_lscde,
+    "reirl": reirl.bench_reirl, "mce": mce.bench_mce, "peers": peers.bench_peers, "scaling": scaling.bench_scaling,
+    "converged": converged.bench_converged,
+}
 
 
 def run(plan: Plan, out_dir: str, groups: tuple = GROUPS) -> dict:
@@ -42,27 +57,12 @@ def run(plan: Plan, out_dir: str, groups: tuple = GROUPS) -> dict:
             continue
         t0 = time.perf_counter()
         log(f"--- {group}")
-        if group == "grid":
-            grid.bench_grid(b)
-            grid.bench_progress(b)
-        elif group == "cold":
+        if group == "cold":
             cold.bench_cold(b, cache_tmp.name if cache_tmp is not None else None)
-        elif group == "table3":
-            table3.bench_table3(b)
-        elif group == "vi":
-            vi.bench_vi(b)
-        elif group == "lscde":
-            lscde.bench_lscde(b)
-        elif group == "reirl":
-            reirl.bench_reirl(b)
-        elif group == "mce":
-            mce.bench_mce(b)
-        elif group == "peers":
-            peers.bench_peers(b)
-        elif group == "scaling":
-            scaling_data = scaling.bench_scaling(b)
-        elif group == "converged":
-            converged.bench_converged(b)
+        else:
+            out = GROUP_RUNS[group](b)
+            if group == "scaling":
+                scaling_data = out
         log(f"--- {group} took {time.perf_counter() - t0:.1f} s; load average {os.getloadavg()[0]:.2f}")
     floors.bench_floors(b, rates)
     if cache_tmp is not None:

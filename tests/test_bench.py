@@ -9,7 +9,7 @@ import os
 import subprocess
 import sys
 
-from benchmarks import cost, harness, plans, problems
+from benchmarks import cli, cost, harness, plans, problems
 from tests.conftest import REPO
 
 
@@ -69,3 +69,8 @@ def _assert_floors_count_the_run(rows):
                         rel_tol=1e-12)
     vi = rows["floor_vi20"]["counted"]
     assert vi["goals"] <= vi["vi_sweeps"] <= vi["goals"] * vi["cap"], vi
+
+
+def test_bench__every_group_of_the_command_line_runs():
+    """``--only`` accepts ``plans.GROUPS``; the run has a function for each (the cold run's takes the shared cache)."""
+    assert set(cli.GROUP_RUNS) | {"cold"} == set(plans.GROUPS)

@@ -31,6 +31,14 @@ def machine_rates(b: Bench) -> dict:
     return rates
 
 
+def _add_floor(b: Bench, id_: str, seconds: float, flops: float, nbytes: float, rates: dict, runs: int, *, what: str,
+               note: str, **extra) -> None:
+    """The row ``id_``: ``seconds`` against the floor of ``flops`` and ``nbytes`` at the measured ``rates``."""
+    floor = floor_seconds(flops, nbytes, rates)
+    b.add(id_, seconds, FLOOR, floor, ratio=seconds / floor, runs=runs, what=what, note=note, flops=flops,
+          bytes=nbytes, **extra)
+
+
 def bench_floors(b: Bench, rates: dict) -> None:
     pending = b.shared.get("floor_grid")
     if pending is not None:
@@ -38,16 +46,15 @@ def bench_floors(b: Bench, rates: dict) -> None:
         parts = grid_flops(s, n_reps, work)
         flops = sum(parts.values())
         nbytes = 4.0 * n_reps * 3 * len(s.experiment.methods) * int(np.prod(s.domain.agent_shape)) * 2  # theta out
-        floor = floor_seconds(flops, nbytes, rates)
         share = ", ".join(f"{k} {v / flops:.0%}" for k, v in parts.items() if v > 0)
         n = work["instances"]
-        b.add("floor_grid_batch", batch_s, FLOOR, floor, ratio=batch_s / floor, runs=len(b.shared["grid_batch_runs"]),
-              what="grid batch (grid_batch_s) against its floor",
-              note=f"{flops:.3g} flops ({share}; counted from what the run made: {n} REIRL instances, "
-                   f"{work['reirl_iters'] / n:.1f} iterations and {work['reirl_candidates'] / n:.1f} line-search "
-                   f"candidates each on average (chunks of {s.reirl.ladder_chunk}; NumPy needed {cand:.2f} per "
-                   f"iteration), {work['vi_sweeps'] / n:.1f} value-iteration sweeps each), {nbytes:.3g} bytes; ratio "
-                   "= achieved / floor", flops=flops, bytes=nbytes, flops_parts=parts, counted=work)
+        _add_floor(b, "floor_grid_batch", batch_s, flops, nbytes, rates, len(b.shared["grid_batch_runs"]),
+                   what="grid batch (grid_batch_s) against its floor",
+                   note=f"{flops:.3g} flops ({share}; counted from what the run made: {n} REIRL instances, "
+                        f"{work['reirl_iters'] / n:.1f} iterations and {work['reirl_candidates'] / n:.1f} line-search "
+                        f"candidates each on average (chunks of {s.reirl.ladder_chunk}; NumPy needed {cand:.2f} per "
+                        f"iteration), {work['vi_sweeps'] / n:.1f} value-iteration sweeps each), {nbytes:.3g} bytes; "
+                        "ratio = achieved / floor", flops_parts=parts, counted=work)
     elif "grid" in b.groups:
         b.skip("floor_grid_batch", "no grid row")
     for key, row, what, counted in (
@@ -60,31 +67,28 @@ def bench_floors(b: Bench, rates: dict) -> None:
         if key not in b.shared:
             continue
         seconds, flops, nbytes, xla, reps = b.shared[key]
-        floor = floor_seconds(flops, nbytes, rates)
-        b.add(row, seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
-              what=what.format(reps=reps) + " against its floor",
-              note=f"{flops:.3g} flops ({counted}), {nbytes:.3g} bytes; XLA counts {fmt(xla)} flops, LAPACK calls "
-                   "(eigh, Cholesky) not included; ratio = achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla)
+        _add_floor(b, row, seconds, flops, nbytes, rates, b.plan.runs,
+                   what=what.format(reps=reps) + " against its floor",
+                   note=f"{flops:.3g} flops ({counted}), {nbytes:.3g} bytes; XLA counts {fmt(xla)} flops, LAPACK calls "
+                        "(eigh, Cholesky) not included; ratio = achieved / floor", xla_flops=xla)
     if "floor_reirl" in b.shared:
         seconds, flops, nbytes, xla, work = b.shared["floor_reirl"]
-        floor = floor_seconds(flops, nbytes, rates)
         n = work["instances"]
-        b.add("floor_reirl", seconds, FLOOR, floor, ratio=seconds / floor, runs=b.plan.runs,
-              what=f"REIRL, {n} instances (reirl_vs_numpy) against its floor",
-              note=f"{flops:.3g} flops (counted from what the run made: {work['reirl_iters']} iterations in all "
-                   f"({work['iters_min']}-{work['iters_max']} an instance) x 1 gradient, and "
-                   f"{work['reirl_candidates']} line-search candidates evaluated ({work['chunk']} per product), "
-                   f"2NK each), {nbytes:.3g} bytes; XLA counts {fmt(xla)} flops (each loop body once); ratio = "
-                   "achieved / floor", flops=flops, bytes=nbytes, xla_flops=xla, counted=work)
+        _add_floor(b, "floor_reirl", seconds, flops, nbytes, rates, b.plan.runs,
+                   what=f"REIRL, {n} instances (reirl_vs_numpy) against its floor",
+                   note=f"{flops:.3g} flops (counted from what the run made: {work['reirl_iters']} iterations in all "
+                        f"({work['iters_min']}-{work['iters_max']} an instance) x 1 gradient, and "
+                        f"{work['reirl_candidates']} line-search candidates evaluated ({work['chunk']} per product), "
+                        f"2NK each), {nbytes:.3g} bytes; XLA counts {fmt(xla)} flops (each loop body once); ratio = "
+                        "achieved / floor", xla_flops=xla, counted=work)
     if "vi" in b.shared:
         v = b.shared["vi"]
         flops = vi_flops(v["S"], v["A"], v["sweeps"])
         nbytes = vi_bytes(v["S"], v["A"], v["goals"])
-        floor = floor_seconds(flops, nbytes, rates)
-        b.add("floor_vi20", v["seconds"], FLOOR, floor, ratio=v["seconds"] / floor, runs=b.plan.runs,
-              what=f"value iteration, {v['goals']} goals (vi20_s) against its floor",
-              note=f"{flops:.3g} flops (counted from what the run made: {v['sweeps']} sweeps in all, "
-                   f"{v['sweeps_min']}-{v['sweeps_max']} a goal, cap {v['n_sweeps']}), {nbytes:.3g} bytes (the "
-                   "gathers cannot run at the matmul rate: this floor is far below what a gather-max can reach); "
-                   "ratio = achieved / floor", flops=flops, bytes=nbytes,
-              counted={"vi_sweeps": v["sweeps"], "goals": v["goals"], "cap": v["n_sweeps"]})
+        _add_floor(b, "floor_vi20", v["seconds"], flops, nbytes, rates, b.plan.runs,
+                   what=f"value iteration, {v['goals']} goals (vi20_s) against its floor",
+                   note=f"{flops:.3g} flops (counted from what the run made: {v['sweeps']} sweeps in all, "
+                        f"{v['sweeps_min']}-{v['sweeps_max']} a goal, cap {v['n_sweeps']}), {nbytes:.3g} bytes (the "
+                        "gathers cannot run at the matmul rate: this floor is far below what a gather-max can reach); "
+                        "ratio = achieved / floor",
+                   counted={"vi_sweeps": v["sweeps"], "goals": v["goals"], "cap": v["n_sweeps"]})
