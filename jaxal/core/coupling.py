@@ -1,0 +1,166 @@
+"""A soft correspondence between unpaired expert and learner samples by optimal transport (docs/alignment.md).
+
+Beyond the paper, which needs paired samples (sec. III-B): from n_c paired samples (the anchors, possibly none)
+and unpaired samples X_u [m_x, dx] of the expert's and Y_u [m_y, dy] of the learner's feature space, find a
+coupling P [m_x, m_y] (P >= 0, rows summing to a, columns to b) that solves the entropic fused Gromov-Wasserstein
+problem
+
+    min_P  sum_{i,k,j,l} (Cx_ik - Cy_jl)^2 P_ij P_kl  +  alpha sum_ij M_ij P_ij  -  epsilon H(P),
+
+with Cx, Cy each space's own squared Euclidean distances divided by their mean (the spaces share no coordinates,
+so only their internal geometry is compared, on one scale) and M the anchor term: each unpaired sample's
+squared distances to the n_c anchors of its own space, divided by their mean in that space, compared across the
+spaces, M_ij = mean_a (phi_x(x_i)_a - phi_y(y_j)_a)^2. Without anchors (or ``kind="gw"``) M is 0: plain GW, which
+finds the correspondence only up to an isometry of the spaces; the anchors pin it down.
+
+Everything here is for ONE instance; padded samples (weight 0) and padded anchors (mask 0) let sets of different
+sizes share one shape, so a sweep over sample counts vmaps. ott-jax is imported inside ``couple``, so importing
+jaxal does not load it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxal.core import lscde
+
+KINDS = ("gw", "fgw")
+
+
+@dataclasses.dataclass(frozen=True)
+class CouplingStatic:
+    """Static settings of the coupling (hashable: loop lengths and the problem's structure)."""
+
+    kind: str = "fgw"  # one of KINDS: gw (no anchor term) | fgw (fused with the anchors' distance profiles)
+    n_iters: int = 50  # cap on GW's outer iterations (each a Sinkhorn solve of the linearised problem)
+    min_iters: int = 5  # outer iterations always run (GW's first linearisations move the plan the most)
+    tol: float = 1e-4  # stop when the linearised cost changes by <= tol (relative) between two outer iterations
+    sinkhorn_iters: int = 2000  # cap on each inner Sinkhorn solve
+    sinkhorn_tol: float = 1e-3  # Sinkhorn's marginal error (l1) at which an inner solve has converged
+
+
+class CouplingHyper(NamedTuple):
+    """Traced values of the coupling."""
+
+    epsilon: jax.Array  # [] entropic regulariser, in units of the normalised costs (> 0)
+    fused_penalty: jax.Array  # [] alpha, the anchor term's weight beside the GW term
+
+
+class Coupling(NamedTuple):
+    """A coupling of the unpaired samples."""
+
+    plan: jax.Array  # [m_x, m_y] transport plan, rows sum to a and columns to b (0 on padded samples)
+    converged: jax.Array  # [] bool: the outer loop stopped on its tolerance and every inner solve converged
+    n_iters: jax.Array  # [] int32 outer iterations run
+    cost: jax.Array  # [] GW + alpha * anchor term at ``plan`` (no entropy): the objective in the module doc
+    gw_cost: jax.Array  # [] the GW term alone at ``plan``
+
+
+def normalised_sq_dists(a: jax.Array, b: jax.Array, wa: jax.Array, wb: jax.Array) -> jax.Array:
+    """|a_i - b_j|^2 / (its wa x wb weighted mean) [n, m]: one space's distances on a unit scale (1 if all 0)."""
+    d = lscde._sq_dists(a, b)
+    w = wa[:, None] * wb[None, :]
+    mean = jnp.sum(w * d) / jnp.maximum(jnp.sum(w), 1e-30)
+    return d / jnp.where(mean > 0, mean, 1.0)
+
+
+def anchor_cost(x_u: jax.Array, y_u: jax.Array, a: jax.Array, b: jax.Array, x_c: jax.Array, y_c: jax.Array,
+                anchor_mask: jax.Array) -> jax.Array:
+    """The anchor term M [m_x, m_y]: mean over the anchors of the squared difference of the two samples'
+    normalised distance profiles (0 without anchors)."""
+    phi_x = normalised_sq_dists(x_u, x_c, a, anchor_mask) * anchor_mask  # [m_x, n_c]
+    phi_y = normalised_sq_dists(y_u, y_c, b, anchor_mask) * anchor_mask  # [m_y, n_c]
+    n_anchors = jnp.maximum(jnp.sum(anchor_mask), 1.0)
+    # |p - q|^2 expanded: [m_x, m_y] without an [m_x, m_y, n_c] intermediate.
+    sq = jnp.sum(phi_x**2, axis=1)[:, None] + jnp.sum(phi_y**2, axis=1)[None, :] - 2.0 * phi_x @ phi_y.T
+    return jnp.maximum(sq, 0.0) / n_anchors
+
+
+def gw_objective(cx: jax.Array, cy: jax.Array, plan: jax.Array) -> jax.Array:
+    """sum_{ijkl} (cx_ik - cy_jl)^2 P_ij P_kl, expanded with the plan's marginals (Peyre et al. 2016, eq. 6)."""
+    p, q = jnp.sum(plan, axis=1), jnp.sum(plan, axis=0)
+    return p @ (cx**2) @ p + q @ (cy**2) @ q - 2.0 * jnp.sum((cx @ plan @ cy.T) * plan)
+
+
+def couple(x_u: jax.Array, y_u: jax.Array, a: jax.Array, b: jax.Array, x_c: jax.Array, y_c: jax.Array,
+           anchor_mask: jax.Array, hyper: CouplingHyper, static: CouplingStatic) -> Coupling:
+    """The entropic (fused) GW coupling of unpaired samples (module doc; docs/alignment.md).
+
+    Args:
+      x_u: [m_x, dx] unpaired expert samples; a: [m_x] their weights (1 valid / 0 padding).
+      y_u: [m_y, dy] unpaired learner samples; b: [m_y] their weights.
+      x_c, y_c: [n_c, dx], [n_c, dy] the paired samples (anchors); anchor_mask: [n_c] 1 valid / 0 padding.
+      hyper: epsilon and the anchor term's weight alpha (traced).
+      static: the problem's kind and the solvers' iteration caps and tolerances.
+    Returns:
+      ``Coupling``, the plan normalised to the marginals a and b (each summing to their own total, scaled so
+      that the plan sums to sum(a)).
+    """
+    from ott.geometry import geometry
+    from ott.problems.quadratic import quadratic_problem
+    from ott.solvers.linear import sinkhorn
+    from ott.solvers.quadratic import gromov_wasserstein
+
+    if static.kind not in KINDS:
+        raise ValueError(f"alignment.kind={static.kind!r} is not one of {KINDS}")
+    # An empty side (a sweep point without unpaired samples) is solved on uniform weights, so the solver sees
+    # no 0/0, and its plan is zeroed: such a coupling contributes no mass.
+    empty = (jnp.sum(a) <= 0) | (jnp.sum(b) <= 0)
+    a_sum = jnp.where(empty, 0.0, jnp.sum(a))
+    a_safe, b_safe = jnp.where(empty, 1.0, a), jnp.where(empty, 1.0, b)
+    pa, pb = a_safe / jnp.sum(a_safe), b_safe / jnp.sum(b_safe)
+    cx = normalised_sq_dists(x_u, x_u, pa, pa)
+    cy = normalised_sq_dists(y_u, y_u, pb, pb)
+    m = anchor_cost(x_u, y_u, pa, pb, x_c, y_c, anchor_mask)
+    alpha = hyper.fused_penalty if static.kind == "fgw" else jnp.zeros_like(hyper.fused_penalty)
+    alpha = jnp.where(jnp.sum(anchor_mask) > 0, alpha, 0.0)
+    prob = quadratic_problem.QuadraticProblem(
+        geometry.Geometry(cost_matrix=cx), geometry.Geometry(cost_matrix=cy),
+        geom_xy=geometry.Geometry(cost_matrix=m), fused_penalty=alpha, a=pa, b=pb)
+    inner = sinkhorn.Sinkhorn(threshold=static.sinkhorn_tol, max_iterations=static.sinkhorn_iters)
+    solver = gromov_wasserstein.GromovWasserstein(
+        inner, epsilon=hyper.epsilon, threshold=static.tol, min_iterations=static.min_iters,
+        max_iterations=static.n_iters, warm_start=True)
+    out = solver(prob)
+    plan = out.matrix
+    gw = gw_objective(cx, cy, plan)
+    return Coupling(
+        plan=jnp.where(empty, 0.0, plan * a_sum),
+        converged=jnp.asarray(out.converged, bool),
+        n_iters=jnp.sum(out.costs != -1).astype(jnp.int32),
+        cost=gw + alpha * jnp.sum(m * plan),
+        gw_cost=gw,
+    )
+
+
+class CoupledPairs(NamedTuple):
+    """Weighted pairs read off a coupling, for LSCDE's weighted fit (``lscde.LSCDEData``)."""
+
+    x: jax.Array  # [n, dx] expert samples
+    y: jax.Array  # [n, dy] their learner counterparts
+    weight: jax.Array  # [n] sample weights (each unpaired expert sample carries its own weight a_i in all)
+    row: jax.Array  # [n] int the unpaired expert sample each pair comes from (folds must group by it)
+
+
+def top_k_pairs(x_u: jax.Array, y_u: jax.Array, plan: jax.Array, k: int) -> CoupledPairs:
+    """The k heaviest entries of each row of the plan as pairs (x_i, y_j), weighted by P_ij renormalised so each
+    row's kept mass is its own marginal a_i (k = 1: the hard assignment of each x_i) -> n = m_x k pairs."""
+    mass, idx = jax.lax.top_k(plan, k)  # [m_x, k]
+    row_mass = jnp.sum(plan, axis=1, keepdims=True)
+    kept = jnp.sum(mass, axis=1, keepdims=True)
+    w = jnp.where(kept > 0, mass * row_mass / jnp.where(kept > 0, kept, 1.0), 0.0)
+    m_x = x_u.shape[0]
+    rows = jnp.repeat(jnp.arange(m_x, dtype=jnp.int32), k)
+    return CoupledPairs(x_u[rows], y_u[idx.reshape(-1)], w.reshape(-1), rows)
+
+
+def barycentric_pairs(x_u: jax.Array, y_u: jax.Array, plan: jax.Array) -> CoupledPairs:
+    """One pair (x_i, y_bar_i) per unpaired expert sample, y_bar_i = sum_j P_ij y_j / sum_j P_ij, weighted by the
+    row's mass (0 for padded rows)."""
+    row_mass = jnp.sum(plan, axis=1)
+    y_bar = plan @ y_u / jnp.where(row_mass > 0, row_mass, 1.0)[:, None]
+    return CoupledPairs(x_u, y_bar, row_mass, jnp.arange(x_u.shape[0], dtype=jnp.int32))
