@@ -21,7 +21,7 @@ LAYERS = {
     "jaxal.io": 1,
     "jaxal.paths": 1,
     "jaxal.version": 1,
-    "jaxal.errors": 1,  # ConfigError, raised by every layer above
+    "jaxal.errors": 0,  # ConfigError (imports nothing of jaxal), raised by every layer, the kernels' checks included
     "jaxal.paper": 1,  # the paper's values and the verdict rule (imports nothing of jaxal): the domains' tables
     "jaxal.figures": 1,  # saving a figure and checking its text does not overlap (imports nothing of jaxal)
     "jaxal.progress": 1,  # chunked batches with a progress callback (imports nothing of jaxal)

@@ -21,12 +21,13 @@ jaxal does not load it.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
 
 from jaxal.core import lscde
+from jaxal.errors import ConfigError
 
 KINDS = ("gw", "fgw")
 
@@ -56,8 +57,29 @@ class Coupling(NamedTuple):
     plan: jax.Array  # [m_x, m_y] transport plan, rows sum to a and columns to b (0 on padded samples)
     converged: jax.Array  # [] bool: the outer loop stopped on its tolerance and every inner solve converged
     n_iters: jax.Array  # [] int32 outer iterations run
-    cost: jax.Array  # [] GW + alpha * anchor term at ``plan`` (no entropy): the objective in the module doc
-    gw_cost: jax.Array  # [] the GW term alone at ``plan``
+    cost: jax.Array  # [] GW + alpha * anchor term at the normalised plan (no entropy), as ott reports it
+    gw_cost: jax.Array  # [] the GW term alone at the normalised plan (``gw_objective``)
+
+
+def check(x_u, y_u, x_c, y_c, hyper: CouplingHyper, static: CouplingStatic) -> None:
+    """One-line ``ConfigError`` for settings the coupling cannot use, before any work: shapes always, epsilon
+    and alpha where they are concrete (under jit the caller checks its config's values)."""
+    if static.kind not in KINDS:
+        raise ConfigError("alignment.kind", static.kind, " | ".join(KINDS))
+    for key, value, allowed in (("alignment.epsilon", hyper.epsilon, "a number > 0"),
+                                ("alignment.fused_penalty", hyper.fused_penalty, "a number >= 0")):
+        if isinstance(value, jax.core.Tracer):
+            continue
+        v = float(value)
+        if not (v > 0 if key.endswith("epsilon") else v >= 0) or v != v:
+            raise ConfigError(key, v, allowed)
+    for key, arr, ref, space in (("unpaired.x", x_u, x_c, "expert"), ("unpaired.y", y_u, y_c, "learner")):
+        if jnp.ndim(arr) != 2 or jnp.shape(arr)[1] != jnp.shape(ref)[1]:
+            raise ConfigError(key, f"shape {tuple(jnp.shape(arr))}",
+                              f"[m, {jnp.shape(ref)[1]}]: {space} samples as wide as the paired ones")
+    n_c, m = jnp.shape(x_c)[0], min(jnp.shape(x_u)[0], jnp.shape(y_u)[0])
+    if n_c > m:
+        raise ConfigError("alignment.n_unpaired", m, f"at least the {n_c} paired samples (anchors) in each space")
 
 
 def normalised_sq_dists(a: jax.Array, b: jax.Array, wa: jax.Array, wb: jax.Array) -> jax.Array:
@@ -105,8 +127,7 @@ def couple(x_u: jax.Array, y_u: jax.Array, a: jax.Array, b: jax.Array, x_c: jax.
     from ott.solvers.linear import sinkhorn
     from ott.solvers.quadratic import gromov_wasserstein
 
-    if static.kind not in KINDS:
-        raise ValueError(f"alignment.kind={static.kind!r} is not one of {KINDS}")
+    check(x_u, y_u, x_c, y_c, hyper, static)
     # An empty side (a sweep point without unpaired samples) is solved on uniform weights, so the solver sees
     # no 0/0, and its plan is zeroed: such a coupling contributes no mass.
     empty = (jnp.sum(a) <= 0) | (jnp.sum(b) <= 0)
@@ -120,20 +141,23 @@ def couple(x_u: jax.Array, y_u: jax.Array, a: jax.Array, b: jax.Array, x_c: jax.
     alpha = jnp.where(jnp.sum(anchor_mask) > 0, alpha, 0.0)
     prob = quadratic_problem.QuadraticProblem(
         geometry.Geometry(cost_matrix=cx), geometry.Geometry(cost_matrix=cy),
-        geom_xy=geometry.Geometry(cost_matrix=m), fused_penalty=alpha, a=pa, b=pb)
+        geom_xy=geometry.Geometry(cost_matrix=m), fused_penalty=cast(float, alpha), a=pa, b=pb)
     inner = sinkhorn.Sinkhorn(threshold=static.sinkhorn_tol, max_iterations=static.sinkhorn_iters)
     solver = gromov_wasserstein.GromovWasserstein(
-        inner, epsilon=hyper.epsilon, threshold=static.tol, min_iterations=static.min_iters,
+        # epsilon and alpha stay traced (ott only multiplies by them), so changing them does not recompile.
+        inner, epsilon=cast(float, hyper.epsilon), threshold=static.tol, min_iterations=static.min_iters,
         max_iterations=static.n_iters, warm_start=True)
     out = solver(prob)
     plan = out.matrix
-    gw = gw_objective(cx, cy, plan)
+    cost = jnp.asarray(out.primal_cost)
+    # ott stops the outer loop on a non-finite cost as on convergence: only a finite plan has converged.
+    finite = jnp.all(jnp.isfinite(plan)) & jnp.isfinite(cost)
     return Coupling(
         plan=jnp.where(empty, 0.0, plan * a_sum),
-        converged=jnp.asarray(out.converged, bool),
+        converged=jnp.asarray(out.converged, bool) & finite,
         n_iters=jnp.sum(out.costs != -1).astype(jnp.int32),
-        cost=gw + alpha * jnp.sum(m * plan),
-        gw_cost=gw,
+        cost=cost,
+        gw_cost=gw_objective(cx, cy, plan),
     )
 
 
