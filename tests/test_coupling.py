@@ -48,21 +48,40 @@ def test_coupling__identical_sets_give_the_identity_plan_within_the_entropic_bou
     assert np.all(np.diag(plan) >= bound), (np.diag(plan), bound)
 
 
-def test_coupling__anchors_recover_a_known_permutation_of_an_isometric_copy():
-    # y is x reflected, rotated and shifted (an isometry), in shuffled order; three of the points are given as
-    # pairs. The fused problem's optimum is the permutation itself (GW 0 and anchor term 0).
-    n = 12
-    x = points(1, n, 2)
+def test_coupling__anchors_recover_a_known_permutation_that_gw_alone_leaves_to_a_mirror_symmetry():
+    # x is six generic points and their mirror images (an isometry R: x -> -x of the set); y is x rotated and
+    # shifted, in shuffled order. Plain GW has two optima of GW 0, the permutation and the permutation composed
+    # with the mirror, and puts its mass on one of them. Two anchors (off the mirror axis) leave one: paired as
+    # (x_c, move(x_c)) the permutation, paired as (x_c, move(R x_c)) the mirrored one, whichever plain GW chose.
+    half = points(1, 6, 2) + 0.5
+    flip = np.array([-1.0, 1.0], np.float32)
+    x = np.concatenate([half, half * flip])
+    n = len(x)
     angle = 0.7
-    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]) @ np.diag([1.0, -1.0])
-    perm = np.random.default_rng(2).permutation(n)  # y_j = T(x_perm[j])
-    y = (x[perm] @ rot.T + np.array([5.0, -2.0])).astype(np.float32)
-    anchors = np.array([0, 4, 9])
-    x_c, y_c = x[anchors], (x[anchors] @ rot.T + np.array([5.0, -2.0])).astype(np.float32)
-    out = coupling.couple(x, y, jnp.ones(n), jnp.ones(n), x_c, y_c, jnp.ones(3), hyper(0.005), STATIC)
-    inverse = np.argsort(perm)  # x_i's counterpart is y_{inverse[i]}
-    assert bool(out.converged)
-    np.testing.assert_array_equal(np.argmax(np.asarray(out.plan), axis=1), inverse)
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+
+    def move(z):
+        return (z @ rot.T + np.array([5.0, -2.0])).astype(np.float32)
+
+    perm = np.random.default_rng(2).permutation(n)  # y_j = move(x_perm[j])
+    y = move(x[perm])
+    truth = np.argsort(perm)  # x_i's counterpart is y_truth[i]
+    mirror = truth[(np.arange(n) + n // 2) % n]
+    rows = np.arange(n)
+
+    def plan(x_c, y_c):
+        out = coupling.couple(x, y, jnp.ones(n), jnp.ones(n), x_c, y_c, jnp.ones(len(x_c)), hyper(0.005), STATIC)
+        assert bool(out.converged)
+        return np.asarray(out.plan)
+
+    none = np.zeros((0, 2), np.float32)
+    alone = plan(none, none)
+    assert max(np.sum(alone[rows, truth]), np.sum(alone[rows, mirror])) / n > 0.99
+    x_c = x[[0, 3]]
+    for y_c, expected in ((move(x_c), truth), (move(x_c * flip), mirror)):
+        anchored = plan(x_c, y_c)
+        np.testing.assert_array_equal(np.argmax(anchored, axis=1), expected)
+        assert np.sum(anchored[rows, expected]) / n > 0.99
 
 
 def test_coupling__marginals_are_the_weights_and_padding_gets_no_mass():
