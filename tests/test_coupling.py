@@ -1,6 +1,6 @@
 """The optimal-transport coupling of unpaired samples (jaxal/core/coupling.py; docs/alignment.md): closed forms
 (identical sets, a known permutation, the marginals), the fused objective against a float64 quadruple sum and a
-brute force over permutations (tests/reference/coupling_ref.py), the pairs read off a plan, and bad input."""
+brute force over permutations (reference/coupling_ref.py), the pairs read off a plan, and bad input."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 from jaxal.core import coupling
 from jaxal.errors import ConfigError
-from tests.reference import coupling_ref
+from reference import coupling_ref
 
 STATIC = coupling.CouplingStatic()
 
