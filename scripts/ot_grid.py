@@ -59,13 +59,7 @@ def make_cell(dom, s: config.Settings, n_c_max: int, m: int, pairs: str, k: int,
         cp = coupling.couple(x_u, y_u, u_w, u_w, x_c, y_c, pair_w, hyper, static)
         ot = (coupling.top_k_pairs(x_u, y_u, cp.plan, k) if pairs == "top_k"
               else coupling.barycentric_pairs(x_u, y_u, cp.plan))
-        x = jnp.concatenate([x_c, ot.x])
-        y = jnp.concatenate([y_c, ot.y])
-        w = jnp.concatenate([pair_w, ot.weight])
-        # Folds group each unpaired expert sample's pairs, so no held-out x has a twin in its training folds.
-        folds = jnp.concatenate([jnp.arange(n_c_max), ot.row]) % lscde_static.n_folds
-        centre_idx, kernel_mask = lscde.choose_centres(k_centres, (w > 0).astype(w.dtype), n_kernels)
-        data = lscde.LSCDEData(x, y, w, folds.astype(jnp.int32), centre_idx, kernel_mask)
+        data = coupling.lscde_data(k_centres, x_c, y_c, pair_w, ot, lscde_static.n_folds, n_kernels)
         maps = pipeline.fit_mappings(data, lscde.LSCDEHyper(dyn.sigma_grid, dyn.lambda_grid), lscde_static,
                                      linear=False)
         F = dom.trajectory_features(p, dom.reirl_samples(p, k_samples), dyn.gamma)

@@ -158,6 +158,20 @@ def test_coupling__pairs_read_off_a_plan():
     np.testing.assert_allclose(np.asarray(bar.weight), [1.0, 1.0, 0.0])
 
 
+def test_coupling__lscde_data_groups_each_expert_samples_pairs_in_one_fold():
+    x_c, y_c = points(0, 4, 3), points(1, 4, 2)
+    pair_w = jnp.asarray([1.0, 1.0, 1.0, 0.0])  # one padded real pair
+    plan = jnp.asarray(np.random.default_rng(2).uniform(size=(7, 5)), jnp.float32).at[6].set(0.0)
+    pairs = coupling.top_k_pairs(points(3, 7, 3), points(4, 5, 2), plan, 2)
+    data = coupling.lscde_data(jax.random.key(0), x_c, y_c, pair_w, pairs, n_folds=3, n_kernels=10)
+    folds, w = np.asarray(data.fold_ids), np.asarray(data.sample_weight)
+    np.testing.assert_array_equal(folds[:4], [0, 1, 2, 0])  # the real pairs' folds by index, as Table III's
+    np.testing.assert_array_equal(folds[4:], np.repeat(np.arange(7) % 3, 2))
+    np.testing.assert_allclose(w, np.concatenate([pair_w, np.asarray(pairs.weight)]))
+    centres, mask = np.asarray(data.centre_idx), np.asarray(data.kernel_mask)
+    assert np.all(w[centres[mask > 0]] > 0) and mask.sum() == 10  # 15 valid pairs, 10 centres among them
+
+
 @pytest.mark.parametrize("change, key", [
     (dict(epsilon=0.0), "alignment.epsilon"),
     (dict(epsilon=-0.1), "alignment.epsilon"),

@@ -188,3 +188,21 @@ def barycentric_pairs(x_u: jax.Array, y_u: jax.Array, plan: jax.Array) -> Couple
     row_mass = jnp.sum(plan, axis=1)
     y_bar = plan @ y_u / jnp.where(row_mass > 0, row_mass, 1.0)[:, None]
     return CoupledPairs(x_u, y_bar, row_mass, jnp.arange(x_u.shape[0], dtype=jnp.int32))
+
+
+def lscde_data(key: jax.Array, x_c: jax.Array, y_c: jax.Array, pair_weight: jax.Array, pairs: CoupledPairs,
+               n_folds: int, n_kernels: int) -> lscde.LSCDEData:
+    """LSCDE's data from the real pairs (weight 1 valid / 0 padding, folds by index as in Table III's sweep) and
+    the coupled pairs (their own weights, folds by the unpaired expert sample they come from, so no held-out x has
+    a twin in its training folds); ``n_kernels`` centres drawn among all valid pairs (``lscde.choose_centres``).
+
+    Returns:
+      ``lscde.LSCDEData`` of n_c + n pairs, the real ones first.
+    """
+    n_c = x_c.shape[0]
+    x = jnp.concatenate([x_c, pairs.x.astype(x_c.dtype)])
+    y = jnp.concatenate([y_c, pairs.y.astype(y_c.dtype)])
+    weight = jnp.concatenate([pair_weight, pairs.weight.astype(pair_weight.dtype)])
+    folds = (jnp.concatenate([jnp.arange(n_c, dtype=jnp.int32), pairs.row]) % n_folds).astype(jnp.int32)
+    centre_idx, kernel_mask = lscde.choose_centres(key, (weight > 0).astype(weight.dtype), n_kernels)
+    return lscde.LSCDEData(x, y, weight, folds, centre_idx, kernel_mask)
