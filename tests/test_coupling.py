@@ -145,6 +145,23 @@ def test_coupling__jitted_with_a_traced_epsilon_equals_the_eager_result():
     assert int(jitted.n_iters) == int(eager.n_iters)
 
 
+def test_coupling__a_vmapped_sweep_of_padded_sizes_equals_each_size_alone():
+    # One shape for every sweep point: 8 unpaired samples a side, of which 8 or 5 are valid, and 3 anchors, of
+    # which 3 or 1 are valid; each point of the vmapped batch is the unpadded problem solved alone.
+    x, y, x_c, y_c = points(13, 8, 3), points(14, 8, 2), points(15, 3, 3), points(16, 3, 2)
+    sizes = [(8, 3), (5, 1)]
+    w = jnp.asarray([[1.0] * n + [0.0] * (8 - n) for n, _ in sizes])
+    mask = jnp.asarray([[1.0] * c + [0.0] * (3 - c) for _, c in sizes])
+    h = hyper(0.02)
+    batch = jax.vmap(lambda wi, mi: coupling.couple(x, y, wi, wi, x_c, y_c, mi, h, STATIC))(w, mask)
+    for i, (n, c) in enumerate(sizes):
+        alone = coupling.couple(x[:n], y[:n], jnp.ones(n), jnp.ones(n), x_c[:c], y_c[:c], jnp.ones(c), h, STATIC)
+        np.testing.assert_allclose(np.asarray(batch.plan[i])[:n, :n], np.asarray(alone.plan),
+                                   atol=STATIC.sinkhorn_tol / 10)
+        assert np.all(np.asarray(batch.plan[i])[n:] == 0) and bool(batch.converged[i])
+        assert float(batch.cost[i]) == pytest.approx(float(alone.cost), rel=1e-3)
+
+
 def test_coupling__pairs_read_off_a_plan():
     x_u = np.arange(6, dtype=np.float32).reshape(3, 2)
     y_u = np.asarray([[0.0], [10.0], [20.0]], np.float32)
