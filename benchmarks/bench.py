@@ -52,9 +52,15 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxal import config, experiment, progress, report  # noqa: E402
+from jaxal import config, report  # noqa: E402
 from jaxal.core import lscde, mce, mdp, reirl  # noqa: E402
+from jaxal.core.keys import repetition_keys  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
+from jaxal.engine import batch as engine_batch  # noqa: E402
+from jaxal.engine import plan as engine_plan  # noqa: E402
+from jaxal.engine.chunks import chunk_size  # noqa: E402
+from jaxal.engine.devices import compiler_options  # noqa: E402
+from jaxal.engine.repetition import make_repetition  # noqa: E402
 from jaxal.paths import CONFIG_DIR  # noqa: E402
 from tests.reference import grid_ref, lscde_ref, reirl_ref  # noqa: E402
 
@@ -247,8 +253,8 @@ def dynamic(s: config.Settings):
 
 def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, repetitions: str | None = None):
     """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it
-    (``experiment.compile_batch``): compiled once for a chunk of keys (``max_batch`` caps it, else
-    ``progress.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged;
+    (``jaxal.engine.batch.compile_batch``): compiled once for a chunk of keys (``max_batch`` caps it, else
+    ``jaxal.engine.chunks.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged;
     ``repetitions`` sets ``experiment.repetitions`` (loop or vmap)."""
     exp = dataclasses.replace(s.experiment, n_reps=n_reps)
     if max_batch is not None:
@@ -256,16 +262,16 @@ def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = 
     if repetitions is not None:
         exp = dataclasses.replace(exp, repetitions=repetitions)
     s = dataclasses.replace(s, experiment=exp)
-    batch = experiment.compile_batch(dom, s, config.dynamic(s))
+    batch = engine_batch.compile_batch(dom, s, config.dynamic(s))
     return batch.run, batch.compile_s
 
 
 def compile_one(dom, s: config.Settings):
     """(compiled jit(make_repetition), compile seconds): Algorithm 1 for one repetition key."""
     dyn = dynamic(s)
-    key = experiment.repetition_keys(0, 1)[0]
+    key = repetition_keys(0, 1)[0]
     t0 = time.perf_counter()
-    one = jax.jit(experiment.make_repetition(dom, s), compiler_options=experiment.compiler_options())
+    one = jax.jit(make_repetition(dom, s), compiler_options=compiler_options())
     compiled = one.lower(dom.params, dyn, key).compile()
     return compiled, time.perf_counter() - t0
 
@@ -362,7 +368,7 @@ def vi_bytes(n_states: int, n_actions: int, goals: int) -> float:
 
 
 def grid_work(out: dict, chunk: int) -> dict:
-    """What a grid batch's run made, from its outputs (``experiment.compile_batch``'s ``run()[0]``): REIRL
+    """What a grid batch's run made, from its outputs (``jaxal.engine.batch.compile_batch``'s ``run()[0]``): REIRL
     iterations and line-search candidates (``reirl_work``) and value-iteration sweeps, summed over every instance
     (repetitions x sweep points x conditions x methods), and the number of instances."""
     iters, cand = reirl_work(out["reirl_iters"], out["reirl_ladder_chunks"], chunk)
@@ -390,7 +396,7 @@ def grid_flops(s: config.Settings, n_reps: int, work: dict, n_conditions: int = 
     a_agent = 3 ** len(d.agent_shape)
     a_expert = 3 ** len(d.expert_shape)
     dx, dy = len(d.expert_shape), len(d.agent_shape)
-    sweep = experiment.sweep_values(s)
+    sweep = engine_plan.sweep_values(s)
     k = n_agent  # onehot features
     instances = n_conditions * len(methods)
     if work["instances"] != n_reps * len(sweep) * instances:
@@ -535,7 +541,7 @@ def bench_grid(b: Bench) -> None:
     # The loop over repetitions x conditions uses ONE jitted function of a one-goal domain for every goal.
     goals = tuple(tuple(g) for g in s.domain.goals)
     dyn = dynamic(s)
-    keys = experiment.repetition_keys(s.experiment.seed, n_reps)
+    keys = repetition_keys(s.experiment.seed, n_reps)
     loop_keys = [keys[r] for r in range(min(plan.loop_reps, n_reps))]
     last = {}
 
@@ -613,7 +619,7 @@ def bench_progress(b: Bench) -> None:
     plan = b.plan
     s, dom = b.shared["grid_settings"], b.shared["grid_domain"]
     n_reps = plan.n_reps
-    chunk = progress.chunk_size(n_reps)
+    chunk = chunk_size(n_reps)
     default, compile_loop = compile_batch(dom, s, n_reps)
     one_vmap, _ = compile_batch(dom, s, n_reps, max_batch=n_reps)
     vmapped, compile_vmap = compile_batch(dom, s, n_reps, repetitions="vmap")
@@ -1074,8 +1080,8 @@ def bench_mce(b: Bench) -> None:
     model = mce.deterministic_model(jnp.asarray(ns), None)
     H, gamma = s.domain.horizon, jnp.float32(s.reirl.gamma)
     hyper = mce.MCEHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.irl.mce_learning_rate))
-    static = experiment.mce_settings(s, H)
-    _, reirl_static = experiment.stage_settings(s, s.domain.n_paired)
+    static = engine_plan.mce_settings(s, H)
+    _, reirl_static = engine_plan.stage_settings(s, s.domain.n_paired)
     reirl_hyper = reirl.REIRLHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.reirl.step_size))
 
     def one_mce(f):
@@ -1209,7 +1215,7 @@ def bench_scaling(b: Bench) -> dict:
             note = "the batch of grid_batch_s"
         elif n == 1:
             one = b.shared.get("grid_one") or compile_one(dom, s)[0]
-            key, dyn = experiment.repetition_keys(s.experiment.seed, 1)[0], dynamic(s)
+            key, dyn = repetition_keys(s.experiment.seed, 1)[0], dynamic(s)
             t = alternate({"one": lambda one=one, key=key, dyn=dyn: one(dom.params, dyn, key)}, plan.runs)
             seconds, runs, compile_s = med(t["one"]), plan.runs, None
             note = "jit(make_repetition): one repetition, no vmap"

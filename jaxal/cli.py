@@ -210,16 +210,17 @@ def enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
-def run(cfg: DictConfig, out_dir: str) -> dict:
+def run(cfg: DictConfig, out_dir: str, ahead=None) -> dict:
     """Validate ``cfg``, run its experiment and write every output into ``out_dir``; returns results. A bad value
-    is one line on stderr and exit code 2."""
+    is one line on stderr and exit code 2. ``ahead``: a ``jaxal.engine.ahead.CompileAhead`` whose batch the run
+    takes where it holds one for these settings (``jaxal.reproduce``)."""
     try:
-        return run_checked(cfg, out_dir)
+        return run_checked(cfg, out_dir, ahead=ahead)
     except config.ConfigError as err:
         _fail(str(err))
 
 
-def run_checked(cfg: DictConfig, out_dir: str, job_line: str | None = None) -> dict:
+def run_checked(cfg: DictConfig, out_dir: str, job_line: str | None = None, ahead=None) -> dict:
     """``run``, raising ``ConfigError`` on a bad value (a multirun job records it and the sweep goes on). With a
     ``job_line`` (a multirun job's number and overrides) the run prints that one line with its headline, time and
     folder instead of its tables."""
@@ -231,12 +232,14 @@ def run_checked(cfg: DictConfig, out_dir: str, job_line: str | None = None) -> d
         jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()
     from jaxal import runner  # imports jax; after the config is known to be valid
+    from jaxal.engine import devices
 
     resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
-    runner.experiment.cpu_opt_level()  # JAXAL_XLA_CPU_OPT_LEVEL, checked before the build
+    devices.cpu_opt_level()  # JAXAL_XLA_CPU_OPT_LEVEL, checked before the build
     # ConfigError once JAX knows its devices too
-    return runner.run(settings, resolved, out_dir, t_start, tables_to_console=job_line is None, job_line=job_line)
+    return runner.run(settings, resolved, out_dir, t_start, tables_to_console=job_line is None, job_line=job_line,
+                      ahead=ahead)
 
 
 # ---------------------------------------------------------------------------------------------------------

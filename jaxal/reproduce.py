@@ -159,13 +159,14 @@ def compose(part: Part, quick: bool, extra: list[str]):
         return hydra_compose(config_name="config", overrides=overrides), overrides
 
 
-def compile_next(part: Part, quick: bool, extra: list[str]) -> None:
-    """Start building and compiling ``part``'s batch in the background (``experiment.compile_ahead``), so the part
-    finds it compiled when its turn comes. Skipped, for the part to do it itself, where its config does not load
-    or runs in float64 (a process-wide switch)."""
+def compile_next(part: Part, quick: bool, extra: list[str], ahead) -> None:
+    """Start building and compiling ``part``'s batch in the background (``ahead.start``, a
+    ``jaxal.engine.ahead.CompileAhead``), so the part finds it compiled when its turn comes. Skipped, for the part
+    to do it itself, where its config does not load or runs in float64 (a process-wide switch)."""
     import jax
 
-    from jaxal import cli, config, experiment
+    from jaxal import cli, config
+    from jaxal.engine import devices
 
     try:
         cfg, _ = compose(part, quick, extra)
@@ -174,15 +175,16 @@ def compile_next(part: Part, quick: bool, extra: list[str]) -> None:
             return
         module = config.domain_module(settings.domain.name)
         cli.enable_compilation_cache()
-        experiment.request_cpu_devices(settings)  # the parts share their overrides, so their devices agree
+        devices.request_cpu_devices(settings)  # the parts share their overrides, so their devices agree
         jax.devices()  # the backends start here, in the main thread, before the background compile
     except Exception:  # noqa: BLE001 - the part meets the same error when it runs, and reports it
         return
-    experiment.compile_ahead(lambda: module.build(settings), settings, config.dynamic(settings))
+    ahead.start(lambda: module.build(settings), settings, config.dynamic(settings))
 
 
-def run_part(part: Part, out_dir: str, quick: bool, extra: list[str]) -> dict:
-    """Run one part into ``out_dir``; never raises (a failure is recorded for the report)."""
+def run_part(part: Part, out_dir: str, quick: bool, extra: list[str], ahead=None) -> dict:
+    """Run one part into ``out_dir``, taking its batch from ``ahead`` where it was compiled there; never raises (a
+    failure is recorded for the report)."""
     from omegaconf import OmegaConf
 
     from jaxal import cli
@@ -194,7 +196,7 @@ def run_part(part: Part, out_dir: str, quick: bool, extra: list[str]) -> dict:
         cfg, overrides = compose(part, quick, extra)
         record["overrides"] = overrides
         atomic_write(os.path.join(out_dir, "config.yaml"), OmegaConf.to_yaml(cfg, resolve=True))
-        cli.run(cfg, out_dir)
+        cli.run(cfg, out_dir, ahead=ahead)
         record["status"] = "ok"
     except SystemExit as err:  # cli.run exits 2 on a bad config, after printing the reason
         record["error"] = f"exited with code {err.code} (see the messages above)"
@@ -413,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     from jaxal import logs
 
     logs.setup(os.path.join(root, "reproduce.log"))  # every part's stages too, as jaxal.log in a Hydra run
-    from jaxal.experiment import usable_cores
+    from jaxal.engine.devices import usable_cores
 
     meta = {
         "quick": args.quick, "extra": list(args.overrides),
@@ -427,20 +429,21 @@ def main(argv: list[str] | None = None) -> int:
         f"{meta['cores']} cores, load average {load[0]:.2f}" if load else f"{len(names)} part(s) into {root}")
     parts = {p.name: p for p in PARTS}
     records = []
-    from jaxal import experiment  # imports JAX, after the arguments are known to be valid
     from jaxal.cli import exit_interrupted, watch_interrupts
+    from jaxal.engine.ahead import CompileAhead  # imports JAX, after the arguments are known to be valid
 
     watch_interrupts()  # Ctrl-C ends the run within a second, also inside an XLA compile
 
     t_all = time.perf_counter()
+    ahead = CompileAhead()  # the next part's batch, compiled while this part runs
     try:
         for i, name in enumerate(names, 1):
             part = parts[name]
             say(f"({i}/{len(names)}) {name}: {part.title} (sec. {part.section}) ...")
             if i < len(names):  # the next part compiles while this one runs (docs/design.md 5)
-                compile_next(parts[names[i]], args.quick, list(args.overrides))
-            rec = run_part(part, os.path.join(root, name), args.quick, list(args.overrides))
-            experiment.release_ahead()  # the part may have stopped before its compile: the next must not wait
+                compile_next(parts[names[i]], args.quick, list(args.overrides), ahead)
+            rec = run_part(part, os.path.join(root, name), args.quick, list(args.overrides), ahead)
+            ahead.release()  # the part may have stopped before its compile: the next must not wait
             records.append(rec)
             elapsed = time.perf_counter() - t_all
             say(f"({i}/{len(names)}) {name}: {rec['status']} in {rec['wall_s']:.1f} s (CPU {rec['cpu_s']:.1f} s); "
@@ -451,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         exit_interrupted()  # at once, as the CLI does: not after a compile running in the background
     finally:
-        experiment.finish_ahead()  # a compile no part took (its run failed first)
+        ahead.finish()  # a compile no part took (its run failed first)
     report = write_report(root, records, meta)
     failed = [r["name"] for r in records if r["status"] != "ok"]
     total = time.perf_counter() - t_all

@@ -22,9 +22,11 @@ import time
 import jax
 import numpy as np
 
-from jaxal import artifacts, config, experiment, paths, report
+from jaxal import artifacts, config, paths, report
 from jaxal.core import reirl
 from jaxal.domains.base import ForwardRLResult, TableSpec  # noqa: F401  (TableSpec re-exported)
+from jaxal.engine import batch, devices, plan
+from jaxal.engine.ahead import CompileAhead
 from jaxal.version import __version__
 
 # The top-level keys of results.json, the same for every domain (jaxal/schemas/results.schema.json describes
@@ -98,22 +100,22 @@ def sweep_columns(domain, s: config.Settings) -> list[dict] | None:
     (the tables then keep ``report.CSV_HEADER`` exactly)."""
     if s.experiment.sweep.n_paired is None:
         return None
-    return [{"condition_label": c, "n_paired": n} for c in domain.condition_labels for n in experiment.sweep_values(s)]
+    return [{"condition_label": c, "n_paired": n} for c in domain.condition_labels for n in plan.sweep_values(s)]
 
 
 def batch_coords(domain, s: config.Settings) -> dict:
     """The labels of each batch axis: the domain's conditions, the methods, the sweep's n_paired, repetitions."""
-    return {"condition": list(domain.condition_labels), "method": list(experiment.row_labels(s)),
-            "sweep": list(experiment.sweep_values(s)), "repetition": list(range(s.experiment.n_reps))}
+    return {"condition": list(domain.condition_labels), "method": list(plan.row_labels(s)),
+            "sweep": list(plan.sweep_values(s)), "repetition": list(range(s.experiment.n_reps))}
 
 
-def learned_arrays(res: experiment.BatchResult, forward: ForwardRLResult | None) -> dict[str, np.ndarray]:
+def learned_arrays(res: batch.BatchResult, forward: ForwardRLResult | None) -> dict[str, np.ndarray]:
     """What artifacts.npz holds: theta, the domain's learned outputs, the forward-RL stage's weights, and the
     chosen LSCDE models (their widths and lambda from the fit's diagnostics, the rest from ``res.learned``)."""
     raw = np.asarray(res.theta)
     out = {"theta": unit_direction(raw), "theta_raw": raw}
     learned = dict(res.learned or {})
-    out.update({k: v for k, v in learned.items() if not k.startswith(experiment.MODEL_PREFIX)})
+    out.update({k: v for k, v in learned.items() if not k.startswith(batch.MODEL_PREFIX)})
     if "R_hat" in out:
         out["R_hat_normalised"] = max_normalised(np.asarray(out["R_hat"]))
     if forward is not None and forward.artifacts:
@@ -121,7 +123,7 @@ def learned_arrays(res: experiment.BatchResult, forward: ForwardRLResult | None)
     widths = {"sigma": "model_sigma", "lambda": "model_lambda", "per_dim_sigma": "model_per_dim_sigma",
               "per_dim_scale": "model_per_dim_scale", "per_dim_lambda": "model_per_dim_lambda"}
     out.update({name: np.asarray(res.fit[k]) for k, name in widths.items() if k in res.fit})
-    out.update({k: v for k, v in learned.items() if k.startswith(experiment.MODEL_PREFIX)})
+    out.update({k: v for k, v in learned.items() if k.startswith(batch.MODEL_PREFIX)})
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -141,13 +143,13 @@ def max_normalised(reward: np.ndarray) -> np.ndarray:
 def include_by_condition(domain, s: config.Settings) -> np.ndarray:
     """[C, M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
     truth = np.asarray(domain.condition_has_truth, bool)
-    methods = np.asarray([m == "Optimal" for m in experiment.row_methods(s)])
+    methods = np.asarray([m == "Optimal" for m in plan.row_methods(s)])
     return ~(methods[None, :] & ~truth[:, None])
 
 
 def condition_labels(domain, s: config.Settings) -> list[str]:
     """Labels of the table's condition column: goals, or sweep values when the batch has a sweep axis."""
-    sweep = experiment.sweep_values(s)
+    sweep = plan.sweep_values(s)
     if s.experiment.sweep.n_paired is None:
         return list(domain.condition_labels)
     if len(domain.condition_labels) == 1:
@@ -163,13 +165,13 @@ def flatten_sweep(a: np.ndarray) -> np.ndarray:
 
 def include_mask(domain, s: config.Settings) -> np.ndarray:
     """[C', M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
-    return np.repeat(include_by_condition(domain, s), len(experiment.sweep_values(s)), axis=0)
+    return np.repeat(include_by_condition(domain, s), len(plan.sweep_values(s)), axis=0)
 
 
-def summary(res: experiment.BatchResult, s: config.Settings) -> dict:
+def summary(res: batch.BatchResult, s: config.Settings) -> dict:
     """What fell back or failed to converge, counted over the whole batch (never hidden)."""
     m = res.metrics
-    methods = experiment.row_labels(s)
+    methods = plan.row_labels(s)
     grad = {meth: float(np.median(m["reirl_grad_norm"][:, i])) for i, meth in enumerate(methods)}
     return {
         "lscde_fallbacks": int(np.sum(m["lscde_fallbacks"])),
@@ -211,7 +213,7 @@ def _distribution(v: np.ndarray) -> dict:
     return {"min": int(q[0]), "median": float(q[1]), "p90": float(q[2]), "max": int(q[3]), "mean": float(np.mean(v))}
 
 
-def per_repetition(res: experiment.BatchResult, labels: list[str], methods) -> dict:
+def per_repetition(res: batch.BatchResult, labels: list[str], methods) -> dict:
     """condition -> method -> metric -> [n_reps] values."""
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
     return {
@@ -220,7 +222,7 @@ def per_repetition(res: experiment.BatchResult, labels: list[str], methods) -> d
     }
 
 
-def merge_metrics(res: experiment.BatchResult, extra: dict) -> experiment.BatchResult:
+def merge_metrics(res: batch.BatchResult, extra: dict) -> batch.BatchResult:
     """The batch with a host stage's per-repetition metrics [C, M, n_sweep, n_reps] beside its own."""
     clash = sorted(set(extra) & set(res.metrics))
     if clash:
@@ -243,14 +245,15 @@ def headline(spec, flat: dict, labels: list[str], methods: list[str], include: n
 
 
 def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float, tables_to_console: bool = True,
-        job_line: str | None = None) -> dict:
+        job_line: str | None = None, ahead: CompileAhead | None = None) -> dict:
     """Run ``settings``' experiment and write every output into ``out_dir``; returns results.json's content.
 
     The tables go to the console, unless ``tables_to_console`` is False (a multirun job): the run then prints one
     line, ``job_line`` (the job's number and overrides) with its first table's headline, its time and its folder;
-    the full tables are in the folder either way."""
-    experiment.request_cpu_devices(settings)
-    experiment.device_count(settings)  # more devices than JAX sees: a ConfigError before any work
+    the full tables are in the folder either way. ``ahead``: the caller's batches compiled in the background
+    (``jaxal.reproduce``); the batch takes its own from there if it is compiled."""
+    devices.request_cpu_devices(settings)
+    devices.device_count(settings)  # more devices than JAX sees: a ConfigError before any work
     module = config.domain_module(settings.domain.name)
     forward_rl = module.forward_rl
     os.makedirs(out_dir, exist_ok=True)
@@ -260,7 +263,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
     build_s = time.perf_counter() - t
     dtype = np.float64 if settings.experiment.x64 else np.float32
     stage(f"built in {build_s:.2f} s; compiling and running the batch")
-    res = experiment.run_batch(domain, settings, config.dynamic(settings, dtype))
+    res = batch.run_batch(domain, settings, config.dynamic(settings, dtype), ahead)
     stage(f"batch {res.batch_shape} [conditions, methods, sweep, reps]: compile {res.compile_s:.2f} s, "
           f"run {res.run_s:.2f} s")
     stage(convergence_line(convergence(res.metrics)))
@@ -271,7 +274,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         res = merge_metrics(res, forward.metrics)
 
     labels = condition_labels(domain, settings)
-    methods = list(experiment.row_labels(settings))  # methods x reward estimators (irl.solvers)
+    methods = list(plan.row_labels(settings))  # methods x reward estimators (irl.solvers)
     include = include_mask(domain, settings)
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
     columns = sweep_columns(domain, settings)
@@ -289,7 +292,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         else:  # a host stage's figures read its outputs too
             figures(res, domain, settings, out_dir, forward)
     report.atomic_write(os.path.join(out_dir, report.PER_REPETITION_NAME), report.per_repetition_csv(
-        res.metrics, domain.condition_labels, methods, experiment.sweep_values(settings),
+        res.metrics, domain.condition_labels, methods, plan.sweep_values(settings),
         include_by_condition(domain, settings)))
     learned = learned_arrays(res, forward)
     artifacts.write(out_dir, learned)
@@ -303,7 +306,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         "settings": resolved,
         "conditions": labels,
         "methods": methods,
-        "sweep": {"n_paired": list(experiment.sweep_values(settings))},
+        "sweep": {"n_paired": list(plan.sweep_values(settings))},
         "batch_shape": list(res.batch_shape),
         "batch_axes": list(BATCH_AXES),
         "batch_coords": batch_coords(domain, settings),

@@ -24,8 +24,8 @@ import sys
 import tempfile
 import time
 
-MODULES = ("jaxal/experiment.py", "jaxal/core/metrics.py", "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py",
-           "jaxal/domains/linkarms.py",
+MODULES = (*(f"jaxal/engine/{m}.py" for m in ("plan", "repetition", "chunks", "batch")), "jaxal/core/metrics.py",
+           "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py", "jaxal/domains/linkarms.py",
            *(f"jaxal/domains/mc2pendulum/{m}.py" for m in ("dynamics", "lattices", "trajectories", "pairs", "task",
                                                              "copdac", "domain")))
 TESTS = ("tests/test_engine_reference.py", "tests/test_dpg_episode.py", "tests/test_dpg.py",

@@ -15,7 +15,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def pytest_configure(config):
     """The CLI's persistent compilation cache (``JAXAL_CACHE_DIR``; ``off`` disables it) in the test process too.
 
-    Each ``experiment.run_batch`` lowers and compiles its batch anew, and many tests run the same tiny batches
+    Each ``engine.batch.run_batch`` lowers and compiles its batch anew, and many tests run the same tiny batches
     (the CLI subprocesses' among them), so a repeat loads the executable instead of compiling it again. An
     optimisation only: the executable is the one XLA compiles, and results never depend on it.
     """

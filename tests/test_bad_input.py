@@ -277,7 +277,7 @@ def test_bad_input__more_kernels_than_paired_samples_is_capped_not_rejected():
     """Decided (docs/reference.md "Bad input"): b = min(n_kernels, n_c), as docs/design.md 3.1 and Table III (100
     kernels for 10..200 samples) need; the run records the kernels it used (results.json ``lscde.n_kernels``)."""
     s = config.load(_config(G, {"lscde.n_kernels": 500, "domain.n_paired": 20}))
-    assert s.lscde.n_kernels == 500  # accepted as given; experiment.make_repetition uses min(500, 20) kernels
+    assert s.lscde.n_kernels == 500  # accepted as given; the repetition uses min(500, 20) kernels
 
 
 # ---------------------------------------------------------------------------------------------------------

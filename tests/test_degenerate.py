@@ -17,9 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment, runner
+from jaxal import config, runner
 from jaxal.core import lscde, mapping, metrics, reirl
 from jaxal.domains import grid3d2d
+from jaxal.engine import batch as engine_batch
 from tests.conftest import tiny_grid_dict
 
 STILL_X = (2.0, 4.0, 5.0)  # the one expert state of the demonstrations that never move (agent projection (2, 4))
@@ -66,7 +67,7 @@ def _degenerate_domain(base):
 def degenerate():
     s = config.load(tiny_grid_dict())
     dom = _degenerate_domain(grid3d2d.build(s))
-    return s, dom, experiment.make_batch(dom, s)  # compiled once, on the first case
+    return s, dom, engine_batch.make_batch(dom, s)  # compiled once, on the first case
 
 
 def _strict_json(path) -> dict:
@@ -97,17 +98,17 @@ def _run(degenerate, monkeypatch, tmp_path, flags=None, **dynamic):
     assert config.dynamic(s).sigma_grid.shape == config.dynamic(s0).sigma_grid.shape
     assert s.domain == s0.domain and s.reirl == s0.reirl and s.experiment == s0.experiment
     seen = {}
-    run_batch = experiment.run_batch
+    run_batch = engine_batch.run_batch
 
-    def recording(domain, settings, dyn):
-        seen["res"] = run_batch(domain, settings, dyn)
+    def recording(domain, settings, dyn, ahead=None):
+        seen["res"] = run_batch(domain, settings, dyn, ahead)
         return seen["res"]
 
     # The runner builds through the registered spec, so the degenerate build replaces the spec's.
     spec = grid3d2d.SPEC._replace(build=lambda settings: dom._replace(params=(dom.params[0], flags or _flags())))
     monkeypatch.setattr(config, "domain_module", lambda name: spec)
-    monkeypatch.setattr(experiment, "make_batch", lambda domain, settings, *mesh: fn)
-    monkeypatch.setattr(experiment, "run_batch", recording)
+    monkeypatch.setattr(engine_batch, "make_batch", lambda domain, settings, *mesh: fn)
+    monkeypatch.setattr(engine_batch, "run_batch", recording)
     runner.run(s, {"case": str(tmp_path)}, str(tmp_path), time.perf_counter())
     res = seen["res"]
     for name, value in {**res.metrics, **res.fit, "theta": res.theta}.items():

@@ -14,8 +14,9 @@ import sys
 import jax
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config
 from jaxal.cli import EXIT_BAD_CONFIG
+from jaxal.engine import devices
 from tests.conftest import REPO, run_cli, tiny_grid_dict
 
 # n_reps = 3 on 2 devices also exercises the padding (a copy of the last key, dropped afterwards). The CLI test below
@@ -25,28 +26,30 @@ SCRIPT = r"""
 import json
 import jax
 import numpy as np
-from jaxal import config, experiment
+from jaxal import config
 from jaxal.cli import enable_compilation_cache
 from jaxal.domains import grid3d2d
+from jaxal.engine.batch import run_batch
+from jaxal.engine.devices import device_count
 from tests.conftest import tiny_grid_dict
 from tests.test_devices import SHARDED
 
 enable_compilation_cache()  # later runs of this test skip the two compiles
 assert jax.device_count() == 2, jax.devices()
 out, results = {}, {}
-for devices in ("1", "2"):
-    cfg = tiny_grid_dict(**SHARDED, **{"experiment.devices": devices})
+for n in ("1", "2"):
+    cfg = tiny_grid_dict(**SHARDED, **{"experiment.devices": n})
     s = config.load(cfg)
-    res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
-    results[devices] = res
-    out[devices] = {"n_devices": res.n_devices, "sharding": res.sharding, "shape": list(res.batch_shape)}
+    res = run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    results[n] = res
+    out[n] = {"n_devices": res.n_devices, "sharding": res.sharding, "shape": list(res.batch_shape)}
 ref, res = results["1"], results["2"]
 same = {k: bool(np.array_equal(ref.metrics[k], res.metrics[k], equal_nan=True)) for k in ref.metrics}
 same["theta"] = bool(np.array_equal(ref.theta, res.theta))
 same.update({f"fit_{k}": bool(np.array_equal(ref.fit[k], res.fit[k])) for k in ref.fit})
 out["identical"] = same
 out["max_abs_theta_diff"] = float(np.max(np.abs(ref.theta - res.theta)))
-out["auto"] = experiment.device_count(config.load(tiny_grid_dict(**{"experiment.devices": "auto"})))
+out["auto"] = device_count(config.load(tiny_grid_dict(**{"experiment.devices": "auto"})))
 print("RESULT " + json.dumps(out))
 """
 
@@ -72,22 +75,22 @@ def test_devices__two_devices_give_the_results_of_one():
 
 
 def test_devices__cpu_shards_run_in_turn_where_cores_are_too_few(monkeypatch):
-    monkeypatch.setattr(experiment, "usable_cores", lambda: 2)
+    monkeypatch.setattr(devices, "usable_cores", lambda: 2)
     monkeypatch.delenv("JAXAL_CPU_SHARDING", raising=False)
-    assert experiment.sharding_mode(1) == "none"
+    assert devices.sharding_mode(1) == "none"
     if jax.devices()[0].platform == "cpu":
-        assert experiment.sharding_mode(2) == "serial"
-        monkeypatch.setattr(experiment, "usable_cores", lambda: 16)
-        assert experiment.sharding_mode(2) == "concurrent"
+        assert devices.sharding_mode(2) == "serial"
+        monkeypatch.setattr(devices, "usable_cores", lambda: 16)
+        assert devices.sharding_mode(2) == "concurrent"
         monkeypatch.setenv("JAXAL_CPU_SHARDING", "serial")
-        assert experiment.sharding_mode(2) == "serial"
+        assert devices.sharding_mode(2) == "serial"
 
 
 def test_devices__more_than_available_is_a_config_error():
     s = config.load(tiny_grid_dict(**{"experiment.devices": "64"}))
     with pytest.raises(config.ConfigError, match="experiment.devices"):
-        experiment.device_count(s)
-    assert experiment.device_count(config.load(tiny_grid_dict(**{"experiment.devices": "auto"}))) >= 1
+        devices.device_count(s)
+    assert devices.device_count(config.load(tiny_grid_dict(**{"experiment.devices": "auto"}))) >= 1
 
 
 def test_devices__cli_rejects_more_devices_than_available_before_any_work(tmp_path, tiny_grid):

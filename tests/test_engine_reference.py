@@ -29,9 +29,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config
 from jaxal.core import lscde
+from jaxal.core.keys import repetition_keys, repetition_subkeys
 from jaxal.domains import grid3d2d
+from jaxal.engine.batch import run_batch
 from tests.conftest import tiny_grid_dict
 from tests.reference import grid_ref, lscde_ref, mdp_ref, reirl_ref
 
@@ -58,8 +60,8 @@ def engine():
                                           "reirl.n_iters": ENGINE_ITERS, "reirl.tol": ENGINE_TOL,
                                           "reirl.direction_tol": ENGINE_TOL, "vi.n_sweeps": VI_SWEEPS}))
         dom = grid3d2d.build(s)
-        res = experiment.run_batch(dom, s, config.dynamic(s, np.float64))
-        k = experiment.repetition_subkeys(experiment.repetition_keys(s.experiment.seed, 1)[0])
+        res = run_batch(dom, s, config.dynamic(s, np.float64))
+        k = repetition_subkeys(repetition_keys(s.experiment.seed, 1)[0])
         p = dom.params
         n = s.domain.n_paired
         x, y = dom.paired_samples(p, k.pairs, n)

@@ -16,9 +16,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config
 from jaxal.core import lscde
+from jaxal.core.keys import repetition_keys, repetition_subkeys
 from jaxal.domains import linkarms as L
+from jaxal.engine.batch import run_batch
 from tests.reference import lscde_ref, mdp_ref
 
 VI_SWEEPS = 400
@@ -34,9 +36,9 @@ def arms():
                          "vi": {"n_sweeps": VI_SWEEPS},
                          "experiment": {"n_reps": N_REPS, "x64": True, "figures": False}})
         dom = L.build(s)
-        res = experiment.run_batch(dom, s, config.dynamic(s, np.float64))
-        keys = experiment.repetition_keys(s.experiment.seed, N_REPS)
-        k = experiment.repetition_subkeys(keys[0])
+        res = run_batch(dom, s, config.dynamic(s, np.float64))
+        keys = repetition_keys(s.experiment.seed, N_REPS)
+        k = repetition_subkeys(keys[0])
         n = s.domain.n_paired
         x, y = dom.paired_samples(dom.params, k.pairs, n)
         centre_idx, _ = lscde.choose_centres(k.centres, jnp.ones(n), min(s.lscde.n_kernels, n))

@@ -11,9 +11,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment, progress
+from jaxal import config
 from jaxal.core import reirl
+from jaxal.core.keys import repetition_keys
 from jaxal.domains import grid3d2d
+from jaxal.engine import batch, chunks, devices
+from jaxal.engine.ahead import CompileAhead
+from jaxal.engine.repetition import make_repetition
 from tests.conftest import assert_same_direction, run_cli, tiny_grid_dict
 
 
@@ -26,16 +30,16 @@ def tiny():
 @pytest.fixture(scope="module")
 def tiny_result(tiny):
     s, dom = tiny
-    return experiment.run_batch(dom, s, config.dynamic(s))
+    return batch.run_batch(dom, s, config.dynamic(s))
 
 
-def _assert_same_repetitions(a: experiment.BatchResult, b: experiment.BatchResult, reps_a, reps_b) -> None:
+def _assert_same_repetitions(a: batch.BatchResult, b: batch.BatchResult, reps_a, reps_b) -> None:
     """Every output of repetitions ``reps_a`` of ``a`` is bitwise that of ``reps_b`` of ``b``."""
     assert set(a.metrics) == set(b.metrics) and set(a.fit) == set(b.fit) and set(a.learned) == set(b.learned)
     for group in ("metrics", "learned", "fit"):
         for k, v in getattr(a, group).items():
             # [C, M, n_sweep, R, ...], or [n_sweep, R, ...] for the fit and the chosen models
-            lead = 1 if group == "fit" or k.startswith(experiment.MODEL_PREFIX) else 3
+            lead = 1 if group == "fit" or k.startswith(batch.MODEL_PREFIX) else 3
             idx_a, idx_b = (slice(None),) * lead + (reps_a,), (slice(None),) * lead + (reps_b,)
             np.testing.assert_array_equal(v[idx_a], getattr(b, group)[k][idx_b], err_msg=k)
     np.testing.assert_array_equal(a.theta[:, :, :, reps_a], b.theta[:, :, :, reps_b])
@@ -47,9 +51,9 @@ def test_experiment__a_repetition_does_not_depend_on_its_place_in_a_chunk(tiny):
     because a vectorised reduction over repetitions x conditions x features (3 x 2 x 25 here) rounds the last
     elements in another loop tail when the repetitions are vmapped."""
     s, dom = tiny
-    fn = experiment.make_batch(dom, s)
+    fn = batch.make_batch(dom, s)
     dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
-    keys = experiment.repetition_keys(s.experiment.seed, 3)
+    keys = repetition_keys(s.experiment.seed, 3)
     mixed = jax.device_get(fn(dom.params, dyn, keys))
     copies = jax.device_get(fn(dom.params, dyn, keys[np.array([1, 1, 1])]))
     for pos in range(3):
@@ -61,12 +65,12 @@ def test_experiment__chunking_and_n_reps_do_not_change_a_repetitions_numbers(tin
     """``experiment.max_batch`` 1, 2 and unset (one chunk of 3), and ``n_reps`` 3 and 5: every output of the
     shared repetitions is bitwise the same (a repetition's outputs are a function of its key and settings)."""
     s, dom = tiny
-    assert progress.chunk_size(3) == 3  # tiny_result is one chunk of the 3 keys
+    assert chunks.chunk_size(3) == 3  # tiny_result is one chunk of the 3 keys
     for overrides, reps in (({"experiment.max_batch": 1}, [0, 1, 2]), ({"experiment.max_batch": 2}, [0, 1, 2]),
                             ({"experiment.n_reps": 5}, [0, 1, 2]), ({"experiment.n_reps": 5, "experiment.max_batch": 3},
                                                                    [0, 1, 2])):
         s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, **overrides}))
-        other = experiment.run_batch(dom, s2, config.dynamic(s2))
+        other = batch.run_batch(dom, s2, config.dynamic(s2))
         _assert_same_repetitions(tiny_result, other, [0, 1, 2], reps)
     # Each repetition is its own: the Random baseline's rewards differ between repetitions.
     rand = s.experiment.methods.index("Random")
@@ -80,7 +84,7 @@ def test_experiment__vmapped_repetitions_give_the_looped_results_by_direction(ti
     tolerance (``tests.conftest.direction_tolerance``)."""
     s, dom = tiny
     s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.repetitions": "vmap"}))
-    other = experiment.run_batch(dom, s2, config.dynamic(s2))
+    other = batch.run_batch(dom, s2, config.dynamic(s2))
     for name in ("policy_loss_1e-2", "terminal_x", "terminal_y", "constant_reward", "lscde_fallbacks"):
         np.testing.assert_allclose(other.metrics[name], tiny_result.metrics[name], rtol=1e-5, atol=1e-6,
                                    err_msg=name)
@@ -92,10 +96,10 @@ def test_experiment__vmapped_repetitions_give_the_looped_results_by_direction(ti
 
 def test_experiment__dynamic_change_does_not_retrace(tiny):
     s, dom = tiny
-    one = experiment.make_repetition(dom, s)
+    one = make_repetition(dom, s)
     counted = chex.assert_max_traces(one, n=1)
     fn = jax.jit(counted)
-    key = experiment.repetition_keys(0, 1)[0]
+    key = repetition_keys(0, 1)[0]
     dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
     jax.block_until_ready(fn(dom.params, dyn, key))
     changed = dyn._replace(
@@ -107,15 +111,15 @@ def test_experiment__dynamic_change_does_not_retrace(tiny):
 
 def test_experiment__same_seed_same_numbers_and_seeds_differ(tiny, tiny_result):
     s, dom = tiny
-    fn = experiment.make_batch(dom, s)
+    fn = batch.make_batch(dom, s)
     dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
-    out_a, _, theta_a = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed, 3))
-    out_b, _, theta_b = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed, 3))
+    out_a, _, theta_a = fn(dom.params, dyn, repetition_keys(s.experiment.seed, 3))
+    out_b, _, theta_b = fn(dom.params, dyn, repetition_keys(s.experiment.seed, 3))
     for name in out_a:
         np.testing.assert_array_equal(np.asarray(out_a[name]), np.asarray(out_b[name]), err_msg=name)
     # The same numbers as the batch run through run_batch (which compiles its own executable).
-    np.testing.assert_array_equal(experiment._to_layout(np.asarray(theta_a)), tiny_result.theta)
-    _, _, theta_c = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed + 1, 3))
+    np.testing.assert_array_equal(batch.to_layout(np.asarray(theta_a)), tiny_result.theta)
+    _, _, theta_c = fn(dom.params, dyn, repetition_keys(s.experiment.seed + 1, 3))
     assert not np.array_equal(np.asarray(theta_a), np.asarray(theta_c))
 
 
@@ -131,15 +135,15 @@ def test_experiment__optimal_baseline_is_exact(tiny, tiny_result):
 
 
 def test_experiment__cpu_compiler_options_follow_the_environment(monkeypatch):
-    monkeypatch.delenv(experiment.CPU_OPT_LEVEL_ENV, raising=False)
-    assert experiment.compiler_options() == {"xla_backend_optimization_level": 1}
-    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "default")
-    assert experiment.compiler_options() is None
-    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "3")
-    assert experiment.compiler_options() == {"xla_backend_optimization_level": 3}
-    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "fast")
+    monkeypatch.delenv(devices.CPU_OPT_LEVEL_ENV, raising=False)
+    assert devices.compiler_options() == {"xla_backend_optimization_level": 1}
+    monkeypatch.setenv(devices.CPU_OPT_LEVEL_ENV, "default")
+    assert devices.compiler_options() is None
+    monkeypatch.setenv(devices.CPU_OPT_LEVEL_ENV, "3")
+    assert devices.compiler_options() == {"xla_backend_optimization_level": 3}
+    monkeypatch.setenv(devices.CPU_OPT_LEVEL_ENV, "fast")
     with pytest.raises(config.ConfigError, match="JAXAL_XLA_CPU_OPT_LEVEL='fast': 0, 1, 2, 3 or default"):
-        experiment.compiler_options()
+        devices.compiler_options()
 
 
 def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkeypatch):
@@ -147,8 +151,8 @@ def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkey
     s, dom = tiny
     out = {}
     for level in ("default", "1"):
-        monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, level)
-        out[level] = experiment.run_batch(dom, s, config.dynamic(s))
+        monkeypatch.setenv(devices.CPU_OPT_LEVEL_ENV, level)
+        out[level] = batch.run_batch(dom, s, config.dynamic(s))
     # Where a rounding difference moves an instance across a stopping threshold, the iterations used and the last
     # residual differ (not the results): those diagnostics are held to what a valid stop is at either level, the
     # residual to the other level's within its tolerance scale.
@@ -172,7 +176,7 @@ def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkey
 
 
 def test_experiment__cli_rejects_a_bad_opt_level_before_building(tmp_path, tiny_grid, monkeypatch):
-    monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, "fast")
+    monkeypatch.setenv(devices.CPU_OPT_LEVEL_ENV, "fast")
     proc = run_cli(tiny_grid, tmp_path / "run", timeout=120)
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
@@ -229,7 +233,7 @@ def test_experiment__proposed_loses_less_than_random(tiny, tiny_result):
 def test_experiment__a_batch_compiled_ahead_is_the_one_run(tiny, tiny_result, monkeypatch):
     s, dom = tiny
     compiles, built = [], []
-    real = experiment._compile
+    real = batch.compile_plan
 
     def counting(*args):
         compiles.append(threading.current_thread().name)
@@ -239,23 +243,25 @@ def test_experiment__a_batch_compiled_ahead_is_the_one_run(tiny, tiny_result, mo
         built.append(True)
         return grid3d2d.build(s)
 
-    monkeypatch.setattr(experiment, "_compile", counting)
-    experiment.compile_ahead(build, s, config.dynamic(s))
+    monkeypatch.setattr(batch, "compile_plan", counting)
+    ahead = CompileAhead()
+    ahead.start(build, s, config.dynamic(s))
     time.sleep(0.3)
     assert built == []  # it waits until the batch running in the foreground has compiled
-    experiment.release_ahead()
-    res = experiment.run_batch(dom, s, config.dynamic(s))
+    ahead.release()
+    res = batch.run_batch(dom, s, config.dynamic(s), ahead)
     assert built == [True] and compiles == ["jaxal-compile-ahead"]  # the run compiled nothing itself
     assert set(res.metrics) == set(tiny_result.metrics)
     for k, v in tiny_result.metrics.items():
         np.testing.assert_array_equal(res.metrics[k], v, err_msg=k)
     np.testing.assert_array_equal(res.theta, tiny_result.theta)
+    ahead.finish()
 
 
 def test_experiment__a_failed_compile_ahead_leaves_the_compile_to_the_run(tiny, tiny_result, monkeypatch):
     s, dom = tiny
     compiles = []
-    real = experiment._compile
+    real = batch.compile_plan
 
     def counting(*args):
         compiles.append(threading.current_thread().name)
@@ -264,17 +270,32 @@ def test_experiment__a_failed_compile_ahead_leaves_the_compile_to_the_run(tiny, 
     def broken_build():
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(experiment, "_compile", counting)
-    experiment.compile_ahead(broken_build, s, config.dynamic(s))
-    experiment.release_ahead()
-    res = experiment.run_batch(dom, s, config.dynamic(s))
+    monkeypatch.setattr(batch, "compile_plan", counting)
+    ahead = CompileAhead()
+    ahead.start(broken_build, s, config.dynamic(s))
+    ahead.release()
+    res = batch.run_batch(dom, s, config.dynamic(s), ahead)
     assert compiles == [threading.current_thread().name]
     np.testing.assert_array_equal(res.theta, tiny_result.theta)
     # ahead for other settings: not taken by this run
     other = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "reirl.n_iters": 7}))
-    experiment.compile_ahead(lambda: grid3d2d.build(other), other, config.dynamic(other))
-    experiment.release_ahead()
-    experiment.run_batch(dom, s, config.dynamic(s))
+    ahead.start(lambda: grid3d2d.build(other), other, config.dynamic(other))
+    ahead.release()
+    batch.run_batch(dom, s, config.dynamic(s), ahead)
     assert compiles.count(threading.current_thread().name) == 2
-    assert experiment._take_ahead(other, config.dynamic(other)) is not None  # still there for its own run
-    experiment.finish_ahead()
+    assert ahead.take(other, config.dynamic(other)) is not None  # still there for its own run
+    ahead.finish()
+
+
+def test_experiment__compile_ahead_objects_are_their_owners(tiny):
+    """Two owners' compiles do not meet: a run given one object never takes (or waits for) the other's program,
+    and a run given none compiles its own."""
+    s, dom = tiny
+    mine, theirs = CompileAhead(), CompileAhead()
+    theirs.start(lambda: grid3d2d.build(s), s, config.dynamic(s))
+    theirs.release()
+    assert mine.take(s, config.dynamic(s)) is None
+    assert theirs.take(s, config.dynamic(s)) is not None
+    assert theirs.take(s, config.dynamic(s)) is None  # taken once
+    theirs.finish()
+    mine.finish()

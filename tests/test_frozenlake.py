@@ -9,9 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment, registry
+from jaxal import config, registry
 from jaxal.core import mdp, metrics
 from jaxal.domains import frozenlake as fl
+from jaxal.engine.batch import run_batch
 
 
 def tiny_lake_dict(**overrides) -> dict:
@@ -33,7 +34,7 @@ def tiny_lake_dict(**overrides) -> dict:
 def batch():
     s = config.load(tiny_lake_dict())
     dom = registry.get("frozenlake").build(s)
-    return s, dom, experiment.run_batch(dom, s, config.dynamic(s))
+    return s, dom, run_batch(dom, s, config.dynamic(s))
 
 
 def test_frozenlake__is_registered_and_its_yaml_loads():

@@ -1,9 +1,11 @@
 """No import runs upward: every jaxal module imports only modules of its own layer or below (docs/design.md 2).
 
 The layers, from the bottom: the kernels (``jaxal.core``); the file writers and paths, which import nothing of
-jaxal; the config and the Domain interface; the domains; the experiment (the batch) and the report (outputs);
-the runner; and the entry points (CLI, reproduce, collect, the public API, the package itself). The source files
-are parsed (ast), so imports inside functions count as much as those at the top of a module.
+jaxal, and the engine's chunk runner, which imports only the progress log (forward RL in a domain runs on it too);
+the config and the Domain interface; the domains; the engine (``jaxal.engine``: plan, repetition, devices, batch,
+compile-ahead) and the report (outputs); the runner; and the entry points (CLI, reproduce, collect, the public
+API, the package itself). The source files are parsed (ast), so imports inside functions count as much as those at
+the top of a module.
 """
 
 from __future__ import annotations
@@ -24,14 +26,15 @@ LAYERS = {
     "jaxal.errors": 1,  # ConfigError, raised by every layer above
     "jaxal.paper": 1,  # the paper's values and the verdict rule (imports nothing of jaxal): the domains' tables
     "jaxal.figures": 1,  # saving a figure and checking its text does not overlap (imports nothing of jaxal)
-    "jaxal.progress": 1,  # chunked batches with a progress callback (imports nothing of jaxal)
+    "jaxal.progress": 1,  # the batch's progress log (imports nothing of jaxal)
+    "jaxal.engine.chunks": 1,  # chunked compile-and-run (imports only jaxal.progress): the batch's and forward RL's
     "jaxal.config": 2,
     "jaxal.rules": 2,
     "jaxal.registry": 2,
     "jaxal.domains.base": 2,
     "jaxal.gym": 2,  # gymnasium models as tabular MDPs: below the domains, which read them
     "jaxal.domains": 3,
-    "jaxal.experiment": 4,
+    "jaxal.engine": 4,
     "jaxal.report": 4,
     "jaxal.artifacts": 4,
     "jaxal.runner": 5,
@@ -104,24 +107,54 @@ def test_layers__no_module_imports_a_higher_layer():
 def test_layers__every_module_has_a_layer_and_the_domains_sit_below_the_engine():
     for mod in modules(REPO):
         layer(mod)  # raises for a module without one
-    assert layer("jaxal.domains.mc2pendulum.copdac") < layer("jaxal.experiment") < layer("jaxal.runner")
+    assert layer("jaxal.domains.mc2pendulum.copdac") < layer("jaxal.engine.batch") < layer("jaxal.runner")
+    assert layer("jaxal.engine.chunks") < layer("jaxal.domains.mc2pendulum.copdac")  # forward RL runs on it
     assert layer("jaxal.io") < layer("jaxal.domains.grid3d2d") and layer("jaxal.core.keys") == 0
 
 
 @pytest.mark.parametrize("source, target", [
     ("def tables():\n    from jaxal.runner import TableSpec\n", "jaxal.runner"),  # inside a function
     ("import jaxal.report\n", "jaxal.report"),
-    ("from jaxal import experiment\n", "jaxal.experiment"),
+    ("from jaxal.engine import batch\n", "jaxal.engine.batch"),
+    ("from jaxal.engine.plan import row_labels\n", "jaxal.engine.plan"),
     ("from jaxal import __version__\n", "jaxal"),
     ("from ...runner import TableSpec\n", "jaxal.runner"),  # relative, from jaxal/domains/mc2pendulum/domain.py
 ])
 def test_layers__finds_an_upward_import_wherever_it_is_written(tmp_path, source, target):
     pkg = tmp_path / "jaxal"
-    for sub in ("core", "domains/mc2pendulum"):
+    for sub in ("core", "engine", "domains/mc2pendulum"):
         (pkg / sub).mkdir(parents=True)
-    for name in ("__init__.py", "runner.py", "report.py", "experiment.py", "core/__init__.py",
-                 "domains/__init__.py", "domains/mc2pendulum/__init__.py"):
+    for name in ("__init__.py", "runner.py", "report.py", "engine/__init__.py", "engine/batch.py", "engine/plan.py",
+                 "core/__init__.py", "domains/__init__.py", "domains/mc2pendulum/__init__.py"):
         (pkg / name).write_text("")
     (pkg / "domains" / "mc2pendulum" / "domain.py").write_text(source)
     bad = upward_imports(str(tmp_path))
     assert bad == [f"jaxal.domains.mc2pendulum.domain (layer 3) imports {target} (layer {layer(target)})"]
+
+
+def _mutable_globals(source: str) -> list[str]:
+    """Top-level names bound to a mutable value: a dict, list or set display or comprehension, or a call (an
+    object whose state could change: a lock, an event, a cache). Upper-case constants of immutable values pass."""
+    bad = []
+    for node in ast.parse(source).body:
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) \
+            else []
+        value = getattr(node, "value", None)
+        mutable = (ast.Dict, ast.List, ast.Set, ast.DictComp, ast.ListComp, ast.SetComp, ast.Call)
+        if value is not None and isinstance(value, mutable):
+            bad += [t.id for t in targets if isinstance(t, ast.Name)]
+    return bad
+
+
+def test_layers__the_engine_keeps_no_mutable_module_state():
+    """No module global steers a run: the progress log, the compile-ahead and the plan belong to their caller."""
+    engine = os.path.join(REPO, "jaxal", "engine")
+    paths = [os.path.join(engine, f) for f in sorted(os.listdir(engine)) if f.endswith(".py")]
+    found = {}
+    for path in [*paths, os.path.join(REPO, "jaxal", "progress.py")]:
+        with open(path) as fh:
+            names = [n for n in _mutable_globals(fh.read()) if n != "log"]  # logging.getLogger: the logger itself
+        if names:
+            found[os.path.relpath(path, REPO)] = names
+    assert found == {}
+    assert _mutable_globals("_AHEAD: dict = {}\nLOCK = threading.Lock()\nSTEPS = 10\n") == ["_AHEAD", "LOCK"]

@@ -18,8 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment, paper
+from jaxal import config, paper
 from jaxal.core import mdp, reirl
+from jaxal.core.pipeline import mean_features
 from jaxal.domains import linkarms as L
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -95,8 +96,8 @@ def test_linkarms__visit_counts_equal_the_dense_counts(arms):
     F = dom.trajectory_features(dom.params, obs, gamma)
     assert isinstance(F, reirl.VisitCounts)
     dense = jax.jit(mdp.discounted_visit_counts, static_argnums=1)(obs, 3344, gamma)
-    np.testing.assert_allclose(np.asarray(experiment.mean_features(F, 3344)), np.asarray(dense.mean(0)), atol=1e-6)
-    np.testing.assert_allclose(np.asarray(experiment.mean_features(dense, 3344)), np.asarray(dense.mean(0)))
+    np.testing.assert_allclose(np.asarray(mean_features(F, 3344)), np.asarray(dense.mean(0)), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(mean_features(dense, 3344)), np.asarray(dense.mean(0)))
     theta = jax.random.normal(jax.random.key(3), (3344,))
     np.testing.assert_allclose(np.asarray(reirl.apply(F, theta)), np.asarray(dense @ theta), rtol=1e-5, atol=1e-4)
 

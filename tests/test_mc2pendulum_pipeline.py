@@ -11,9 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import config, experiment, paper, runner
+from jaxal import config, paper, runner
 from jaxal.core import dpg
 from jaxal.domains import mc2pendulum as mp
+from jaxal.engine.batch import run_batch
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -257,7 +258,7 @@ def pipeline(policy: str):
         "experiment": {"n_reps": PIPE_TRIALS, "seed": 0, "methods": ["Proposed"]},
     })
     domain = mp.build(s)
-    res = experiment.run_batch(domain, s, config.dynamic(s, np.float32))
+    res = run_batch(domain, s, config.dynamic(s, np.float32))
     out = mp.run_dpg(domain.params, s, np.asarray(res.theta[0, :, 0]), ["Proposed"], stage=lambda _: None)
     per_trial, _ = mp.dpg_metrics(out, s)
     return {k: v[0] for k, v in per_trial.items()}

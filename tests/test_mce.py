@@ -214,8 +214,9 @@ def test_bad_settings_are_value_errors():
 
 @pytest.fixture(scope="module")
 def both_solvers():
-    from jaxal import config, experiment
+    from jaxal import config
     from jaxal.domains import grid3d2d
+    from jaxal.engine.batch import run_batch
     from tests.conftest import tiny_grid_dict
 
     methods = ["Proposed", "Optimal", "Random"]
@@ -223,19 +224,19 @@ def both_solvers():
     for solvers in (["reirl"], ["reirl", "mce"]):
         s = config.load(tiny_grid_dict(**{"experiment.methods": methods, "irl.solvers": solvers}))
         dom = grid3d2d.build(s)
-        out[tuple(solvers)] = (s, dom, experiment.run_batch(dom, s, config.dynamic(s)))
+        out[tuple(solvers)] = (s, dom, run_batch(dom, s, config.dynamic(s)))
     return out
 
 
 def test_engine__mce_rows_follow_reirls_and_leave_them_unchanged(both_solvers):
-    from jaxal import experiment
+    from jaxal.engine.plan import row_labels, row_methods
 
     s1, _, one = both_solvers[("reirl",)]
     s2, _, two = both_solvers[("reirl", "mce")]
-    assert experiment.row_labels(s1) == ("Proposed", "Optimal", "Random")
-    assert experiment.row_labels(s2) == ("Proposed", "Optimal", "Random",
-                                         "Proposed [MCE]", "Optimal [MCE]", "Random [MCE]")
-    assert experiment.row_methods(s2) == ("Proposed", "Optimal", "Random") * 2
+    assert row_labels(s1) == ("Proposed", "Optimal", "Random")
+    assert row_labels(s2) == ("Proposed", "Optimal", "Random",
+                              "Proposed [MCE]", "Optimal [MCE]", "Random [MCE]")
+    assert row_methods(s2) == ("Proposed", "Optimal", "Random") * 2
     assert two.batch_shape == (2, 6, 1, 2) and two.theta.shape[1] == 6
     np.testing.assert_array_equal(two.theta[:, :3], one.theta)
     for name, value in one.metrics.items():
@@ -253,8 +254,9 @@ def test_engine__mce_on_the_optimal_demonstrations_finds_the_goal(both_solvers):
 
 
 def test_engine__a_domain_without_a_tabular_model_refuses_mce(both_solvers):
-    from jaxal import config, experiment
+    from jaxal import config
+    from jaxal.engine.repetition import make_repetition
 
     s, dom, _ = both_solvers[("reirl", "mce")]
     with pytest.raises(config.ConfigError, match=r"irl\.solvers.*no tabular model"):
-        experiment.make_repetition(dom._replace(tabular_model=None), s)
+        make_repetition(dom._replace(tabular_model=None), s)

@@ -13,8 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from jaxal import config, experiment
+from jaxal import config
 from jaxal.domains import grid3d2d
+from jaxal.engine.batch import run_batch
+from jaxal.engine.devices import usable_cores
 from tests.conftest import REPO, TINY_GRID, run_cli, tiny_grid_dict
 
 METHODS = ["Proposed", "Optimal", "Random"]
@@ -26,15 +28,16 @@ RESULTS = ("policy_loss_1e-2", "policy_loss_classic", "terminal_x", "terminal_y"
 SHARD_SCRIPT = r"""
 import json, os
 import jax, numpy as np
-from jaxal import config, experiment
+from jaxal import config
 from jaxal.domains import grid3d2d
+from jaxal.engine.batch import run_batch
 from tests.conftest import tiny_grid_dict
 
 results = {}
 for devices in ("1", "2"):
     s = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.methods": ["Proposed", "Random"],
                                       "domain.goals": [[4, 4, 1]], "experiment.devices": devices}))
-    results[devices] = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    results[devices] = run_batch(grid3d2d.build(s), s, config.dynamic(s))
 one, two = results["1"], results["2"]
 print("RESULT " + json.dumps({
     "sharding": two.sharding, "n_devices": two.n_devices,
@@ -47,13 +50,13 @@ print("RESULT " + json.dumps({
 def test_paths__shard_map_branch_runs_where_the_machine_allows():
     """Two devices through ``jax.shard_map`` (sharding "concurrent"), where the machine can run it.
 
-    On a CPU with fewer than 3 cores the engine runs the shards in turn instead (``experiment.sharding_mode``:
+    On a CPU with fewer than 3 cores the engine runs the shards in turn instead (``engine.devices.sharding_mode``:
     two CPU devices on two cores deadlock in jaxlib 0.10.2's batched LAPACK), so the branch cannot run here and
     the test says so rather than passing on the fallback.
     """
-    if experiment.usable_cores() < 3:
+    if usable_cores() < 3:
         pytest.skip(f"shard_map on 2 CPU devices needs >= 3 cores (jaxlib's LAPACK deadlock); this machine has "
-                    f"{experiment.usable_cores()}")
+                    f"{usable_cores()}")
     env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=2",
                PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
     env.pop("JAXAL_CPU_SHARDING", None)
@@ -83,7 +86,7 @@ def sweep_run(tmp_path_factory):
     results = json.loads((run_dir / "results.json").read_text())
     s = config.load(tiny_grid_dict(**{"experiment.name": "table3", "experiment.methods": METHODS,
                                       "experiment.sweep": {"n_paired": SWEEP}, "reirl.n_iters": 1}))
-    res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    res = run_batch(grid3d2d.build(s), s, config.dynamic(s))
     return results, res, run_dir
 
 

@@ -14,10 +14,13 @@ from jaxal import reproduce
 from tests.conftest import REPO
 
 
-def _fake_run(fail: str | None = None):
-    """A stand-in for ``jaxal.cli.run`` that writes what a part writes, in no time."""
+def _fake_run(fail: str | None = None, aheads: list | None = None):
+    """A stand-in for ``jaxal.cli.run`` that writes what a part writes, in no time (and keeps the compile-ahead
+    object each part is given in ``aheads``)."""
 
-    def run(cfg, out_dir):
+    def run(cfg, out_dir, ahead=None):
+        if aheads is not None:
+            aheads.append(ahead)
         name = cfg.domain.name + ("_t3" if cfg.experiment.name == "table3" else "")
         if name == fail:
             raise RuntimeError(f"boom in {name}")
@@ -57,12 +60,15 @@ def _links(text: str) -> list[str]:
 def test_reproduce__report_gathers_every_part(tmp_path, monkeypatch):
     from jaxal import cli
 
-    monkeypatch.setattr(cli, "run", _fake_run())
-    ahead = []
-    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra: ahead.append(part.name))
+    given, ahead = [], []
+    monkeypatch.setattr(cli, "run", _fake_run(aheads=given))
+    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra, owner: ahead.append((part.name, owner)))
     assert reproduce.main(["--out", str(tmp_path)]) == 0
     root, text = _report(tmp_path)
-    assert ahead == [p.name for p in reproduce.PARTS][1:]  # each part compiles the next one while it runs
+    # Each part compiles the next one while it runs, into one CompileAhead that every part's run is given.
+    assert [name for name, _ in ahead] == [p.name for p in reproduce.PARTS][1:]
+    owners = {id(o) for _, o in ahead} | {id(o) for o in given}
+    assert len(owners) == 1 and given[0] is not None and len(given) == len(reproduce.PARTS)
     for part in reproduce.PARTS:
         assert f"## {part.name}: {part.title}" in text
         assert os.path.isfile(os.path.join(root, part.name, "config.yaml"))  # the resolved composition
@@ -89,7 +95,7 @@ def test_reproduce__a_failed_part_is_reported_and_the_others_still_run(tmp_path,
     from jaxal import cli
 
     monkeypatch.setattr(cli, "run", _fake_run(fail="linkarms"))
-    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra: None)  # no real compile for a fake run
+    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra, owner: None)  # no compile: a fake run
     assert reproduce.main(["--out", str(tmp_path), "--quick", "--only", "linkarms,mc2pendulum"]) == 1
     _, text = _report(tmp_path)
     assert "1 part(s) failed: linkarms" in text and "RuntimeError: boom in linkarms" in text

@@ -14,9 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxal import collect, config, experiment
+from jaxal import collect, config
 from jaxal.core import lscde, mapping
 from jaxal.domains import grid3d2d
+from jaxal.engine.batch import run_batch
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIGMAS = jnp.asarray([0.8, 1.2, 1.8, 2.7], jnp.float32)
@@ -157,8 +158,8 @@ def test_sweep__batch_point_equals_its_own_batch(tiny_sweep):
     that point alone (same keys, nested samples, masked padding): the curve is paired, not noise."""
     s_sweep, dom = tiny_sweep
     s_one = config.load({**TINY, "experiment": {**TINY["experiment"], "sweep": {"n_paired": [8]}}})
-    both = experiment.run_batch(dom, s_sweep, config.dynamic(s_sweep))
-    one = experiment.run_batch(dom, s_one, config.dynamic(s_one))
+    both = run_batch(dom, s_sweep, config.dynamic(s_sweep))
+    one = run_batch(dom, s_one, config.dynamic(s_one))
     assert both.batch_shape == (1, 1, 2, 2) and one.batch_shape == (1, 1, 1, 2)
     for name in ("sigma", "lambda", "n_kernels"):
         np.testing.assert_allclose(both.fit[name][0], one.fit[name][0], rtol=1e-6, err_msg=name)

@@ -1,8 +1,8 @@
 """The Domain interface: what Algorithm 1 needs from a domain, and nothing domain-specific beyond it; and the
 ``DomainSpec`` through which a domain plugs into jaxal by name (docs/domains.md).
 
-A domain is a NamedTuple of pure functions plus a params pytree of arrays. The pipeline in
-``jaxal.experiment`` calls these functions for ONE repetition and ONE condition (condition index ``c`` is
+A domain is a NamedTuple of pure functions plus a params pytree of arrays. The engine
+(``jaxal.engine.repetition``) calls these functions for ONE repetition and ONE condition (condition index ``c`` is
 a traced int32 scalar, so the condition axis can be added with ``jax.vmap``); it never looks inside
 ``params``.
 
@@ -102,7 +102,7 @@ class Domain(NamedTuple):
         (uniform random policy, from the task's own initial-state distribution d_0).
       trajectory_features(params, obs [M, H, ...], gamma) -> [M, K]: discounted reward-feature counts, a dense
         matrix or, for one-hot features, the implicit ``jaxal.core.reirl.VisitCounts`` (the pipeline only
-        averages it, ``experiment.mean_features``, and hands it to ``reirl.reirl``).
+        averages it, ``pipeline.mean_features``, and hands it to ``reirl.reirl``).
       evaluate(params, c, theta, theta_half, gamma) -> dict[str, Array]: forward RL on R_hat = theta^T psi
         and the domain's metrics for condition c, as a flat dict of arrays with a fixed shape (``theta_half``,
         REIRL's iterate at half its iterations, tells whether argmax R_hat had settled). Besides the metrics

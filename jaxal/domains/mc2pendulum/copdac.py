@@ -1,10 +1,12 @@
 """Forward RL of the pendulum: COPDAC-Q on every estimated reward, a host stage after the engine's batch.
 
-The engine's batch (``jaxal.experiment.run_batch``, run by ``jaxal.runner``) computes per trial the corresponding
-points, the LSCDE and linear maps, the mapped feature expectation of the demonstrations and REIRL, for every
-method in one jitted call vmapped over the trials. ``forward_rl`` then runs COPDAC-Q (``jaxal.core.dpg``) on each
-estimated reward, vmapped over [methods x trials] and in jitted chunks of episodes with a Python loop over the
-chunks only (progress), and returns the per-trial metrics in the batch's layout (docs/mc2pendulum.md).
+The engine's batch (``jaxal.engine.batch.run_batch``, run by ``jaxal.runner``) computes per trial the
+corresponding points, the LSCDE and linear maps, the mapped feature expectation of the demonstrations and REIRL, for
+every method in one jitted call vmapped over the trials. ``forward_rl`` then runs COPDAC-Q (``jaxal.core.dpg``) on
+each estimated reward, vmapped over [methods x trials] and in jitted chunks of episodes, compiled and run by the
+engine's chunk runner (``jaxal.engine.chunks``, the batch's too) with the learning carry threaded through the
+chunks and a progress line after each, and returns the per-trial metrics in the batch's layout
+(docs/mc2pendulum.md).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from jaxal.domains.mc2pendulum.config import METHOD_LABELS
 from jaxal.domains.mc2pendulum.lattices import MC2PendulumParams, n_dpg_features, normalise_reward
 from jaxal.domains.mc2pendulum.pairs import redraw_pairs
 from jaxal.domains.mc2pendulum.task import PENDULUM_TASK, PendulumTaskParams, eval_start_angles
+from jaxal.engine import chunks
 
 DPG_STREAM = 0xD96  # fold_in constant: DPG's keys per trial, independent of the engine's repetition sub-keys
 
@@ -123,27 +126,29 @@ def run_dpg(
     episode_keys = jax.vmap(lambda k: jax.random.split(k, n_ep))(trial_keys)  # [R, E]
     episode_keys = episode_keys[jnp.tile(jnp.arange(n_trials), n_methods)]  # [M * R, E], method-major
 
-    sizes = [min(g.chunk, n_ep - i) for i in range(0, n_ep, g.chunk)]
+    # Episodes in chunks along axis 1 of the keys; the last chunk is shorter rather than padded, so the carry
+    # learns from exactly n_ep episodes.
+    chunking = chunks.Chunking(n_ep, g.chunk, axis=1, pad=False)
     chunk_fn, greedy = dpg_chunk_fn(static), greedy_fn(static)
     t0 = time.perf_counter()
-    compiled = {n: chunk_fn.lower(carry, episode_keys[:, :n]).compile() for n in sorted(set(sizes))}
+    compiled = chunks.compile_chunks(lambda k: chunk_fn.lower(carry, k), episode_keys, chunking)
     greedy_c = greedy.lower(carry).compile()
     compile_s = time.perf_counter() - t0
 
     steps = np.zeros((n_runs, n_ep), np.int32)
     greedy_by_chunk, done_by_chunk = [], []
     t1 = time.perf_counter()
-    done = 0
-    for n in sizes:
-        carry, st = compiled[n](carry, episode_keys[:, done : done + n])
-        steps[:, done : done + n] = np.asarray(st)  # waits for the chunk
-        done += n
+
+    def after(start: int, done: int, carry: dpg.DPGCarry, st: np.ndarray) -> None:
+        steps[:, start:done] = st
         greedy_by_chunk.append(np.asarray(greedy_c(carry).steps))
         done_by_chunk.append(done)
         recent = steps[:, max(0, done - g.window) : done].mean(axis=1).reshape(n_methods, n_trials).mean(axis=1)
         parts = " | ".join(f"{lab} {v:.1f}" for lab, v in zip(labels, recent, strict=True))
         stage(f"DPG episodes {done}/{n_ep} ({time.perf_counter() - t1:.1f} s): moving-average steps "
               f"(last {min(g.window, done)}, mean of {n_trials} trials) {parts}")
+
+    carry, _ = chunks.run_chunks(lambda c, k: compiled[k.shape[1]](c, k), episode_keys, chunking, carry, after)
     final = greedy_c(carry)
     final_steps, reached = np.asarray(final.steps), np.asarray(final.reached)
     phis = jnp.asarray(eval_start_angles(g.eval_starts), dtype)
@@ -155,7 +160,7 @@ def run_dpg(
         greedy_steps=final_steps.reshape(shape),
         greedy_reached=reached.reshape(shape),
         starts_reached=starts_reached.reshape(shape + (g.eval_starts,)),
-        greedy_by_chunk=np.stack(greedy_by_chunk, axis=-1).reshape(shape + (len(sizes),)),
+        greedy_by_chunk=np.stack(greedy_by_chunk, axis=-1).reshape(shape + (len(done_by_chunk),)),
         episodes_by_chunk=np.asarray(done_by_chunk),
         compile_s=compile_s,
         run_s=run_s,

@@ -1,0 +1,197 @@
+"""Algorithm 1 for ONE repetition over all conditions, methods and sweep points (no repetition axis): the stages
+of ``jaxal.core.pipeline``, vmapped over the sweep points, conditions and methods.
+
+Per repetition, what does not depend on the goal or the method is computed once and shared (``shared_inputs``):
+the paired samples, REIRL's sampled trajectories with their feature matrix, and the demonstrations and baselines
+of every condition. Each sweep point (``sweep_point``, a number of paired samples padded and masked to one shape)
+fits the LSCDE and linear maps once (``fit_point``); the condition and method axes are vmapped inside it
+(``method_features``, ``reward_stage``, ``evaluate``), so REIRL's matrix-vector products over the shared feature
+matrix become matrix-matrix products. The sweep axis is vmapped outside them (``one_repetition``).
+
+Each step is a top-level function of a ``RepetitionSpec`` (what the domain and the settings fix), the domain's
+params, the Dynamic values and arrays, so each can be called and tested alone; ``make_repetition`` binds the
+spec and returns the repetition the batch maps over its keys (``jaxal.engine.batch``).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxal.config import Dynamic, Settings
+from jaxal.core import features, lscde, mce, pipeline, reirl
+from jaxal.core.keys import repetition_subkeys
+from jaxal.core.pipeline import mean_features
+from jaxal.domains.base import Domain
+from jaxal.engine import plan
+
+
+class RepetitionSpec(NamedTuple):
+    """What the domain and the settings fix for every repetition (Python values: they shape the program)."""
+
+    domain: Domain
+    s: Settings
+    methods: tuple[str, ...]  # experiment.methods
+    feats: features.Features
+    n_conditions: int
+    sweep: tuple[int, ...]  # plan.sweep_values
+    n_max: int  # the largest sweep point: the paired samples are drawn once at this size
+    n_kernels: int
+    lscde_static: lscde.LSCDEStatic
+    reirl_static: reirl.REIRLStatic
+    bandwidth: str  # lscde.bandwidth
+    expectation: str  # mapping.expectation
+    per_dim: bool  # the per-dimension search runs where a method uses it
+    solvers: tuple[str, ...]  # irl.solvers
+
+
+def repetition_spec(domain: Domain, s: Settings) -> RepetitionSpec:
+    """The spec of ``domain`` under ``s``; a ConfigError for a solver the domain cannot run."""
+    methods = s.experiment.methods
+    sweep = plan.sweep_values(s)
+    n_max = max(sweep)
+    lscde_static, reirl_static = plan.stage_settings(s, n_max)
+    bandwidth = s.lscde.bandwidth
+    plan.check_solvers(domain, s)
+    return RepetitionSpec(
+        domain=domain, s=s, methods=methods, feats=features.Features.of(domain.feature_kind, domain.feature_map),
+        n_conditions=len(domain.condition_labels), sweep=sweep, n_max=n_max,
+        n_kernels=min(s.lscde.n_kernels, n_max), lscde_static=lscde_static, reirl_static=reirl_static,
+        bandwidth=bandwidth, expectation=s.mapping.expectation,
+        per_dim=bandwidth == "per_dim" or "Proposed (per-dim)" in methods, solvers=s.irl.solvers,
+    )
+
+
+class SharedInputs(NamedTuple):
+    """What a repetition's sweep points, conditions and methods share."""
+
+    x: jax.Array  # [n_max, Dx] paired expert samples
+    y: jax.Array  # [n_max, Dy] their agent-space partners
+    F: Any  # REIRL's sampled trajectories' features (the domain's trajectory_features)
+    k_centres: jax.Array  # the key of LSCDE's kernel centres
+    conditions: jax.Array  # [C] condition indices
+    x_demos: jax.Array  # [C, ...] the expert demonstrations per condition
+    f_opt: jax.Array | None  # [C, K] the Optimal baseline's feature expectation (None where it is not run)
+    f_rand: jax.Array | None  # [C, K] the Random baseline's
+
+
+def baseline(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array, c, kind: str, n_psi: int):
+    """An agent-space baseline's feature expectation [K] for condition ``c`` (``kind``: optimal | random);
+    None for a baseline that is not run, so a domain need not offer the others."""
+    if kind.capitalize() not in spec.methods:
+        return None
+    obs = spec.domain.agent_demos(params, key, c, kind)
+    return mean_features(spec.domain.trajectory_features(params, obs, dyn.gamma), n_psi)
+
+
+def demonstrations(spec: RepetitionSpec, params, dyn: Dynamic, k_demos, k_opt, k_rand, n_psi: int, c):
+    """Condition ``c``'s expert demonstrations and its baselines' feature expectations. The same keys for every
+    condition: the start states are paired across goals."""
+    x_demo = spec.domain.expert_demos(params, k_demos, c)
+    return x_demo, baseline(spec, params, dyn, k_opt, c, "optimal", n_psi), baseline(spec, params, dyn, k_rand, c,
+                                                                                     "random", n_psi)
+
+
+def shared_inputs(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) -> SharedInputs:
+    """The repetition's paired samples, REIRL's sample features and every condition's demonstrations, from its
+    key (``jaxal.core.keys.repetition_subkeys``)."""
+    k_pairs, k_centres, k_samples, k_demos, k_base = repetition_subkeys(key)
+    x, y = spec.domain.paired_samples(params, k_pairs, spec.n_max)
+    F = spec.domain.trajectory_features(params, spec.domain.reirl_samples(params, k_samples), dyn.gamma)
+    conditions = jnp.arange(spec.n_conditions)
+    k_opt, k_rand = jax.random.split(k_base)
+    n_psi = features.n_features(spec.feats.kind, spec.feats.fmap, y.shape[-1])
+    demos = functools.partial(demonstrations, spec, params, dyn, k_demos, k_opt, k_rand, n_psi)
+    x_demos, f_opt, f_rand = jax.vmap(demos)(conditions)
+    return SharedInputs(x, y, F, k_centres, conditions, x_demos, f_opt, f_rand)
+
+
+def fit_point(spec: RepetitionSpec, dyn: Dynamic, x, y, k_centres, n_c) -> tuple[pipeline.Mappings, jax.Array]:
+    """Line 3 at one sweep point: the mappings of the first ``n_c`` paired samples (the rest masked), and the
+    kernel mask of the chosen centres."""
+    weight = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
+    centre_idx, kernel_mask = lscde.choose_centres(k_centres, weight, spec.n_kernels)
+    # Paired samples are i.i.d. (or shuffled by the domain), so folds by index are random folds,
+    # and a prefix of the samples keeps its folds: the sweep's folds are nested like its samples.
+    fold_ids = jnp.arange(spec.n_max) % spec.lscde_static.n_folds
+    data = lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
+    lscde_hyper = lscde.LSCDEHyper(dyn.sigma_grid, dyn.lambda_grid, dyn.scale_grid)
+    return pipeline.fit_mappings(data, lscde_hyper, spec.lscde_static, per_dim=spec.per_dim), kernel_mask
+
+
+def method_features(spec: RepetitionSpec, dyn: Dynamic, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c):
+    """Line 4 for one condition: every method's f_hat [M, K] and LSCDE fallback flag [M]."""
+    base = pipeline.Baselines(f_opt_c, f_rand_c)
+    rows = [pipeline.method_feature_expectation(m, maps, spec.feats, x_demo, dyn.gamma, base, spec.expectation,
+                                                spec.bandwidth) for m in spec.methods]
+    return jnp.stack([f for f, _ in rows]), jnp.stack([fb for _, fb in rows])
+
+
+def reward_stage(spec: RepetitionSpec, params, dyn: Dynamic, solver: str, f_hat, F):
+    """Line 5 with one estimator (``solver``: reirl | mce) on every f_hat [C, M, K]: its result [C, M, ...]."""
+    if solver == "reirl":
+        reirl_hyper = reirl.REIRLHyper(dyn.epsilon, dyn.step_size)
+
+        def solve(f):
+            return pipeline.estimate_reward(f, F, reirl_hyper, spec.reirl_static)
+    else:
+        model, horizon = spec.domain.tabular_model(params)
+        lr = dyn.mce_learning_rate if dyn.mce_learning_rate is not None else spec.s.irl.mce_learning_rate
+        mce_hyper = mce.MCEHyper(dyn.epsilon, jnp.asarray(lr, f_hat.dtype))
+        mce_static = plan.mce_settings(spec.s, horizon)
+
+        def solve(f):
+            return pipeline.estimate_reward_mce(f, model, dyn.gamma, mce_hyper, mce_static)
+    # Conditions innermost: REIRL's batching rule folds that axis into one loop (a method's conditions
+    # stop at similar iterations) and loops over the methods (reirl.BATCH_LAYOUT, docs/design.md 3.3).
+    return jax.vmap(jax.vmap(solve), in_axes=1, out_axes=1)(f_hat)
+
+
+def stack_rows(xs: list):
+    """The estimators' rows stacked along the method axis (``plan.row_labels``); with one estimator nothing is
+    stacked, so REIRL alone is the program it always was."""
+    return xs[0] if len(xs) == 1 else jnp.concatenate(xs, axis=1)
+
+
+def evaluate(spec: RepetitionSpec, params, dyn: Dynamic, conditions, theta, theta_half) -> dict:
+    """Line 6 and the metrics (the domain's ``evaluate``) for every condition [C] and row [M]."""
+
+    def one(c, theta, theta_half):
+        return spec.domain.evaluate(params, c, theta, theta_half, dyn.gamma)
+
+    per_method = jax.vmap(one, in_axes=(None, 0, 0))
+    return jax.vmap(per_method)(conditions, theta, theta_half)
+
+
+def sweep_point(spec: RepetitionSpec, params, dyn: Dynamic, shared: SharedInputs, n_c) -> tuple[dict, dict, Any]:
+    """Lines 3-6 at one sweep point: (the metrics [C, M], the LSCDE diagnostics, theta [C, M, K])."""
+    maps, kernel_mask = fit_point(spec, dyn, shared.x, shared.y, shared.k_centres, n_c)
+    per_condition = functools.partial(method_features, spec, dyn, maps)
+    f_hat, fallbacks = jax.vmap(per_condition)(shared.x_demos, shared.f_opt, shared.f_rand)  # [C, M, K], [C, M]
+
+    # Each estimator on the same f_hat [C, M, K]; their rows are stacked along the method axis.
+    results = [reward_stage(spec, params, dyn, solver, f_hat, shared.F) for solver in spec.solvers]
+    theta = stack_rows([r.theta for r in results])
+    theta_half = stack_rows([r.theta_half for r in results])
+    stage = jax.tree.map(lambda *xs: stack_rows(list(xs)), *[pipeline.reward_diagnostics(r) for r in results])
+
+    out = evaluate(spec, params, dyn, shared.conditions, theta, theta_half)
+    out.update(lscde_fallbacks=stack_rows([fallbacks] * len(spec.solvers)), **stage)
+    return out, pipeline.fit_diagnostics(maps, kernel_mask), theta
+
+
+def one_repetition(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) -> tuple[dict, dict, Any]:
+    """Algorithm 1 for the repetition of ``key``, every sweep point vmapped: (metrics [n_sweep, C, M],
+    diagnostics [n_sweep, ...], theta [n_sweep, C, M, K])."""
+    shared = shared_inputs(spec, params, dyn, key)
+    point = functools.partial(sweep_point, spec, params, dyn, shared)
+    return jax.vmap(point)(jnp.asarray(spec.sweep, jnp.int32))
+
+
+def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], tuple[dict, dict, Any]]:
+    """``one_repetition`` for ``domain`` under ``s``: a function of (params, dyn, key)."""
+    return functools.partial(one_repetition, repetition_spec(domain, s))
