@@ -69,7 +69,7 @@ def map_repetitions(fn: Callable, keys: jax.Array):
     return jax.tree.map(lambda a: a[:n], jax.lax.fori_loop(0, n_dyn, body, outs))
 
 
-def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callable:
+def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> jax.stages.Wrapped:
     """``jit(map_repetitions(one_repetition))`` (or ``jit(vmap(...))`` with ``experiment.repetitions=vmap``) over a
     chunk of repetition keys (``run_batch`` calls it once per chunk).
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import numpy as np
 from jax.sharding import Mesh
 
@@ -67,7 +68,7 @@ def check_solvers(domain: Domain, s: Settings) -> None:
 class Plan(NamedTuple):
     """Where a batch's repetitions run: the (padded) keys, their chunking, and the devices and mesh."""
 
-    keys: np.ndarray
+    keys: jax.Array  # [n_reps padded to a multiple of n_devices] repetition keys
     chunking: chunks.Chunking  # equal chunks of ``size`` keys, one call of the compiled batch each
     n_devices: int
     mode: str  # devices.sharding_mode

@@ -139,7 +139,9 @@ def reward_stage(spec: RepetitionSpec, params, dyn: Dynamic, solver: str, f_hat,
         def solve(f):
             return pipeline.estimate_reward(f, F, reirl_hyper, spec.reirl_static)
     else:
-        model, horizon = spec.domain.tabular_model(params)
+        tabular_model = spec.domain.tabular_model
+        assert tabular_model is not None  # repetition_spec refused MCE for a domain without one
+        model, horizon = tabular_model(params)
         lr = dyn.mce_learning_rate if dyn.mce_learning_rate is not None else spec.s.irl.mce_learning_rate
         mce_hyper = mce.MCEHyper(dyn.epsilon, jnp.asarray(lr, f_hat.dtype))
         mce_static = plan.mce_settings(spec.s, horizon)
@@ -194,4 +196,9 @@ def one_repetition(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) -
 
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], tuple[dict, dict, Any]]:
     """``one_repetition`` for ``domain`` under ``s``: a function of (params, dyn, key)."""
-    return functools.partial(one_repetition, repetition_spec(domain, s))
+    spec = repetition_spec(domain, s)
+
+    def repetition(params, dyn: Dynamic, key: jax.Array) -> tuple[dict, dict, Any]:
+        return one_repetition(spec, params, dyn, key)
+
+    return repetition
