@@ -75,10 +75,18 @@ def test_repetition__shared_inputs_are_drawn_from_the_repetitions_named_keys(who
 def test_repetition__a_baseline_is_its_demonstrations_feature_mean_and_none_where_not_run(whole):
     spec, params, dyn, key, shared, _ = whole
     k_opt, k_rand = jax.random.split(repetition_subkeys(key).baselines)
+    assert spec.feats.kind == "onehot"  # the grid's psi: a state's indicator
+    gamma = float(dyn.gamma)
     for c in range(2):
         for kind, k, want in (("optimal", k_opt, shared.f_opt), ("random", k_rand, shared.f_rand)):
             f = R.baseline(spec, params, dyn, k, c, kind, 25)
             _close(kind, f, want[c])
+            # Eq. 7's empirical mean, computed here: sum_t gamma^t psi(s_t) per demonstration, averaged.
+            obs = np.asarray(spec.domain.agent_demos(params, k, c, kind))
+            ref = np.zeros(25)
+            for row in obs:
+                np.add.at(ref, row, gamma ** np.arange(row.size))
+            np.testing.assert_allclose(np.asarray(f), ref / obs.shape[0], rtol=1e-5, atol=1e-6, err_msg=kind)
     assert R.baseline(spec._replace(methods=("Proposed",)), params, dyn, k_opt, 0, "optimal", 25) is None
 
 

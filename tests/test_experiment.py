@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -61,17 +62,23 @@ def test_experiment__a_repetition_does_not_depend_on_its_place_in_a_chunk(tiny):
             np.testing.assert_array_equal(np.asarray(got)[pos], np.asarray(want)[1], err_msg=f"position {pos}")
 
 
-def test_experiment__chunking_and_n_reps_do_not_change_a_repetitions_numbers(tiny, tiny_result):
+def test_experiment__chunking_and_n_reps_do_not_change_a_repetitions_numbers(tiny, tiny_result, caplog):
     """``experiment.max_batch`` 1, 2 and unset (one chunk of 3), and ``n_reps`` 3 and 5: every output of the
-    shared repetitions is bitwise the same (a repetition's outputs are a function of its key and settings)."""
+    shared repetitions is bitwise the same (a repetition's outputs are a function of its key and settings). The
+    progress log counts the real repetitions of each chunk, not the padded copies."""
     s, dom = tiny
     assert chunks.chunk_size(3) == 3  # tiny_result is one chunk of the 3 keys
     for overrides, reps in (({"experiment.max_batch": 1}, [0, 1, 2]), ({"experiment.max_batch": 2}, [0, 1, 2]),
                             ({"experiment.n_reps": 5}, [0, 1, 2]), ({"experiment.n_reps": 5, "experiment.max_batch": 3},
                                                                    [0, 1, 2])):
         s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, **overrides}))
-        other = batch.run_batch(dom, s2, config.dynamic(s2))
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="jaxal.progress"):
+            other = batch.run_batch(dom, s2, config.dynamic(s2))
         _assert_same_repetitions(tiny_result, other, [0, 1, 2], reps)
+        if overrides == {"experiment.n_reps": 5, "experiment.max_batch": 3}:  # 3 + (2 and a padded copy)
+            lines = [r.getMessage().split(" done")[0] for r in caplog.records if r.name == "jaxal.progress"]
+            assert lines == ["repetitions 3/5", "repetitions 5/5"], lines
     # Each repetition is its own: the Random baseline's rewards differ between repetitions.
     rand = s.experiment.methods.index("Random")
     assert not np.allclose(tiny_result.theta[:, rand, :, 0], tiny_result.theta[:, rand, :, 1])
