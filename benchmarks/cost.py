@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxal import config, experiment
+from jaxal import config
+from jaxal.engine import plan as engine_plan
 
 FLOOR = "floor: max(flops / matmul rate, bytes / copy rate)"
 
@@ -66,7 +67,7 @@ def vi_bytes(n_states: int, n_actions: int, goals: int) -> float:
 
 
 def grid_work(out: dict, chunk: int) -> dict:
-    """What a grid batch's run made, from its outputs (``experiment.compile_batch``'s ``run()[0]``): REIRL
+    """What a grid batch's run made, from its outputs (``engine.batch.compile_batch``'s ``run()[0]``): REIRL
     iterations and line-search candidates (``reirl_work``) and value-iteration sweeps, summed over every instance
     (repetitions x sweep points x conditions x methods), and the number of instances."""
     iters, cand = reirl_work(out["reirl_iters"], out["reirl_ladder_chunks"], chunk)
@@ -94,7 +95,7 @@ def grid_flops(s: config.Settings, n_reps: int, work: dict, n_conditions: int = 
     a_agent = 3 ** len(d.agent_shape)
     a_expert = 3 ** len(d.expert_shape)
     dx, dy = len(d.expert_shape), len(d.agent_shape)
-    sweep = experiment.sweep_values(s)
+    sweep = engine_plan.sweep_values(s)
     k = n_agent  # onehot features
     instances = n_conditions * len(methods)
     if work["instances"] != n_reps * len(sweep) * instances:

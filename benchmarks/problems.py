@@ -15,8 +15,12 @@ import numpy as np
 
 from benchmarks.harness import Bench
 from benchmarks.plans import Plan
-from jaxal import config, experiment
+from jaxal import config
+from jaxal.core.keys import repetition_keys
 from jaxal.domains import grid3d2d
+from jaxal.engine import batch as engine_batch
+from jaxal.engine.devices import compiler_options
+from jaxal.engine.repetition import make_repetition
 from reference import grid_ref
 
 PAPER_GOALS = ((7, 7, 7), (12, 12, 3), (12, 12, 12))
@@ -72,8 +76,8 @@ def dynamic(s: config.Settings):
 
 def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, repetitions: str | None = None):
     """(run() -> outputs, compile seconds) of the batch over ``n_reps`` repetition keys as ``run_batch`` runs it
-    (``experiment.compile_batch``): compiled once for a chunk of keys (``max_batch`` caps it, else
-    ``progress.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged;
+    (``engine.batch.compile_batch``): compiled once for a chunk of keys (``max_batch`` caps it, else
+    ``engine.chunks.chunk_size``), called once per chunk, each chunk's outputs brought to the host and logged;
     ``repetitions`` sets ``experiment.repetitions`` (loop or vmap)."""
     exp = dataclasses.replace(s.experiment, n_reps=n_reps)
     if max_batch is not None:
@@ -81,16 +85,16 @@ def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = 
     if repetitions is not None:
         exp = dataclasses.replace(exp, repetitions=repetitions)
     s = dataclasses.replace(s, experiment=exp)
-    batch = experiment.compile_batch(dom, s, config.dynamic(s))
+    batch = engine_batch.compile_batch(dom, s, config.dynamic(s))
     return batch.run, batch.compile_s
 
 
 def compile_one(dom, s: config.Settings):
     """(compiled jit(make_repetition), compile seconds): Algorithm 1 for one repetition key."""
     dyn = dynamic(s)
-    key = experiment.repetition_keys(0, 1)[0]
+    key = repetition_keys(0, 1)[0]
     t0 = time.perf_counter()
-    one = jax.jit(experiment.make_repetition(dom, s), compiler_options=experiment.compiler_options())
+    one = jax.jit(make_repetition(dom, s), compiler_options=compiler_options())
     compiled = one.lower(dom.params, dyn, key).compile()
     return compiled, time.perf_counter() - t0
 

@@ -13,7 +13,8 @@ import numpy as np
 from benchmarks.harness import fmt
 from benchmarks.plans import Plan
 from benchmarks.process import BLAS_VARS, NUMPY_FIRST, REPO_DIR
-from jaxal import experiment, machine
+from jaxal import machine
+from jaxal.engine.devices import usable_cores
 
 
 def machine_info() -> dict:
@@ -25,7 +26,7 @@ def machine_info() -> dict:
         "simd": [f for f in ("avx512f", "avx2", "fma") if f in cpu.flags],
         "logical_cpus": os.cpu_count(),
         "physical_cores": cpu.physical_cores,
-        "usable_cpus": experiment.usable_cores(),
+        "usable_cpus": usable_cores(),
         "jax": jax.__version__,
         "jaxlib": machine.dist_version("jaxlib"),
         "devices": machine.devices()["devices"],

@@ -24,7 +24,8 @@ import sys
 import tempfile
 import time
 
-MODULES = ("jaxal/experiment.py", "jaxal/core/metrics.py", "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py",
+MODULES = (*(f"jaxal/engine/{m}.py" for m in ("plan", "repetition", "chunks", "batch")), "jaxal/core/metrics.py",
+           "jaxal/core/dpg.py", "jaxal/domains/grid3d2d.py",
            *(f"jaxal/domains/linkarms/{m}.py" for m in ("geometry", "transitions", "pairs", "config", "params",
                                                           "domain", "plots")),
            *(f"jaxal/domains/mc2pendulum/{m}.py" for m in ("dynamics", "lattices", "trajectories", "pairs", "task",

@@ -7,7 +7,8 @@ from __future__ import annotations
 from benchmarks.cost import grid_work
 from benchmarks.harness import Bench, alternate, med, time_call
 from benchmarks.problems import build_grid, compile_batch, compile_one, dynamic, grid_settings, ref_settings
-from jaxal import experiment, progress
+from jaxal.core.keys import repetition_keys
+from jaxal.engine.chunks import chunk_size
 from reference import grid_ref
 
 
@@ -30,7 +31,7 @@ def bench_grid(b: Bench) -> None:
     # The loop over repetitions x conditions uses ONE jitted function of a one-goal domain for every goal.
     goals = tuple(tuple(g) for g in s.domain.goals)
     dyn = dynamic(s)
-    keys = experiment.repetition_keys(s.experiment.seed, n_reps)
+    keys = repetition_keys(s.experiment.seed, n_reps)
     loop_keys = [keys[r] for r in range(min(plan.loop_reps, n_reps))]
     last = {}
 
@@ -109,7 +110,7 @@ def bench_progress(b: Bench) -> None:
     plan = b.plan
     s, dom = b.shared["grid_settings"], b.shared["grid_domain"]
     n_reps = plan.n_reps
-    chunk = progress.chunk_size(n_reps)
+    chunk = chunk_size(n_reps)
     default, compile_loop = compile_batch(dom, s, n_reps)
     one_vmap, _ = compile_batch(dom, s, n_reps, max_batch=n_reps)
     vmapped, compile_vmap = compile_batch(dom, s, n_reps, repetitions="vmap")

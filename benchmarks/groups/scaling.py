@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from benchmarks.harness import Bench, alternate, med
 from benchmarks.problems import PAPER_GOALS, build_grid, compile_batch, compile_one, dynamic, grid_settings
-from jaxal import experiment
+from jaxal.core.keys import repetition_keys
 
 
 def _scaled_goals(n: int, expert_shape: tuple) -> list:
@@ -38,7 +38,7 @@ def bench_scaling(b: Bench) -> dict:
             note = "the batch of grid_batch_s"
         elif n == 1:
             one = b.shared.get("grid_one") or compile_one(dom, s)[0]
-            key, dyn = experiment.repetition_keys(s.experiment.seed, 1)[0], dynamic(s)
+            key, dyn = repetition_keys(s.experiment.seed, 1)[0], dynamic(s)
             t = alternate({"one": lambda one=one, key=key, dyn=dyn: one(dom.params, dyn, key)}, plan.runs)
             seconds, runs, compile_s = med(t["one"]), plan.runs, None
             note = "jit(make_repetition): one repetition, no vmap"

@@ -8,7 +8,7 @@
    ``estimate_reward_mce``: MCE IRL on f_hat against the learner's tabular model (docs/design.md 3.7);
 4. forward RL and evaluation (line 6) are the domain's (``jaxal.domains.base.Domain.evaluate``).
 
-The experiment (``jaxal.experiment.make_repetition``) batches these stages with ``jax.vmap`` over conditions,
+The engine (``jaxal.engine.repetition``) batches these stages with ``jax.vmap`` over conditions,
 methods, sweep points and repetitions; the public API (``jaxal.api``) composes the same functions for one problem.
 Static sizes and traced values come grouped per stage (``lscde.LSCDEStatic`` / ``LSCDEHyper``,
 ``reirl.REIRLStatic`` / ``REIRLHyper``).
