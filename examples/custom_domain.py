@@ -75,10 +75,11 @@ def make_problem(key: jax.Array, *, size: int = 10, goal=(7, 3), n_pairs: int = 
 
 
 def greedy_reaches(learner: jaxal.TabularMDP, policy: jax.Array, goal: jax.Array, n_steps: int) -> jax.Array:
-    """Share of start states from which the greedy policy is at ``goal`` after ``n_steps`` steps."""
-    successor = learner.next_state[jnp.arange(learner.n_states), policy]
-    final = jax.lax.fori_loop(0, n_steps, lambda _, s: successor[s], jnp.arange(learner.n_states))
-    return jnp.mean(final == goal)
+    """Share of start states from which the greedy policy is at ``goal`` after ``n_steps`` steps (a deterministic
+    policy in a deterministic MDP: the walk from each state does not depend on the key)."""
+    walks = jaxal.sample_trajectories(jax.random.key(0), learner, n=learner.n_states, horizon=n_steps + 1,
+                                      policy=policy, starts=jnp.arange(learner.n_states))
+    return jnp.mean(walks[:, -1] == goal)
 
 
 def solve_one(key: jax.Array, *, size: int = 10, goal=(7, 3), n_pairs: int = 60, n_demos: int = 20,

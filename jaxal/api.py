@@ -39,7 +39,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal import api_checks as _checks
-from jaxal import gym as _gym
 from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
 from jaxal.core import lscde as _lscde
@@ -47,6 +46,7 @@ from jaxal.core import mapping as _mapping
 from jaxal.core import mdp as _mdp
 from jaxal.core import pipeline as _pipeline
 from jaxal.core import reirl as _reirl
+from jaxal.core import tabular as _tabular
 
 __all__ = [
     "DEFAULT_LAMBDA_GRID",
@@ -318,102 +318,75 @@ def fit_linear_mapping(x_pairs: jax.Array, y_pairs: jax.Array, sample_weight=Non
 # Tabular agent MDPs
 
 
-class TabularMDP(NamedTuple):
-    """A tabular MDP as a successor table (docs/design.md 3.4), with the agent features of its states.
+# The one tabular MDP type (``jaxal.core.tabular``): successor lists next_state int32[S, A, B] and prob [S, A, B]
+# (deterministic: B = 1, prob 1), the agent features y(s) [S, dy], the start distribution d_0 ``initial`` [S] and
+# the stay action (-1: none). ``jaxal.from_gymnasium`` returns it too (with no features: [S, 0]).
+TabularMDP = _tabular.TabularMDP
 
-    Deterministic (``prob`` None): ``next_state`` int32[S, A] is the successor of each state under each action.
-    Stochastic: ``next_state`` int32[S, A, B] and ``prob`` [S, A, B] are successor lists, branch b of (s, a) leading
-    to ``next_state[s, a, b]`` with probability ``prob[s, a, b]`` (the form of ``jaxal.core.mdp``'s stochastic
-    kernels and of ``jaxal.from_gymnasium``; padding branches have probability 0).
-
-    Fields:
-      next_state: int32[S, A] (deterministic) or int32[S, A, B] (stochastic) successors (a move into a wall: stay).
-      state_features: [S, dy] the agent features y(s) of each state.
-      initial: [S] the initial-state distribution d_0 (REIRL's sampled trajectories start from it).
-      stay_action: int32 [] the action that stays put, which wins ties in the greedy policy; -1 if none
-        (then the lowest action index wins).
-      prob: None (deterministic) or [S, A, B] the probabilities of the successors.
-    """
-
-    next_state: jax.Array
-    state_features: jax.Array
-    initial: jax.Array
-    stay_action: jax.Array
-    prob: jax.Array | None = None
-
-    @property
-    def n_states(self) -> int:
-        return self.next_state.shape[0]
-
-    @property
-    def n_actions(self) -> int:
-        return self.next_state.shape[1]
-
-
-_TABULAR = "a jaxal.TabularMDP (jaxal.tabular_mdp, jaxal.grid_mdp)"
-_NO_FEATURES = ("agent_mdp: a GymnasiumMDP has no agent features y(s); make the learner with "
-                "jaxal.tabular_mdp(model, state_features)")
+_TABULAR = "a jaxal.TabularMDP (jaxal.tabular_mdp, jaxal.grid_mdp, jaxal.from_gymnasium)"
+_NO_FEATURES = ("agent_mdp: has no agent features y(s) (state_features [S, 0], as jaxal.from_gymnasium reads a "
+                "model); make the learner with jaxal.tabular_mdp(model, state_features)")
 
 
 def _check_mdp(agent_mdp, name: str = "agent_mdp", need_features: bool = True) -> _checks.Dims:
-    """A TabularMDP whose arrays agree (S, A, B, dy); a GymnasiumMDP where no agent features are needed."""
-    if isinstance(agent_mdp, _gym.GymnasiumMDP):
-        if need_features:
-            raise ValueError(_NO_FEATURES)
-        agent_mdp = _from_model(agent_mdp)
+    """A TabularMDP whose arrays agree (S, A, B, dy), with agent features where they are needed."""
     _checks.instance(name, agent_mdp, TabularMDP, _TABULAR)
     dims = _checks.Dims()
-    if agent_mdp.prob is None:
-        dims.array(f"{name}.next_state", agent_mdp.next_state, ("S", "A"), "int")
-    else:
-        dims.array(f"{name}.next_state", agent_mdp.next_state, ("S", "A", "B"), "int")
-        dims.array(f"{name}.prob", agent_mdp.prob, ("S", "A", "B"))
+    dims.array(f"{name}.next_state", agent_mdp.next_state, ("S", "A", "B"), "int")
+    dims.array(f"{name}.prob", agent_mdp.prob, ("S", "A", "B"))
     if need_features:
+        if np.ndim(agent_mdp.state_features) == 2 and np.shape(agent_mdp.state_features)[1] == 0:
+            raise ValueError(_NO_FEATURES)
         dims.array(f"{name}.state_features", agent_mdp.state_features, ("S", "dy"))
     dims.array(f"{name}.initial", agent_mdp.initial, ("S",))
     return dims
 
 
-def _from_model(model) -> TabularMDP:
-    """A GymnasiumMDP's transition model and start distribution, without agent features (solve, sampling)."""
-    return TabularMDP(jnp.asarray(model.next_state, jnp.int32), jnp.zeros((model.n_states, 0)),
-                      _float(model.start), jnp.asarray(-1, jnp.int32), _float(model.prob))
+def _as_jax(m: TabularMDP) -> TabularMDP:
+    """The MDP's arrays as the kernels take them (a model as ``from_gymnasium`` reads it holds NumPy arrays)."""
+    return TabularMDP(jnp.asarray(m.next_state, jnp.int32), _float(m.prob), _float(m.state_features),
+                      _float(m.initial), jnp.asarray(m.stay_action, jnp.int32))
 
 
 def _concrete(*arrays) -> bool:
     return not any(isinstance(a, jax.core.Tracer) for a in arrays)
 
 
-def tabular_mdp(next_state, state_features, initial=None, stay_action: int = -1, prob=None) -> TabularMDP:
+def tabular_mdp(next_state, state_features, initial=None, stay_action: int | None = None, prob=None) -> TabularMDP:
     """Build a ``TabularMDP``, deterministic or stochastic.
 
-    A 3-D successor table is a stochastic model and needs its probabilities: ``prob`` of the same shape (checked
-    as a transition model: successors in 0..S-1, each row (s, a) summing to 1). A 3-D table alone is rejected: read
-    as a deterministic one it would mean nothing.
+    A deterministic table is ``[S, A]`` (or ``[S, A, 1]``); successor lists with more branches ``[S, A, B]`` are a
+    stochastic model and need their probabilities: ``prob`` of the same shape (checked as a transition model:
+    successors in 0..S-1, each row (s, a) summing to 1). Such a table alone is rejected: read as a deterministic
+    one it would mean nothing.
 
     Args:
       next_state: int[S, A] successor table, or int[S, A, B] successor lists (with ``prob``), or a
-        ``jaxal.GymnasiumMDP`` (``jaxal.from_gymnasium(env)``: its successor lists, probabilities and start
-        distribution; ``prob`` and ``initial`` default to them).
+        ``jaxal.TabularMDP`` (e.g. ``jaxal.from_gymnasium(env)``: its successor lists, probabilities, start
+        distribution and stay action; ``prob``, ``initial`` and ``stay_action`` default to them).
       state_features: [S, dy] agent features of each state (gymnasium gives none: e.g. FrozenLake's (row, col)).
-      initial: [S] non-negative start weights (normalised here); default uniform over the states (a GymnasiumMDP's
-        ``start``).
-      stay_action: the index of the "stay" action, or -1.
+      initial: [S] non-negative start weights (normalised here); default uniform over the states (a model's
+        ``initial``).
+      stay_action: the index of the "stay" action, or -1 (the default; a model's own).
       prob: None (a deterministic table) or [S, A, B] the successors' probabilities.
     Returns:
-      ``TabularMDP``.
+      ``TabularMDP`` (B = 1 for a deterministic table).
     """
-    if isinstance(next_state, _gym.GymnasiumMDP):
+    if isinstance(next_state, TabularMDP):
         model = next_state
         next_state = model.next_state
         prob = model.prob if prob is None else prob
-        initial = model.start if initial is None else initial
+        initial = model.initial if initial is None else initial
+        stay_action = int(model.stay_action) if stay_action is None else stay_action
+    stay_action = -1 if stay_action is None else stay_action
     dims = _checks.Dims()
     if prob is None:
-        if np.ndim(next_state) == 3:
+        if np.ndim(next_state) == 3 and np.shape(next_state)[2] != 1:
             raise ValueError(f"next_state: a 3-D table {_checks._shape_text(np.shape(next_state))} is a stochastic "
                              "model [S, A, B]: pass its probabilities prob [S, A, B] too (a deterministic table is "
                              "[S, A])")
+        if np.ndim(next_state) == 3:
+            next_state = next_state[..., 0]
         dims.array("next_state", next_state, ("S", "A"), "int")
     else:
         dims.array("next_state", next_state, ("S", "A", "B"), "int", hint="successor lists, with prob")
@@ -430,8 +403,11 @@ def tabular_mdp(next_state, state_features, initial=None, stay_action: int = -1,
     next_state = jnp.asarray(next_state, jnp.int32)
     n_states = next_state.shape[0]
     init = jnp.ones((n_states,)) if initial is None else _float(initial)
-    return TabularMDP(next_state, _float(state_features), init / jnp.sum(init), jnp.asarray(stay_action, jnp.int32),
-                      None if prob is None else _float(prob))
+    if prob is None:
+        return _tabular.deterministic(next_state, _float(state_features), init / jnp.sum(init), int(stay_action),
+                                      jnp.result_type(float))
+    return TabularMDP(next_state, _float(prob), _float(state_features), init / jnp.sum(init),
+                      jnp.asarray(stay_action, jnp.int32))
 
 
 def grid_mdp(shape: tuple[int, ...]) -> TabularMDP:
@@ -451,13 +427,7 @@ def grid_mdp(shape: tuple[int, ...]) -> TabularMDP:
     return tabular_mdp(next_state, coords + 1, stay_action=stay)
 
 
-class MDPSolution(NamedTuple):
-    """Value iteration's outcome for one reward."""
-
-    values: jax.Array  # [S] V when value iteration stopped
-    q: jax.Array  # [S, A] Q(s, a) = R(s) + gamma E[V(next state)]
-    policy: jax.Array  # int32[S] greedy policy (stay wins ties, then the lowest index)
-    residual: jax.Array  # [] max |V_n - V_{n-1}| of the last sweep
+MDPSolution = _tabular.Solution  # values, q, policy (stay wins ties, then the lowest index), residual, sweeps
 
 
 def _check_value_iteration(next_state, reward, gamma, prob, n_sweeps, **_) -> None:
@@ -465,9 +435,9 @@ def _check_value_iteration(next_state, reward, gamma, prob, n_sweeps, **_) -> No
     _positive_ints(n_sweeps=n_sweeps)
     dims = _checks.Dims()
     if prob is None:
-        if np.ndim(next_state) == 3:
+        if np.ndim(next_state) == 3 and np.shape(next_state)[2] != 1:
             raise ValueError("next_state: a 3-D table [S, A, B] is a stochastic model: pass prob [S, A, B] too")
-        dims.array("next_state", next_state, ("S", "A"), "int")
+        dims.array("next_state", next_state[..., 0] if np.ndim(next_state) == 3 else next_state, ("S", "A"), "int")
     else:
         dims.array("next_state", next_state, ("S", "A", "B"), "int")
         dims.array("prob", prob, ("S", "A", "B"))
@@ -491,6 +461,8 @@ def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_s
     """
     _check_tolerance("tol", tol)
     next_state, reward, gamma = jnp.asarray(next_state, jnp.int32), _float(reward), _float(gamma)
+    if prob is None and next_state.ndim == 3:  # one branch: a deterministic table [S, A, 1]
+        next_state = next_state[..., 0]
     if prob is None:
         return _mdp.value_iteration(next_state, reward, gamma, n_sweeps, tol)
     out = _mdp.solve_values_stochastic(next_state, _float(prob), reward, gamma, n_sweeps, tol)
@@ -516,31 +488,17 @@ def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int
     """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
 
     Ties among actions (within a relative 1e-5 of the best) go to the stay action, then the lowest index, so a
-    constant reward leaves the agent still (docs/design.md 3.4). A stochastic MDP (``agent_mdp.prob``) uses the
+    constant reward leaves the agent still (docs/design.md 3.4). A stochastic MDP (B > 1 branches) uses the
     expected next value sum_b prob[s, a, b] V(next_state[s, a, b]).
 
     Args:
-      agent_mdp: the MDP (a ``TabularMDP``, or a ``GymnasiumMDP`` as read); reward: [S]; gamma: [] discount;
+      agent_mdp: the MDP (a ``TabularMDP``; a model as ``from_gymnasium`` reads it needs no features); reward: [S]; gamma: [] discount;
         n_sweeps: static cap on the sweeps; tol: static relative tolerance (see ``value_iteration``).
     Returns:
       ``MDPSolution``.
     """
     _check_tolerance("tol", tol)
-    if isinstance(agent_mdp, _gym.GymnasiumMDP):
-        agent_mdp = _from_model(agent_mdp)
-    reward = _float(reward)
-    gamma = _float(gamma)
-    if agent_mdp.prob is None:
-        V, residual = _mdp.value_iteration(agent_mdp.next_state, reward, gamma, n_sweeps, tol)
-        q = _mdp.bellman_q(agent_mdp.next_state, reward, V, gamma)
-    else:
-        out = _mdp.solve_values_stochastic(agent_mdp.next_state, agent_mdp.prob, reward, gamma, n_sweeps, tol)
-        V, residual = out.values, out.residual
-        q = _mdp.bellman_q_stochastic(agent_mdp.next_state, agent_mdp.prob, reward, V, gamma)
-    stay = agent_mdp.stay_action
-    policy = _mdp.greedy_policy(q, jnp.maximum(stay, 0))
-    lowest = jnp.argmax(_mdp.near_optimal_actions(q), axis=1).astype(jnp.int32)
-    return MDPSolution(V, q, jnp.where(stay >= 0, policy, lowest), residual)
+    return _tabular.solve(_as_jax(agent_mdp), _float(reward), _float(gamma), n_sweeps, tol)
 
 
 def _check_sample_trajectories(key, agent_mdp, n, horizon, policy, starts, **_) -> None:
@@ -568,7 +526,7 @@ def sample_trajectories(
 
     Args:
       key: PRNG key.
-      agent_mdp: the MDP (a ``TabularMDP``, or a ``GymnasiumMDP`` as read).
+      agent_mdp: the MDP (a ``TabularMDP``; a model as ``from_gymnasium`` reads it needs no features).
       n: static number of trajectories; horizon: static number of states per trajectory (t = 0 is the start).
       policy: None (a uniform random policy: REIRL's sampling policy), int[S] (a deterministic policy), or
         bool[S, A] (uniform among the allowed actions of each state, e.g. all optimal actions).
@@ -576,8 +534,7 @@ def sample_trajectories(
     Returns:
       int32[n, horizon] visited states.
     """
-    if isinstance(agent_mdp, _gym.GymnasiumMDP):
-        agent_mdp = _from_model(agent_mdp)
+    agent_mdp = _as_jax(agent_mdp)
     k_start, k_walk = jax.random.split(key)
     n_states, n_actions = agent_mdp.next_state.shape[:2]
     if starts is None:
@@ -587,10 +544,7 @@ def sample_trajectories(
     else:
         policy = jnp.asarray(policy)
         mask = policy.astype(bool) if policy.ndim == 2 else jax.nn.one_hot(policy, n_actions, dtype=bool)
-    starts = jnp.asarray(starts, jnp.int32)
-    if agent_mdp.prob is None:
-        return _mdp.sample_trajectories(k_walk, agent_mdp.next_state, mask, starts, horizon)
-    return _mdp.sample_trajectories_stochastic(k_walk, agent_mdp.next_state, agent_mdp.prob, mask, starts, horizon)
+    return _tabular.walks(k_walk, agent_mdp, mask, jnp.asarray(starts, jnp.int32), horizon)
 
 
 def _check_features(features, dims: _checks.Dims, name: str = "features") -> None:
@@ -625,7 +579,7 @@ def trajectory_features(
     if implicit and features.kind == "onehot":
         index = jnp.argmax(psi_table, axis=1).astype(jnp.int32)  # the feature each state lights up
         return VisitCounts(index[traj], gamma ** jnp.arange(traj.shape[1], dtype=psi_table.dtype))
-    return _mdp.discounted_visit_counts(traj, agent_mdp.n_states, gamma) @ psi_table
+    return _tabular.visit_features(traj, agent_mdp.n_states, gamma, psi_table)
 
 
 # ---------------------------------------------------------------------------------------------------------

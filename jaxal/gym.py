@@ -1,6 +1,6 @@
 """gymnasium environments as tabular learners: ``from_gymnasium(env)`` reads the transition model that gymnasium's
-toy-text environments (FrozenLake, CliffWalking, Taxi) expose as ``env.unwrapped.P`` into the successor lists of
-``jaxal.core.mdp`` (docs/gymnasium.md).
+toy-text environments (FrozenLake, CliffWalking, Taxi) expose as ``env.unwrapped.P`` into jaxal's tabular MDP,
+``jaxal.core.tabular.TabularMDP`` (successor lists with probabilities; docs/gymnasium.md).
 
 ``P[s][a]`` is a list of ``(probability, next state, reward, terminated)`` tuples. gymnasium itself is imported only
 to check the spaces (it is an optional dependency: an environment exists only where it is installed).
@@ -13,38 +13,29 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from jaxal.core import mdp
+from jaxal.core.tabular import TabularMDP
 
 # Resets used to estimate the start distribution of an environment that does not publish it.
 N_RESETS = 1000
 
 
-class GymnasiumMDP(NamedTuple):
-    """A discrete gymnasium environment's transition model as a stochastic tabular MDP (host NumPy arrays).
+class Outcomes(NamedTuple):
+    """What gymnasium's model says about each outcome beyond the MDP (host NumPy arrays, ``read_gymnasium``).
 
     Fields:
-      next_state: int32[S, A, B] successor lists (B: the most outcomes of any (s, a); padding has probability 0).
-      prob: float32[S, A, B] their probabilities (each row (s, a) sums to 1).
       reward: float32[S, A, B] the environment's reward of each transition (the ground truth, if wanted).
       done: bool[S, A, B] whether the transition ends the episode (gymnasium's ``terminated``).
       terminal: bool[S] the states a terminating transition enters; with ``absorbing`` their rows are self-loops
         of reward 0, so a trajectory that ends stays where it ended.
-      start: float64[S] the start distribution d_0 (``initial_state_distrib``, or the frequencies of resets).
     """
 
-    next_state: np.ndarray
-    prob: np.ndarray
     reward: np.ndarray
     done: np.ndarray
     terminal: np.ndarray
-    start: np.ndarray
 
-    @property
-    def n_states(self) -> int:
-        return self.next_state.shape[0]
 
-    @property
-    def n_actions(self) -> int:
-        return self.next_state.shape[1]
+# The name ``from_gymnasium``'s result was known by: it is the one tabular MDP type.
+GymnasiumMDP = TabularMDP
 
 
 def _discrete_size(space: Any, name: str) -> int:
@@ -72,23 +63,42 @@ def _start_distribution(env: Any, n_states: int, n_resets: int) -> np.ndarray:
     return counts / counts.sum()
 
 
-def from_gymnasium(env: Any, *, absorbing: bool = True, n_resets: int = N_RESETS) -> GymnasiumMDP:
-    """The transition model of a discrete gymnasium environment with a model ``env.unwrapped.P``.
+def from_gymnasium(env: Any, state_features=None, *, absorbing: bool = True,
+                   n_resets: int = N_RESETS) -> TabularMDP:
+    """The transition model of a discrete gymnasium environment with a model ``env.unwrapped.P``, as the tabular
+    MDP of jaxal (``jaxal.core.tabular.TabularMDP`` of host NumPy arrays; ``read_gymnasium`` gives the rewards
+    and end flags too).
 
     Args:
       env: a gymnasium environment (wrappers allowed) with Discrete observation and action spaces, e.g.
         ``gymnasium.make("FrozenLake-v1", map_name="8x8", is_slippery=True)``.
+      state_features: [S, dy] features y(s) of the states (gymnasium gives none); default none ([S, 0]: enough
+        for ``jaxal.solve`` and ``jaxal.sample_trajectories``, ``jaxal.tabular_mdp(model, features)`` adds them).
       absorbing: make the states entered by a terminating transition absorbing (a self-loop of reward 0), the
         tabular form of an episode's end; False keeps the rows ``P`` gives them (FrozenLake's holes and goal are
         self-loops already, CliffWalking's goal and Taxi's drop-off states are not).
       n_resets: resets (seeds 0..n_resets-1) that estimate d_0 when the environment has no
         ``initial_state_distrib``.
     Returns:
-      ``GymnasiumMDP``: next_state, prob, reward, done [S, A, B], terminal [S], start [S].
+      ``TabularMDP``: next_state int32 and prob float32 [S, A, B], state_features, initial float64 [S] (d_0),
+      stay_action -1 (none).
     Raises:
       ValueError naming what is wrong: ``env`` (no ``P``), ``env.observation_space`` / ``env.action_space`` (not
-      Discrete), ``env.unwrapped.P`` (a state or action missing, or probabilities that do not sum to 1).
+      Discrete), ``env.unwrapped.P`` (a state or action missing, or probabilities that do not sum to 1),
+      ``state_features`` (not one row per state).
     """
+    model, _ = read_gymnasium(env, absorbing=absorbing, n_resets=n_resets)
+    if state_features is None:
+        return model
+    features = np.asarray(state_features, np.float32)
+    if features.ndim != 2 or features.shape[0] != model.n_states:
+        raise ValueError(f"state_features: expected [S, dy] with S = {model.n_states}, got shape "
+                         f"{list(features.shape)}")
+    return model._replace(state_features=features)
+
+
+def read_gymnasium(env: Any, *, absorbing: bool = True, n_resets: int = N_RESETS) -> tuple[TabularMDP, Outcomes]:
+    """``from_gymnasium``'s MDP (no state features) and the ``Outcomes`` of its transitions (rewards, end flags)."""
     table = getattr(getattr(env, "unwrapped", env), "P", None)
     if table is None:
         raise ValueError(f"env: {type(getattr(env, 'unwrapped', env)).__name__} has no transition model "
@@ -123,4 +133,6 @@ def from_gymnasium(env: Any, *, absorbing: bool = True, n_resets: int = N_RESETS
         reward[terminal] = 0.0
         done[terminal] = True
     start = _start_distribution(env, n_states, n_resets)
-    return GymnasiumMDP(next_state, prob.astype(np.float32), reward, done, terminal, start)
+    model = TabularMDP(next_state, prob.astype(np.float32), np.zeros((n_states, 0), np.float32), start,
+                       np.asarray(-1, np.int32))
+    return model, Outcomes(reward, done, terminal)

@@ -67,7 +67,7 @@ def test_apprenticeship__flattened_demos():
                                          "dy = 3 (from y_pairs)", "got shape (9, 2)"]),
     (dict(pairs=(X.astype(jnp.complex64), Y)), ["x_pairs: expected a float array [n, dx]", "complex64"]),
     (dict(agent_mdp=AGENT._replace(next_state=AGENT.next_state.astype(jnp.float32))),
-     ["agent_mdp.next_state: expected an integer array [S, A]", "float32"]),
+     ["agent_mdp.next_state: expected an integer array [S, A, B]", "float32"]),
     (dict(agent_mdp=AGENT._replace(initial=jnp.ones(4) / 4)),
      ["agent_mdp.initial: expected a float array [S] with S = 9 (from agent_mdp.next_state)", "got shape (4,)"]),
     (dict(agent_mdp="grid"), ["agent_mdp: expected a jaxal.TabularMDP", "got str"]),
@@ -90,7 +90,7 @@ def test_apprenticeship__gymnasium_model_needs_features():
     import gymnasium as gym
 
     model = jaxal.from_gymnasium(gym.make("FrozenLake-v1", map_name="4x4"))
-    with raises("agent_mdp: a GymnasiumMDP has no agent features", "jaxal.tabular_mdp(model, state_features)"):
+    with raises("agent_mdp: has no agent features", "jaxal.tabular_mdp(model, state_features)"):
         jaxal.apprenticeship(KEY, (X, Y), DEMOS, model, FEATS, **SMALL)
     # solve and sample_trajectories need no features: the model goes in as it is.
     sol = jaxal.solve(model, jax.nn.one_hot(15, 16), gamma=0.9, n_sweeps=50)
@@ -144,9 +144,9 @@ def test_features():
 
 
 def test_tabular_mdp_and_grid():
-    table = np.asarray(AGENT.next_state)
-    with raises("next_state: a 3-D table (9, 9, 1) is a stochastic model [S, A, B]", "pass its probabilities prob"):
-        jaxal.tabular_mdp(table[..., None], AGENT.state_features)
+    table = np.asarray(AGENT.next_state)[..., 0]
+    with raises("next_state: a 3-D table (9, 9, 2) is a stochastic model [S, A, B]", "pass its probabilities prob"):
+        jaxal.tabular_mdp(np.stack([table, table], axis=-1), AGENT.state_features)
     with raises("next_state: expected an integer array [S, A]", "float64"):
         jaxal.tabular_mdp(table.astype(float), AGENT.state_features)
     with raises("state_features: expected a float array [S, dy] with S = 9 (from next_state)", "got shape (8, 2)"):
@@ -170,7 +170,7 @@ def test_solvers_and_sampling():
     with raises("reward: expected a float array [S] with S = 9 (from next_state)", "got shape (9, 1)"):
         jaxal.value_iteration(AGENT.next_state, jnp.ones((9, 1)))
     with raises("next_state: a 3-D table [S, A, B] is a stochastic model: pass prob"):
-        jaxal.value_iteration(AGENT.next_state[..., None], jnp.ones(9))
+        jaxal.value_iteration(jnp.concatenate([AGENT.next_state] * 2, axis=-1), jnp.ones(9))
     with raises("policy: expected an integer array [S] with S = 9", "got shape (4,)"):
         jaxal.sample_trajectories(KEY, AGENT, n=2, horizon=3, policy=jnp.zeros(4, jnp.int32))
     with raises("policy: expected a boolean array [S, A] with S = 9 (from agent_mdp.next_state), A = 9",

@@ -32,7 +32,7 @@ def test_tabular_mdp_from_gymnasium__keeps_the_model(lake):
     model, learner = lake
     np.testing.assert_array_equal(learner.next_state, model.next_state)
     np.testing.assert_array_equal(learner.prob, model.prob)
-    np.testing.assert_allclose(learner.initial, model.start)  # FrozenLake starts at S (state 0)
+    np.testing.assert_allclose(learner.initial, model.initial)  # FrozenLake starts at S (state 0)
     assert learner.n_states == 16 and learner.n_actions == 4 and int(learner.stay_action) == -1
 
 
@@ -49,14 +49,18 @@ def test_solve__stochastic_values_match_a_numpy_reference(lake):
     np.testing.assert_array_equal(sol.policy, np.argmax(Q >= best - 1e-5 * np.abs(best), axis=1))
     V2, _ = jaxal.value_iteration(learner.next_state, reward, gamma=0.9, n_sweeps=300, tol=1e-9, prob=learner.prob)
     np.testing.assert_allclose(V2, V, rtol=1e-5, atol=1e-6)
-    # The GymnasiumMDP itself goes into solve as read (no features needed).
+    # The model itself goes into solve as read (no features needed).
     np.testing.assert_array_equal(jaxal.solve(model, reward, gamma=0.9, n_sweeps=300, tol=1e-9).policy, sol.policy)
 
 
 def test_one_branch_of_probability_one_is_the_deterministic_mdp():
+    # B = 1 runs the deterministic kernels; the same table padded with a branch of probability 0 runs the
+    # stochastic ones (B = 2): the same values, policy and walks to the bit.
     grid = jaxal.grid_mdp((4, 3))
-    stoch = jaxal.tabular_mdp(grid.next_state[..., None], grid.state_features, stay_action=int(grid.stay_action),
-                              prob=np.ones(grid.next_state.shape + (1,)))
+    assert grid.next_state.shape == (12, 9, 1) and np.all(np.asarray(grid.prob) == 1)
+    padded = np.concatenate([np.asarray(grid.next_state)] * 2, axis=-1)
+    stoch = jaxal.tabular_mdp(padded, grid.state_features, stay_action=int(grid.stay_action),
+                              prob=np.concatenate([np.ones((12, 9, 1)), np.zeros((12, 9, 1))], axis=-1))
     reward = jax.random.normal(jax.random.key(1), (12,))
     a, b = jaxal.solve(grid, reward, gamma=0.95, n_sweeps=200), jaxal.solve(stoch, reward, gamma=0.95, n_sweeps=200)
     for x, y in zip(a, b, strict=True):

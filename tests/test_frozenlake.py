@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxal import config, experiment, registry
-from jaxal.core import mdp, metrics
+from jaxal.core import mdp, metrics, tabular
 from jaxal.domains import frozenlake as fl
 
 
@@ -99,11 +99,18 @@ def test_frozenlake__the_batch_at_tiny_sizes(batch):
     assert np.all(m["success_rate"][0, lin] > 0.6)
     assert np.all(m["success_rate"][0, lin] > m["success_rate"][0, rand])
     assert np.all(m["vi_sweeps"] < s.vi.n_sweeps)
-    next_state, prob, psi_table, d0 = fl.learner_model(dom.params)
-    assert next_state.shape == prob.shape == (64, 4, 3) and psi_table.shape == (64, 64)
-    np.testing.assert_allclose(np.sum(d0), 1.0, rtol=1e-6)
+    model, horizon = dom.tabular_model(dom.params)
+    assert model.next_state.shape == model.prob.shape == (64, 4, 3) and model.psi is None  # one-hot
+    assert horizon == s.domain.horizon
+    np.testing.assert_allclose(np.sum(model.d0), 1.0, rtol=1e-6)
     tables = {t.name: t.metrics for t in fl.tables(s)}
     assert tables["table_success"] == ("success_rate",)
+
+
+def _greedy(p, reward, gamma, s):
+    """The domain's forward RL on ``reward`` (Algorithm 1, line 6, in its planning model)."""
+    sol = tabular.solve(fl.planning_model(p, reward), reward, gamma, s.vi.n_sweeps, s.vi.tol)
+    return sol.policy, sol.residual, sol.sweeps
 
 
 def _gym_success(env, policy, goal, n_steps, n_episodes, seed):
@@ -135,11 +142,11 @@ def test_frozenlake__model_success_rate_agrees_with_gymnasium_rollouts(batch):
     cases = []
     for c in range(len(dom.condition_labels)):
         reward = p.psi_table @ jnp.asarray(res.theta[c, 0, 0, 0])
-        policy, _, _ = fl.greedy_policy(p, reward, gamma, s.vi.n_sweeps, s.vi.tol)
+        policy, _, _ = _greedy(p, reward, gamma, s)
         cases.append((policy, int(p.agent_goal[c]), float(res.metrics["success_rate"][c, 0, 0, 0])))
     hard = 7 * 8 + 5  # (7,5): about 0.14 even for the optimal policy
-    policy, _, _ = fl.greedy_policy(p, jax.nn.one_hot(hard, 64), gamma, s.vi.n_sweeps, s.vi.tol)
-    cases.append((policy, hard, float(metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, hard,
+    policy, _, _ = _greedy(p, jax.nn.one_hot(hard, 64), gamma, s)
+    cases.append((policy, hard, float(metrics.success_probability(p.agent.next_state, p.agent.prob, policy, p.start, hard,
                                                                    s.domain.eval_steps))))
     assert 0.05 < cases[-1][2] < 0.5  # a probability far from 0 and 1: the comparison can fail
     n = 1000
@@ -154,7 +161,7 @@ def test_frozenlake__optimal_policy_values_under_the_stochastic_model(batch):
     is a self-loop (the episode ends there), so V*(g) = 1 / (1 - gamma) (a NumPy check)."""
     s, dom, _ = batch
     p = dom.params
-    P = mdp.dense_transitions(p.agent_next, p.agent_prob)
+    P = mdp.dense_transitions(p.agent.next_state, p.agent.prob)
     gamma = s.reirl.gamma
     for c in range(2):
         g = int(p.agent_goal[c])
@@ -203,8 +210,8 @@ def test_frozenlake__a_reward_that_peaks_at_the_goal_reaches_it_as_the_optimal_p
     methods = list(s.experiment.methods)
     for c in range(len(dom.condition_labels)):
         g = int(p.agent_goal[c])
-        policy, _, _ = fl.greedy_policy(p, jax.nn.one_hot(g, 64), gamma, s.vi.n_sweeps, s.vi.tol)
-        best = float(metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, g, s.domain.eval_steps))
+        policy, _, _ = _greedy(p, jax.nn.one_hot(g, 64), gamma, s)
+        best = float(metrics.success_probability(p.agent.next_state, p.agent.prob, policy, p.start, g, s.domain.eval_steps))
         assert best > 0.8, best
         for name in ("Optimal", "LinearRegression"):
             rates = res.metrics["success_rate"][c, methods.index(name), 0]

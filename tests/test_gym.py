@@ -9,6 +9,7 @@ import pytest
 from gymnasium import spaces
 
 import jaxal
+from jaxal import gym as jgym
 from jaxal.core import mdp
 
 
@@ -25,19 +26,20 @@ def _dense_from_P(table, S, A):
 
 def test_gym__frozenlake_8x8_slippery_model_is_env_P():
     env = gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True)
-    model = jaxal.from_gymnasium(env)
-    assert isinstance(model, jaxal.GymnasiumMDP)
+    model, out = jgym.read_gymnasium(env)
+    assert isinstance(jaxal.from_gymnasium(env), jaxal.TabularMDP)
+    np.testing.assert_array_equal(jaxal.from_gymnasium(env).next_state, model.next_state)
     assert (model.n_states, model.n_actions, model.next_state.shape[2]) == (64, 4, 3)
     P, R = _dense_from_P(env.unwrapped.P, 64, 4)
     np.testing.assert_allclose(mdp.dense_transitions(model.next_state, model.prob), P, atol=1e-7)
-    np.testing.assert_allclose(np.sum(model.prob * model.reward, axis=-1), R, atol=1e-7)
+    np.testing.assert_allclose(np.sum(model.prob * out.reward, axis=-1), R, atol=1e-7)
     desc = env.unwrapped.desc.reshape(-1)
-    np.testing.assert_array_equal(model.terminal, np.isin(desc, [b"H", b"G"]))  # holes and the goal end an episode
-    np.testing.assert_array_equal(model.start, (desc == b"S").astype(float))
+    np.testing.assert_array_equal(out.terminal, np.isin(desc, [b"H", b"G"]))  # holes and the goal end an episode
+    np.testing.assert_array_equal(model.initial, (desc == b"S").astype(float))
     # the goal's reward 1 is on the transitions into it, and every row of the model sums to 1
     goal = int(np.flatnonzero(desc == b"G")[0])
-    assert np.all(model.reward[model.next_state != goal] == 0)
-    assert np.all(model.reward[(model.next_state == goal) & (model.prob > 0) & ~model.terminal[:, None, None]] == 1)
+    assert np.all(out.reward[model.next_state != goal] == 0)
+    assert np.all(out.reward[(model.next_state == goal) & (model.prob > 0) & ~out.terminal[:, None, None]] == 1)
     mdp.check_successor_lists(model.next_state, model.prob)
     # it solves: the greedy policy of "reward 1 in the goal" has a positive value at the start
     reward = np.eye(64, dtype=np.float32)[goal]
@@ -47,24 +49,24 @@ def test_gym__frozenlake_8x8_slippery_model_is_env_P():
 
 def test_gym__terminal_states_become_absorbing_unless_asked_not_to():
     env = gym.make("CliffWalking-v1")
-    model = jaxal.from_gymnasium(env)
+    model, out = jgym.read_gymnasium(env)
     goal = 47
-    assert np.flatnonzero(model.terminal).tolist() == [goal]
+    assert np.flatnonzero(out.terminal).tolist() == [goal]
     assert np.all(model.next_state[goal, :, 0] == goal) and np.all(model.prob[goal, :, 0] == 1)
-    assert np.all(model.reward[goal] == 0)
+    assert np.all(out.reward[goal] == 0)
     raw = jaxal.from_gymnasium(env, absorbing=False)
     P, _ = _dense_from_P(env.unwrapped.P, 48, 4)
     np.testing.assert_allclose(mdp.dense_transitions(raw.next_state, raw.prob), P)  # P's own rows, the goal's too
     assert not np.all(raw.next_state[goal, :, 0] == goal)
-    np.testing.assert_array_equal(model.start, np.eye(48)[36])
+    np.testing.assert_array_equal(model.initial, np.eye(48)[36])
 
 
 def test_gym__taxi_model_and_start_distribution():
     env = gym.make("Taxi-v4")
-    model = jaxal.from_gymnasium(env)
+    model, out = jgym.read_gymnasium(env)
     assert (model.n_states, model.n_actions) == (500, 6)
-    np.testing.assert_allclose(model.start, env.unwrapped.initial_state_distrib)
-    assert model.terminal.sum() == 4 and np.all(model.start[model.terminal] == 0)  # the drop-off states
+    np.testing.assert_allclose(model.initial, env.unwrapped.initial_state_distrib)
+    assert out.terminal.sum() == 4 and np.all(model.initial[out.terminal] == 0)  # the drop-off states
 
 
 class _ModelEnv(gym.Env):
@@ -86,7 +88,7 @@ class _ModelEnv(gym.Env):
 
 def test_gym__start_distribution_from_resets_and_padding_branches():
     model = jaxal.from_gymnasium(_ModelEnv(), n_resets=4000)
-    assert abs(model.start[1] - 0.25) < 4 * np.sqrt(0.25 * 0.75 / 4000)
+    assert abs(model.initial[1] - 0.25) < 4 * np.sqrt(0.25 * 0.75 / 4000)
     assert model.next_state.shape == (2, 1, 2)
     np.testing.assert_array_equal(model.prob[1, 0], [1.0, 0.0])  # padded at probability 0
 

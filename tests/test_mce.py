@@ -9,6 +9,7 @@ import pytest
 from scipy.special import logsumexp
 
 from jaxal.core import mce, mdp
+from jaxal.core.tabular import TabularMDP
 from jaxal.domains import tabular
 
 
@@ -30,8 +31,9 @@ def random_model(seed: int, n_states=6, n_actions=3, n_succ=2, n_features=3, one
 
 
 def as_model(nxt, prob, psi, d0) -> mce.TabularModel:
-    return mce.TabularModel(jnp.asarray(nxt), jnp.asarray(prob), None if psi is None else jnp.asarray(psi),
-                            jnp.asarray(d0))
+    m = TabularMDP(jnp.asarray(nxt), jnp.asarray(prob), jnp.zeros((len(d0), 0)), jnp.asarray(d0),
+                   jnp.asarray(-1, jnp.int32))
+    return mce.TabularModel(m, None if psi is None else jnp.asarray(psi))
 
 
 # --- the NumPy reference (float64, dense transitions) ------------------------------------------------------
@@ -184,8 +186,7 @@ def test_greedy_policy_under_the_recovered_reward_reaches_the_goal():
     side, H, gamma = 5, 12, jnp.float32(0.98)
     ns, _, stay = mdp.grid_next_state((side, side))
     S = ns.shape[0]
-    model = mce.TabularModel(jnp.asarray(ns)[:, :, None], jnp.ones(ns.shape + (1,), jnp.float32), None,
-                             jnp.full((S,), 1.0 / S, jnp.float32))
+    model = mce.deterministic_model(jnp.asarray(ns), None)
     for goal in (0, 12, 18):
         mask, _ = tabular.optimal_masks(jnp.asarray(ns), jnp.asarray([goal]), gamma, 200)
         log_pi = jnp.log(mask[0] / jnp.sum(mask[0], axis=1, keepdims=True))

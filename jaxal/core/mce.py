@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jaxal.core import defaults
+from jaxal.core import defaults, tabular
 
 # Why an instance stopped (``MCEResult.stop_reason``): the indices of REIRL's ``reirl.STOP_REASONS`` (cap,
 # gradient, direction), so the engine counts both estimators' stops alike.
@@ -46,22 +46,31 @@ WINDOW = 25
 
 
 class TabularModel(NamedTuple):
-    """The learner's tabular model as plain arrays (what a tabular ``Domain.tabular_model`` returns)."""
+    """The learner's model for MCE IRL (what a tabular ``Domain.tabular_model`` returns): the learner's
+    ``tabular.TabularMDP`` (successor lists, probabilities, the demonstrations' start distribution d0) and the
+    reward features of its states, which are not part of an MDP."""
 
-    next_state: jax.Array  # [S, A, B] int32 successors
-    prob: jax.Array  # [S, A, B] their probabilities (rows sum to 1 over b)
+    mdp: tabular.TabularMDP
     psi: jax.Array | None  # [S, K] reward features of every state; None: one-hot (psi = I, K = S)
-    d0: jax.Array  # [S] start distribution of the demonstrations
+
+    @property
+    def next_state(self) -> jax.Array:  # [S, A, B] int32 successors
+        return self.mdp.next_state
+
+    @property
+    def prob(self) -> jax.Array:  # [S, A, B] their probabilities (rows sum to 1 over b)
+        return self.mdp.prob
+
+    @property
+    def d0(self) -> jax.Array:  # [S] start distribution of the demonstrations
+        return self.mdp.initial
 
 
 def deterministic_model(next_state: jax.Array, psi: jax.Array | None, d0: jax.Array | None = None) -> TabularModel:
     """A next-state table [S, A] as the one-successor case (B = 1, prob = 1); d0 uniform by default (the tabular
     domains' demonstrations start from uniform random states)."""
-    n_states = next_state.shape[0]
     dtype = jnp.float32 if psi is None else psi.dtype
-    if d0 is None:
-        d0 = jnp.full((n_states,), 1.0 / n_states, dtype)
-    return TabularModel(next_state[:, :, None], jnp.ones(next_state.shape + (1,), dtype), psi, d0)
+    return TabularModel(tabular.deterministic(next_state, initial=d0, dtype=dtype), psi)
 
 
 @dataclasses.dataclass(frozen=True)

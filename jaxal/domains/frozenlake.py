@@ -18,6 +18,7 @@ baselines start uniformly on the cells that are neither holes nor G.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import math
 from dataclasses import dataclass
@@ -30,8 +31,9 @@ import numpy as np
 from jaxal import gym as jgym
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
-from jaxal.core import features, mce, mdp, metrics
-from jaxal.domains import tabular
+from jaxal.core import features, mdp, metrics, tabular
+from jaxal.core.tabular import TabularMDP
+from jaxal.domains import tabular as domain_tabular
 from jaxal.domains.base import Domain, DomainSpec, TableSpec
 
 MAPS = ("4x4", "8x8")
@@ -102,21 +104,17 @@ def condition_label(goal) -> str:
 
 
 class LakeParams(NamedTuple):
-    """Arrays of the FrozenLake domain (built once per configuration)."""
+    """Arrays of the FrozenLake domain (built once per configuration; the fields ``tabular.tabular_domain`` reads)."""
 
-    expert_next: jax.Array  # [S, 5] int32 deterministic moves
-    expert_features: jax.Array  # [S, 2] positions in metres
+    expert: TabularMDP  # [S, 5] deterministic moves, x(s) = positions in metres, walks start on sample starts
     expert_opt_mask: jax.Array  # [C, S, 5] bool
-    agent_next: jax.Array  # [S, 4, B] int32 successor lists of the environment
-    agent_prob: jax.Array  # [S, 4, B] their probabilities
-    agent_features: jax.Array  # [S, 2] (row, col)
+    agent: TabularMDP  # the environment's successor lists [S, 4, B], y(s) = (row, col), walks start on sample starts
     agent_opt_mask: jax.Array  # [C, S, 4] bool optimal learner actions for "reach g" (g absorbing)
     agent_goal: jax.Array  # [C] int32
     psi_table: jax.Array  # [S, K]
     loss_table: jax.Array  # [C, S] policy loss L(g_c, g') for every candidate g' ("reach g'", g' absorbing)
     v_star: jax.Array  # [C, S] optimal values of "reach g_c" (g_c absorbing)
-    start: jax.Array  # [S] the environment's start distribution d_0
-    sample_start: jax.Array  # [S] uniform over the cells that are neither holes nor G (walks start there)
+    start: jax.Array  # [S] the environment's start distribution d_0 (the success rate's)
 
 
 def expert_positions(cells: np.ndarray, cell_m: float, angle_deg: float) -> np.ndarray:
@@ -140,35 +138,31 @@ def expert_next_state(cells: np.ndarray) -> np.ndarray:
     return np.where(hole, np.arange(n_rows * n_cols)[:, None], dest).astype(np.int32)
 
 
-def absorbing_at(next_state: jax.Array, prob: jax.Array, ends: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The learner's successor lists [S, A, B] with the rows of the states ``ends`` [S] bool made self-loops of
-    probability 1: the tabular form of an episode that ends there, as FrozenLake's G ends it (docs/gymnasium.md)."""
-    states = jnp.arange(next_state.shape[0], dtype=next_state.dtype)
-    stay = jnp.zeros_like(prob).at[..., 0].set(1.0)
-    return (jnp.where(ends[:, None, None], states[:, None, None], next_state),
-            jnp.where(ends[:, None, None], stay, prob))
-
-
-def goal_absorbing(next_state: jax.Array, prob: jax.Array, goal) -> tuple[jax.Array, jax.Array]:
-    """The task model of "reach ``goal``" (an int32 state): the episode ends at the goal.
+def goal_absorbing(m: TabularMDP, goal) -> TabularMDP:
+    """The task model of "reach ``goal``" (an int32 state): the learner's MDP with the episode ending at the goal.
 
     Without it an optimal learner on the slippery lake cannot stay at a goal that is not terminal (every move slips
     away with probability 1/3 or more), so "reward 1 in g" would reward re-visiting g, not reaching it.
     """
-    return absorbing_at(next_state, prob, jnp.arange(next_state.shape[0]) == goal)
+    return tabular.absorbing_at(m, jnp.arange(m.n_states) == goal)
 
 
-def _stochastic_optimal(next_state, prob, goals, gamma, n_sweeps):
-    """Optimal actions and values of "reach g" (reward 1 in g, g absorbing) for each goal g."""
-    n_states = next_state.shape[0]
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def reach_optimal(m: TabularMDP, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
+    """Optimal actions and values of "reach g" (reward 1 in g, g absorbing) for each goal g -> ([G, S, A], [G, S])."""
 
     def one(g):
-        reward = jax.nn.one_hot(g, n_states)
-        ns, pr = goal_absorbing(next_state, prob, g)
-        V, _ = mdp.value_iteration_stochastic(ns, pr, reward, gamma, n_sweeps)
-        return mdp.near_optimal_actions(mdp.bellman_q_stochastic(ns, pr, reward, V, gamma)), V
+        out, q = tabular.optimal_q(goal_absorbing(m, g), jax.nn.one_hot(g, m.n_states), gamma, n_sweeps, 0.0)
+        return mdp.near_optimal_actions(q), out.values
 
     return jax.lax.map(one, goals)
+
+
+def planning_model(p: LakeParams, reward: jax.Array) -> TabularMDP:
+    """The model forward RL on R_hat plans in (Algorithm 1, line 6): the learner's estimate of the task is "reach
+    the terminal state", the cell(s) of highest R_hat (Table II), where its episode ends as the true task's ends
+    at g. FrozenLake has no stay action: the lowest tied index wins."""
+    return tabular.absorbing_at(p.agent, metrics.argmax_ties(reward))
 
 
 def build_params(s: Settings) -> LakeParams:
@@ -180,34 +174,25 @@ def build_params(s: Settings) -> LakeParams:
     model = jgym.from_gymnasium(make_env(d))
     flat = cells.reshape(-1)
     goals = np.asarray([int(r) * n_cols + int(c) for r, c in d.goals], np.int32)
-    ex_next = expert_next_state(cells)
-    ex_mask, _ = tabular.optimal_masks(jnp.asarray(ex_next), jnp.asarray(goals), gamma, s.vi.n_sweeps)
-    agent_next, agent_prob = jnp.asarray(model.next_state), jnp.asarray(model.prob)
-    opt = jax.jit(_stochastic_optimal, static_argnums=4)
-    ag_mask, v_star = opt(agent_next, agent_prob, jnp.asarray(goals), gamma, s.vi.n_sweeps)
-    # Vbar_g' = V_g' / max V_g' of "reach g'" for every candidate goal g' (the paper's policy loss, sec. IV-A-2).
-    _, v_all = opt(agent_next, agent_prob, jnp.arange(flat.size, dtype=jnp.int32), gamma, s.vi.n_sweeps)
-    vbar = v_all / jnp.max(v_all, axis=1, keepdims=True)
+    walkable = ~np.isin(flat, [b"H", b"G"])
+    sample_start = jnp.asarray(walkable / walkable.sum(), jnp.float32)
+    expert = tabular.deterministic(expert_next_state(cells), jnp.asarray(
+        expert_positions(cells, d.expert_cell_m, d.expert_angle_deg)), sample_start, stay_action=0)
+    ex_mask, _ = domain_tabular.goal_masks(expert, jnp.asarray(goals), gamma, s.vi.n_sweeps)
     rows, cols = np.divmod(np.arange(flat.size), n_cols)
     agent_features = np.stack([rows, cols], axis=1).astype(np.float32)
+    agent = TabularMDP(jnp.asarray(model.next_state), jnp.asarray(model.prob), jnp.asarray(agent_features),
+                       sample_start, jnp.asarray(-1, jnp.int32))
+    ag_mask, v_star = reach_optimal(agent, jnp.asarray(goals), gamma, s.vi.n_sweeps)
+    # Vbar_g' = V_g' / max V_g' of "reach g'" for every candidate goal g' (the paper's policy loss, sec. IV-A-2).
+    _, v_all = reach_optimal(agent, jnp.arange(flat.size, dtype=jnp.int32), gamma, s.vi.n_sweeps)
+    vbar = v_all / jnp.max(v_all, axis=1, keepdims=True)
     fmap = feature_map(agent_features, s.features.rbf_width)
     psi_table = jax.vmap(lambda y: features.psi(s.features.kind, fmap, y))(jnp.asarray(agent_features))
-    walkable = ~np.isin(flat, [b"H", b"G"])
-    return LakeParams(
-        expert_next=jnp.asarray(ex_next),
-        expert_features=jnp.asarray(expert_positions(cells, d.expert_cell_m, d.expert_angle_deg)),
-        expert_opt_mask=ex_mask,
-        agent_next=agent_next,
-        agent_prob=agent_prob,
-        agent_features=jnp.asarray(agent_features),
-        agent_opt_mask=ag_mask,
-        agent_goal=jnp.asarray(goals),
-        psi_table=psi_table,
-        loss_table=metrics.policy_loss_table(vbar, jnp.asarray(goals)),
-        v_star=v_star,
-        start=jnp.asarray(model.start, jnp.float32),
-        sample_start=jnp.asarray(walkable / walkable.sum(), jnp.float32),
-    )
+    return LakeParams(expert=expert, expert_opt_mask=ex_mask, agent=agent, agent_opt_mask=ag_mask,
+                      agent_goal=jnp.asarray(goals), psi_table=psi_table,
+                      loss_table=metrics.policy_loss_table(vbar, jnp.asarray(goals)), v_star=v_star,
+                      start=jnp.asarray(model.initial, jnp.float32))
 
 
 def feature_map(agent_features: np.ndarray, rbf_width: float) -> features.FeatureMap:
@@ -215,112 +200,41 @@ def feature_map(agent_features: np.ndarray, rbf_width: float) -> features.Featur
     return features.FeatureMap(jnp.asarray(agent_features, jnp.float32), jnp.asarray(rbf_width, jnp.float32))
 
 
-def learner_model(p: LakeParams) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """The learner's tabular model for a reward stage that needs one: (next_state [S, 4, B], prob [S, 4, B],
-    psi_table [S, K], d_0 [S] of the demonstrations and samples); their horizon is ``domain.horizon``."""
-    return p.agent_next, p.agent_prob, p.psi_table, p.sample_start
-
-
-def greedy_policy(p: LakeParams, reward: jax.Array, gamma: jax.Array, n_sweeps: int, tol: float):
-    """Forward RL on a state reward (Algorithm 1, line 6) for the learner's estimate of the task: "reach the
-    terminal state", the cell(s) of highest R_hat (Table II), where its episode ends as the true task's ends at g.
-    Value iteration until converged in the lake with those cells absorbing, then the greedy policy (FrozenLake has
-    no stay action: the lowest tied index wins).
-
-    Returns:
-      (policy int32 [S], value iteration's last residual [], sweeps used []).
-    """
-    next_state, prob = absorbing_at(p.agent_next, p.agent_prob, metrics.argmax_ties(reward))
-    out = mdp.solve_values_stochastic(next_state, prob, reward, gamma, n_sweeps, tol)
-    q = mdp.bellman_q_stochastic(next_state, prob, reward, out.values, gamma)
-    return mdp.greedy_policy(q, -1), out.residual, out.sweeps
-
-
-def _walks(key, next_state, prob, mask, start, n, horizon):
-    k_start, k_walk = jax.random.split(key)
-    starts = jax.random.categorical(k_start, jnp.log(start), shape=(n,)).astype(jnp.int32)
-    return mdp.sample_trajectories_stochastic(k_walk, next_state, prob, mask, starts, horizon)
-
-
 def build(s: Settings) -> Domain:
-    """The FrozenLake domain as a ``Domain``."""
+    """The FrozenLake domain as a ``Domain``: ``tabular.tabular_domain`` with the lake's paired samples, its task
+    models ("reach g") and its metrics."""
     d = s.domain
-    kind = s.features.kind
     params = build_params(s)
-    fmap = feature_map(np.asarray(params.agent_features), s.features.rbf_width)
-    n_states = params.agent_next.shape[0]
-    horizon, n_demos, n_sweeps, eval_steps = d.horizon, d.n_demos, s.vi.n_sweeps, d.eval_steps
-    expert_prob = jnp.ones(params.expert_next.shape + (1,), jnp.float32)  # deterministic: one branch
+    fmap = feature_map(np.asarray(params.agent.state_features), s.features.rbf_width)
+    n_states = params.agent.n_states
+    eval_steps = d.eval_steps
 
     def paired_samples(p: LakeParams, key, n_max):
         idx = jax.random.randint(key, (n_max,), 0, n_states, jnp.int32)
-        return p.expert_features[idx], p.agent_features[idx]
+        return p.expert.state_features[idx], p.agent.state_features[idx]
 
-    def expert_demos(p: LakeParams, key, c):
-        traj = _walks(key, p.expert_next[..., None], expert_prob, p.expert_opt_mask[c], p.sample_start, n_demos,
-                      horizon)
-        return p.expert_features[traj]
-
-    def agent_demos(p: LakeParams, key, c, kind_: str):
-        if kind_ == "optimal":  # the optimal policy of "reach g" in its own model: the walk ends at g
-            next_state, prob = goal_absorbing(p.agent_next, p.agent_prob, p.agent_goal[c])
-            return _walks(key, next_state, prob, p.agent_opt_mask[c], p.sample_start, n_demos, horizon)
-        mask = jnp.ones_like(p.agent_opt_mask[c])
-        return _walks(key, p.agent_next, p.agent_prob, mask, p.sample_start, n_demos, horizon)
-
-    def reirl_samples(p: LakeParams, key):
-        mask = jnp.ones(p.agent_next.shape[:2], bool)
-        return _walks(key, p.agent_next, p.agent_prob, mask, p.sample_start, s.reirl.n_samples, horizon)
-
-    def trajectory_features(p: LakeParams, obs, gamma):
-        return tabular.visit_features(obs, n_states, gamma, kind, p.psi_table)
-
-    def tabular_model(p: LakeParams):
-        # MCE IRL (irl.solvers): the slippery lake's own successor lists, counted over the same ``horizon`` states.
-        next_state, prob, psi_table, d0 = learner_model(p)
-        return mce.TabularModel(next_state, prob, None if kind == "onehot" else psi_table, d0), horizon
-
-    def evaluate(p: LakeParams, c, theta, theta_half, gamma):
-        reward = p.psi_table @ theta
-        ties = metrics.argmax_ties(reward)
-        terminal = metrics.tied_mean(p.agent_features, reward)
-        policy, residual, vi_sweeps = greedy_policy(p, reward, gamma, n_sweeps, s.vi.tol)
-        true_reward = jax.nn.one_hot(p.agent_goal[c], n_states, dtype=reward.dtype)
-        task_next, task_prob = goal_absorbing(p.agent_next, p.agent_prob, p.agent_goal[c])
-        classic = metrics.policy_loss_classic_stochastic(task_next, task_prob, true_reward, p.v_star[c], policy,
-                                                         gamma)
-        success = metrics.success_probability(p.agent_next, p.agent_prob, policy, p.start, p.agent_goal[c],
-                                              eval_steps)
+    def lake_metrics(p: LakeParams, c, ev: domain_tabular.Evaluation):
+        terminal = metrics.tied_mean(p.agent.state_features, ev.reward)
+        true_reward = jax.nn.one_hot(p.agent_goal[c], n_states, dtype=ev.reward.dtype)
+        task = goal_absorbing(p.agent, p.agent_goal[c])
+        classic = metrics.policy_loss_classic_stochastic(task.next_state, task.prob, true_reward, p.v_star[c],
+                                                         ev.policy, ev.gamma)
+        success = metrics.success_probability(p.agent.next_state, p.agent.prob, ev.policy, p.start,
+                                              p.agent_goal[c], eval_steps)
         return {
-            "policy_loss_1e-2": 100.0 * metrics.policy_loss(p.loss_table[c], reward),
+            "policy_loss_1e-2": 100.0 * metrics.policy_loss(p.loss_table[c], ev.reward),
             "policy_loss_classic": classic,
             "success_rate": success,
             "terminal_row": terminal[0],
             "terminal_col": terminal[1],
-            "constant_reward": jnp.all(ties),
-            "argmax_stable": jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
-            "vi_residual": residual,
-            "vi_sweeps": vi_sweeps,
-            "R_hat": reward,  # learned outputs (artifacts.npz), not metrics
-            "greedy_policy": policy,
         }
 
-    labels = tuple(condition_label(g) for g in d.goals)
-    return Domain(
-        name="frozenlake",
-        condition_labels=labels,
-        condition_has_truth=tuple(True for _ in labels),
-        feature_kind=kind,
-        feature_map=fmap,
-        params=params,
-        paired_samples=paired_samples,
-        expert_demos=expert_demos,
-        agent_demos=agent_demos,
-        reirl_samples=reirl_samples,
-        trajectory_features=trajectory_features,
-        evaluate=evaluate,
-        tabular_model=tabular_model,
-    )
+    return domain_tabular.tabular_domain(
+        s, name="frozenlake", params=params, condition_labels=tuple(condition_label(g) for g in d.goals),
+        feature_map=fmap, paired_samples=paired_samples, metrics_of=lake_metrics, uniform_starts=False,
+        planning_model=planning_model,
+        # The Optimal baseline: the optimal policy of "reach g" in its own model, a walk that ends at g.
+        optimal_model=lambda p, c: goal_absorbing(p.agent, p.agent_goal[c]))
 
 
 # The domain is beyond the paper, so its tables have no paper values; the reading says why two rows agree.

@@ -17,8 +17,9 @@ import numpy as np
 from jaxal import figures as jfig
 from jaxal import rules
 from jaxal.config import ConfigError, Settings, validate_common
-from jaxal.core import features, mce, mdp, metrics
-from jaxal.domains import tabular
+from jaxal.core import features, mdp, metrics, tabular
+from jaxal.core.tabular import TabularMDP
+from jaxal.domains import tabular as domain_tabular
 from jaxal.domains.base import Domain, DomainSpec, PaperRef, TableSpec
 from jaxal.io import new_figure, save_figure
 
@@ -42,13 +43,11 @@ class Config:
 
 
 class GridParams(NamedTuple):
-    """Arrays of the grid domain (built once per configuration)."""
+    """Arrays of the grid domain (built once per configuration; the fields ``tabular.tabular_domain`` reads)."""
 
-    expert_next: jax.Array  # [Sx, 27] int32
-    expert_features: jax.Array  # [Sx, 3] coordinates, 1-based
+    expert: TabularMDP  # 15^3 states, 27 actions, x(s) = the coordinates (1-based)
     expert_opt_mask: jax.Array  # [C, Sx, 27] bool: optimal actions for each goal (uniform tie-breaking)
-    agent_next: jax.Array  # [Sy, 9] int32
-    agent_features: jax.Array  # [Sy, 2] coordinates, 1-based
+    agent: TabularMDP  # 15^2 states, 9 actions, y(s) = the coordinates (1-based), d_0 uniform
     agent_opt_mask: jax.Array  # [C, Sy, 9] bool
     agent_goal: jax.Array  # [C] int32 true agent goal state
     psi_table: jax.Array  # [Sy, K] reward features of every agent state
@@ -137,43 +136,36 @@ def build_params(s: Settings) -> GridParams:
     """Tables, optimal policies and the policy-loss look-up table of the grid (computed once)."""
     d = s.domain
     gamma = jnp.asarray(s.reirl.gamma, jnp.float32)
-    ex_next, ex_coords, _ = mdp.grid_next_state(tuple(d.expert_shape))
-    ag_next, ag_coords, _ = mdp.grid_next_state(tuple(d.agent_shape))
+    ex_next, ex_coords, ex_stay = mdp.grid_next_state(tuple(d.expert_shape))
+    ag_next, ag_coords, ag_stay = mdp.grid_next_state(tuple(d.agent_shape))
     goals = np.asarray(_goals(s), np.int64) - 1
     expert_goal = np.ravel_multi_index(tuple(goals.T), tuple(d.expert_shape)).astype(np.int32)
     agent_goal = np.ravel_multi_index(tuple(goals[:, : len(d.agent_shape)].T), tuple(d.agent_shape))
     agent_goal = agent_goal.astype(np.int32)
-    ex_mask, _ = tabular.optimal_masks(jnp.asarray(ex_next), jnp.asarray(expert_goal), gamma, s.vi.n_sweeps)
-    ag_mask, v_star = tabular.optimal_masks(jnp.asarray(ag_next), jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
+    expert = tabular.deterministic(ex_next, jnp.asarray(ex_coords + 1, jnp.float32), stay_action=ex_stay)
+    ex_mask, _ = domain_tabular.goal_masks(expert, jnp.asarray(expert_goal), gamma, s.vi.n_sweeps)
     loss_table = _loss_tables(ag_coords, jnp.asarray(agent_goal), s.reirl.gamma, s.vi.n_sweeps)
     agent_features = (ag_coords + 1).astype(np.float32)
     fmap = feature_map(s.features.kind, agent_features, s.features.rbf_width)
     psi_table = jax.vmap(lambda y: features.psi(s.features.kind, fmap, y))(jnp.asarray(agent_features))
-    return GridParams(
-        expert_next=jnp.asarray(ex_next),
-        expert_features=jnp.asarray(ex_coords + 1, jnp.float32),
-        expert_opt_mask=ex_mask,
-        agent_next=jnp.asarray(ag_next),
-        agent_features=jnp.asarray(agent_features),
-        agent_opt_mask=ag_mask,
-        agent_goal=jnp.asarray(agent_goal),
-        psi_table=psi_table,
-        loss_table=loss_table,
-        v_star=v_star,
-    )
+    # MCE IRL's model reads prob and d_0 in the reward features' dtype (float32 for one-hot).
+    dtype = jnp.float32 if s.features.kind == "onehot" else psi_table.dtype
+    agent = tabular.deterministic(ag_next, jnp.asarray(agent_features), stay_action=ag_stay, dtype=dtype)
+    ag_mask, v_star = domain_tabular.goal_masks(agent, jnp.asarray(agent_goal), gamma, s.vi.n_sweeps)
+    return GridParams(expert=expert, expert_opt_mask=ex_mask, agent=agent, agent_opt_mask=ag_mask,
+                      agent_goal=jnp.asarray(agent_goal), psi_table=psi_table, loss_table=loss_table, v_star=v_star)
 
 
 def build(s: Settings) -> Domain:
-    """The grid world as a ``Domain`` (docs/design.md 4.1)."""
+    """The grid world as a ``Domain`` (docs/design.md 4.1): ``tabular.tabular_domain`` with the grid's paired
+    samples and metrics."""
     d = s.domain
-    kind = s.features.kind
     params = build_params(s)
-    fmap = feature_map(kind, np.asarray(params.agent_features), s.features.rbf_width)
-    n_agent = params.agent_next.shape[0]
+    fmap = feature_map(s.features.kind, np.asarray(params.agent.state_features), s.features.rbf_width)
+    n_agent = params.agent.n_states
     n_agent_dims = len(d.agent_shape)
     z_sizes = tuple(d.expert_shape[n_agent_dims:])
-    stay = mdp.grid_next_state(tuple(d.agent_shape))[2]
-    horizon, n_sweeps = d.horizon, s.vi.n_sweeps
+    horizon = d.horizon
 
     def paired_samples(p: GridParams, key, n_max):
         k_y, k_z = jax.random.split(key)
@@ -185,53 +177,26 @@ def build(s: Settings) -> Domain:
             ],
             axis=1,
         )
-        y = p.agent_features[y_idx]
+        y = p.agent.state_features[y_idx]
         return jnp.concatenate([y, z.astype(y.dtype)], axis=1), y
 
-    def tables(p: GridParams) -> tabular.TabularTables:
-        return tabular.TabularTables(p.expert_next, p.expert_features, p.expert_opt_mask, p.agent_next,
-                                     p.agent_opt_mask, p.psi_table)
-
-    def evaluate(p: GridParams, c, theta, theta_half, gamma):
-        reward = p.psi_table @ theta
-        ties = metrics.argmax_ties(reward)
-        terminal = metrics.tied_mean(p.agent_features, reward)
-        policy, residual, vi_sweeps = tabular.greedy_solution(p.agent_next, reward, gamma, n_sweeps, s.vi.tol, stay)
-        true_reward = jax.nn.one_hot(p.agent_goal[c], n_agent, dtype=reward.dtype)
-        classic = metrics.policy_loss_classic(p.agent_next, true_reward, p.v_star[c], policy, gamma)
-        final = mdp.rollout(mdp.policy_successor(p.agent_next, policy), jnp.arange(n_agent), horizon)
+    def grid_metrics(p: GridParams, c, ev: domain_tabular.Evaluation):
+        terminal = metrics.tied_mean(p.agent.state_features, ev.reward)
+        true_reward = jax.nn.one_hot(p.agent_goal[c], n_agent, dtype=ev.reward.dtype)
+        classic = metrics.policy_loss_classic(p.agent.table, true_reward, p.v_star[c], ev.policy, ev.gamma)
+        final = tabular.final_states(p.agent, ev.policy, horizon)
         out = {
-            "policy_loss_1e-2": 100.0 * metrics.policy_loss(p.loss_table[c], reward),
+            "policy_loss_1e-2": 100.0 * metrics.policy_loss(p.loss_table[c], ev.reward),
             "policy_loss_classic": classic,
-            "terminal_share": jnp.mean(ties[final]),
-            "constant_reward": jnp.all(ties),
-            "argmax_stable": jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
-            "vi_residual": residual,
-            "vi_sweeps": vi_sweeps,
-            "R_hat": reward,  # learned outputs (artifacts.npz), not metrics
-            "greedy_policy": policy,
+            "terminal_share": jnp.mean(ev.ties[final]),
         }
         for i, axis in enumerate("xyzw"[:n_agent_dims]):
             out[f"terminal_{axis}"] = terminal[i]
         return out
 
-    def tabular_model(p: GridParams):
-        # Demonstrations start uniformly over the agent grid and count ``horizon`` states (tabular.py).
-        return mce.deterministic_model(p.agent_next, None if kind == "onehot" else p.psi_table), horizon
-
-    return Domain(
-        name="grid3d2d",
-        condition_labels=tuple(condition_label(g) for g in _goals(s)),
-        condition_has_truth=tuple(True for _ in _goals(s)),
-        feature_kind=kind,
-        feature_map=fmap,
-        params=params,
-        paired_samples=paired_samples,
-        evaluate=evaluate,
-        **tabular.demonstration_functions(tables, n_demos=d.n_demos, horizon=horizon, n_samples=s.reirl.n_samples,
-                                          kind=kind),
-        tabular_model=tabular_model,
-    )
+    return domain_tabular.tabular_domain(
+        s, name="grid3d2d", params=params, condition_labels=tuple(condition_label(g) for g in _goals(s)),
+        feature_map=fmap, paired_samples=paired_samples, metrics_of=grid_metrics)
 
 
 # The paper's task (sec. IV-A): a 15^3 expert grid over a 15^2 agent grid, its three goals and Table III's sweep.

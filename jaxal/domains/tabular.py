@@ -1,27 +1,174 @@
-"""What the tabular domains share (grid3d2d, linkarms; docs/design.md 3.4): deterministic MDPs given as next-state
-tables, whose demonstrations, REIRL samples and baselines are walks from uniform random start states.
+"""Tabular domains written once (docs/domains.md): ``tabular_domain`` builds a ``Domain`` from an expert and a
+learner ``TabularMDP`` (``jaxal.core.tabular``), their optimal actions per condition and the learner's reward
+features; the domain supplies its config, params, paired samples and its own metrics.
 
-* ``optimal_masks``: the optimal actions (and values) for reward 1 at each goal, the experts' and the Optimal
-  baseline's policies (uniform tie-breaking);
-* ``demonstration_functions``: a ``Domain``'s ``expert_demos``, ``agent_demos``, ``reirl_samples`` and
-  ``trajectory_features`` from the domain's tables (``TabularTables``);
-* ``greedy_solution``: forward RL on R_hat (value iteration and the greedy policy, Algorithm 1 line 6).
+The builder writes what every tabular domain shares (docs/design.md 3.3-3.4): expert demonstrations that follow
+the optimal expert policy of condition c (uniform tie-breaking), the baselines' optimal and random walks, REIRL's
+uniform random walks, the discounted visit features, MCE IRL's model, and ``evaluate``'s skeleton: R_hat = psi
+theta, forward RL on it (Algorithm 1, line 6: ``tabular.solve``), and the reserved outputs (``RESERVED``) beside
+the domain's metrics.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxal.core import mdp, reirl
+from jaxal.core import mce, mdp, metrics, tabular
+from jaxal.core.features import FeatureMap
+from jaxal.core.tabular import TabularMDP
+from jaxal.domains.base import Domain
+
+if TYPE_CHECKING:
+    from jaxal.config import Settings
+
+# What ``tabular_domain``'s ``evaluate`` adds to a domain's metrics (results.json's summary counts the first four,
+# jaxal/runner.py; the last two are ``base.LEARNED_OUTPUTS``, saved to artifacts.npz and never tabulated).
+RESERVED = ("constant_reward", "argmax_stable", "vi_residual", "vi_sweeps", "R_hat", "greedy_policy")
+
+
+class Evaluation(NamedTuple):
+    """What a tabular domain's metrics read for one condition and one learned reward."""
+
+    reward: jax.Array  # [S] R_hat = psi theta over the learner's states
+    ties: jax.Array  # [S] bool: the states tied for max R_hat (``metrics.argmax_ties``)
+    policy: jax.Array  # int32[S] the greedy policy of forward RL on R_hat
+    gamma: jax.Array  # [] discount
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def optimal_masks(next_state: jax.Array, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
+    """Optimal actions (within ``mdp.TIE_RTOL``) and values for reward 1 at each goal state of a next-state table.
+
+    Args:
+      next_state: [S, A] int32; goals: [G] int32 goal states, -1 where a condition has none (then every action
+        is allowed and V = 0); gamma: [] discount; n_sweeps: static value-iteration sweeps.
+    Returns:
+      (mask [G, S, A] bool, V [G, S]).
+    """
+    return goal_masks(tabular.deterministic(next_state), goals, gamma, n_sweeps)
+
+
+@functools.partial(jax.jit, static_argnames=("n_sweeps",))
+def goal_masks(m: TabularMDP, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
+    """``optimal_masks`` of a ``TabularMDP`` (deterministic or stochastic) -> (mask [G, S, A] bool, V [G, S])."""
+
+    def one(g):
+        reward = jax.nn.one_hot(g, m.n_states)
+        out, q = tabular.optimal_q(m, reward, gamma, n_sweeps, 0.0)
+        return jnp.where(g >= 0, mdp.near_optimal_actions(q), True), out.values
+
+    return jax.lax.map(one, goals)
+
+
+def tabular_domain(
+    s: Settings,
+    *,
+    name: str,
+    params: Any,
+    condition_labels: tuple[str, ...],
+    feature_map: FeatureMap,
+    paired_samples: Callable,
+    metrics_of: Callable[[Any, jax.Array, Evaluation], dict],
+    condition_has_truth: tuple[bool, ...] | None = None,
+    uniform_starts: bool = True,
+    planning_model: Callable[[Any, jax.Array], TabularMDP] | None = None,
+    optimal_model: Callable[[Any, jax.Array], TabularMDP] | None = None,
+    implicit: bool = False,
+    learned: bool = True,
+) -> Domain:
+    """A tabular domain as a ``Domain``: the shared functions, with the domain's paired samples and metrics.
+
+    ``params`` is the domain's pytree (a NamedTuple); the builder reads its fields ``expert`` and ``agent``
+    (``TabularMDP``s: the state features are x(s) and y(s); ``initial`` is where walks start),
+    ``expert_opt_mask`` [C, S_x, A_x] and ``agent_opt_mask`` [C, S_y, A_y] (the optimal actions per condition,
+    e.g. ``goal_masks``) and ``psi_table`` [S_y, K] (the reward features of every learner state).
+
+    Args:
+      s: the run's settings (``domain.n_demos``, ``domain.horizon``, ``reirl.n_samples``, ``features.kind``,
+        ``vi.n_sweeps``, ``vi.tol``).
+      name, condition_labels, feature_map: ``Domain``'s; condition_has_truth: default True for every condition.
+      paired_samples(params, key, n_max) -> (x, y): the domain's paired samples.
+      metrics_of(params, c, Evaluation) -> dict: the domain's own metrics for condition c (``RESERVED`` is added).
+      uniform_starts: walks start uniformly over the states by ``jax.random.randint`` (the grids' draws); False:
+        from each MDP's ``initial``.
+      planning_model(params, reward) -> TabularMDP: the learner's model that forward RL on R_hat plans in (default
+        ``params.agent``); optimal_model(params, c): the model of the Optimal baseline's walks (default the same).
+      implicit: the one-hot features of REIRL's samples as implicit ``reirl.VisitCounts``.
+      learned: return ``R_hat`` and ``greedy_policy`` (artifacts.npz).
+    Returns:
+      ``Domain`` with ``tabular_model`` (MCE IRL's model) set.
+    """
+    kind = s.features.kind
+    d = s.domain
+    n_demos, horizon, n_samples, n_sweeps, tol = d.n_demos, d.horizon, s.reirl.n_samples, s.vi.n_sweeps, s.vi.tol
+    psi_of = (lambda p: None) if kind == "onehot" else (lambda p: p.psi_table)
+
+    def expert_demos(p, key, c):
+        walks = tabular.start_walks(key, p.expert, p.expert_opt_mask[c], n_demos, horizon, uniform_starts)
+        return p.expert.state_features[walks]
+
+    def agent_demos(p, key, c, kind_: str):
+        if kind_ == "optimal":
+            m = p.agent if optimal_model is None else optimal_model(p, c)
+            return tabular.start_walks(key, m, p.agent_opt_mask[c], n_demos, horizon, uniform_starts)
+        mask = jnp.ones_like(p.agent_opt_mask[c])
+        return tabular.start_walks(key, p.agent, mask, n_demos, horizon, uniform_starts)
+
+    def reirl_samples(p, key):
+        return tabular.start_walks(key, p.agent, tabular.all_actions(p.agent), n_samples, horizon, uniform_starts)
+
+    def trajectory_features(p, obs, gamma):
+        return tabular.visit_features(obs, p.agent.n_states, gamma, psi_of(p), implicit)
+
+    def evaluate(p, c, theta, theta_half, gamma):
+        reward = p.psi_table @ theta
+        ties = metrics.argmax_ties(reward)
+        model = p.agent if planning_model is None else planning_model(p, reward)
+        sol = tabular.solve(model, reward, gamma, n_sweeps, tol)
+        out = dict(metrics_of(p, c, Evaluation(reward, ties, sol.policy, gamma)))
+        clash = sorted(set(out) & set(RESERVED))
+        if clash:
+            raise ValueError(f"{name}: metrics_of returns {clash}, names tabular_domain reserves ({RESERVED})")
+        out.update(constant_reward=jnp.all(ties),
+                   argmax_stable=jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
+                   vi_residual=sol.residual, vi_sweeps=sol.sweeps)
+        if learned:
+            out.update(R_hat=reward, greedy_policy=sol.policy)
+        return out
+
+    def tabular_model(p):
+        # MCE IRL (irl.solvers): the learner's own model, counted over the demonstrations' ``horizon`` states.
+        return mce.TabularModel(p.agent, psi_of(p)), horizon
+
+    return Domain(
+        name=name,
+        condition_labels=tuple(condition_labels),
+        condition_has_truth=tuple(True for _ in condition_labels) if condition_has_truth is None
+        else tuple(condition_has_truth),
+        feature_kind=kind,
+        feature_map=feature_map,
+        params=params,
+        paired_samples=paired_samples,
+        expert_demos=expert_demos,
+        agent_demos=agent_demos,
+        reirl_samples=reirl_samples,
+        trajectory_features=trajectory_features,
+        evaluate=evaluate,
+        tabular_model=tabular_model,
+    )
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The earlier pieces, written on the core type (linkarms still calls them)
 
 
 class TabularTables(NamedTuple):
-    """The arrays of a tabular domain that its demonstrations and samples use (views into its params)."""
+    """The arrays of a tabular domain that ``demonstration_functions`` uses (views into its params)."""
 
     expert_next: jax.Array  # [S_expert, A_expert] int32 next-state table
     expert_features: jax.Array  # [S_expert, dx] expert features of each state
@@ -31,68 +178,21 @@ class TabularTables(NamedTuple):
     psi_table: jax.Array  # [S_agent, K] reward features of every agent state (unused for onehot)
 
 
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def optimal_masks(next_state: jax.Array, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
-    """Optimal actions (within ``mdp.TIE_RTOL``) and values for reward 1 at each goal state.
-
-    Args:
-      next_state: [S, A] int32; goals: [G] int32 goal states, -1 where a condition has none (then every action
-        is allowed and V = 0); gamma: [] discount; n_sweeps: static value-iteration sweeps.
-    Returns:
-      (mask [G, S, A] bool, V [G, S]).
-    """
-    n_states = next_state.shape[0]
-
-    def one(g):
-        reward = jax.nn.one_hot(g, n_states)
-        V, _ = mdp.value_iteration(next_state, reward, gamma, n_sweeps)
-        mask = mdp.near_optimal_actions(mdp.bellman_q(next_state, reward, V, gamma))
-        return jnp.where(g >= 0, mask, True), V
-
-    return jax.lax.map(one, goals)
-
-
 def uniform_start_walks(key: jax.Array, next_state: jax.Array, mask: jax.Array, n: int, horizon: int) -> jax.Array:
-    """n trajectories [n, horizon] of states from uniform random starts, uniform among the allowed actions ``mask``
-    [S, A] of each state."""
-    k_start, k_walk = jax.random.split(key)
-    starts = jax.random.randint(k_start, (n,), 0, next_state.shape[0], jnp.int32)
-    return mdp.sample_trajectories(k_walk, next_state, mask, starts, horizon)
+    """n walks [n, horizon] of a next-state table from uniform random starts (``tabular.start_walks``)."""
+    return tabular.start_walks(key, tabular.deterministic(next_state), mask, n, horizon, uniform=True)
 
 
 def visit_features(obs: jax.Array, n_states: int, gamma: jax.Array, kind: str, psi_table: jax.Array,
                    implicit: bool = False):
-    """Discounted reward-feature counts of state trajectories obs [M, H]: the visit counts (one-hot features;
-    implicit ``reirl.VisitCounts`` with ``implicit``) or the counts times the feature table -> [M, K]."""
-    if kind == "onehot" and implicit:
-        discount = gamma ** jnp.arange(obs.shape[1], dtype=jnp.result_type(gamma, jnp.float32))
-        return reirl.VisitCounts(obs, discount)
-    counts = mdp.discounted_visit_counts(obs, n_states, gamma)
-    return counts if kind == "onehot" else counts @ psi_table
+    """``tabular.visit_features`` with the feature kind named: one-hot counts the visits."""
+    return tabular.visit_features(obs, n_states, gamma, None if kind == "onehot" else psi_table, implicit)
 
 
-def demonstration_functions(
-    tables: Callable[[Any], TabularTables],
-    *,
-    n_demos: int,
-    horizon: int,
-    n_samples: int,
-    kind: str,
-    implicit: bool = False,
-) -> dict:
-    """A tabular ``Domain``'s ``expert_demos``, ``agent_demos``, ``reirl_samples`` and ``trajectory_features``.
-
-    Expert demonstrations follow the optimal expert policy of condition c (uniform tie-breaking) from uniform
-    starts; the agent-space baselines follow the optimal agent policy (``optimal``) or the uniform random policy
-    (``random``); REIRL's samples are uniform random walks (docs/design.md 3.3). All are ``horizon`` states long.
-
-    Args:
-      tables: params -> ``TabularTables`` (where the domain keeps its arrays).
-      n_demos, horizon, n_samples: static sizes; kind: the reward features psi; implicit: REIRL's and the
-        baselines' features as implicit one-hot visit counts.
-    Returns:
-      dict of the four ``Domain`` fields.
-    """
+def demonstration_functions(tables: Callable[[Any], TabularTables], *, n_demos: int, horizon: int, n_samples: int,
+                            kind: str, implicit: bool = False) -> dict:
+    """A deterministic tabular ``Domain``'s ``expert_demos``, ``agent_demos``, ``reirl_samples`` and
+    ``trajectory_features`` from ``tables`` (params -> ``TabularTables``): ``tabular_domain``'s, uniform starts."""
 
     def expert_demos(p, key, c):
         t = tables(p)
@@ -117,12 +217,6 @@ def demonstration_functions(
 
 def greedy_solution(next_state: jax.Array, reward: jax.Array, gamma: jax.Array, n_sweeps: int, tol: float,
                     stay: int) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Forward RL on a state reward (Algorithm 1, line 6): value iteration until converged, then the greedy
-    policy with ties to the stay action (docs/design.md 3.4).
-
-    Returns:
-      (policy int32 [S], value iteration's last residual [], sweeps used []).
-    """
-    V, residual, vi_sweeps = mdp.solve_values(next_state, reward, gamma, n_sweeps, tol)
-    policy = mdp.greedy_policy(mdp.bellman_q(next_state, reward, V, gamma), stay)
-    return policy, residual, vi_sweeps
+    """``tabular.solve`` on a next-state table -> (policy int32 [S], last residual [], sweeps used [])."""
+    sol = tabular.solve(tabular.deterministic(next_state, stay_action=stay), reward, gamma, n_sweeps, tol)
+    return sol.policy, sol.residual, sol.sweeps
