@@ -372,7 +372,7 @@ def tabular_mdp(next_state, state_features, initial=None, stay_action: int | Non
     Returns:
       ``TabularMDP`` (B = 1 for a deterministic table).
     """
-    if isinstance(next_state, TabularMDP):
+    if isinstance(next_state, _tabular.TabularMDP):
         model = next_state
         next_state = model.next_state
         prob = model.prob if prob is None else prob
@@ -492,8 +492,9 @@ def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int
     expected next value sum_b prob[s, a, b] V(next_state[s, a, b]).
 
     Args:
-      agent_mdp: the MDP (a ``TabularMDP``; a model as ``from_gymnasium`` reads it needs no features); reward: [S]; gamma: [] discount;
-        n_sweeps: static cap on the sweeps; tol: static relative tolerance (see ``value_iteration``).
+      agent_mdp: the MDP (a ``TabularMDP``; a model as ``from_gymnasium`` reads it needs no features);
+        reward: [S]; gamma: [] discount; n_sweeps: static cap on the sweeps; tol: static relative tolerance
+        (see ``value_iteration``).
     Returns:
       ``MDPSolution``.
     """

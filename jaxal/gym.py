@@ -90,7 +90,7 @@ def from_gymnasium(env: Any, state_features=None, *, absorbing: bool = True,
     model, _ = read_gymnasium(env, absorbing=absorbing, n_resets=n_resets)
     if state_features is None:
         return model
-    features = np.asarray(state_features, np.float32)
+    features: Any = np.asarray(state_features, np.float32)
     if features.ndim != 2 or features.shape[0] != model.n_states:
         raise ValueError(f"state_features: expected [S, dy] with S = {model.n_states}, got shape "
                          f"{list(features.shape)}")
@@ -133,6 +133,7 @@ def read_gymnasium(env: Any, *, absorbing: bool = True, n_resets: int = N_RESETS
         reward[terminal] = 0.0
         done[terminal] = True
     start = _start_distribution(env, n_states, n_resets)
-    model = TabularMDP(next_state, prob.astype(np.float32), np.zeros((n_states, 0), np.float32), start,
-                       np.asarray(-1, np.int32))
+    host: list[Any] = [next_state, prob.astype(np.float32), np.zeros((n_states, 0), np.float32), start,
+                       np.asarray(-1, np.int32)]  # host NumPy arrays in the fields of the one MDP type
+    model = TabularMDP(*host)
     return model, Outcomes(reward, done, terminal)

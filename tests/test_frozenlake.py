@@ -146,8 +146,8 @@ def test_frozenlake__model_success_rate_agrees_with_gymnasium_rollouts(batch):
         cases.append((policy, int(p.agent_goal[c]), float(res.metrics["success_rate"][c, 0, 0, 0])))
     hard = 7 * 8 + 5  # (7,5): about 0.14 even for the optimal policy
     policy, _, _ = _greedy(p, jax.nn.one_hot(hard, 64), gamma, s)
-    cases.append((policy, hard, float(metrics.success_probability(p.agent.next_state, p.agent.prob, policy, p.start, hard,
-                                                                   s.domain.eval_steps))))
+    cases.append((policy, hard, float(metrics.success_probability(p.agent.next_state, p.agent.prob, policy, p.start,
+                                                                   hard, s.domain.eval_steps))))
     assert 0.05 < cases[-1][2] < 0.5  # a probability far from 0 and 1: the comparison can fail
     n = 1000
     for i, (policy, goal, model_rate) in enumerate(cases):
@@ -211,7 +211,8 @@ def test_frozenlake__a_reward_that_peaks_at_the_goal_reaches_it_as_the_optimal_p
     for c in range(len(dom.condition_labels)):
         g = int(p.agent_goal[c])
         policy, _, _ = _greedy(p, jax.nn.one_hot(g, 64), gamma, s)
-        best = float(metrics.success_probability(p.agent.next_state, p.agent.prob, policy, p.start, g, s.domain.eval_steps))
+        best = float(metrics.success_probability(p.agent.next_state, p.agent.prob, policy, p.start, g,
+                                                 s.domain.eval_steps))
         assert best > 0.8, best
         for name in ("Optimal", "LinearRegression"):
             rates = res.metrics["success_rate"][c, methods.index(name), 0]

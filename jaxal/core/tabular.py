@@ -34,7 +34,7 @@ class TabularMDP(NamedTuple):
         lowest tied index wins).
     """
 
-    next_state: jax.Array
+    next_state: jax.Array  # host NumPy arrays where the MDP was read on the host (``jaxal.from_gymnasium``)
     prob: jax.Array
     state_features: jax.Array
     initial: jax.Array

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxal.core import mce, mdp, metrics, tabular
+from jaxal.core import mce, metrics, tabular
 from jaxal.core.features import FeatureMap
 from jaxal.core.tabular import TabularMDP
 from jaxal.domains.base import Domain
@@ -56,13 +56,8 @@ def optimal_masks(next_state: jax.Array, goals: jax.Array, gamma: jax.Array, n_s
 @functools.partial(jax.jit, static_argnames=("n_sweeps",))
 def goal_masks(m: TabularMDP, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
     """``optimal_masks`` of a ``TabularMDP`` (deterministic or stochastic) -> (mask [G, S, A] bool, V [G, S])."""
-
-    def one(g):
-        reward = jax.nn.one_hot(g, m.n_states)
-        out, q = tabular.optimal_q(m, reward, gamma, n_sweeps, 0.0)
-        return jnp.where(g >= 0, mdp.near_optimal_actions(q), True), out.values
-
-    return jax.lax.map(one, goals)
+    masks, values = tabular.optimal_masks(m, jax.nn.one_hot(goals, m.n_states), gamma, n_sweeps)
+    return jnp.where(goals[:, None, None] >= 0, masks, True), values
 
 
 def tabular_domain(
