@@ -86,6 +86,17 @@ class _ModelEnv(gym.Env):
         raise NotImplementedError
 
 
+def test_gym__state_features_are_the_learners_and_checked():
+    env = gym.make("FrozenLake-v1", map_name="4x4")
+    cells = np.stack(np.divmod(np.arange(16), 4), axis=1)
+    model = jaxal.from_gymnasium(env, cells)
+    np.testing.assert_array_equal(model.state_features, cells)
+    assert model.state_features.dtype == np.float32 and int(model.stay_action) == -1
+    assert jaxal.from_gymnasium(env).state_features.shape == (16, 0)  # gymnasium gives none
+    with pytest.raises(ValueError, match=r"state_features: expected \[S, dy\] with S = 16, got shape \[15, 2\]"):
+        jaxal.from_gymnasium(env, cells[:15])
+
+
 def test_gym__start_distribution_from_resets_and_padding_branches():
     model = jaxal.from_gymnasium(_ModelEnv(), n_resets=4000)
     assert abs(model.initial[1] - 0.25) < 4 * np.sqrt(0.25 * 0.75 / 4000)

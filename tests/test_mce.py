@@ -9,6 +9,7 @@ import pytest
 from scipy.special import logsumexp
 
 from jaxal.core import mce, mdp
+from jaxal.core import tabular as core_tabular
 from jaxal.core.tabular import TabularMDP
 from jaxal.domains import tabular
 
@@ -193,7 +194,7 @@ def test_greedy_policy_under_the_recovered_reward_reaches_the_goal():
         f_hat = mce.visitation(model, jnp.broadcast_to(log_pi, (H - 1,) + log_pi.shape), gamma)
         res = mce.mce_irl(f_hat, model, gamma, mce.MCEHyper(jnp.float32(0.05), jnp.float32(mce.LEARNING_RATE)),
                           mce.MCEStatic(H))
-        policy, _, _ = tabular.greedy_solution(jnp.asarray(ns), res.theta, gamma, 200, 1e-6, stay)
+        policy = core_tabular.solve(model.mdp._replace(stay_action=jnp.int32(stay)), res.theta, gamma, 200).policy
         final = mdp.rollout(mdp.policy_successor(jnp.asarray(ns), policy), jnp.arange(S), 2 * side)
         assert np.all(np.asarray(final) == goal), (goal, np.asarray(final))
 
