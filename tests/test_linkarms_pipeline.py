@@ -77,10 +77,10 @@ def test_linkarms__expert_demos_reach_and_stay_at_the_goal(arms):
 def test_linkarms__agent_demos_and_samples_follow_the_tables(arms):
     _, dom = arms
     p = dom.params
-    nxt = np.asarray(p.arms.agent_next)
+    nxt = np.asarray(p.agent_next)
     opt = np.asarray(jax.jit(dom.agent_demos, static_argnums=3)(p, jax.random.key(0), 0, "optimal"))
     assert opt.shape == (30, 50)
-    np.testing.assert_array_equal(opt[:, -1], int(p.arms.agent_goal[0]))
+    np.testing.assert_array_equal(opt[:, -1], int(p.agent_goal[0]))
     samples = np.asarray(jax.jit(dom.reirl_samples)(p, jax.random.key(1)))
     assert samples.shape == (64, 50) and samples.min() >= 0 and samples.max() < 3344
     for traj in (opt, samples):
@@ -104,7 +104,7 @@ def test_linkarms__visit_counts_equal_the_dense_counts(arms):
 def test_linkarms__dense_counts_option():
     s = arms_settings(**{"domain.visit_counts": False})
     dom = L.build(s)
-    obs = jnp.asarray(np.asarray(dom.params.arms.pair_agent)[None, :50])
+    obs = jnp.asarray(np.asarray(dom.params.pair_agent)[None, :50])
     dense = dom.trajectory_features(dom.params, obs, jnp.float32(0.5))
     assert dense.shape == (1, 3344)
     np.testing.assert_allclose(float(dense.sum()), (1 - 0.5**48) / 0.5, rtol=1e-6)
@@ -121,7 +121,7 @@ def _evaluate(dom, c, theta):
 def test_linkarms__evaluate_hand_made_rewards(arms):
     _, dom = arms
     p = dom.params
-    goal = int(p.arms.agent_goal[0])
+    goal = int(p.agent_goal[0])
     out = _evaluate(dom, 0, 5.0 * jax.nn.one_hot(goal, 3344))
     np.testing.assert_array_equal([out[m] for m in L.END_METRICS], STRAIGHT_UP)  # exact, no rounding residue
     assert out["goal_reached"] == 1 and out["terminal_fixed"] and out["terminal_at_argmax"]
@@ -132,7 +132,7 @@ def test_linkarms__evaluate_hand_made_rewards(arms):
     assert out["constant_reward"] and np.isnan(out["goal_reached"])
     np.testing.assert_allclose([out[m] for m in L.END_METRICS], [0, -1, 0, -2, 0, -3], atol=1e-6)
     # condition b: the posture (45, 67.5, 90) deg points its tip where the expert's (45, 90) does (67.5 deg)
-    target = int(np.flatnonzero((np.asarray(p.arms.agent_states) == [2, 3, 4]).all(1))[0])
+    target = int(np.flatnonzero((np.asarray(p.agent_states) == [2, 3, 4]).all(1))[0])
     out = _evaluate(dom, 1, jax.nn.one_hot(target, 3344))
     assert out["direction_match"] == 1 and out["direction_error_deg"] < 1e-3
     out = _evaluate(dom, 0, jax.nn.one_hot(target, 3344))  # 22.5 deg off vertical: outside half a bin
@@ -166,6 +166,23 @@ def test_linkarms__configurable_goals_are_accepted():
     s = arms_settings(**{"domain.expert_goals": [[90, 90], [45, 90], [0, 22.5]],
                          "domain.agent_goals": [[90, 90, 90], None, None]})
     assert s.domain.agent_goals[1:] == (None, None)
+
+
+def test_linkarms__params_follow_the_configured_goals():
+    """The one params pytree is built from the settings: goals, start, tip directions and optimal policies move
+    with them (the third goal's tip, (1 + cos 22.5, sin 22.5), points at 11.25 deg)."""
+    s = arms_settings(**{"domain.expert_goals": [[90, 90], [45, 90], [0, 22.5]],
+                         "domain.agent_goals": [[90, 90, 90], None, None], "domain.agent_init": [-90, -90, -67.5]})
+    p = L.build_params(s)
+    np.testing.assert_array_equal(np.asarray(p.expert_states)[np.asarray(p.expert_goal)], [[4, 4], [2, 4], [0, 1]])
+    np.testing.assert_array_equal(np.asarray(p.agent_goal)[1:], [-1, -1])
+    np.testing.assert_array_equal(np.asarray(p.agent_states)[int(p.agent_init)], [12, 12, 13])
+    np.testing.assert_allclose(np.rad2deg(np.asarray(p.expert_direction)), [90.0, 67.5, 11.25], atol=1e-4)
+    assert p.expert_opt_mask.shape == (3, 240, 9) and p.agent_opt_mask.shape == (3, 3344, 27)
+    assert bool(jnp.all(p.agent_opt_mask[1:])) and not bool(jnp.all(p.agent_opt_mask[0]))
+    for c in range(3):  # staying at its goal is optimal for the expert, and not everywhere else
+        assert bool(p.expert_opt_mask[c, int(p.expert_goal[c]), L.EXPERT_STAY])
+        assert not bool(jnp.all(p.expert_opt_mask[c, :, L.EXPERT_STAY]))
 
 
 @pytest.mark.parametrize("arg, key", [("domain.n_paired=49", "domain.n_paired"),

@@ -1,5 +1,5 @@
 """The one tabular MDP type (jaxal/core/tabular.py), its solve stage (Algorithm 1, line 6) and the tabular_domain
-builder (jaxal/domains/tabular.py), against float64 NumPy references (tests/reference)."""
+builder (jaxal/domains/tabular.py), against float64 NumPy references (reference/)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from jaxal.core import mdp, tabular
 from jaxal.domains import tabular as domain_tabular
-from tests.reference import lake_ref, mdp_ref
+from reference import lake_ref, mdp_ref
 
 GAMMA = 0.9
 
