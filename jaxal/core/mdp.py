@@ -11,6 +11,10 @@ V(s) = R(s) + gamma max_a sum_b prob[s, a, b] V(next_state[s, a, b]). ``successo
 P[s, a, s'] to it; ``as_stochastic`` writes a deterministic table as B = 1, prob = 1, on which every stochastic
 function gives the deterministic one's results to the bit (tests/test_stochastic_mdp.py). The deterministic
 functions stay the fast path for [S, A] tables.
+
+These are the kernels on bare arrays; the MDP type that holds the tables (successor lists, B = 1 when
+deterministic) with its walks and its solve stage is ``jaxal.core.tabular.TabularMDP``, which picks the
+deterministic kernels here for B = 1.
 """
 
 from __future__ import annotations
