@@ -52,7 +52,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxal import config, experiment, progress, report  # noqa: E402
+from jaxal import config, experiment, progress, report, rules  # noqa: E402
 from jaxal.core import lscde, mce, mdp, reirl  # noqa: E402
 from jaxal.domains import grid3d2d  # noqa: E402
 from jaxal.paths import CONFIG_DIR  # noqa: E402
@@ -242,7 +242,7 @@ def ref_settings(s: config.Settings) -> grid_ref.Settings:
 
 
 def dynamic(s: config.Settings):
-    return jax.tree.map(jnp.asarray, config.dynamic(s))
+    return jax.tree.map(jnp.asarray, config.hypers(s))
 
 
 def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, repetitions: str | None = None):
@@ -256,7 +256,7 @@ def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = 
     if repetitions is not None:
         exp = dataclasses.replace(exp, repetitions=repetitions)
     s = dataclasses.replace(s, experiment=exp)
-    batch = experiment.compile_batch(dom, s, config.dynamic(s))
+    batch = experiment.compile_batch(dom, s, config.hypers(s))
     return batch.run, batch.compile_s
 
 
@@ -733,18 +733,15 @@ def _counts(out: dict) -> dict:
 
 def _converged_vs_fixed(b: Bench, id_: str, s: config.Settings, build, n_reps: int, what: str) -> None:
     """The batch with the configured stopping rules against the fixed counts: compiled apart, timed alternately."""
-    fixed = dataclasses.replace(s, reirl=dataclasses.replace(s.reirl, accelerate=False, until_converged=False),
+    fixed = dataclasses.replace(s, reirl=dataclasses.replace(s.reirl, accelerate=False, until_converged=False,
+                                                             batch_layout=FIXED_LAYOUT),
                                 vi=dataclasses.replace(s.vi, tol=FIXED_COUNTS["vi.tol"]))
     dom, dom_fixed = build(s), build(fixed)  # a domain's evaluation reads vi.* when it is built
     jax.block_until_ready((dom.params, dom_fixed.params))
     run_new, compile_new = compile_batch(dom, s, n_reps)
     # The fixed counts as they ran before the stopping rules: every instance for all n_iters, so a repetition's
     # instances folded into one loop (one [B, K] x [K, N] product per step) waste nothing and that layout is theirs.
-    layout, reirl.BATCH_LAYOUT = reirl.BATCH_LAYOUT, FIXED_LAYOUT
-    try:
-        run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
-    finally:
-        reirl.BATCH_LAYOUT = layout
+    run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
     t = alternate({"new": run_new, "fixed": run_fixed}, max(1, b.plan.runs // 2))
     counts = _counts(run_new()[0])
     fixed_counts = _counts(run_fixed()[0])
@@ -927,7 +924,7 @@ def bench_lscde(b: Bench) -> None:
     plan = b.plan
     n = b_ = plan.lscde_n
     n_folds = 5
-    s = config.LSCDESettings()
+    s = lscde.LSCDEConfig()
     sigma_grid, lambda_grid = plan.lscde_grids or (s.sigma_grid, s.lambda_grid)
     rng = np.random.default_rng(0)
     coords = np.stack(np.unravel_index(np.arange(225), (15, 15)), axis=1) + 1.0
@@ -1074,8 +1071,8 @@ def bench_mce(b: Bench) -> None:
     model = mce.deterministic_model(jnp.asarray(ns), None)
     H, gamma = s.domain.horizon, jnp.float32(s.reirl.gamma)
     hyper = mce.MCEHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.irl.mce_learning_rate))
-    static = experiment.mce_settings(s, H)
-    _, reirl_static = experiment.stage_settings(s, s.domain.n_paired)
+    static = rules.static_part(s.irl, horizon=H)
+    reirl_static = rules.static_part(s.reirl)
     reirl_hyper = reirl.REIRLHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.reirl.step_size))
 
     def one_mce(f):

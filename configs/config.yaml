@@ -34,6 +34,7 @@ reirl:
   window: 25                # iterations between direction checks
   accelerate: true          # FISTA with adaptive restart; false = plain proximal gradient
   until_converged: true     # false: exactly n_iters iterations (the fixed-count algorithm)
+  batch_layout: auto        # how vmapped instances sharing F run: auto | fold | fold_inner | map (speed only)
 irl:
   solvers: [reirl]          # reward estimators: reirl | mce (MCE IRL, tabular domains; rows "<method> [MCE]")
   mce_n_iters: 1000         # cap on MCE IRL's iterations

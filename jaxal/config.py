@@ -1,8 +1,11 @@
-"""Structured configs (Hydra ConfigStore), validation at start-up, and the Static / Dynamic split.
+"""Structured configs (Hydra ConfigStore), validation at start-up, and the run's traced values.
 
-The Hydra config is converted ONCE into frozen, hashable ``Settings`` (Static: shapes and loop lengths) and a
-``Dynamic`` pytree of arrays (values that may be batched or changed without recompiling). No DictConfig ever
-enters jit. Every rule a user can break raises ``ConfigError`` naming the key, the value and what is allowed.
+The Hydra config is converted ONCE into frozen, hashable ``Settings``, whose stage sections are the stages' own
+configs (``jaxal.core.lscde_config.LSCDEConfig``, ``reirl_config.REIRLConfig``, ``irl_config.IRLConfig``,
+``vi_config.VIConfig``: each field with its default, its rule and whether it is static or traced). ``hypers``
+gives the run's traced values, a pytree of arrays (values that may be batched or changed without recompiling),
+by ``jaxal.rules.split`` of each stage's config. No DictConfig ever enters jit. Every rule a user can break raises
+``ConfigError`` naming the key, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -31,18 +34,21 @@ from jaxal.core.defaults import (  # noqa: F401
     METHODS,
     SOLVERS,
 )
+from jaxal.core.irl_config import IRLConfig, MCEHyper
+from jaxal.core.lscde_config import LSCDEConfig, LSCDEHyper
+from jaxal.core.reirl_config import REIRLConfig, REIRLHyper
+from jaxal.core.vi_config import VIConfig
 from jaxal.errors import ConfigError  # noqa: F401  (re-exported: jaxal.config.ConfigError)
 
 REPETITION_LAYOUTS = ("loop", "vmap")  # experiment.repetitions: how a chunk's repetitions run
 FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplotlib writes without extras
-# Ranges of the user-set reals that become float32 arrays (docs/reference.md, "Bad input"): beyond them the
-# kernels are already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value
-# itself is not representable in float32.
-SIGMA_RANGE = (1e-6, 1e6)
-LAMBDA_RANGE = (1e-12, 1e12)
+# Ranges of the user-set reals that become float32 arrays (docs/reference.md, "Bad input"; the stages' own in
+# jaxal.core.defaults).
+SIGMA_RANGE = defaults.SIGMA_RANGE
+LAMBDA_RANGE = defaults.LAMBDA_RANGE
 WIDTH_RANGE = (1e-6, 1e6)
 SCALE_RANGE = defaults.SCALE_RANGE
-FLOAT32_SAFE = 1e30  # the largest step size or margin accepted (float32 overflows at 3.4e38)
+FLOAT32_SAFE = defaults.FLOAT32_SAFE
 SEED_MAX = 2**32 - 1  # jax.random.key keeps 32 bits of the seed: 2**32 would be seed 0 again
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]*"  # experiment.name names output files (table3.csv, ...)
 
@@ -64,10 +70,6 @@ if not OmegaConf.has_resolver("logspace"):
 
 # Each section's per-field rules sit beside their fields (``jaxal.rules``); ``validate_sections`` checks them and
 # holds the sections' cross-field rules in one place.
-_SIGMA = f"Gaussian widths in [{SIGMA_RANGE[0]:g}, {SIGMA_RANGE[1]:g}] (in the units the fit works in)"
-_LAMBDA = f"ridge regularisers in [{LAMBDA_RANGE[0]:g}, {LAMBDA_RANGE[1]:g}]"
-_SCALES = f"a non-empty list of scales in [{SCALE_RANGE[0]:g}, {SCALE_RANGE[1]:g}] (multiples of the shared sigma)"
-_TOLERANCE = rules.Rule(lambda v: rules.real_in(v, 0.0, 1.0) and v > 0, "a tolerance in (0, 1]")
 _NAME = "a file-name stem: letters, digits, '_', '.', '-', not starting with '.' (it names output files)"
 
 
@@ -108,83 +110,6 @@ class ExperimentSettings:
 
 
 @dataclass(frozen=True)
-class LSCDESettings:
-    # b = min(n_kernels, n_paired): more kernels than samples is capped, not an error
-    n_kernels: int = rules.field(100, rules.at_least(1))
-    n_folds: int = rules.field(5, rules.at_least(2))  # and at most n_paired: validate_common
-    sigma_grid: tuple[float, ...] = rules.field(
-        defaults.SIGMA_GRID,
-        rules.non_empty("a non-empty list of values > 0"),
-        rules.Rule(lambda v: rules.real_in(v, *SIGMA_RANGE), _SIGMA, each=True),
-    )
-    lambda_grid: tuple[float, ...] = rules.field(
-        defaults.LAMBDA_GRID,
-        rules.non_empty("a non-empty list of values > 0"),
-        rules.Rule(lambda v: rules.real_in(v, *LAMBDA_RANGE), _LAMBDA, each=True),
-    )
-    score: str = rules.field("nll", rules.one_of(LSCDE_SCORES))
-    cv_mask_heldout_centres: bool = False
-    standardize: bool = False
-    # Proposed / Proposed (density): eq. 5's one sigma, or per-dimension widths
-    bandwidth: str = rules.field("shared", rules.one_of(BANDWIDTHS))
-    # Per-dimension multiples of the shared optimum's sigma (Proposed (per-dim), bandwidth=per_dim): half-decade
-    # steps from a tenth (sharper) to a hundred (the top: "off", a factor above 0.99 over 14 shared widths).
-    # The widths they give are clipped to SIGMA_RANGE by the search.
-    scale_grid: tuple[float, ...] = rules.field(
-        defaults.SCALE_GRID,
-        rules.non_empty(_SCALES),
-        rules.Rule(lambda v: rules.real_in(v, *SCALE_RANGE), _SCALES, each=True),
-    )
-    per_dim_passes: int = rules.field(2, rules.at_least(1))
-
-
-@dataclass(frozen=True)
-class REIRLSettings:
-    gamma: float = rules.field(0.98, rules.Rule(lambda v: 0.0 <= v < 1.0, "a discount rate in [0, 1)"))
-    epsilon: float = rules.field(
-        0.05, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE), f"a margin in [0, {FLOAT32_SAFE:g}]")
-    )
-    n_samples: int = rules.field(1000, rules.at_least(1))
-    n_iters: int = rules.field(1000, rules.at_least(1, "an integer >= 1 (the cap)"))
-    step_size: float = rules.field(
-        1.0, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE) and v > 0, f"a step in (0, {FLOAT32_SAFE:g}]")
-    )
-    max_backtracks: int = rules.field(12, rules.Rule(lambda v: 0 <= v <= 60, "an integer in [0, 60]"))
-    ladder_chunk: int = rules.field(4, rules.Rule(lambda v: 1 <= v <= 61, "an integer in [1, 61]"))
-    tol: float = rules.field(1e-5, _TOLERANCE)  # stop: proximal-gradient mapping norm <= tol |f_hat| (bounded dual)
-    # stop: |theta/|theta|| moved <= this over a window (unbounded dual)
-    direction_tol: float = rules.field(1e-3, _TOLERANCE)
-    window: int = rules.field(25, rules.at_least(1))  # iterations between direction checks
-    accelerate: bool = True  # FISTA with adaptive restart; false = plain proximal gradient
-    until_converged: bool = True  # false: exactly n_iters iterations (the fixed-count algorithm)
-
-
-@dataclass(frozen=True)
-class IRLSettings:
-    """The reward estimators (Algorithm 1, line 5) and MCE IRL's settings (docs/design.md 3.7)."""
-
-    # Each solver's rows sit in the same tables (MCE's methods suffixed " [MCE]"), on the same f_hat and samples.
-    solvers: tuple[str, ...] = rules.field(
-        ("reirl",),
-        rules.one_of(SOLVERS, f"each one of {list(SOLVERS)}", each=True),
-        rules.non_empty("a non-empty list"),
-        rules.no_repeats(),
-    )
-    mce_n_iters: int = rules.field(1000, rules.at_least(1, "an integer >= 1 (the cap)"))
-    mce_tol: float = rules.field(1e-3, _TOLERANCE)  # stop: proximal-gradient norm <= tol |f_hat|
-    mce_learning_rate: float = rules.field(
-        0.3, rules.Rule(lambda v: rules.real_in(v, 0.0, FLOAT32_SAFE) and v > 0, f"a step in (0, {FLOAT32_SAFE:g}]")
-    )
-    mce_optimizer: str = rules.field("fista", rules.one_of(MCE_OPTIMIZERS))
-    # stop where theta / |theta| moved at most this over 25 iterations (an unbounded dual's ray); 0: off
-    mce_direction_tol: float = rules.field(
-        1e-3, rules.Rule(lambda v: rules.real_in(v, 0.0, 1.0), "a tolerance in [0, 1] (0 switches the rule off)")
-    )
-    # eps |theta|_1 with eps = reirl.epsilon (REIRL's margin), eps |theta|^2 / 2, or none
-    mce_penalty: str = rules.field("l1", rules.one_of(MCE_PENALTIES))
-
-
-@dataclass(frozen=True)
 class MappingSettings:
     expectation: str = rules.field("mean", rules.one_of(EXPECTATIONS))
 
@@ -199,59 +124,42 @@ class FeatureSettings:
 
 
 @dataclass(frozen=True)
-class VISettings:
-    n_sweeps: int = rules.field(1000, rules.at_least(1, "an integer >= 1 (the cap)"))  # the cap
-    tol: float = rules.field(1e-6, _TOLERANCE)  # stop: max|V_n - V_(n-1)| <= tol max|V_n|
-
-
-@dataclass(frozen=True)
 class Settings:
     """All Static settings of one run (hashable: usable as a jit static argument or a cache key)."""
 
     domain: Any
     experiment: ExperimentSettings = field(default_factory=ExperimentSettings)
-    lscde: LSCDESettings = field(default_factory=LSCDESettings)
-    reirl: REIRLSettings = field(default_factory=REIRLSettings)
-    irl: IRLSettings = field(default_factory=IRLSettings)
+    lscde: LSCDEConfig = field(default_factory=LSCDEConfig)
+    reirl: REIRLConfig = field(default_factory=REIRLConfig)
+    irl: IRLConfig = field(default_factory=IRLConfig)
     mapping: MappingSettings = field(default_factory=MappingSettings)
     features: FeatureSettings = field(default_factory=FeatureSettings)
-    vi: VISettings = field(default_factory=VISettings)
+    vi: VIConfig = field(default_factory=VIConfig)
 
 
 SECTIONS = {
     "experiment": ExperimentSettings,
-    "lscde": LSCDESettings,
-    "reirl": REIRLSettings,
-    "irl": IRLSettings,
+    "lscde": LSCDEConfig,
+    "reirl": REIRLConfig,
+    "irl": IRLConfig,
     "mapping": MappingSettings,
     "features": FeatureSettings,
-    "vi": VISettings,
+    "vi": VIConfig,
 }
 
 
-class Dynamic(NamedTuple):
-    """Hyperparameters that are traced arrays: changing them does not recompile (docs/design.md 2)."""
+class Hypers(NamedTuple):
+    """The run's traced values, per stage (docs/design.md 2): each stage config's ``Hyper`` (``jaxal.rules.split``).
+    MCE's ``epsilon`` is REIRL's (``reirl.epsilon``): the batch sets it from ``reirl``."""
 
-    sigma_grid: Any  # [n_sigma]
-    lambda_grid: Any  # [n_lambda]
-    gamma: Any  # []
-    epsilon: Any  # []
-    step_size: Any  # []
-    scale_grid: Any = None  # [n_scale] per-dimension scales of the per-dimension LSCDE search
-    mce_learning_rate: Any = None  # [] MCE IRL's step (irl.mce_learning_rate)
+    lscde: LSCDEHyper  # sigma_grid [n_sigma], lambda_grid [n_lambda], scale_grid [n_scale]
+    reirl: REIRLHyper  # epsilon [], step_size [], gamma [] (the run's discount)
+    irl: MCEHyper  # learning_rate [] (irl.mce_learning_rate)
 
 
-def dynamic(settings: Settings, dtype=np.float32) -> Dynamic:
-    """The Dynamic pytree of a run (NumPy arrays; the caller moves them to the device)."""
-    return Dynamic(
-        sigma_grid=np.asarray(settings.lscde.sigma_grid, dtype),
-        lambda_grid=np.asarray(settings.lscde.lambda_grid, dtype),
-        gamma=np.asarray(settings.reirl.gamma, dtype),
-        epsilon=np.asarray(settings.reirl.epsilon, dtype),
-        step_size=np.asarray(settings.reirl.step_size, dtype),
-        scale_grid=np.asarray(settings.lscde.scale_grid, dtype),
-        mce_learning_rate=np.asarray(settings.irl.mce_learning_rate, dtype),
-    )
+def hypers(settings: Settings, dtype=np.float32) -> Hypers:
+    """The run's traced values as NumPy arrays of ``dtype`` (the caller moves them to the device)."""
+    return Hypers(*(rules.hyper_part(getattr(settings, name), dtype) for name in Hypers._fields))
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -37,9 +37,10 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxal import progress
-from jaxal.config import ConfigError, Dynamic, Settings
-from jaxal.core import defaults, features, lscde, mce, pipeline, reirl
+from jaxal import progress, rules
+from jaxal.config import ConfigError, Hypers, Settings
+from jaxal.core import defaults, features, lscde, pipeline
+from jaxal.core import methods as method_table
 from jaxal.core.keys import RepetitionKeys, repetition_keys, repetition_subkeys  # noqa: F401  (re-exported)
 from jaxal.core.pipeline import mean_features
 from jaxal.domains.base import LEARNED_OUTPUTS, Domain
@@ -68,22 +69,6 @@ def sweep_values(s: Settings) -> tuple[int, ...]:
     return tuple(s.experiment.sweep.n_paired) if s.experiment.sweep.n_paired else (s.domain.n_paired,)
 
 
-def stage_settings(s: Settings, n_max: int) -> tuple[lscde.LSCDEStatic, reirl.REIRLStatic]:
-    """The static settings of the LSCDE and REIRL stages for paired sample sets of at most ``n_max``."""
-    lc, rc = s.lscde, s.reirl
-    lscde_static = lscde.LSCDEStatic(
-        n_folds=lc.n_folds,
-        fold_size=-(-n_max // lc.n_folds),
-        standardize=lc.standardize,
-        mask_heldout_centres=lc.cv_mask_heldout_centres,
-        score=lc.score,
-        per_dim_passes=lc.per_dim_passes,
-    )
-    reirl_static = reirl.REIRLStatic(rc.n_iters, rc.max_backtracks, rc.ladder_chunk, rc.tol, rc.direction_tol,
-                                     rc.window, rc.accelerate, rc.until_converged)
-    return lscde_static, reirl_static
-
-
 def row_labels(s: Settings) -> tuple[str, ...]:
     """The names of the batch's method rows: every method of ``experiment.methods`` once per reward estimator of
     ``irl.solvers``, solver-major (REIRL's rows carry the method's own name, MCE's ``<method> [MCE]``)."""
@@ -95,12 +80,6 @@ def row_methods(s: Settings) -> tuple[str, ...]:
     return tuple(m for _ in s.irl.solvers for m in s.experiment.methods)
 
 
-def mce_settings(s: Settings, horizon: int) -> mce.MCEStatic:
-    """The static settings of MCE IRL for trajectories of ``horizon`` states."""
-    i = s.irl
-    return mce.MCEStatic(horizon, i.mce_n_iters, i.mce_tol, i.mce_optimizer, i.mce_penalty, i.mce_direction_tol)
-
-
 def check_solvers(domain: Domain, s: Settings) -> None:
     """MCE IRL needs the learner's tabular model: a ConfigError for a domain without one."""
     if "mce" in s.irl.solvers and domain.tabular_model is None:
@@ -108,7 +87,7 @@ def check_solvers(domain: Domain, s: Settings) -> None:
                           f"reirl only: domain {domain.name} has no tabular model for MCE IRL (Domain.tabular_model)")
 
 
-def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], dict]:
+def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Hypers, jax.Array], dict]:
     """Algorithm 1 for one repetition over all conditions, methods and sweep points (no repetition axis): the
     stages of ``jaxal.core.pipeline``, vmapped over the conditions, methods and sweep points."""
     methods = s.experiment.methods
@@ -117,29 +96,30 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
     sweep = sweep_values(s)
     n_max = max(sweep)
     n_kernels = min(s.lscde.n_kernels, n_max)
-    lscde_static, reirl_static = stage_settings(s, n_max)
+    lscde_static = rules.static_part(s.lscde, fold_size=lscde.fold_size(n_max, s.lscde.n_folds))
+    reirl_static = rules.static_part(s.reirl)
     bandwidth, expectation = s.lscde.bandwidth, s.mapping.expectation
     # The per-dimension search runs where a method uses it.
-    per_dim = bandwidth == "per_dim" or "Proposed (per-dim)" in methods
+    per_dim = bandwidth == "per_dim" or method_table.uses(methods, bandwidth="per_dim")
     check_solvers(domain, s)
     solvers = s.irl.solvers
 
-    def one_repetition(params, dyn: Dynamic, key: jax.Array) -> dict:
+    def one_repetition(params, dyn: Hypers, key: jax.Array) -> dict:
         k_pairs, k_centres, k_samples, k_demos, k_base = repetition_subkeys(key)
         x, y = domain.paired_samples(params, k_pairs, n_max)
-        F = domain.trajectory_features(params, domain.reirl_samples(params, k_samples), dyn.gamma)
+        gamma = dyn.reirl.gamma
+        F = domain.trajectory_features(params, domain.reirl_samples(params, k_samples), gamma)
         conditions = jnp.arange(n_conditions)
         k_opt, k_rand = jax.random.split(k_base)
         n_psi = features.n_features(feats.kind, feats.fmap, y.shape[-1])
-        lscde_hyper = lscde.LSCDEHyper(dyn.sigma_grid, dyn.lambda_grid, dyn.scale_grid)
-        reirl_hyper = reirl.REIRLHyper(dyn.epsilon, dyn.step_size)
+        lscde_hyper, reirl_hyper = dyn.lscde, dyn.reirl
 
         def baseline(k, c, kind_):
             # Only for the baselines that are run (None otherwise), so a domain need not offer the others.
-            if kind_.capitalize() not in methods:
+            if not method_table.uses(methods, baseline=kind_):
                 return None
             obs = domain.agent_demos(params, k, c, kind_)
-            return mean_features(domain.trajectory_features(params, obs, dyn.gamma), n_psi)
+            return mean_features(domain.trajectory_features(params, obs, gamma), n_psi)
 
         def demos(c):
             # The same keys for every condition: the start states are paired across goals.
@@ -159,7 +139,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
 
             def method_features(x_demo, f_opt_c, f_rand_c):
                 base = pipeline.Baselines(f_opt_c, f_rand_c)
-                rows = [pipeline.method_feature_expectation(m, maps, feats, x_demo, dyn.gamma, base, expectation,
+                rows = [pipeline.method_feature_expectation(m, maps, feats, x_demo, gamma, base, expectation,
                                                             bandwidth) for m in methods]
                 return jnp.stack([f for f, _ in rows]), jnp.stack([fb for _, fb in rows])
 
@@ -174,7 +154,7 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
             stage = jax.tree.map(lambda *xs: stack(list(xs)), *[pipeline.reward_diagnostics(r) for r in results])
 
             def evaluate(c, theta, theta_half):
-                return domain.evaluate(params, c, theta, theta_half, dyn.gamma)
+                return domain.evaluate(params, c, theta, theta_half, gamma)
 
             per_method = jax.vmap(evaluate, in_axes=(None, 0, 0))
             out = jax.vmap(per_method)(conditions, theta, theta_half)
@@ -187,14 +167,14 @@ def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.
                     return pipeline.estimate_reward(f, F, reirl_hyper, reirl_static)
             else:
                 model, horizon = domain.tabular_model(params)
-                lr = dyn.mce_learning_rate if dyn.mce_learning_rate is not None else s.irl.mce_learning_rate
-                mce_hyper = mce.MCEHyper(dyn.epsilon, jnp.asarray(lr, f_hat.dtype))
-                mce_static = mce_settings(s, horizon)
+                mce_hyper = dyn.irl._replace(epsilon=dyn.reirl.epsilon,
+                                             learning_rate=jnp.asarray(dyn.irl.learning_rate, f_hat.dtype))
+                mce_static = rules.static_part(s.irl, horizon=horizon)
 
                 def solve(f):
-                    return pipeline.estimate_reward_mce(f, model, dyn.gamma, mce_hyper, mce_static)
+                    return pipeline.estimate_reward_mce(f, model, gamma, mce_hyper, mce_static)
             # Conditions innermost: REIRL's batching rule folds that axis into one loop (a method's conditions
-            # stop at similar iterations) and loops over the methods (reirl.BATCH_LAYOUT, docs/design.md 3.3).
+            # stop at similar iterations) and loops over the methods (reirl.batch_layout, docs/design.md 3.3).
             return jax.vmap(jax.vmap(solve), in_axes=1, out_axes=1)(f_hat)
 
         return jax.vmap(one_sweep_point)(jnp.asarray(sweep, jnp.int32))
@@ -310,8 +290,9 @@ def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> Callabl
     """``jit(map_repetitions(one_repetition))`` (or ``jit(vmap(...))`` with ``experiment.repetitions=vmap``) over a
     chunk of repetition keys (``run_batch`` calls it once per chunk).
 
-    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
-    values are replicated. The number of keys must then be a multiple of the mesh size (``run_batch`` pads).
+    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the traced
+    values (``Hypers``) are replicated. The number of keys must then be a multiple of the mesh size (``run_batch``
+    pads).
     """
     one = make_repetition(domain, s)
 
@@ -375,7 +356,7 @@ def _compile(domain: Domain, s: Settings, plan: _Plan, params, dyn, place):
     return make_batch(domain, s, plan.mesh).lower(params, dyn, place(plan.keys[:plan.size])).compile()
 
 
-# Batches compiled ahead of their run (``compile_ahead``), by (settings, shapes and dtypes of the Dynamic values).
+# Batches compiled ahead of their run (``compile_ahead``), by (settings, shapes and dtypes of the traced values).
 _AHEAD: dict = {}
 _AHEAD_LOCK = threading.Lock()
 # Set once the batch running in the foreground is compiled (``run_batch``) or has given up (``release_ahead``):
@@ -383,7 +364,7 @@ _AHEAD_LOCK = threading.Lock()
 _FOREGROUND_COMPILED = threading.Event()
 
 
-def compile_ahead(build: Callable[[], Domain], s: Settings, dyn: Dynamic) -> None:
+def compile_ahead(build: Callable[[], Domain], s: Settings, dyn: Hypers) -> None:
     """Build the domain (``build()``) and compile the batch ``run_batch`` will run for ``s``, in a background
     thread, for a later call.
 
@@ -433,11 +414,11 @@ def release_ahead() -> None:
     _FOREGROUND_COMPILED.set()
 
 
-def _dyn_signature(dyn: Dynamic) -> tuple:
+def _dyn_signature(dyn: Hypers) -> tuple:
     return tuple((np.shape(v), np.result_type(v).str) for v in jax.tree.leaves(dyn))
 
 
-def _take_ahead(s: Settings, dyn: Dynamic):
+def _take_ahead(s: Settings, dyn: Hypers):
     with _AHEAD_LOCK:
         entry = _AHEAD.pop((s, _dyn_signature(dyn)), None)
     if entry is None:
@@ -455,7 +436,7 @@ class CompiledBatch(NamedTuple):
     mode: str  # sharding_mode
 
 
-def compile_batch(domain: Domain, s: Settings, dyn: Dynamic) -> CompiledBatch:
+def compile_batch(domain: Domain, s: Settings, dyn: Hypers) -> CompiledBatch:
     """Compile the whole experiment once for a chunk of repetitions, or take the program ``compile_ahead``
     compiled for these settings; ``run()`` then calls it once per chunk (``progress.run_in_chunks``) and may be
     called again (the bench times it)."""
@@ -479,7 +460,7 @@ def compile_batch(domain: Domain, s: Settings, dyn: Dynamic) -> CompiledBatch:
     return CompiledBatch(run, compile_s, plan.n_devices, plan.mode)
 
 
-def run_batch(domain: Domain, s: Settings, dyn: Dynamic) -> BatchResult:
+def run_batch(domain: Domain, s: Settings, dyn: Hypers) -> BatchResult:
     """``compile_batch``, then its run, with the outputs in the results' layout; compile and run times apart."""
     batch = compile_batch(domain, s, dyn)
     t1 = time.perf_counter()

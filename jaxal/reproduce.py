@@ -178,7 +178,7 @@ def compile_next(part: Part, quick: bool, extra: list[str]) -> None:
         jax.devices()  # the backends start here, in the main thread, before the background compile
     except Exception:  # noqa: BLE001 - the part meets the same error when it runs, and reports it
         return
-    experiment.compile_ahead(lambda: module.build(settings), settings, config.dynamic(settings))
+    experiment.compile_ahead(lambda: module.build(settings), settings, config.hypers(settings))
 
 
 def run_part(part: Part, out_dir: str, quick: bool, extra: list[str]) -> dict:

@@ -5,7 +5,12 @@ raises ``ConfigError(key, value, allowed)`` for the first rule a value breaks, i
 in the order its rules are declared. Rules that relate several fields (n_folds <= n_paired, goals on the grid)
 are not field rules: each config section keeps them in one explicit function.
 
-Imports nothing heavy (NumPy, no JAX): ``config.load`` checks the sections' rules before any domain is imported.
+A field also says where it goes in its stage's kernel (``split``): a static setting (a jit static argument: it
+sets shapes, loop lengths or the program; changing it recompiles) or a traced one (``traced=True``: an array
+argument, batchable, changing it does not recompile), as rejax marks ``pytree_node``.
+
+Imports nothing heavy (NumPy, no JAX): ``config.load`` checks the sections' rules before any domain is imported,
+and the stages' configs (``jaxal.core.*_config``) declare their fields with it.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-RULES = "rules"  # the dataclass field metadata key
+RULES = "rules"  # the dataclass field metadata keys: the rules, traced or static, the kernel's name of the field
+TRACED = "traced"
+KERNEL = "kernel"
 
 
 class Rule(NamedTuple):
@@ -50,9 +57,16 @@ class Rule(NamedTuple):
         return shown, self.allowed
 
 
-def field(default: Any = dataclasses.MISSING, *rules: Rule, default_factory: Any = dataclasses.MISSING):
-    """A dataclass field with its rules (``dataclasses.field`` with the rules in its metadata)."""
-    return dataclasses.field(default=default, default_factory=default_factory, metadata={RULES: tuple(rules)})
+def field(default: Any = dataclasses.MISSING, *rules: Rule, default_factory: Any = dataclasses.MISSING,
+          traced: bool = False, kernel: str | bool = True):
+    """A dataclass field with its rules (``dataclasses.field`` with the rules in its metadata).
+
+    traced: the kernel takes it as an array (its ``Hyper``), not as a static setting (its ``Static``).
+    kernel: the kernel's name for it where that differs from the config key (``irl.mce_tol`` is MCE's ``tol``);
+      False where the kernel does not take it (the stage's caller reads it from the config, e.g. ``irl.solvers``).
+    """
+    return dataclasses.field(default=default, default_factory=default_factory,
+                             metadata={RULES: tuple(rules), TRACED: traced, KERNEL: kernel})
 
 
 def field_rules(f: dataclasses.Field) -> tuple[Rule, ...]:
@@ -74,7 +88,7 @@ def declared(cls, prefix: str) -> dict[str, tuple[Rule, ...]]:
 
 def check_fields(obj: Any, prefix: str) -> None:
     """Raise ``ConfigError`` for the first declared rule a field of dataclass instance ``obj`` breaks."""
-    from jaxal.config import ConfigError
+    from jaxal.errors import ConfigError
 
     for f in dataclasses.fields(obj):
         value, key = getattr(obj, f.name), f"{prefix}.{f.name}"
@@ -84,6 +98,37 @@ def check_fields(obj: Any, prefix: str) -> None:
             problem = rule.error(value)
             if problem is not None:
                 raise ConfigError(key, problem[0], problem[1])
+
+
+# ---------------------------------------------------------------------------------------------------------
+# A stage config -> its kernel's Static and Hyper
+
+
+def _kernel_fields(cfg: Any, traced: bool) -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(cfg):
+        name = f.metadata.get(KERNEL, True)
+        if name is False or bool(f.metadata.get(TRACED, False)) != traced:
+            continue
+        out[f.name if name is True else name] = getattr(cfg, f.name)
+    return out
+
+
+def static_part(cfg: Any, **data: Any) -> Any:
+    """The kernel's ``Static`` (``type(cfg).Static``) from the config's static fields and ``data``: the static values
+    that depend on the data (LSCDE's ``fold_size``, MCE's ``horizon``)."""
+    return type(cfg).Static(**_kernel_fields(cfg, traced=False), **data)
+
+
+def hyper_part(cfg: Any, dtype: Any = np.float32) -> Any:
+    """The kernel's ``Hyper`` (``type(cfg).Hyper``): each traced field as a NumPy array of ``dtype`` (a list as a
+    1-D array; the caller moves them to the device)."""
+    return type(cfg).Hyper(**{k: np.asarray(v, dtype) for k, v in _kernel_fields(cfg, traced=True).items()})
+
+
+def split(cfg: Any, dtype: Any = np.float32, **data: Any) -> tuple[Any, Any]:
+    """(Static, Hyper) of a stage config: ``static_part(cfg, **data)``, ``hyper_part(cfg, dtype)``."""
+    return static_part(cfg, **data), hyper_part(cfg, dtype)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -112,3 +157,13 @@ def non_empty(allowed: str, skip_none: bool = False) -> Rule:
 
 def no_repeats(allowed: str = "no repeats", skip_none: bool = False) -> Rule:
     return Rule(lambda v: len(set(v)) == len(v), allowed, skip_none=skip_none)
+
+
+def tolerance(allowed: str = "a tolerance in (0, 1]") -> Rule:
+    """A relative tolerance in (0, 1]."""
+    return Rule(lambda v: real_in(v, 0.0, 1.0) and v > 0, allowed)
+
+
+def positive_real(hi: float, allowed: str) -> Rule:
+    """A finite real in (0, hi]."""
+    return Rule(lambda v: real_in(v, 0.0, hi) and v > 0, allowed)

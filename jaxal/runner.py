@@ -260,7 +260,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
     build_s = time.perf_counter() - t
     dtype = np.float64 if settings.experiment.x64 else np.float32
     stage(f"built in {build_s:.2f} s; compiling and running the batch")
-    res = experiment.run_batch(domain, settings, config.dynamic(settings, dtype))
+    res = experiment.run_batch(domain, settings, config.hypers(settings, dtype))
     stage(f"batch {res.batch_shape} [conditions, methods, sweep, reps]: compile {res.compile_s:.2f} s, "
           f"run {res.run_s:.2f} s")
     stage(convergence_line(convergence(res.metrics)))

@@ -70,7 +70,7 @@ def run(part: str, variant: str, out: str) -> None:
         jax.config.update("jax_enable_x64", True)
     domain = registry.get(s.domain.name).build(s)
     t = time.perf_counter()
-    res = experiment.run_batch(domain, s, config.dynamic(s, np.float64 if s.experiment.x64 else np.float32))
+    res = experiment.run_batch(domain, s, config.hypers(s, np.float64 if s.experiment.x64 else np.float32))
     wall = time.perf_counter() - t
     print(f"{part} {variant}: compile {res.compile_s:.1f} s, run {res.run_s:.1f} s (wall {wall:.1f} s), "
           f"load {os.getloadavg()[0]:.1f}", flush=True)

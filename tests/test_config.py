@@ -33,10 +33,10 @@ def test_config__every_experiment_composes_with_the_grid(experiment):
     assert settings.experiment.name in ("tables", experiment)
 
 
-def test_config__dynamic_holds_the_traced_values():
+def test_config__hypers_hold_the_traced_values():
     s = config.load(tiny_grid_dict())
-    dyn = config.dynamic(s)
-    assert dyn.sigma_grid.shape == (3,) and float(dyn.gamma) == pytest.approx(0.98)
+    dyn = config.hypers(s)
+    assert dyn.lscde.sigma_grid.shape == (3,) and float(dyn.reirl.gamma) == pytest.approx(0.98)
 
 
 @pytest.mark.parametrize(

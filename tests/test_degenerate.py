@@ -94,7 +94,7 @@ def _run(degenerate, monkeypatch, tmp_path, flags=None, **dynamic):
     s0, dom, fn = degenerate
     s = config.load(tiny_grid_dict(**dynamic))
     # Only Dynamic values may differ from the compiled batch's settings.
-    assert config.dynamic(s).sigma_grid.shape == config.dynamic(s0).sigma_grid.shape
+    assert config.hypers(s).lscde.sigma_grid.shape == config.hypers(s0).lscde.sigma_grid.shape
     assert s.domain == s0.domain and s.reirl == s0.reirl and s.experiment == s0.experiment
     seen = {}
     run_batch = experiment.run_batch

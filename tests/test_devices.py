@@ -37,7 +37,7 @@ out, results = {}, {}
 for devices in ("1", "2"):
     cfg = tiny_grid_dict(**SHARDED, **{"experiment.devices": devices})
     s = config.load(cfg)
-    res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    res = experiment.run_batch(grid3d2d.build(s), s, config.hypers(s))
     results[devices] = res
     out[devices] = {"n_devices": res.n_devices, "sharding": res.sharding, "shape": list(res.batch_shape)}
 ref, res = results["1"], results["2"]

@@ -58,7 +58,7 @@ def engine():
                                           "reirl.n_iters": ENGINE_ITERS, "reirl.tol": ENGINE_TOL,
                                           "reirl.direction_tol": ENGINE_TOL, "vi.n_sweeps": VI_SWEEPS}))
         dom = grid3d2d.build(s)
-        res = experiment.run_batch(dom, s, config.dynamic(s, np.float64))
+        res = experiment.run_batch(dom, s, config.hypers(s, np.float64))
         k = experiment.repetition_subkeys(experiment.repetition_keys(s.experiment.seed, 1)[0])
         p = dom.params
         n = s.domain.n_paired

@@ -34,7 +34,7 @@ def arms():
                          "vi": {"n_sweeps": VI_SWEEPS},
                          "experiment": {"n_reps": N_REPS, "x64": True, "figures": False}})
         dom = L.build(s)
-        res = experiment.run_batch(dom, s, config.dynamic(s, np.float64))
+        res = experiment.run_batch(dom, s, config.hypers(s, np.float64))
         keys = experiment.repetition_keys(s.experiment.seed, N_REPS)
         k = experiment.repetition_subkeys(keys[0])
         n = s.domain.n_paired

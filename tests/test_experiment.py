@@ -1,4 +1,4 @@
-"""The batch equals a Python loop over repetitions; Dynamic hyperparameters do not retrace."""
+"""The batch equals a Python loop over repetitions; traced hyperparameters (config.Hypers) do not retrace."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def tiny():
 @pytest.fixture(scope="module")
 def tiny_result(tiny):
     s, dom = tiny
-    return experiment.run_batch(dom, s, config.dynamic(s))
+    return experiment.run_batch(dom, s, config.hypers(s))
 
 
 def _assert_same_repetitions(a: experiment.BatchResult, b: experiment.BatchResult, reps_a, reps_b) -> None:
@@ -48,7 +48,7 @@ def test_experiment__a_repetition_does_not_depend_on_its_place_in_a_chunk(tiny):
     elements in another loop tail when the repetitions are vmapped."""
     s, dom = tiny
     fn = experiment.make_batch(dom, s)
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     keys = experiment.repetition_keys(s.experiment.seed, 3)
     mixed = jax.device_get(fn(dom.params, dyn, keys))
     copies = jax.device_get(fn(dom.params, dyn, keys[np.array([1, 1, 1])]))
@@ -66,7 +66,7 @@ def test_experiment__chunking_and_n_reps_do_not_change_a_repetitions_numbers(tin
                             ({"experiment.n_reps": 5}, [0, 1, 2]), ({"experiment.n_reps": 5, "experiment.max_batch": 3},
                                                                    [0, 1, 2])):
         s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, **overrides}))
-        other = experiment.run_batch(dom, s2, config.dynamic(s2))
+        other = experiment.run_batch(dom, s2, config.hypers(s2))
         _assert_same_repetitions(tiny_result, other, [0, 1, 2], reps)
     # Each repetition is its own: the Random baseline's rewards differ between repetitions.
     rand = s.experiment.methods.index("Random")
@@ -80,7 +80,7 @@ def test_experiment__vmapped_repetitions_give_the_looped_results_by_direction(ti
     tolerance (``tests.conftest.direction_tolerance``)."""
     s, dom = tiny
     s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.repetitions": "vmap"}))
-    other = experiment.run_batch(dom, s2, config.dynamic(s2))
+    other = experiment.run_batch(dom, s2, config.hypers(s2))
     for name in ("policy_loss_1e-2", "terminal_x", "terminal_y", "constant_reward", "lscde_fallbacks"):
         np.testing.assert_allclose(other.metrics[name], tiny_result.metrics[name], rtol=1e-5, atol=1e-6,
                                    err_msg=name)
@@ -96,11 +96,12 @@ def test_experiment__dynamic_change_does_not_retrace(tiny):
     counted = chex.assert_max_traces(one, n=1)
     fn = jax.jit(counted)
     key = experiment.repetition_keys(0, 1)[0]
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     jax.block_until_ready(fn(dom.params, dyn, key))
     changed = dyn._replace(
-        sigma_grid=dyn.sigma_grid * 1.5, lambda_grid=dyn.lambda_grid * 0.5, gamma=jnp.asarray(0.9, jnp.float32),
-        epsilon=jnp.asarray(0.1, jnp.float32), step_size=jnp.asarray(0.5, jnp.float32),
+        lscde=dyn.lscde._replace(sigma_grid=dyn.lscde.sigma_grid * 1.5, lambda_grid=dyn.lscde.lambda_grid * 0.5),
+        reirl=dyn.reirl._replace(gamma=jnp.asarray(0.9, jnp.float32), epsilon=jnp.asarray(0.1, jnp.float32),
+                                 step_size=jnp.asarray(0.5, jnp.float32)),
     )
     jax.block_until_ready(fn(dom.params, changed, key))  # a second trace would raise
 
@@ -108,7 +109,7 @@ def test_experiment__dynamic_change_does_not_retrace(tiny):
 def test_experiment__same_seed_same_numbers_and_seeds_differ(tiny, tiny_result):
     s, dom = tiny
     fn = experiment.make_batch(dom, s)
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     out_a, _, theta_a = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed, 3))
     out_b, _, theta_b = fn(dom.params, dyn, experiment.repetition_keys(s.experiment.seed, 3))
     for name in out_a:
@@ -148,7 +149,7 @@ def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkey
     out = {}
     for level in ("default", "1"):
         monkeypatch.setenv(experiment.CPU_OPT_LEVEL_ENV, level)
-        out[level] = experiment.run_batch(dom, s, config.dynamic(s))
+        out[level] = experiment.run_batch(dom, s, config.hypers(s))
     # Where a rounding difference moves an instance across a stopping threshold, the iterations used and the last
     # residual differ (not the results): those diagnostics are held to what a valid stop is at either level, the
     # residual to the other level's within its tolerance scale.
@@ -240,11 +241,11 @@ def test_experiment__a_batch_compiled_ahead_is_the_one_run(tiny, tiny_result, mo
         return grid3d2d.build(s)
 
     monkeypatch.setattr(experiment, "_compile", counting)
-    experiment.compile_ahead(build, s, config.dynamic(s))
+    experiment.compile_ahead(build, s, config.hypers(s))
     time.sleep(0.3)
     assert built == []  # it waits until the batch running in the foreground has compiled
     experiment.release_ahead()
-    res = experiment.run_batch(dom, s, config.dynamic(s))
+    res = experiment.run_batch(dom, s, config.hypers(s))
     assert built == [True] and compiles == ["jaxal-compile-ahead"]  # the run compiled nothing itself
     assert set(res.metrics) == set(tiny_result.metrics)
     for k, v in tiny_result.metrics.items():
@@ -265,16 +266,16 @@ def test_experiment__a_failed_compile_ahead_leaves_the_compile_to_the_run(tiny, 
         raise RuntimeError("boom")
 
     monkeypatch.setattr(experiment, "_compile", counting)
-    experiment.compile_ahead(broken_build, s, config.dynamic(s))
+    experiment.compile_ahead(broken_build, s, config.hypers(s))
     experiment.release_ahead()
-    res = experiment.run_batch(dom, s, config.dynamic(s))
+    res = experiment.run_batch(dom, s, config.hypers(s))
     assert compiles == [threading.current_thread().name]
     np.testing.assert_array_equal(res.theta, tiny_result.theta)
     # ahead for other settings: not taken by this run
     other = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "reirl.n_iters": 7}))
-    experiment.compile_ahead(lambda: grid3d2d.build(other), other, config.dynamic(other))
+    experiment.compile_ahead(lambda: grid3d2d.build(other), other, config.hypers(other))
     experiment.release_ahead()
-    experiment.run_batch(dom, s, config.dynamic(s))
+    experiment.run_batch(dom, s, config.hypers(s))
     assert compiles.count(threading.current_thread().name) == 2
-    assert experiment._take_ahead(other, config.dynamic(other)) is not None  # still there for its own run
+    assert experiment._take_ahead(other, config.hypers(other)) is not None  # still there for its own run
     experiment.finish_ahead()

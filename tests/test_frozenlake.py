@@ -33,7 +33,7 @@ def tiny_lake_dict(**overrides) -> dict:
 def batch():
     s = config.load(tiny_lake_dict())
     dom = registry.get("frozenlake").build(s)
-    return s, dom, experiment.run_batch(dom, s, config.dynamic(s))
+    return s, dom, experiment.run_batch(dom, s, config.hypers(s))
 
 
 def test_frozenlake__is_registered_and_its_yaml_loads():

@@ -18,15 +18,17 @@ from tests.conftest import REPO
 # Module name prefix -> layer (the longest matching prefix wins); a module may import its own layer or below.
 LAYERS = {
     "jaxal.core": 0,
+    # The field rules and ConfigError import nothing heavy: the stages' configs in jaxal.core declare their
+    # fields with them.
+    "jaxal.rules": 0,
+    "jaxal.errors": 0,
     "jaxal.io": 1,
     "jaxal.paths": 1,
     "jaxal.version": 1,
-    "jaxal.errors": 1,  # ConfigError, raised by every layer above
     "jaxal.paper": 1,  # the paper's values and the verdict rule (imports nothing of jaxal): the domains' tables
     "jaxal.figures": 1,  # saving a figure and checking its text does not overlap (imports nothing of jaxal)
     "jaxal.progress": 1,  # chunked batches with a progress callback (imports nothing of jaxal)
     "jaxal.config": 2,
-    "jaxal.rules": 2,
     "jaxal.registry": 2,
     "jaxal.domains.base": 2,
     "jaxal.gym": 2,  # gymnasium models as tabular MDPs: below the domains, which read them

@@ -257,7 +257,7 @@ def pipeline(policy: str):
         "experiment": {"n_reps": PIPE_TRIALS, "seed": 0, "methods": ["Proposed"]},
     })
     domain = mp.build(s)
-    res = experiment.run_batch(domain, s, config.dynamic(s, np.float32))
+    res = experiment.run_batch(domain, s, config.hypers(s, np.float32))
     out = mp.run_dpg(domain.params, s, np.asarray(res.theta[0, :, 0]), ["Proposed"], stage=lambda _: None)
     per_trial, _ = mp.dpg_metrics(out, s)
     return {k: v[0] for k, v in per_trial.items()}

@@ -223,7 +223,7 @@ def both_solvers():
     for solvers in (["reirl"], ["reirl", "mce"]):
         s = config.load(tiny_grid_dict(**{"experiment.methods": methods, "irl.solvers": solvers}))
         dom = grid3d2d.build(s)
-        out[tuple(solvers)] = (s, dom, experiment.run_batch(dom, s, config.dynamic(s)))
+        out[tuple(solvers)] = (s, dom, experiment.run_batch(dom, s, config.hypers(s)))
     return out
 
 

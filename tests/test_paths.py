@@ -34,7 +34,7 @@ results = {}
 for devices in ("1", "2"):
     s = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.methods": ["Proposed", "Random"],
                                       "domain.goals": [[4, 4, 1]], "experiment.devices": devices}))
-    results[devices] = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    results[devices] = experiment.run_batch(grid3d2d.build(s), s, config.hypers(s))
 one, two = results["1"], results["2"]
 print("RESULT " + json.dumps({
     "sharding": two.sharding, "n_devices": two.n_devices,
@@ -83,7 +83,7 @@ def sweep_run(tmp_path_factory):
     results = json.loads((run_dir / "results.json").read_text())
     s = config.load(tiny_grid_dict(**{"experiment.name": "table3", "experiment.methods": METHODS,
                                       "experiment.sweep": {"n_paired": SWEEP}, "reirl.n_iters": 1}))
-    res = experiment.run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    res = experiment.run_batch(grid3d2d.build(s), s, config.hypers(s))
     return results, res, run_dir
 
 

@@ -85,9 +85,9 @@ def test_pipeline__estimate_reward_is_reirl_with_grouped_settings():
 
 
 def test_defaults__one_set_shared_by_config_api_and_core():
-    assert jaxal.DEFAULT_SIGMA_GRID == config.LSCDESettings().sigma_grid == defaults.SIGMA_GRID
-    assert jaxal.DEFAULT_LAMBDA_GRID == config.LSCDESettings().lambda_grid == defaults.LAMBDA_GRID
-    assert jaxal.DEFAULT_SCALE_GRID == config.LSCDESettings().scale_grid == defaults.SCALE_GRID
+    assert jaxal.DEFAULT_SIGMA_GRID == config.LSCDEConfig().sigma_grid == defaults.SIGMA_GRID
+    assert jaxal.DEFAULT_LAMBDA_GRID == config.LSCDEConfig().lambda_grid == defaults.LAMBDA_GRID
+    assert jaxal.DEFAULT_SCALE_GRID == config.LSCDEConfig().scale_grid == defaults.SCALE_GRID
     assert config.METHODS is pipeline.METHODS is defaults.METHODS
     assert config.ExperimentSettings().methods == defaults.METHODS
     assert config.EXPECTATIONS is mapping.EXPECTATIONS and config.FEATURE_KINDS is features.KINDS

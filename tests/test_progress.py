@@ -55,7 +55,7 @@ def test_progress__the_compiled_batch_holds_no_host_callback():
     s = config.load(tiny_grid_dict())
     dom = grid3d2d.build(s)
     keys = experiment.repetition_keys(0, 2)
-    text = experiment.make_batch(dom, s).lower(dom.params, config.dynamic(s), keys).as_text()
+    text = experiment.make_batch(dom, s).lower(dom.params, config.hypers(s), keys).as_text()
     assert "callback" not in text.lower()
 
 

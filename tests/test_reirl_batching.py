@@ -31,16 +31,15 @@ def _problem(dtype):
 
 @pytest.mark.parametrize("layout", ["fold", "map", "fold_inner", "auto"])
 @pytest.mark.parametrize("visit_counts", [False, True])
-def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout, monkeypatch):
-    monkeypatch.setattr(reirl, "BATCH_LAYOUT", layout)
+def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout):
+    static = reirl.REIRLStatic(400, 12, batch_layout=layout)
     with jax.enable_x64(True):
         Fs, f, counts = _problem(jnp.float64)
         if visit_counts:
             Fs = counts
 
         def rule(F, f_r):
-            return jax.vmap(jax.vmap(lambda fi: reirl.reirl(fi, F, reirl.REIRLHyper(0.05, 1.0),
-                                                            reirl.REIRLStatic(400, 12))))(f_r)
+            return jax.vmap(jax.vmap(lambda fi: reirl.reirl(fi, F, reirl.REIRLHyper(0.05, 1.0), static)))(f_r)
 
         def plain(F, f_r):
             return jax.vmap(jax.vmap(lambda fi: reirl._reirl_single(fi, F, 0.05, 1.0, 400, 12)))(f_r)
@@ -53,7 +52,7 @@ def test_reirl_batching__rule_equals_plain_vmap_in_float64(visit_counts, layout,
         for a, b in zip(ours, theirs, strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-10)
         F1 = jax.tree.map(lambda a: a[1], Fs)
-        single = reirl.reirl(f[1, 0, 1], F1, reirl.REIRLHyper(0.05, 1.0), reirl.REIRLStatic(400, 12))
+        single = reirl.reirl(f[1, 0, 1], F1, reirl.REIRLHyper(0.05, 1.0), static)
         np.testing.assert_allclose(single.theta, ours.theta[1, 0, 1], rtol=1e-10, atol=1e-10)
 
 

@@ -157,8 +157,8 @@ def test_sweep__batch_point_equals_its_own_batch(tiny_sweep):
     that point alone (same keys, nested samples, masked padding): the curve is paired, not noise."""
     s_sweep, dom = tiny_sweep
     s_one = config.load({**TINY, "experiment": {**TINY["experiment"], "sweep": {"n_paired": [8]}}})
-    both = experiment.run_batch(dom, s_sweep, config.dynamic(s_sweep))
-    one = experiment.run_batch(dom, s_one, config.dynamic(s_one))
+    both = experiment.run_batch(dom, s_sweep, config.hypers(s_sweep))
+    one = experiment.run_batch(dom, s_one, config.hypers(s_one))
     assert both.batch_shape == (1, 1, 2, 2) and one.batch_shape == (1, 1, 1, 2)
     for name in ("sigma", "lambda", "n_kernels"):
         np.testing.assert_allclose(both.fit[name][0], one.fit[name][0], rtol=1e-6, err_msg=name)

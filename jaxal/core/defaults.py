@@ -1,13 +1,15 @@
 """The defaults and choice lists of Algorithm 1's stages, defined once (no JAX import, so the config reads them
 at start-up without starting JAX).
 
-The config (``jaxal.config``), the public API (``jaxal.api``) and the stages themselves (``lscde``, ``mapping``,
-``features``, ``pipeline``) all read these.
+The stages' configs (``lscde_config``, ``reirl_config``, ``irl_config``, ``vi_config``), the public API and the
+stages themselves (``lscde``, ``mapping``, ``features``, ``pipeline``) all read these.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from jaxal.core import methods
 
 # The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in.
 SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
@@ -16,10 +18,8 @@ LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
 # (the top: "off", a factor above 0.99 over 14 shared widths).
 SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))
 
-# The methods of the paper's tables (sec. IV-C), in their row order: Algorithm 1 (eq. 7 as written, with the
-# closed-form density expectation, with per-dimension widths), the linear-regression mapping, and the two
-# agent-space baselines.
-METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)", "LinearRegression", "Optimal", "Random")
+# The methods of the paper's tables (sec. IV-C), in their row order (``jaxal.core.methods``).
+METHODS = methods.NAMES
 EXPECTATIONS = ("mean", "density")  # psi_hat(x): psi(E[y|x]) (eq. 7) or E_{p(y|x)} psi(y) (docs/design.md 3.2)
 FEATURE_KINDS = ("onehot", "identity", "rbf")  # reward features psi (docs/design.md 3.2)
 LSCDE_SCORES = ("nll", "squared")  # held-out score of the cross-validation
@@ -29,3 +29,9 @@ SOLVER_SUFFIX = {"reirl": "", "mce": " [MCE]"}  # what a solver's rows add to th
 MCE_OPTIMIZERS = ("fista", "sgd", "adam")
 MCE_PENALTIES = ("l1", "l2", "none")
 SCALE_RANGE = (1e-6, 1e6)  # per-dimension multiples of sigma; the widths stay in the sigma range (clipped)
+# Ranges of the user-set reals that become float32 arrays (docs/reference.md, "Bad input"): beyond them the
+# kernels are already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value
+# itself is not representable in float32.
+SIGMA_RANGE = (1e-6, 1e6)
+LAMBDA_RANGE = (1e-12, 1e12)
+FLOAT32_SAFE = 1e30  # the largest step size or margin accepted (float32 overflows at 3.4e38)

@@ -17,13 +17,13 @@ the same cross-validation. A scalar ``sigma`` is computed exactly as before (eq.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from jaxal.core import defaults
+from jaxal.core.lscde_config import LSCDEConfig, LSCDEHyper, LSCDEStatic, fold_size  # noqa: F401
 
 # The reference code's density floor (MATLAB eps), a fixed constant so float32 and float64 choose alike.
 DENSITY_FLOOR = 2.2e-16
@@ -32,31 +32,6 @@ BANDWIDTHS = defaults.BANDWIDTHS
 # Per-dimension widths s_d sigma* are kept in the range allowed for sigma itself (docs/reference.md, "Bad input":
 # beyond it the kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale grid.
 WIDTH_RANGE = (1e-6, 1e6)
-
-
-@dataclasses.dataclass(frozen=True)
-class LSCDEStatic:
-    """Static settings of the LSCDE fit and its cross-validation (hashable: they set shapes and loop lengths, so
-    they are jit static arguments and changing one recompiles)."""
-
-    n_folds: int = 5  # cross-validation folds
-    # Bound on the samples of any one fold (padding included), or None. Given, each fold's held-out score runs
-    # over its own samples, gathered (n / n_folds of them), instead of over all n samples with weight 0 outside
-    # the fold: the same score, 1/n_folds of the work. Folds by index (i % n_folds, shuffled or not) hold at most
-    # ceil(n / n_folds); a fold larger than ``fold_size`` would lose samples.
-    fold_size: int | None = None
-    standardize: bool = False  # fit on per-dimension standardised features (``mapping``; docs/design.md 3.1)
-    mask_heldout_centres: bool = False  # drop, in each fold, the kernels whose centre is held out
-    score: str = "nll"  # held-out score: one of SCORES
-    per_dim_passes: int = 2  # passes over the dimensions of the per-dimension search (``refine_per_dim``)
-
-
-class LSCDEHyper(NamedTuple):
-    """Traced candidate values of the LSCDE fit (a pytree of arrays: changing them does not recompile)."""
-
-    sigma_grid: jax.Array  # [n_sigma] kernel widths (eq. 5)
-    lambda_grid: jax.Array  # [n_lambda] ridge regularisers
-    scale_grid: jax.Array | None = None  # [n_scale] per-dimension multiples of sigma* (``refine_per_dim`` only)
 
 
 class LSCDEData(NamedTuple):

@@ -19,7 +19,6 @@ f_hat - mu(theta) (Ziebart 2010, eq. 6.9 with discounting; tests/test_mce.py che
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -27,6 +26,7 @@ import jax.numpy as jnp
 import optax
 
 from jaxal.core import defaults
+from jaxal.core.irl_config import IRLConfig, MCEHyper, MCEStatic  # noqa: F401
 
 # Why an instance stopped (``MCEResult.stop_reason``): the indices of REIRL's ``reirl.STOP_REASONS`` (cap,
 # gradient, direction), so the engine counts both estimators' stops alike.
@@ -37,11 +37,11 @@ STOP_DIRECTION = 2
 OPTIMIZERS = defaults.MCE_OPTIMIZERS
 PENALTIES = defaults.MCE_PENALTIES
 
-# Defaults (irl.mce_* keys): measured on the grid in docs/design.md 3.7 and docs/bench.md 4b.
-LEARNING_RATE = 0.3
-TOL = 1e-3
-N_ITERS = 1000
-DIRECTION_TOL = 1e-3  # REIRL's: theta / |theta| moved at most this over WINDOW iterations
+# Defaults (irl.mce_* keys, ``IRLConfig``'s): measured on the grid in docs/design.md 3.7 and docs/bench.md 4b.
+LEARNING_RATE = IRLConfig.mce_learning_rate
+TOL = IRLConfig.mce_tol
+N_ITERS = IRLConfig.mce_n_iters
+DIRECTION_TOL = IRLConfig.mce_direction_tol  # REIRL's: theta / |theta| moved at most this over WINDOW iterations
 WINDOW = 25
 
 
@@ -62,25 +62,6 @@ def deterministic_model(next_state: jax.Array, psi: jax.Array | None, d0: jax.Ar
     if d0 is None:
         d0 = jnp.full((n_states,), 1.0 / n_states, dtype)
     return TabularModel(next_state[:, :, None], jnp.ones(next_state.shape + (1,), dtype), psi, d0)
-
-
-@dataclasses.dataclass(frozen=True)
-class MCEStatic:
-    """Static settings of MCE IRL (hashable jit static arguments: they set loop lengths and the program)."""
-
-    horizon: int  # H, states per trajectory (the horizon of f_hat)
-    n_iters: int = N_ITERS  # cap on the optimiser's iterations
-    tol: float = TOL  # stop: proximal-gradient norm <= tol |f_hat|
-    optimizer: str = "fista"  # one of OPTIMIZERS
-    penalty: str = "l1"  # eps |theta|_1 (REIRL's margin), eps |theta|^2 / 2, or none
-    direction_tol: float = DIRECTION_TOL  # stop: theta / |theta| moved <= this over WINDOW iterations (0: off)
-
-
-class MCEHyper(NamedTuple):
-    """Traced settings of MCE IRL (batchable; changing them does not recompile)."""
-
-    epsilon: jax.Array  # [] penalty weight (REIRL's margin eps for l1)
-    learning_rate: jax.Array  # [] the optimiser's step
 
 
 class MCEResult(NamedTuple):

@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxal.core.vi_config import VIConfig
+
 # Actions whose value is within this relative tolerance of the best are ties (float32 values).
 TIE_RTOL = 1e-5
 
@@ -49,7 +51,7 @@ def bellman_q(next_state: jax.Array, reward: jax.Array, V: jax.Array, gamma: jax
 
 
 # Default relative tolerance of value iteration (vi.tol): stop at max|V_n - V_(n-1)| <= tol max|V_n|.
-VI_TOL = 1e-6
+VI_TOL = VIConfig.tol
 
 
 class VIResult(NamedTuple):

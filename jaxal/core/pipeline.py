@@ -21,11 +21,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxal.core import defaults, features, lscde, mapping, mce, reirl
+from jaxal.core import defaults, features, lscde, mapping, mce, methods, reirl
 
-METHODS = defaults.METHODS
-LSCDE_METHODS = ("Proposed", "Proposed (density)", "Proposed (per-dim)")
-BASELINES = ("Optimal", "Random")
+METHODS = methods.NAMES
 
 
 class Mappings(NamedTuple):
@@ -111,7 +109,8 @@ def method_feature_expectation(
     expectation: str = "mean",
     bandwidth: str = "shared",
 ) -> tuple[jax.Array, jax.Array]:
-    """f_hat for one method of the tables (Algorithm 1, line 4; sec. IV-C): ``METHODS``.
+    """f_hat for one method of the tables (Algorithm 1, line 4; sec. IV-C): ``METHODS``, read from
+    ``jaxal.core.methods.TABLE``.
 
     ``Proposed`` maps the demonstrations through ``proposed_mapping`` in the ``expectation`` mode,
     ``Proposed (density)`` through the same mapping in the density mode, ``Proposed (per-dim)`` through the
@@ -121,20 +120,20 @@ def method_feature_expectation(
     Returns:
       (f_hat [K], fallbacks [] int32), as ``demo_feature_expectation``.
     """
-    if method in BASELINES:
-        f = baselines.optimal if method == "Optimal" else baselines.random
+    if method not in methods.TABLE:
+        raise ValueError(f"experiment.methods: {method!r} is not one of {METHODS}")
+    row = methods.TABLE[method]
+    if row.baseline is not None:
+        f = getattr(baselines, row.baseline)
         if f is None:
             raise ValueError(f"the {method} baseline's feature expectation was not computed")
         return f, jnp.zeros((), jnp.int32)
-    if method == "LinearRegression":
+    if row.mapping == "linear":
         if mappings.linear is None:
-            raise ValueError("LinearRegression needs the linear mapping (fit_mappings(linear=True))")
+            raise ValueError(f"{method} needs the linear mapping (fit_mappings(linear=True))")
         return demo_feature_expectation(mappings.linear, feats, x_demos, gamma)
-    if method not in LSCDE_METHODS:
-        raise ValueError(f"experiment.methods: {method!r} is not one of {METHODS}")
-    mode = "density" if method == "Proposed (density)" else expectation
-    fitted = proposed_mapping(mappings, "per_dim" if method == "Proposed (per-dim)" else bandwidth)
-    return demo_feature_expectation(fitted, feats, x_demos, gamma, mode)
+    fitted = proposed_mapping(mappings, row.bandwidth or bandwidth)
+    return demo_feature_expectation(fitted, feats, x_demos, gamma, row.expectation or expectation)
 
 
 def mean_features(F, n_features: int) -> jax.Array:

@@ -13,25 +13,13 @@ unbounded; a fixed step oscillates where the curvature is large).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-# Line-search candidates per [chunk, K] x [K, N] product (``REIRLStatic.ladder_chunk``): on the grid's 15 vmapped
-# instances, 4 at a time took 1.07 products an iteration (the plain ladder, one halving per product, took 3.5, as
-# the vmapped loop waits for the slowest instance); measured in docs/bench.md.
-LADDER_CHUNK = 4
-
-
-# How vmapped instances that share F run: "fold" (one loop over a [B, K] x [K, N] product per step, until the
-# slowest of the B has stopped), "map" (lax.map: each instance its own loop of [chunk, K] x [K, N] products),
-# "fold_inner" (the innermost vmapped axis folded, every outer axis looped) or "auto": "fold_inner" for a dense F,
-# whose product reads F once for the whole group, and "map" for ``VisitCounts``, whose gathers share nothing.
-BATCH_LAYOUTS = ("auto", "fold", "fold_inner", "map")
-BATCH_LAYOUT = "auto"
+from jaxal.core.reirl_config import BATCH_LAYOUTS, REIRLConfig, REIRLHyper, REIRLStatic  # noqa: F401
 
 
 class VisitCounts(NamedTuple):
@@ -81,34 +69,13 @@ STOP_GRADIENT = 1  # the proximal-gradient mapping norm fell below tol |f_hat| (
 STOP_DIRECTION = 2  # theta / |theta| moved less than direction_tol over a window (an unbounded dual's ray)
 STOP_REASONS = ("cap", "gradient", "direction")
 
-# Defaults of the stopping rules (reirl.tol, reirl.direction_tol, reirl.window; measured in docs/convergence.md).
-TOL = 1e-5
-DIRECTION_TOL = 1e-3
-WINDOW = 25
+# Defaults of the line search and the stopping rules (``REIRLConfig``'s, named for the tests and the bench).
+LADDER_CHUNK = REIRLConfig.ladder_chunk
+TOL = REIRLConfig.tol
+DIRECTION_TOL = REIRLConfig.direction_tol
+WINDOW = REIRLConfig.window
 # The rounding floor of the gradient rule applies where G <= FLOOR_SCOPE |f_hat| (near a bounded dual's maximiser).
 FLOOR_SCOPE = 1e-2
-
-
-@dataclasses.dataclass(frozen=True)
-class REIRLStatic:
-    """Static settings of REIRL (hashable: they set loop lengths and the program's structure, so they are jit
-    static arguments and changing one recompiles)."""
-
-    n_iters: int = 1000  # cap on the iterations
-    max_backtracks: int = 12  # halvings of the initial step per iteration at most
-    ladder_chunk: int = LADDER_CHUNK  # line-search candidates per [chunk, K] x [K, N] product (speed only)
-    tol: float = TOL  # gradient rule: proximal-gradient mapping norm <= tol |f_hat| (> 0)
-    direction_tol: float = DIRECTION_TOL  # direction rule: theta / |theta| moved <= this over a window (> 0)
-    window: int = WINDOW  # iterations between direction checks
-    accelerate: bool = True  # FISTA with adaptive restart (True) or plain proximal gradient
-    until_converged: bool = True  # False runs exactly n_iters iterations (the fixed-count algorithm)
-
-
-class REIRLHyper(NamedTuple):
-    """Traced settings of REIRL (a pytree of arrays: batchable, changing them does not recompile)."""
-
-    epsilon: jax.Array  # [] margin eps of eq. (1)
-    step_size: jax.Array  # [] initial step t0 of every iteration's line search
 
 
 class REIRLResult(NamedTuple):
@@ -139,7 +106,10 @@ def soft_threshold(z: jax.Array, tau: jax.Array) -> jax.Array:
     return jnp.sign(z) * jnp.maximum(jnp.abs(z) - tau, 0.0)
 
 
-def reirl(f_hat: jax.Array, F, hyper: REIRLHyper, static: REIRLStatic = REIRLStatic()) -> REIRLResult:
+_DEFAULT_STATIC = REIRLStatic()
+
+
+def reirl(f_hat: jax.Array, F, hyper: REIRLHyper, static: REIRLStatic = _DEFAULT_STATIC) -> REIRLResult:
     """Accelerated proximal gradient ascent on the REIRL dual from theta_0 = 0, until converged (docs/design.md 3.3).
 
     FISTA (Beck and Teboulle 2009) with the function-value adaptive restart of O'Donoghue and Candes (2015): each
@@ -165,11 +135,11 @@ def reirl(f_hat: jax.Array, F, hyper: REIRLHyper, static: REIRLStatic = REIRLSta
         greedy policy, a max-normalised reward) is invariant to theta's scale, so the direction is the result.
 
     Written for one f_hat. Under ``jax.vmap`` a batching rule lays the batch out for the machine
-    (``BATCH_LAYOUT``): by default, for a dense F the innermost vmapped axis of f_hats sharing F (the
-    experiment's conditions) becomes one [B, K] x [K, N] product per step, and every other axis, and every axis
-    over ``VisitCounts``, is looped over with ``lax.map``, so each F stays in cache and each loop stops when its
-    own instances have, instead of all waiting for the slowest (measured in docs/design.md 3.3). The numbers are
-    those of the plain vmap, up to the rounding of a product over more rows.
+    (``static.batch_layout``, one of ``BATCH_LAYOUTS``): by default, for a dense F the innermost vmapped axis of
+    f_hats sharing F (the experiment's conditions) becomes one [B, K] x [K, N] product per step, and every other
+    axis, and every axis over ``VisitCounts``, is looped over with ``lax.map``, so each F stays in cache and each
+    loop stops when its own instances have, instead of all waiting for the slowest (measured in docs/design.md
+    3.3). The numbers are those of the plain vmap, up to the rounding of a product over more rows.
 
     Args:
       f_hat: [K] feature expectation of the demonstrations (discounted counts, sec. II).
@@ -182,7 +152,7 @@ def reirl(f_hat: jax.Array, F, hyper: REIRLHyper, static: REIRLStatic = REIRLSta
     st = static
     multi = _multi_fn(int(st.n_iters), int(st.max_backtracks), int(st.ladder_chunk), float(st.tol),
                       float(st.direction_tol), int(st.window), bool(st.accelerate), bool(st.until_converged),
-                      BATCH_LAYOUT)
+                      str(st.batch_layout))
     out = multi(f_hat[None], F, jnp.asarray(hyper.epsilon), jnp.asarray(hyper.step_size))
     return jax.tree.map(lambda a: a[0], out)
 
@@ -196,7 +166,7 @@ def _multi_fn(n_iters: int, max_backtracks: int, chunk: int, tol: float, directi
               accelerate: bool, until_converged: bool, layout: str):
     """REIRL for f_hats [B, K] sharing F, as a custom_vmap with the batch layout of ``reirl``'s docstring."""
     if layout not in BATCH_LAYOUTS:
-        raise ValueError(f"reirl.BATCH_LAYOUT={layout!r} is not one of {BATCH_LAYOUTS}")
+        raise ValueError(f"reirl.batch_layout={layout!r} is not one of {BATCH_LAYOUTS}")
     single = functools.partial(_reirl_single, n_iters=n_iters, max_backtracks=max_backtracks, chunk=chunk, tol=tol,
                                direction_tol=direction_tol, window=window, accelerate=accelerate,
                                until_converged=until_converged)

@@ -1,0 +1,56 @@
+"""The methods of the paper's tables (sec. IV-C), in their row order, as one table: what each maps the
+demonstrations with, in which expectation mode, or which agent-space baseline it is. The batch
+(``jaxal.experiment``), the stages (``jaxal.core.pipeline``) and the public API (its short names ``lscde``,
+``linear``) all read it.
+
+Imports nothing heavy: the config's rules read the names at start-up.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+
+class Method(NamedTuple):
+    """One row of the tables.
+
+    mapping: ``"lscde"`` (the proposed method), ``"linear"`` (the linear-regression baseline) or None (an
+      agent-space baseline: no mapping).
+    expectation: the expectation mode of eq. 7 (``"mean"``, ``"density"``), or None: the run's
+      (``mapping.expectation``).
+    bandwidth: ``"per_dim"``: the per-dimension widths, or None: the run's (``lscde.bandwidth``).
+    baseline: ``"optimal"`` / ``"random"``: the agent-space demonstrations' own feature expectation, or None.
+    """
+
+    mapping: str | None
+    expectation: str | None = None
+    bandwidth: str | None = None
+    baseline: str | None = None
+
+
+# Algorithm 1 (eq. 7 as written, with the closed-form density expectation, with per-dimension widths), the
+# linear-regression mapping, and the two agent-space baselines.
+TABLE: dict[str, Method] = {
+    "Proposed": Method("lscde"),
+    "Proposed (density)": Method("lscde", expectation="density"),
+    "Proposed (per-dim)": Method("lscde", bandwidth="per_dim"),
+    "LinearRegression": Method("linear", expectation="mean"),
+    "Optimal": Method(None, baseline="optimal"),
+    "Random": Method(None, baseline="random"),
+}
+NAMES = tuple(TABLE)
+# The public API's names for its mappings (``jaxal.apprenticeship(mapping=...)``).
+ALIASES = {"lscde": "Proposed", "linear": "LinearRegression"}
+
+
+def lookup(name: str) -> Method:
+    """The row of a method name of the tables, or of an API alias (``ALIASES``); ValueError for another name."""
+    row = TABLE.get(ALIASES.get(name, name))
+    if row is None:
+        raise ValueError(f"method {name!r} is not one of {list(NAMES)} (or {list(ALIASES)})")
+    return row
+
+
+def uses(names, **match) -> bool:
+    """Whether any method of ``names`` has the given fields, e.g. ``uses(methods, baseline="optimal")``."""
+    return any(all(getattr(TABLE[n], k) == v for k, v in match.items()) for n in names)
