@@ -94,8 +94,9 @@ def solve_one(key: jax.Array, *, size: int = 10, goal=(7, 3), n_pairs: int = 60,
         # With every paired sample a kernel centre, the reference CV drives lambda to the top of its grid
         # (docs/design.md 3.1); here that loses the goal by one cell in about 1 seed of 10 (measured: 9/10 with 60
         # pairs, 7/10 with 40). Dropping the held-out centres in each fold gave 10/10 for both.
-        standardize=True, expectation=expectation, mask_heldout_centres=mask_heldout_centres,
-        n_samples=n_samples, n_iters=n_iters, n_sweeps=n_sweeps,
+        expectation=expectation,
+        lscde=jaxal.LSCDEConfig(standardize=True, cv_mask_heldout_centres=mask_heldout_centres),
+        reirl=jaxal.REIRLConfig(n_samples=n_samples, n_iters=n_iters), vi=jaxal.VIConfig(n_sweeps=n_sweeps),
     )
     return {
         "goal": res.goal,

@@ -24,10 +24,13 @@ if TYPE_CHECKING:
     from jaxal.api import ApprenticeshipResult as ApprenticeshipResult
     from jaxal.api import Features as Features
     from jaxal.api import LinearMap as LinearMap
+    from jaxal.api import LSCDEConfig as LSCDEConfig
     from jaxal.api import LSCDEMap as LSCDEMap
     from jaxal.api import MDPSolution as MDPSolution
+    from jaxal.api import REIRLConfig as REIRLConfig
     from jaxal.api import REIRLResult as REIRLResult
     from jaxal.api import TabularMDP as TabularMDP
+    from jaxal.api import VIConfig as VIConfig
     from jaxal.api import VisitCounts as VisitCounts
     from jaxal.api import apprenticeship as apprenticeship
     from jaxal.api import fit_linear_mapping as fit_linear_mapping
@@ -54,11 +57,14 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
     "DEFAULT_SIGMA_GRID",
     "ApprenticeshipResult",
     "Features",
+    "LSCDEConfig",
     "LSCDEMap",
     "LinearMap",
     "MDPSolution",
+    "REIRLConfig",
     "REIRLResult",
     "TabularMDP",
+    "VIConfig",
     "VisitCounts",
     "apprenticeship",
     "fit_linear_mapping",

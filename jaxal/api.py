@@ -1,14 +1,17 @@
 """Public Python API: Algorithm 1 of the paper on your own problem, as pure functions of arrays and keys.
 
 Everything here is built from the kernels in ``jaxal.core`` (nothing is re-implemented) and is jit- and
-vmap-friendly: every function is a pure function of arrays and PRNG keys, static sizes and modes are keyword
-arguments (``n_kernels``, ``n_iters``, ``expectation``, ...), and results are NamedTuples (pytrees). The public
-functions are already wrapped in ``jax.jit`` with their static keywords declared, so they compile once per shape
-and can be ``jax.vmap``-ed over keys or data::
+vmap-friendly: every function is a pure function of arrays and PRNG keys, a stage's settings are its config, the
+same frozen dataclass the command line fills from its section (``LSCDEConfig`` for ``lscde.*``, ``REIRLConfig``
+for ``reirl.*``, ``VIConfig`` for ``vi.*``; checked by the same rules, so a bad value reads the same one-line
+``ConfigError``), and results are NamedTuples (pytrees). A config's static fields (sizes, modes) are part of the
+compiled program, its traced ones (grids, discount, margin, step) are array arguments: changing them does not
+recompile. The public functions are already wrapped in ``jax.jit``, so they compile once per shape and can be
+``jax.vmap``-ed over keys or data::
 
     import jax, jaxal
     feats = jaxal.onehot_features(agent.state_features)
-    res = jaxal.apprenticeship(key, (x_pairs, y_pairs), demos_x, agent, feats, n_iters=500)
+    res = jaxal.apprenticeship(key, (x_pairs, y_pairs), demos_x, agent, feats, reirl=jaxal.REIRLConfig(n_iters=500))
     res.goal, res.policy                              # argmax of R_hat, greedy policy for R_hat
     many = jax.vmap(lambda k: jaxal.apprenticeship(k, (x_pairs, y_pairs), demos_x, agent, feats))(keys)
 
@@ -23,13 +26,15 @@ The pieces, in the order of Algorithm 1 (paper sec. III):
 * ``apprenticeship``: all of it end to end.
 
 Every function checks its arguments' shapes and dtypes first (``jaxal.api_checks``; static under jit) and raises
-one ``ValueError`` naming the argument, the shape it needs and the shape it got.
+one ``ValueError`` naming the argument, the shape it needs and the shape it got; a config's values are checked by
+its fields' rules (``jaxal.rules``), a traced value given as an array (e.g. under ``jax.vmap``) by its shape.
 
 Documentation with a worked example: ``docs/api.md``; a complete new domain: ``examples/custom_domain.py``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 from typing import NamedTuple
@@ -40,13 +45,19 @@ import numpy as np
 
 from jaxal import api_checks as _checks
 from jaxal import gym as _gym
+from jaxal import rules as _rules
 from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
 from jaxal.core import lscde as _lscde
 from jaxal.core import mapping as _mapping
 from jaxal.core import mdp as _mdp
+from jaxal.core import methods as _methods
 from jaxal.core import pipeline as _pipeline
 from jaxal.core import reirl as _reirl
+from jaxal.core.lscde_config import LSCDEConfig
+from jaxal.core.reirl_config import REIRLConfig
+from jaxal.core.vi_config import VIConfig
+from jaxal.errors import ConfigError
 
 __all__ = [
     "DEFAULT_LAMBDA_GRID",
@@ -54,11 +65,14 @@ __all__ = [
     "DEFAULT_SIGMA_GRID",
     "ApprenticeshipResult",
     "Features",
+    "LSCDEConfig",
     "LSCDEMap",
     "LinearMap",
     "MDPSolution",
+    "REIRLConfig",
     "REIRLResult",
     "TabularMDP",
+    "VIConfig",
     "VisitCounts",
     "apprenticeship",
     "fit_linear_mapping",
@@ -88,6 +102,43 @@ REIRLResult = _reirl.REIRLResult
 from jaxal.core.reirl import VisitCounts  # noqa: E402  (re-exported beside the API's own types)
 
 _float = _features.as_float
+
+# A config is a pytree: its traced fields are the leaves (jit traces them), its static fields the structure (part of
+# the compiled program), as rejax marks ``pytree_node``.
+for _cls in (LSCDEConfig, REIRLConfig, VIConfig):
+    jax.tree_util.register_dataclass(
+        _cls, data_fields=list(_rules.traced_names(_cls)),
+        meta_fields=[f.name for f in dataclasses.fields(_cls) if f.name not in _rules.traced_names(_cls)])
+_LSCDE, _REIRL, _VI = LSCDEConfig(), REIRLConfig(), VIConfig()  # the defaults (the command line's)
+
+
+def _is_array(value) -> bool:
+    return isinstance(value, jax.Array | np.ndarray | np.generic)
+
+
+def _check_config(config, cls, section: str):
+    """A stage's config, checked as the command line checks its section (``rules.check_fields``: the same
+    ConfigError); a traced field given as an array (traced or batched by the caller) is checked by its shape."""
+    _checks.instance(section, config, cls, f"a jaxal.{cls.__name__} (the {section}.* settings)")
+    arrays = {}
+    for name in _rules.traced_names(cls):
+        value = getattr(config, name)
+        if _is_array(value):
+            arrays[name] = getattr(cls, name)
+            if isinstance(arrays[name], tuple):
+                _checks.Dims().array(f"{section}.{name}", value, (name.split("_")[0] + "s",),
+                                     hint="a 1-D grid of candidates")
+            else:
+                _checks.scalar(f"{section}.{name}", value)
+    plain = dataclasses.replace(config, **arrays)
+    _rules.check_types(plain, section)
+    _rules.check_fields(plain, section)
+
+
+def _check_folds(config: LSCDEConfig, n: int) -> None:
+    """The command line's rule for ``lscde.n_folds`` (``config.validate_common``): at most the paired samples."""
+    if config.n_folds > n:
+        raise ConfigError("lscde.n_folds", config.n_folds, f"at most the number of paired samples ({n})")
 
 
 def _public(check, static_argnames=()):
@@ -168,95 +219,62 @@ def identity_features(dy: int) -> Features:
 # Mappings: LSCDE (the proposed method) and linear regression (the sec. IV-C baseline)
 
 
-def _check_fit_mapping(x_pairs, y_pairs, key, sample_weight, sigma_grid, lambda_grid, n_kernels, score,
-                       **_) -> None:
+def _check_fit_mapping(x_pairs, y_pairs, key, config, sample_weight, **_) -> None:
     """``fit_mapping``'s arguments, checked before it is traced."""
-    _positive_ints(n_kernels=n_kernels)
-    _one_of("score", score, _lscde.SCORES)
+    _check_config(config, LSCDEConfig, "lscde")
     _checks.key("key", key)
-    _check_pairs(x_pairs, y_pairs, sample_weight)
-    for name, grid in (("sigma_grid", sigma_grid), ("lambda_grid", lambda_grid)):
-        if grid is not None:
-            _checks.Dims().array(name, grid, (name.split("_")[0] + "s",), hint="a 1-D grid of candidates")
+    dims = _check_pairs(x_pairs, y_pairs, sample_weight)
+    _check_folds(config, dims.sizes["n"][0])
 
 
-@_public(
-    _check_fit_mapping,
-    static_argnames=("n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
-                     "bandwidth", "scale_grid", "n_passes"),
-)
+@_public(_check_fit_mapping, static_argnames=("shuffle_folds",))
 def fit_mapping(
     x_pairs: jax.Array,
     y_pairs: jax.Array,
     *,
     key: jax.Array,
-    n_kernels: int = 100,
-    n_folds: int = 5,
-    sigma_grid=None,
-    lambda_grid=None,
-    standardize: bool = False,
+    config: LSCDEConfig = _LSCDE,
     sample_weight=None,
-    score: str = "nll",
-    mask_heldout_centres: bool = False,
     shuffle_folds: bool = True,
-    bandwidth: str = "shared",
-    scale_grid: tuple[float, ...] | None = None,
-    n_passes: int = 2,
 ) -> LSCDEMap:
     """Fit LSCDE p(y|x) on paired samples, with (sigma, lambda) chosen by K-fold cross-validation (eq. 3-5).
 
-    Algorithm 1, line 3 (Sugiyama et al. 2010; docs/design.md 3.1). b = min(n_kernels, n) kernel centres are drawn
-    uniformly without replacement from the paired samples with ``key``; the whole folds x sigma x lambda grid is
-    one vmapped computation, then the model is refitted on all samples at the best point.
+    Algorithm 1, line 3 (Sugiyama et al. 2010; docs/design.md 3.1). b = min(config.n_kernels, n) kernel centres
+    are drawn uniformly without replacement from the paired samples with ``key``; the whole folds x sigma x lambda
+    grid is one vmapped computation, then the model is refitted on all samples at the best point.
 
     Args:
       x_pairs: [n, dx] expert features of the paired samples (x^c_i).
       y_pairs: [n, dy] the corresponding agent features (y^c_i).
       key: PRNG key (kernel centres; fold assignment when ``shuffle_folds``).
-      n_kernels: static maximum number of kernels b (the paper: 100).
-      n_folds: static number of cross-validation folds (the paper: 5), 2 <= n_folds <= n.
-      sigma_grid: [n_sigma] width candidates (default ``DEFAULT_SIGMA_GRID`` = logspace(-1.5, 1.5, 9)).
-      lambda_grid: [n_lambda] regulariser candidates (default ``DEFAULT_LAMBDA_GRID`` = logspace(-3, 1, 9)).
-      standardize: static; fit on per-dimension standardised features (use it when ranges differ).
+      config: the fit's settings, the command line's ``lscde.*`` (``LSCDEConfig``: n_kernels, n_folds (at most
+        n), sigma_grid, lambda_grid, standardize, score, cv_mask_heldout_centres, bandwidth, scale_grid,
+        per_dim_passes; docs/reference.md). ``bandwidth="per_dim"``: a width per expert and agent dimension,
+        sigma_d = s_d sigma*, chosen by coordinate-wise passes of the same cross-validation over ``scale_grid``
+        from the shared optimum (``jaxal.core.lscde.refine_per_dim``); ``model.sigma`` is then [dx + dy] (expert
+        dimensions first) and ``per_dim`` records the scales and which dimensions are off.
       sample_weight: [n] optional 1/0 weights (0 = padding, never used), e.g. to share one shape across sets.
-      score: static CV score, ``"nll"`` (held-out negative log-likelihood) or ``"squared"`` (LSCDE's loss).
-      mask_heldout_centres: static; drop the kernels centred on held-out samples in each fold.
       shuffle_folds: static; random balanced folds (True), or folds by index i mod n_folds (the experiment
         engine's choice for i.i.d. samples). Use True when the samples are ordered (e.g. along trajectories).
-      bandwidth: static; ``"shared"`` (eq. 5: one sigma) or ``"per_dim"``: a width per expert and agent
-        dimension, sigma_d = s_d sigma*, chosen by coordinate-wise passes of the same cross-validation over
-        ``scale_grid`` from the shared optimum (``jaxal.core.lscde.refine_per_dim``); ``model.sigma`` is then
-        [dx + dy] (expert dimensions first) and ``per_dim`` records the scales and which dimensions are off.
-      scale_grid: static tuple of scales > 0, each in [1e-6, 1e6] (default ``DEFAULT_SCALE_GRID`` =
-        logspace(-1, 2, 7)); its top is "off".
-      n_passes: static number of passes over the dimensions (>= 1).
     Returns:
       ``LSCDEMap``.
     """
+    return _fit_mapping(x_pairs, y_pairs, key, config, sample_weight, shuffle_folds)
+
+
+def _fit_mapping(x_pairs, y_pairs, key, config: LSCDEConfig, sample_weight, shuffle_folds: bool) -> LSCDEMap:
     x, y = _float(x_pairs), _float(y_pairs)
     n = x.shape[0]
-    if not 2 <= n_folds <= n:
-        raise ValueError(f"n_folds={n_folds}: needs 2 <= n_folds <= n = {n}")
-    scales = _check_bandwidth(bandwidth, scale_grid, n_passes)
+    # folds by index (shuffled or not) hold at most ceil(n / n_folds)
+    static, hyper = _rules.split(config, convert=_float, fold_size=_lscde.fold_size(n, config.n_folds))
     weight = jnp.ones((n,), x.dtype) if sample_weight is None else _float(sample_weight)
-    sigmas = _float(DEFAULT_SIGMA_GRID if sigma_grid is None else sigma_grid)
-    lambdas = _float(DEFAULT_LAMBDA_GRID if lambda_grid is None else lambda_grid)
-    centre_idx, kernel_mask = _lscde.choose_centres(key, weight, min(n_kernels, n))
-    fold_ids = jnp.arange(n) % n_folds
+    centre_idx, kernel_mask = _lscde.choose_centres(key, weight, min(static.n_kernels, n))
+    fold_ids = jnp.arange(n) % static.n_folds
     if shuffle_folds:
         fold_ids = fold_ids[jax.random.permutation(jax.random.fold_in(key, 1), n)]
-    hyper = _lscde.LSCDEHyper(sigmas, lambdas, scales)
-    static = _lscde.LSCDEStatic(
-        n_folds=n_folds,
-        fold_size=-(-n // n_folds),  # folds by index (shuffled or not) hold at most ceil(n / n_folds)
-        standardize=standardize,
-        mask_heldout_centres=mask_heldout_centres,
-        score=score,
-        per_dim_passes=n_passes,
-    )
     data = _lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
-    maps = _pipeline.fit_mappings(data, hyper, static, linear=False, per_dim=bandwidth == "per_dim")
-    return _pipeline.proposed_mapping(maps, bandwidth)
+    maps = _pipeline.fit_mappings(data, hyper, static, linear=False, per_dim=static.bandwidth == "per_dim")
+    return _pipeline.proposed_mapping(maps, static.bandwidth)
 
 
 def _positive_ints(**sizes) -> None:
@@ -279,20 +297,6 @@ def _check_pairs(x_pairs, y_pairs, sample_weight=None) -> _checks.Dims:
     if sample_weight is not None:
         dims.array("sample_weight", sample_weight, ("n",))
     return dims
-
-
-def _check_bandwidth(bandwidth: str, scale_grid, n_passes: int) -> jax.Array:
-    """The per-dimension search's static arguments, checked (ValueError naming the argument); the scales."""
-    if bandwidth not in _lscde.BANDWIDTHS:
-        raise ValueError(f"bandwidth={bandwidth!r}: one of {list(_lscde.BANDWIDTHS)}")
-    grid = DEFAULT_SCALE_GRID if scale_grid is None else tuple(scale_grid)
-    lo, hi = _defaults.SCALE_RANGE
-    bad = [v for v in grid if not (isinstance(v, int | float) and np.isfinite(v) and lo <= v <= hi)]
-    if not grid or bad:
-        raise ValueError(f"scale_grid={scale_grid!r}: a non-empty tuple of scales in [{lo:g}, {hi:g}]")
-    if not (isinstance(n_passes, int) and n_passes >= 1):
-        raise ValueError(f"n_passes={n_passes!r}: an integer >= 1")
-    return _float(grid)
 
 
 def _check_fit_linear_mapping(x_pairs, y_pairs, sample_weight, **_) -> None:
@@ -476,8 +480,8 @@ def _check_value_iteration(next_state, reward, gamma, prob, n_sweeps, **_) -> No
 
 
 @_public(_check_value_iteration, static_argnames=("n_sweeps", "tol"))
-def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
-                    tol: float = _mdp.VI_TOL, prob=None):
+def value_iteration(next_state: jax.Array, reward: jax.Array, *, gamma=REIRLConfig.gamma,
+                    n_sweeps: int = VIConfig.n_sweeps, tol: float = VIConfig.tol, prob=None):
     """Classical value iteration V <- max_a R + gamma E[V(s')] until converged (paper sec. III-D).
 
     Args:
@@ -511,8 +515,8 @@ def _check_solve(agent_mdp, reward, gamma, n_sweeps, **_) -> None:
 
 
 @_public(_check_solve, static_argnames=("n_sweeps", "tol"))
-def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=0.98, n_sweeps: int = 1000,
-          tol: float = _mdp.VI_TOL) -> MDPSolution:
+def solve(agent_mdp: TabularMDP, reward: jax.Array, *, gamma=REIRLConfig.gamma, n_sweeps: int = VIConfig.n_sweeps,
+          tol: float = VIConfig.tol) -> MDPSolution:
     """Value iteration and the deterministic greedy policy for a state reward (Algorithm 1, line 6).
 
     Ties among actions (within a relative 1e-5 of the best) go to the stay action, then the lowest index, so a
@@ -601,7 +605,8 @@ def _check_features(features, dims: _checks.Dims, name: str = "features") -> Non
 
 
 def trajectory_features(
-    agent_mdp: TabularMDP, features: Features, trajectories: jax.Array, gamma=0.98, implicit: bool = False
+    agent_mdp: TabularMDP, features: Features, trajectories: jax.Array, gamma=REIRLConfig.gamma,
+    implicit: bool = False
 ):
     """Discounted reward-feature counts f^tau = sum_{t<H} gamma^t psi(y(s_t)) of each trajectory (docs/design.md 3.3).
 
@@ -632,31 +637,14 @@ def trajectory_features(
 # REIRL and Algorithm 1 end to end
 
 
-def _check_reirl(f_hat, F, epsilon, step_size, n_iters, max_backtracks, ladder_chunk, window, **_) -> None:
+def _check_reirl(f_hat, F, config, **_) -> None:
     """``reirl``'s arguments, checked before it is traced."""
-    _positive_ints(n_iters=n_iters, max_backtracks=max_backtracks, ladder_chunk=ladder_chunk, window=window)
+    _check_config(config, REIRLConfig, "reirl")
     _check_counts(f_hat, F)
-    _checks.scalar("epsilon", epsilon)
-    _checks.scalar("step_size", step_size)
 
 
-@_public(_check_reirl, static_argnames=("n_iters", "max_backtracks", "ladder_chunk", "tol", "direction_tol",
-                                             "window", "accelerate", "until_converged"))
-def reirl(
-    f_hat: jax.Array,
-    F,
-    *,
-    epsilon=0.05,
-    step_size=1.0,
-    n_iters: int = 1000,
-    max_backtracks: int = 12,
-    ladder_chunk: int = _reirl.LADDER_CHUNK,
-    tol: float = _reirl.TOL,
-    direction_tol: float = _reirl.DIRECTION_TOL,
-    window: int = _reirl.WINDOW,
-    accelerate: bool = True,
-    until_converged: bool = True,
-) -> REIRLResult:
+@_public(_check_reirl)
+def reirl(f_hat: jax.Array, F, *, config: REIRLConfig = _REIRL) -> REIRLResult:
     """Relative-entropy IRL (Boularias, Kober, Peters 2011; Algorithm 1, line 5; docs/design.md 3.3).
 
     Maximises the dual g(theta) = theta^T f_hat - log((1/N) sum_i exp(theta^T f_i)) - eps |theta|_1 (the margin
@@ -670,22 +658,16 @@ def reirl(
       f_hat: [K] the demonstrations' feature expectation (``LSCDEMap.feature_expectation``).
       F: [N, K] feature counts of N trajectories of a uniform random policy in the agent MDP
         (``trajectory_features``), dense or ``VisitCounts``.
-      epsilon: [] margin eps; step_size: [] initial step t0.
-      n_iters: static cap on the iterations; max_backtracks: static halvings of t0 at most per iteration;
-      ladder_chunk: static line-search candidates per product (speed only); tol, direction_tol (> 0), window,
-      accelerate, until_converged: static stopping rules and method (``jaxal.core.reirl.reirl``; until_converged=False
-      runs exactly n_iters iterations).
+      config: the command line's ``reirl.*`` (``REIRLConfig``): epsilon (the margin) and step_size (t0) traced,
+        an array under ``jax.vmap`` too; n_iters (the cap), max_backtracks, ladder_chunk (speed only), tol,
+        direction_tol, window, accelerate, until_converged (False runs exactly n_iters iterations), batch_layout
+        static (``jaxal.core.reirl.reirl``; docs/reference.md). gamma and n_samples are ``apprenticeship``'s.
     Returns:
       ``REIRLResult`` (theta [K], theta_half [K], grad_norm [], step [], nonfinite_steps [], ladder_chunks [],
       n_iters [] used, stop_reason [] an index into ``jaxal.core.reirl.STOP_REASONS``).
     """
-    _check_tolerance("tol", tol)
-    _check_tolerance("direction_tol", direction_tol)
-    f_hat = _float(f_hat)
-    hyper = _reirl.REIRLHyper(_float(epsilon), _float(step_size))
-    static = _reirl.REIRLStatic(n_iters, max_backtracks, ladder_chunk, tol, direction_tol, window, accelerate,
-                                until_converged)
-    return _pipeline.estimate_reward(f_hat, F, hyper, static)
+    static, hyper = _rules.split(config, convert=_float)
+    return _pipeline.estimate_reward(_float(f_hat), F, hyper, static)
 
 
 def _check_counts(f_hat, F) -> None:
@@ -713,38 +695,44 @@ class ApprenticeshipResult(NamedTuple):
     vi_residual: jax.Array  # [] value iteration's last-sweep residual
 
 
-def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, gamma, epsilon, step_size, horizon, expectation,
-                          n_samples, n_iters, max_backtracks, ladder_chunk, n_sweeps, **_) -> None:
+def _mapping_row(mapping: str) -> _methods.Method:
+    """The method table's row of ``mapping``: ``"lscde"``, ``"linear"`` or a method of the tables with a mapping."""
+    row = _methods.TABLE.get(_methods.ALIASES.get(mapping, mapping))
+    if row is None or row.mapping is None:
+        names = [m for m, r in _methods.TABLE.items() if r.mapping is not None]
+        raise ValueError(f"mapping={mapping!r}: 'lscde' or 'linear' (or one of {names})")
+    return row
+
+
+def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, mapping, expectation, horizon, lscde, reirl, vi,
+                          **_) -> None:
     """``apprenticeship``'s arguments, checked before it is traced."""
+    row = _mapping_row(mapping)
     _one_of("expectation", expectation, _defaults.EXPECTATIONS)
-    _positive_ints(n_samples=n_samples, n_iters=n_iters, max_backtracks=max_backtracks, ladder_chunk=ladder_chunk,
-                   n_sweeps=n_sweeps)
+    if row.mapping == "linear" and expectation != "mean":
+        raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
+    _check_config(lscde, LSCDEConfig, "lscde")
+    _check_config(reirl, REIRLConfig, "reirl")
+    _check_config(vi, VIConfig, "vi")
     _checks.key("key", key)
     if not (isinstance(pairs, tuple | list) and len(pairs) == 2):
         raise ValueError(f"pairs: expected a tuple (x_pairs [n, dx], y_pairs [n, dy]), got {type(pairs).__name__}"
                          + (f" of length {len(pairs)}" if isinstance(pairs, tuple | list) else ""))
     x_pairs, y_pairs = pairs
     dims = _check_pairs(x_pairs, y_pairs)
+    if row.mapping == "lscde":
+        _check_folds(lscde, dims.sizes["n"][0])
     dims.array("demos_x", demos_x, ("M", "H", "dx"), hint="one [H, dx] walk per demonstration; pad short ones "
                "with their final state")
     dims.sizes.pop("n")  # the agent MDP's axes are its own, only dy is shared with y_pairs
     mdp_dims = _check_mdp(agent_mdp)
     dims.array("agent_mdp.state_features", agent_mdp.state_features, ("S", "dy"))
     _check_features(features, mdp_dims)
-    for name, value in (("gamma", gamma), ("epsilon", epsilon), ("step_size", step_size)):
-        _checks.scalar(name, value)
     if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
         raise ValueError(f"horizon: expected None (the demonstrations' H) or an integer >= 1, got {horizon!r}")
 
 
-@_public(
-    _check_apprenticeship,
-    static_argnames=(
-        "mapping", "expectation", "n_samples", "horizon", "n_iters", "max_backtracks", "ladder_chunk", "n_sweeps",
-        "n_kernels", "n_folds", "standardize", "score", "mask_heldout_centres", "shuffle_folds",
-        "bandwidth", "scale_grid", "n_passes",
-    ),
-)
+@_public(_check_apprenticeship, static_argnames=("mapping", "expectation", "horizon", "shuffle_folds"))
 def apprenticeship(
     key: jax.Array,
     pairs: tuple[jax.Array, jax.Array],
@@ -754,26 +742,11 @@ def apprenticeship(
     *,
     mapping: str = "lscde",
     expectation: str = "mean",
-    gamma=0.98,
-    epsilon=0.05,
-    step_size=1.0,
-    sigma_grid=None,
-    lambda_grid=None,
-    n_samples: int = 1000,
     horizon: int | None = None,
-    n_iters: int = 1000,
-    max_backtracks: int = 12,
-    ladder_chunk: int = _reirl.LADDER_CHUNK,
-    n_sweeps: int = 1000,
-    n_kernels: int = 100,
-    n_folds: int = 5,
-    standardize: bool = False,
-    score: str = "nll",
-    mask_heldout_centres: bool = False,
     shuffle_folds: bool = True,
-    bandwidth: str = "shared",
-    scale_grid: tuple[float, ...] | None = None,
-    n_passes: int = 2,
+    lscde: LSCDEConfig = _LSCDE,
+    reirl: REIRLConfig = _REIRL,
+    vi: VIConfig = _VI,
 ) -> ApprenticeshipResult:
     """Algorithm 1 end to end: LSCDE -> eq. 7 feature expectation -> REIRL -> value iteration -> greedy policy.
 
@@ -781,8 +754,9 @@ def apprenticeship(
 
     1. (line 3) ``fit_mapping`` on the paired samples (or ``fit_linear_mapping`` with ``mapping="linear"``);
     2. (line 4) f_hat of the demonstrations in the agent space (eq. 7, generalised to psi; ``expectation``);
-    3. (line 5) REIRL against ``n_samples`` trajectories of a uniform random policy from ``agent_mdp.initial``,
-       of the demonstrations' horizon (docs/design.md 3.3: the same H, or the reward's level drifts);
+    3. (line 5) REIRL against ``reirl.n_samples`` trajectories of a uniform random policy from
+       ``agent_mdp.initial``, of the demonstrations' horizon (docs/design.md 3.3: the same H, or the reward's level
+       drifts);
     4. (line 6) value iteration on R_hat(s) = theta^T psi(y(s)) and the greedy policy.
 
     Args:
@@ -793,41 +767,36 @@ def apprenticeship(
       agent_mdp: the agent's ``TabularMDP``, deterministic or stochastic (``tabular_mdp``; a gymnasium environment:
         ``jaxal.tabular_mdp(jaxal.from_gymnasium(env), state_features)``).
       features: the agent's reward features psi.
-      mapping: static, ``"lscde"`` (the proposed method) or ``"linear"`` (the sec. IV-C baseline).
+      mapping: static, ``"lscde"`` (the proposed method) or ``"linear"`` (the sec. IV-C baseline), or a method of
+        the tables with a mapping (``jaxal.core.methods.TABLE``: ``"Proposed (density)"``, ...).
       expectation: static, ``"mean"`` (psi(E[y|x]), Algorithm 1) or ``"density"`` (E_{p(y|x)} psi(y)).
-      gamma, epsilon, step_size: [] discount, REIRL margin and initial step (traced: no recompile).
-      sigma_grid, lambda_grid: LSCDE cross-validation grids (see ``fit_mapping``).
-      n_samples, horizon, n_iters, max_backtracks, ladder_chunk, n_sweeps: static sizes (horizon defaults to H
-        of demos_x).
-      n_kernels, n_folds, standardize, score, mask_heldout_centres, shuffle_folds, bandwidth, scale_grid,
-        n_passes: see ``fit_mapping``.
+      horizon: static, REIRL's sampled trajectories' states (default H of demos_x).
+      shuffle_folds: static, see ``fit_mapping``.
+      lscde, reirl, vi: the stages' configs, the command line's ``lscde.*``, ``reirl.*`` and ``vi.*``
+        (``LSCDEConfig``, ``REIRLConfig``, ``VIConfig``; docs/reference.md). ``reirl.gamma`` is the discount of
+        the features, REIRL and value iteration; gamma, epsilon, step_size and the grids are traced (no
+        recompile).
     Returns:
       ``ApprenticeshipResult``.
     """
-    if mapping not in ("lscde", "linear"):
-        raise ValueError(f"mapping={mapping!r}: 'lscde' or 'linear'")
-    if mapping == "linear" and expectation != "mean":
-        raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
+    row = _mapping_row(mapping)
     x_pairs, y_pairs = pairs
     k_map, k_samples = jax.random.split(key)
     demos_x = _float(demos_x)
-    gamma = _float(gamma)
-    if mapping == "lscde":
-        fitted = fit_mapping(
-            x_pairs, y_pairs, key=k_map, n_kernels=n_kernels, n_folds=n_folds, sigma_grid=sigma_grid,
-            lambda_grid=lambda_grid, standardize=standardize, score=score,
-            mask_heldout_centres=mask_heldout_centres, shuffle_folds=shuffle_folds, bandwidth=bandwidth,
-            scale_grid=scale_grid, n_passes=n_passes,
-        )
+    reirl_static, reirl_hyper = _rules.split(reirl, convert=_float)
+    gamma = reirl_hyper.gamma
+    if row.mapping == "lscde":
+        config = lscde if row.bandwidth is None else dataclasses.replace(lscde, bandwidth=row.bandwidth)
+        fitted = _fit_mapping(x_pairs, y_pairs, k_map, config, None, shuffle_folds)
     else:
         fitted = fit_linear_mapping(x_pairs, y_pairs)
-    f_hat, n_fallbacks = _pipeline.demo_feature_expectation(fitted, features, demos_x, gamma, expectation)
-    traj = sample_trajectories(k_samples, agent_mdp, n=n_samples, horizon=demos_x.shape[1] if horizon is None
-                               else horizon)
+    f_hat, n_fallbacks = _pipeline.demo_feature_expectation(fitted, features, demos_x, gamma,
+                                                            row.expectation or expectation)
+    traj = sample_trajectories(k_samples, agent_mdp, n=reirl_static.n_samples,
+                               horizon=demos_x.shape[1] if horizon is None else horizon)
     F = trajectory_features(agent_mdp, features, traj, gamma, implicit=True)
-    hyper = _reirl.REIRLHyper(_float(epsilon), _float(step_size))
-    res = _pipeline.estimate_reward(f_hat, F, hyper, _reirl.REIRLStatic(n_iters, max_backtracks, ladder_chunk))
+    res = _pipeline.estimate_reward(f_hat, F, reirl_hyper, reirl_static)
     reward = features.psi(agent_mdp.state_features) @ res.theta
-    sol = solve(agent_mdp, reward, gamma=gamma, n_sweeps=n_sweeps)
+    sol = solve(agent_mdp, reward, gamma=gamma, n_sweeps=vi.n_sweeps, tol=vi.tol)
     goal = jnp.argmax(reward).astype(jnp.int32)
     return ApprenticeshipResult(fitted, f_hat, n_fallbacks, res, reward, sol.values, sol.policy, goal, sol.residual)

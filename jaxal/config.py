@@ -39,6 +39,7 @@ from jaxal.core.lscde_config import LSCDEConfig, LSCDEHyper
 from jaxal.core.reirl_config import REIRLConfig, REIRLHyper
 from jaxal.core.vi_config import VIConfig
 from jaxal.errors import ConfigError  # noqa: F401  (re-exported: jaxal.config.ConfigError)
+from jaxal.rules import describe
 
 REPETITION_LAYOUTS = ("loop", "vmap")  # experiment.repetitions: how a chunk's repetitions run
 FIGURE_FORMATS = ("png", "pdf", "svg")  # experiment.figure_format: what matplotlib writes without extras
@@ -281,32 +282,6 @@ def _field_hint(cls, key: str):
             return None
         hint = hints[part]
     return None if hint is cls else hint
-
-
-def describe(hint) -> str:
-    """What a field of type ``hint`` accepts, in words (the 'allowed' part of a ConfigError)."""
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if hint is bool:
-        return "true or false"
-    if hint is int:
-        return "an integer"
-    if hint is float:
-        return "a number"
-    if hint is str:
-        return "a string"
-    if origin in (tuple, list):
-        item = describe(args[0]) if args and args[0] is not Any else "a value"
-        if item.startswith("a list of "):
-            return "a list of lists of " + item[len("a list of "):]
-        return "a list of " + {"an integer": "integers", "a number": "numbers", "a string": "strings"}.get(
-            item, "values"
-        )
-    if type(None) in args:
-        rest = [a for a in args if a is not type(None)]
-        return "null or " + (describe(rest[0]) if len(rest) == 1 else "a value")
-    if dataclasses.is_dataclass(hint):
-        return "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(hint))
-    return "a value of the documented type"
 
 
 def _writable(node):

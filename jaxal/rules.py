@@ -16,6 +16,7 @@ and the stages' configs (``jaxal.core.*_config``) declare their fields with it.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -100,6 +101,62 @@ def check_fields(obj: Any, prefix: str) -> None:
                 raise ConfigError(key, problem[0], problem[1])
 
 
+def describe(hint) -> str:
+    """What a field of type ``hint`` accepts, in words (the 'allowed' part of a ConfigError)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is bool:
+        return "true or false"
+    if hint is int:
+        return "an integer"
+    if hint is float:
+        return "a number"
+    if hint is str:
+        return "a string"
+    if origin in (tuple, list):
+        item = describe(args[0]) if args and args[0] is not Any else "a value"
+        if item.startswith("a list of "):
+            return "a list of lists of " + item[len("a list of "):]
+        return "a list of " + {"an integer": "integers", "a number": "numbers", "a string": "strings"}.get(
+            item, "values"
+        )
+    if type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        return "null or " + (describe(rest[0]) if len(rest) == 1 else "a value")
+    if dataclasses.is_dataclass(hint):
+        return "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(hint))
+    return "a value of the documented type"
+
+
+_TYPES = {bool: (bool,), int: (int,), float: (int, float), str: (str,)}
+
+
+def _typed(value: Any, hint: Any) -> bool:
+    """Whether ``value`` has the type ``hint`` of a config field (bool, int, float, str, tuples and optionals of
+    these); a type it cannot tell passes."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint in _TYPES:
+        return isinstance(value, _TYPES[hint]) and (hint is bool or not isinstance(value, bool))
+    if origin in (tuple, list):
+        item = args[0] if args else Any
+        return isinstance(value, tuple | list) and all(_typed(v, item) for v in value)
+    if type(None) in args:
+        return value is None or any(_typed(value, a) for a in args if a is not type(None))
+    return True
+
+
+def check_types(obj: Any, prefix: str) -> None:
+    """Raise ``ConfigError`` for the first field of dataclass instance ``obj`` whose value has not its declared
+    type (what OmegaConf checks for the command line; ``describe`` words it as the command line does)."""
+    from jaxal.errors import ConfigError
+
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if not _typed(value, hints[f.name]):
+            shown = list(value) if isinstance(value, tuple) else value
+            raise ConfigError(f"{prefix}.{f.name}", shown, describe(hints[f.name]))
+
+
 # ---------------------------------------------------------------------------------------------------------
 # A stage config -> its kernel's Static and Hyper
 
@@ -120,15 +177,23 @@ def static_part(cfg: Any, **data: Any) -> Any:
     return type(cfg).Static(**_kernel_fields(cfg, traced=False), **data)
 
 
-def hyper_part(cfg: Any, dtype: Any = np.float32) -> Any:
+def hyper_part(cfg: Any, dtype: Any = np.float32, convert: Callable[[Any], Any] | None = None) -> Any:
     """The kernel's ``Hyper`` (``type(cfg).Hyper``): each traced field as a NumPy array of ``dtype`` (a list as a
-    1-D array; the caller moves them to the device)."""
-    return type(cfg).Hyper(**{k: np.asarray(v, dtype) for k, v in _kernel_fields(cfg, traced=True).items()})
+    1-D array; the caller moves them to the device), or as ``convert`` makes it (the public API: a JAX array in
+    the default float dtype, from values that may be traced)."""
+    conv = convert if convert is not None else (lambda v: np.asarray(v, dtype))
+    return type(cfg).Hyper(**{k: conv(v) for k, v in _kernel_fields(cfg, traced=True).items()})
 
 
-def split(cfg: Any, dtype: Any = np.float32, **data: Any) -> tuple[Any, Any]:
-    """(Static, Hyper) of a stage config: ``static_part(cfg, **data)``, ``hyper_part(cfg, dtype)``."""
-    return static_part(cfg, **data), hyper_part(cfg, dtype)
+def split(cfg: Any, dtype: Any = np.float32, convert: Callable[[Any], Any] | None = None,
+          **data: Any) -> tuple[Any, Any]:
+    """(Static, Hyper) of a stage config: ``static_part(cfg, **data)``, ``hyper_part(cfg, dtype, convert)``."""
+    return static_part(cfg, **data), hyper_part(cfg, dtype, convert)
+
+
+def traced_names(cls: Any) -> tuple[str, ...]:
+    """The fields of config class ``cls`` that its kernel takes traced (``field(traced=True)``)."""
+    return tuple(f.name for f in dataclasses.fields(cls) if f.metadata.get(TRACED, False))
 
 
 # ---------------------------------------------------------------------------------------------------------

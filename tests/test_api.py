@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 import jaxal
+from jaxal import config
 from jaxal.core import lscde, mapping
+from jaxal.errors import ConfigError
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -48,14 +50,14 @@ def test_custom_domain__recovers_the_true_goal(example):
 def test_apprenticeship__linear_mapping_and_no_retrace_on_dynamic_values(example):
     prob = example.make_problem(jax.random.key(3), size=5, goal=(4, 2), n_pairs=20, n_demos=6, horizon=12)
     feats = jaxal.onehot_features(prob.learner.state_features)
-    kw = dict(mapping="linear", n_samples=200, n_iters=100, n_sweeps=100)
+    kw = dict(mapping="linear", vi=jaxal.VIConfig(n_sweeps=100))
     before = jaxal.apprenticeship._cache_size()
     res = jaxal.apprenticeship(jax.random.key(0), (prob.x_pairs, prob.y_pairs), prob.demos_x, prob.learner, feats,
-                               epsilon=0.05, gamma=0.98, **kw)
+                               reirl=jaxal.REIRLConfig(epsilon=0.05, gamma=0.98, n_samples=200, n_iters=100), **kw)
     res2 = jaxal.apprenticeship(jax.random.key(1), (prob.x_pairs, prob.y_pairs), prob.demos_x, prob.learner, feats,
-                                epsilon=0.1, gamma=0.95, **kw)
-    # gamma, epsilon and the key are traced (a keyword left to its default is part of the cache key, so pass
-    # the ones you vary every time).
+                                reirl=jaxal.REIRLConfig(epsilon=0.1, gamma=0.95, n_samples=200, n_iters=100), **kw)
+    # gamma, epsilon and the key are traced: a config's traced fields are array arguments, its static ones
+    # (n_samples, n_iters) part of the compiled program.
     assert jaxal.apprenticeship._cache_size() == before + 1
     # The true map is affine, so least squares recovers it and the goal exactly.
     assert int(res.goal) == int(prob.true_goal) == int(res2.goal)
@@ -74,8 +76,8 @@ def test_fit_mapping__is_the_engine_fit():
     x, y = _pairs(jax.random.key(0))
     key = jax.random.key(5)
     sig, lam = jnp.asarray([0.3, 1.0, 3.0]), jnp.asarray([0.01, 0.1, 1.0])
-    m = jaxal.fit_mapping(x, y, key=key, n_kernels=30, n_folds=4, sigma_grid=sig, lambda_grid=lam,
-                          shuffle_folds=False)
+    m = jaxal.fit_mapping(x, y, key=key, config=jaxal.LSCDEConfig(n_kernels=30, n_folds=4, sigma_grid=sig,
+                                                                  lambda_grid=lam), shuffle_folds=False)
     w = jnp.ones(40)
     idx, mask = lscde.choose_centres(key, w, 30)
     data = lscde.LSCDEData(x, y, w, jnp.arange(40) % 4, idx, mask)
@@ -87,7 +89,7 @@ def test_fit_mapping__is_the_engine_fit():
 @pytest.mark.parametrize("standardize", [False, True])
 def test_fit_mapping__density_integrates_to_one_and_mean_follows_the_map(standardize):
     x, y = _pairs(jax.random.key(1))
-    m = jaxal.fit_mapping(x, y, key=jax.random.key(2), standardize=standardize)
+    m = jaxal.fit_mapping(x, y, key=jax.random.key(2), config=jaxal.LSCDEConfig(standardize=standardize))
     x0 = jnp.asarray([2.0, 3.0])
     step = 0.04
     g = jnp.arange(-1.0, 4.0, step)
@@ -128,8 +130,8 @@ def test_reirl__visit_counts_equal_dense_features():
     implicit = jaxal.trajectory_features(grid, feats, traj, 0.9, implicit=True)
     assert isinstance(implicit, jaxal.VisitCounts) and dense.shape == (50, 9)
     demo = jaxal.trajectory_features(grid, feats, jnp.full((1, 6), 4), 0.9)[0]
-    a = jaxal.reirl(demo, dense, n_iters=50)
-    b = jaxal.reirl(demo, implicit, n_iters=50)
+    a = jaxal.reirl(demo, dense, config=jaxal.REIRLConfig(n_iters=50))
+    b = jaxal.reirl(demo, implicit, config=jaxal.REIRLConfig(n_iters=50))
     # float32, an unbounded dual that FISTA grows to |theta| ~ 800: the two products round apart in proportion
     np.testing.assert_allclose(a.theta, b.theta, rtol=1e-4, atol=1e-6 * float(jnp.abs(a.theta).max()))
     assert int(jnp.argmax(a.theta)) == 4
@@ -164,7 +166,7 @@ def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
         x, y, demos, goal = _irrelevant_dim_problem(seed)
         gi = int(np.flatnonzero((np.asarray(mdp.state_features) == goal).all(1))[0])
         for bw in ("shared", "per_dim"):
-            m = jaxal.fit_mapping(x, y, key=jax.random.key(seed), bandwidth=bw)
+            m = jaxal.fit_mapping(x, y, key=jax.random.key(seed), config=jaxal.LSCDEConfig(bandwidth=bw))
             f = np.asarray(m.feature_expectation(demos, feats, 0.9))
             hits[bw] += int(np.argmax(f) == gi)
             mass[bw] += f[gi] / f.sum() / 6
@@ -177,22 +179,28 @@ def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
     assert mass["per_dim"] > mass["shared"] + 0.2, mass
 
 
-def test_fit_mapping__bad_bandwidth_arguments_name_the_argument():
+def test_fit_mapping__bad_bandwidth_settings_read_the_command_lines_error():
     x, y = _pairs(jax.random.key(0))
-    for kwargs, name in [({"bandwidth": "perdim"}, "bandwidth="), ({"bandwidth": "per_dim", "scale_grid": ()},
-                         "scale_grid="), ({"bandwidth": "per_dim", "scale_grid": (1.0, 0.0)}, "scale_grid="),
-                         ({"bandwidth": "per_dim", "scale_grid": (1e7,)}, "scale_grid="),
-                         ({"bandwidth": "per_dim", "n_passes": 0}, "n_passes=")]:
-        with pytest.raises(ValueError, match=name):
-            jaxal.fit_mapping(x, y, key=jax.random.key(1), **kwargs)
+    for kwargs, name in [({"bandwidth": "perdim"}, "lscde.bandwidth="), ({"bandwidth": "per_dim", "scale_grid": ()},
+                         "lscde.scale_grid="), ({"bandwidth": "per_dim", "scale_grid": (1.0, 0.0)}, "lscde.scale_grid="),
+                         ({"bandwidth": "per_dim", "scale_grid": (1e7,)}, "lscde.scale_grid="),
+                         ({"bandwidth": "per_dim", "per_dim_passes": 0}, "lscde.per_dim_passes=")]:
+        cfg = jaxal.LSCDEConfig(**kwargs)
+        with pytest.raises(ConfigError, match=name) as api_error:
+            jaxal.fit_mapping(x, y, key=jax.random.key(1), config=cfg)
+        # the same one line as the command line's check of the same section
+        with pytest.raises(ConfigError) as cli_error:
+            config.validate_sections(config.Settings(domain=None, lscde=cfg))
+        assert str(api_error.value) == str(cli_error.value)
 
 
 def test_apprenticeship__per_dim_bandwidth_reaches_the_fit():
     x, y, demos, goal = _irrelevant_dim_problem(0, n=30)
     mdp = jaxal.grid_mdp((7, 7))
+    small = dict(reirl=jaxal.REIRLConfig(n_samples=50, n_iters=20), vi=jaxal.VIConfig(n_sweeps=50))
     res = jaxal.apprenticeship(jax.random.key(0), (x, y), demos, mdp, jaxal.onehot_features(mdp.state_features),
-                               bandwidth="per_dim", n_samples=50, n_iters=20, n_sweeps=50, n_kernels=30)
+                               lscde=jaxal.LSCDEConfig(bandwidth="per_dim", n_kernels=30), **small)
     assert res.mapping.sigma.shape == (5,) and res.mapping.per_dim is not None
-    with pytest.raises(ValueError, match="bandwidth="):
+    with pytest.raises(ConfigError, match="lscde.bandwidth="):
         jaxal.apprenticeship(jax.random.key(0), (x, y), demos, mdp, jaxal.onehot_features(mdp.state_features),
-                             bandwidth="both", n_samples=50, n_iters=20, n_sweeps=50, n_kernels=30)
+                             lscde=jaxal.LSCDEConfig(bandwidth="both", n_kernels=30), **small)

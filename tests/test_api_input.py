@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import jaxal
+from jaxal.errors import ConfigError
 
 pytest.importorskip("gymnasium")
 
@@ -21,7 +22,8 @@ Y = jnp.ones((N, DY))
 DEMOS = jnp.ones((4, 5, DX))  # M = 4 demonstrations of H = 5 steps
 FEATS = jaxal.onehot_features(AGENT.state_features)
 KEY = jax.random.key(0)
-SMALL = dict(n_samples=20, n_iters=5, n_sweeps=5, n_kernels=5, n_folds=2)
+SMALL = dict(lscde=jaxal.LSCDEConfig(n_kernels=5, n_folds=2), reirl=jaxal.REIRLConfig(n_samples=20, n_iters=5),
+             vi=jaxal.VIConfig(n_sweeps=5))
 
 
 def one_line(err: pytest.ExceptionInfo, *parts: str) -> None:
@@ -76,14 +78,16 @@ def test_apprenticeship__flattened_demos():
     (dict(features="onehot"), ["features: expected reward features", "got str"]),
     (dict(key=0), ["key: expected one PRNG key", "got shape () int"]),
     (dict(key=jax.random.split(KEY, 3)), ["key: expected one PRNG key", "vmap over keys instead"]),
-    (dict(gamma=jnp.ones(2)), ["gamma: expected a float array []", "got shape (2,)"]),
+    (dict(reirl=jaxal.REIRLConfig(gamma=jnp.ones(2))), ["reirl.gamma: expected a float array []", "got shape (2,)"]),
+    (dict(reirl=jaxal.REIRLConfig(gamma=1.0)), ["invalid config: reirl.gamma=1.0: a discount rate in [0, 1)"]),
+    (dict(lscde="small"), ["lscde: expected a jaxal.LSCDEConfig (the lscde.* settings)", "got str"]),
 ])
 def test_apprenticeship__each_bad_argument(args, parts):
     kw = dict(key=KEY, pairs=(X, Y), demos_x=DEMOS, agent_mdp=AGENT, features=FEATS)
     kw.update(args)
     with raises(*parts):
         jaxal.apprenticeship(kw.pop("key"), kw.pop("pairs"), kw.pop("demos_x"), kw.pop("agent_mdp"),
-                             kw.pop("features"), **kw, **SMALL)
+                             kw.pop("features"), **{**SMALL, **kw})
 
 
 def test_apprenticeship__gymnasium_model_needs_features():
@@ -122,8 +126,10 @@ def test_fit_mapping_and_linear():
         jaxal.fit_mapping(X[:, 0], Y, key=KEY)
     with raises("sample_weight: expected a float array [n] with n = 12", "got shape (3,)"):
         jaxal.fit_mapping(X, Y, key=KEY, sample_weight=jnp.ones(3))
-    with raises("sigma_grid: expected a float array [sigmas]", "got shape (2, 2)"):
-        jaxal.fit_mapping(X, Y, key=KEY, sigma_grid=jnp.ones((2, 2)))
+    with raises("lscde.sigma_grid: expected a float array [sigmas]", "got shape (2, 2)"):
+        jaxal.fit_mapping(X, Y, key=KEY, config=jaxal.LSCDEConfig(sigma_grid=jnp.ones((2, 2))))
+    with raises("invalid config: lscde.n_folds=13: at most the number of paired samples (12)"):
+        jaxal.fit_mapping(X, Y, key=KEY, config=jaxal.LSCDEConfig(n_folds=13))
     with raises("key: expected one PRNG key"):
         jaxal.fit_mapping(X, Y, key=np.float32(1.0))
     with raises("y_pairs: expected a float array [n, dy] with n = 12 (from x_pairs)"):
@@ -196,8 +202,10 @@ def test_trajectory_features_and_reirl():
     counts = jaxal.trajectory_features(AGENT, FEATS, traj, implicit=True)
     with raises("F.discount: expected a float array [H] with H = 4 (from F.states)", "got shape (3,)"):
         jaxal.reirl(jnp.ones(9), counts._replace(discount=counts.discount[:3]))
-    with raises("epsilon: expected a float array []", "got shape (2,)"):
-        jaxal.reirl(jnp.ones(9), F, epsilon=jnp.ones(2))
+    with raises("reirl.epsilon: expected a float array []", "got shape (2,)"):
+        jaxal.reirl(jnp.ones(9), F, config=jaxal.REIRLConfig(epsilon=jnp.ones(2)))
+    with raises("invalid config: reirl.tol=0.0: a tolerance in (0, 1]"):
+        jaxal.reirl(jnp.ones(9), F, config=jaxal.REIRLConfig(tol=0.0))
 
 
 def test_every_public_function_is_covered():
@@ -212,13 +220,17 @@ def test_every_public_function_is_covered():
 
 @pytest.mark.parametrize("kw, line", [
     (dict(expectation="foo"), "expectation='foo': one of ['mean', 'density']"),
-    (dict(score="foo"), "score='foo': one of ['nll', 'squared']"),
-    (dict(bandwidth="foo"), "bandwidth='foo': one of ['shared', 'per_dim']"),
+    (dict(lscde=jaxal.LSCDEConfig(score="foo")), "invalid config: lscde.score='foo': one of ['nll', 'squared']"),
+    (dict(lscde=jaxal.LSCDEConfig(bandwidth="foo")),
+     "invalid config: lscde.bandwidth='foo': one of ['shared', 'per_dim']"),
     (dict(mapping="foo"), "mapping='foo': 'lscde' or 'linear'"),
-    (dict(n_samples=0), "n_samples: expected an integer >= 1, got 0"),
-    (dict(n_iters=-1), "n_iters: expected an integer >= 1, got -1"),
-    (dict(n_kernels=0), "n_kernels: expected an integer >= 1, got 0"),
-    (dict(n_sweeps=2.5), "n_sweeps: expected an integer >= 1, got 2.5"),
+    (dict(mapping="Random"), "mapping='Random': 'lscde' or 'linear'"),
+    (dict(reirl=jaxal.REIRLConfig(n_samples=0)), "invalid config: reirl.n_samples=0: an integer >= 1"),
+    (dict(reirl=jaxal.REIRLConfig(n_iters=-1)), "invalid config: reirl.n_iters=-1: an integer >= 1 (the cap)"),
+    (dict(reirl=jaxal.REIRLConfig(batch_layout="rows")),
+     "invalid config: reirl.batch_layout='rows': one of ['auto', 'fold', 'fold_inner', 'map']"),
+    (dict(lscde=jaxal.LSCDEConfig(n_kernels=0)), "invalid config: lscde.n_kernels=0: an integer >= 1"),
+    (dict(vi=jaxal.VIConfig(n_sweeps=2.5)), "invalid config: vi.n_sweeps=2.5: an integer"),
     (dict(horizon=0), "horizon: expected None (the demonstrations' H) or an integer >= 1, got 0"),
 ])
 def test_apprenticeship__static_settings_named(kw, line):
@@ -226,3 +238,20 @@ def test_apprenticeship__static_settings_named(kw, line):
     settings.update(kw)
     with raises(line):
         jaxal.apprenticeship(KEY, (X, Y), DEMOS, AGENT, FEATS, **settings)
+
+
+@pytest.mark.parametrize("section, key, value", [
+    ("lscde", "n_kernels", 0), ("lscde", "sigma_grid", (1.0, -0.5)), ("lscde", "score", "foo"),
+    ("reirl", "gamma", 1.0), ("reirl", "epsilon", -1.0), ("reirl", "window", 0), ("reirl", "batch_layout", "x"),
+    ("vi", "tol", 0.0), ("vi", "n_sweeps", 0),
+])
+def test_a_bad_setting_reads_the_same_line_from_the_api_and_the_command_line(section, key, value):
+    from jaxal import config
+
+    cls = {"lscde": jaxal.LSCDEConfig, "reirl": jaxal.REIRLConfig, "vi": jaxal.VIConfig}[section]
+    with pytest.raises(ConfigError) as api:
+        jaxal.apprenticeship(KEY, (X, Y), DEMOS, AGENT, FEATS, **{**SMALL, section: cls(**{key: value})})
+    with pytest.raises(ConfigError) as cli:
+        config.load({"domain": {"name": "grid3d2d"}, section: {key: list(value) if isinstance(value, tuple) else
+                                                                value}})
+    assert str(api.value) == str(cli.value)

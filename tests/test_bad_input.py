@@ -198,6 +198,7 @@ LOAD_CASES = [
     (G, {"reirl.window": 0}, "reirl.window"),
     (G, {"reirl.accelerate": "fast"}, "reirl.accelerate"),
     (G, {"reirl.until_converged": 2}, "reirl.until_converged"),
+    (G, {"reirl.batch_layout": "rows"}, "reirl.batch_layout"),
     (G, {"solver": {"x": 1}}, "solver"),
     (A, {"domain.n_paired": 49}, "domain.n_paired"),
     (A, {"experiment.sweep": {"n_paired": [10, 49]}}, "experiment.sweep.n_paired"),
@@ -354,8 +355,8 @@ def test_bad_input__api_reirl_rejects_a_bad_tolerance(kwargs):
 
     import jaxal
 
-    with pytest.raises(ValueError, match=f"{next(iter(kwargs))}="):
-        jaxal.reirl(np.ones(3, np.float32), np.ones((4, 3), np.float32), **kwargs)
+    with pytest.raises(config.ConfigError, match=f"reirl.{next(iter(kwargs))}="):
+        jaxal.reirl(np.ones(3, np.float32), np.ones((4, 3), np.float32), config=jaxal.REIRLConfig(**kwargs))
 
 
 @pytest.mark.parametrize("tol", [0.0, -1.0, float("inf")])

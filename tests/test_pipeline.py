@@ -79,7 +79,7 @@ def test_pipeline__estimate_reward_is_reirl_with_grouped_settings():
     f_hat = F[:3].mean(0)
     hyper, static = reirl.REIRLHyper(jnp.float32(0.05), jnp.float32(1.0)), reirl.REIRLStatic(n_iters=30)
     ours = jax.jit(pipeline.estimate_reward, static_argnames=("static",))(f_hat, F, hyper, static=static)
-    api = jaxal.reirl(f_hat, F, epsilon=0.05, step_size=1.0, n_iters=30)
+    api = jaxal.reirl(f_hat, F, config=jaxal.REIRLConfig(epsilon=0.05, step_size=1.0, n_iters=30))
     np.testing.assert_array_equal(ours.theta, api.theta)
     assert hash(static) == hash(reirl.REIRLStatic(n_iters=30))  # a jit static argument
 
