@@ -181,8 +181,9 @@ def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
 
 def test_fit_mapping__bad_bandwidth_settings_read_the_command_lines_error():
     x, y = _pairs(jax.random.key(0))
-    for kwargs, name in [({"bandwidth": "perdim"}, "lscde.bandwidth="), ({"bandwidth": "per_dim", "scale_grid": ()},
-                         "lscde.scale_grid="), ({"bandwidth": "per_dim", "scale_grid": (1.0, 0.0)}, "lscde.scale_grid="),
+    for kwargs, name in [({"bandwidth": "perdim"}, "lscde.bandwidth="),
+                         ({"bandwidth": "per_dim", "scale_grid": ()}, "lscde.scale_grid="),
+                         ({"bandwidth": "per_dim", "scale_grid": (1.0, 0.0)}, "lscde.scale_grid="),
                          ({"bandwidth": "per_dim", "scale_grid": (1e7,)}, "lscde.scale_grid="),
                          ({"bandwidth": "per_dim", "per_dim_passes": 0}, "lscde.per_dim_passes=")]:
         cfg = jaxal.LSCDEConfig(**kwargs)

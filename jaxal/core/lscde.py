@@ -31,7 +31,7 @@ SCORES = defaults.LSCDE_SCORES
 BANDWIDTHS = defaults.BANDWIDTHS
 # Per-dimension widths s_d sigma* are kept in the range allowed for sigma itself (docs/reference.md, "Bad input":
 # beyond it the kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale grid.
-WIDTH_RANGE = (1e-6, 1e6)
+WIDTH_RANGE = defaults.SIGMA_RANGE
 
 
 class LSCDEData(NamedTuple):

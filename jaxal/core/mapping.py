@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxal.core import defaults, features, lscde
+from jaxal.core.reirl_config import REIRLConfig
 
 EXPECTATIONS = defaults.EXPECTATIONS
 
@@ -84,7 +85,7 @@ class LSCDEMapping(NamedTuple):
         return _lscde_density(self, features.as_float(x), features.as_float(y))
 
     def feature_expectation(
-        self, demos_x: jax.Array, feats: features.Features, gamma=0.98, expectation: str = "mean"
+        self, demos_x: jax.Array, feats: features.Features, gamma=REIRLConfig.gamma, expectation: str = "mean"
     ) -> jax.Array:
         """The demonstrations' feature expectation in the agent space (eq. 7, generalised to psi; docs/design.md 3.2).
 
@@ -119,7 +120,7 @@ class LinearMapping(NamedTuple):
         return features.as_float(x) @ self.A.T + self.b
 
     def feature_expectation(
-        self, demos_x: jax.Array, feats: features.Features, gamma=0.98, expectation: str = "mean"
+        self, demos_x: jax.Array, feats: features.Features, gamma=REIRLConfig.gamma, expectation: str = "mean"
     ) -> jax.Array:
         """f_hat = (1/M) sum_m sum_t gamma^t psi(A x_{m,t} + b) -> [K] (``expectation`` must be ``"mean"``)."""
         if expectation != "mean":
