@@ -2,7 +2,7 @@
 
 The pipeline cases run the real ``runner.run`` (results.json, tables) on the tiny grid with the paired samples, the
 demonstrations or REIRL's samples replaced by degenerate ones. The replacement is switched by flags carried in the
-domain's params (traced arrays), so every case shares ONE compiled batch; sigma and lambda are Dynamic values and do
+domain's params (traced arrays), so every case shares ONE compiled batch; sigma and lambda are traced values and do
 not recompile either. Both the raw arrays of the batch and the written results.json are checked.
 """
 
@@ -93,7 +93,7 @@ def _run(degenerate, monkeypatch, tmp_path, flags=None, **dynamic):
     """runner.run on the degenerate domain: (results.json as a dict, the raw BatchResult)."""
     s0, dom, fn = degenerate
     s = config.load(tiny_grid_dict(**dynamic))
-    # Only Dynamic values may differ from the compiled batch's settings.
+    # Only traced values (config.Hypers) may differ from the compiled batch's settings.
     assert config.hypers(s).lscde.sigma_grid.shape == config.hypers(s0).lscde.sigma_grid.shape
     assert s.domain == s0.domain and s.reirl == s0.reirl and s.experiment == s0.experiment
     seen = {}
