@@ -71,7 +71,7 @@ def ref_settings(s: config.Settings) -> grid_ref.Settings:
 
 
 def dynamic(s: config.Settings):
-    return jax.tree.map(jnp.asarray, config.dynamic(s))
+    return jax.tree.map(jnp.asarray, config.hypers(s))
 
 
 def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = None, repetitions: str | None = None):
@@ -85,7 +85,7 @@ def compile_batch(dom, s: config.Settings, n_reps: int, max_batch: int | None = 
     if repetitions is not None:
         exp = dataclasses.replace(exp, repetitions=repetitions)
     s = dataclasses.replace(s, experiment=exp)
-    batch = engine_batch.compile_batch(dom, s, config.dynamic(s))
+    batch = engine_batch.compile_batch(dom, s, config.hypers(s))
     return batch.run, batch.compile_s
 
 

@@ -140,7 +140,7 @@ def compile_next(part: Part, quick: bool, extra: list[str], ahead) -> None:
         jax.devices()  # the backends start here, in the main thread, before the background compile
     except Exception:  # noqa: BLE001 - the part meets the same error when it runs, and reports it
         return
-    ahead.start(lambda: module.build(settings), settings, config.dynamic(settings))
+    ahead.start(lambda: module.build(settings), settings, config.hypers(settings))
 
 
 def run_part(part: Part, out_dir: str, quick: bool, extra: list[str], ahead=None) -> dict:

@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxal import config
-from jaxal.core import coupling, features, lscde, pipeline, reirl
+from jaxal import config, rules
+from jaxal.core import coupling, features, lscde, pipeline
 from jaxal.core.keys import repetition_keys, repetition_subkeys
 from jaxal.domains import grid3d2d
 
@@ -42,7 +42,7 @@ def make_cell(dom, s: config.Settings, n_c_max: int, m: int, pairs: str, k: int,
     """One repetition of one cell: key, n_c, n_u (traced) -> metrics, so every cell shares one compile."""
     feats = features.Features.of(dom.feature_kind, dom.feature_map)
     lscde_static = lscde.LSCDEStatic(n_folds=s.lscde.n_folds, standardize=False, score=s.lscde.score)
-    _, reirl_static = _stages(s)
+    reirl_static = rules.static_part(s.reirl)
     n_rows = m * (k if pairs == "top_k" else 1)
     n = n_c_max + n_rows
     n_kernels = min(s.lscde.n_kernels, n)
@@ -53,21 +53,21 @@ def make_cell(dom, s: config.Settings, n_c_max: int, m: int, pairs: str, k: int,
         x_c, y_c = dom.paired_samples(p, k_pairs, n_c_max)
         pair_w = (jnp.arange(n_c_max) < n_c).astype(x_c.dtype)
         k_x, k_y = (jax.random.fold_in(key, t) for t in UNPAIRED_KEYS)
-        x_u = p.expert_features[jax.random.randint(k_x, (m,), 0, p.expert_features.shape[0], jnp.int32)]
-        y_u = p.agent_features[jax.random.randint(k_y, (m,), 0, p.agent_features.shape[0], jnp.int32)]
+        x_u = p.expert.state_features[jax.random.randint(k_x, (m,), 0, p.expert.state_features.shape[0], jnp.int32)]
+        y_u = p.agent.state_features[jax.random.randint(k_y, (m,), 0, p.agent.state_features.shape[0], jnp.int32)]
         u_w = (jnp.arange(m) < n_u).astype(x_c.dtype)
         cp = coupling.couple(x_u, y_u, u_w, u_w, x_c, y_c, pair_w, hyper, static)
         ot = (coupling.top_k_pairs(x_u, y_u, cp.plan, k) if pairs == "top_k"
               else coupling.barycentric_pairs(x_u, y_u, cp.plan))
         data = coupling.lscde_data(k_centres, x_c, y_c, pair_w, ot, lscde_static.n_folds, n_kernels)
-        maps = pipeline.fit_mappings(data, lscde.LSCDEHyper(dyn.sigma_grid, dyn.lambda_grid), lscde_static,
+        maps = pipeline.fit_mappings(data, dyn.lscde, lscde_static,
                                      linear=False)
-        F = dom.trajectory_features(p, dom.reirl_samples(p, k_samples), dyn.gamma)
+        F = dom.trajectory_features(p, dom.reirl_samples(p, k_samples), dyn.reirl.gamma)
         x_demo = dom.expert_demos(p, k_demos, 0)
-        f_hat, _ = pipeline.method_feature_expectation("Proposed", maps, feats, x_demo, dyn.gamma,
+        f_hat, _ = pipeline.method_feature_expectation("Proposed", maps, feats, x_demo, dyn.reirl.gamma,
                                                         pipeline.Baselines(None, None))
-        res = pipeline.estimate_reward(f_hat, F, reirl.REIRLHyper(dyn.epsilon, dyn.step_size), reirl_static)
-        out = dom.evaluate(p, 0, res.theta, res.theta_half, dyn.gamma)
+        res = pipeline.estimate_reward(f_hat, F, dyn.reirl, reirl_static)
+        out = dom.evaluate(p, 0, res.theta, res.theta_half, dyn.reirl.gamma)
         # How the coupling matched: each row's heaviest learner sample against its true counterpart (the first
         # two expert coordinates), and the barycentric projection's error and its correlation with each axis.
         row_mass = jnp.sum(cp.plan, axis=1)
@@ -90,12 +90,6 @@ def make_cell(dom, s: config.Settings, n_c_max: int, m: int, pairs: str, k: int,
     return one
 
 
-def _stages(s: config.Settings):
-    rc = s.reirl
-    return None, reirl.REIRLStatic(rc.n_iters, rc.max_backtracks, rc.ladder_chunk, rc.tol, rc.direction_tol,
-                                   rc.window, rc.accelerate, rc.until_converged)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
@@ -111,7 +105,7 @@ def main(argv=None) -> int:
     cells = CELLS if args.cells is None else tuple(tuple(int(v) for v in c.split(":")) for c in args.cells.split(","))
     s = settings(args.reps)
     dom = grid3d2d.build(s)
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     static = coupling.CouplingStatic(kind=args.kind)
     hyper = coupling.CouplingHyper(jnp.float32(args.epsilon), jnp.float32(args.alpha))
     n_c_max, m = max(c for c, _ in cells), max(max(u for _, u in cells), 1)

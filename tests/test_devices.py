@@ -40,7 +40,7 @@ out, results = {}, {}
 for n in ("1", "2"):
     cfg = tiny_grid_dict(**SHARDED, **{"experiment.devices": n})
     s = config.load(cfg)
-    res = run_batch(grid3d2d.build(s), s, config.dynamic(s))
+    res = run_batch(grid3d2d.build(s), s, config.hypers(s))
     results[n] = res
     out[n] = {"n_devices": res.n_devices, "sharding": res.sharding, "shape": list(res.batch_shape)}
 ref, res = results["1"], results["2"]

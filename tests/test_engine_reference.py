@@ -60,7 +60,7 @@ def engine():
                                           "reirl.n_iters": ENGINE_ITERS, "reirl.tol": ENGINE_TOL,
                                           "reirl.direction_tol": ENGINE_TOL, "vi.n_sweeps": VI_SWEEPS}))
         dom = grid3d2d.build(s)
-        res = run_batch(dom, s, config.dynamic(s, np.float64))
+        res = run_batch(dom, s, config.hypers(s, np.float64))
         k = repetition_subkeys(repetition_keys(s.experiment.seed, 1)[0])
         p = dom.params
         n = s.domain.n_paired

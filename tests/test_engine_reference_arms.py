@@ -36,7 +36,7 @@ def arms():
                          "vi": {"n_sweeps": VI_SWEEPS},
                          "experiment": {"n_reps": N_REPS, "x64": True, "figures": False}})
         dom = L.build(s)
-        res = run_batch(dom, s, config.dynamic(s, np.float64))
+        res = run_batch(dom, s, config.hypers(s, np.float64))
         keys = repetition_keys(s.experiment.seed, N_REPS)
         k = repetition_subkeys(keys[0])
         n = s.domain.n_paired

@@ -76,7 +76,7 @@ def test_repetition__a_baseline_is_its_demonstrations_feature_mean_and_none_wher
     spec, params, dyn, key, shared, _ = whole
     k_opt, k_rand = jax.random.split(repetition_subkeys(key).baselines)
     assert spec.feats.kind == "onehot"  # the grid's psi: a state's indicator
-    gamma = float(dyn.gamma)
+    gamma = float(dyn.reirl.gamma)
     for c in range(2):
         for kind, k, want in (("optimal", k_opt, shared.f_opt), ("random", k_rand, shared.f_rand)):
             f = R.baseline(spec, params, dyn, k, c, kind, 25)

@@ -1,4 +1,4 @@
-"""The batch equals a Python loop over repetitions; Dynamic hyperparameters do not retrace."""
+"""The batch equals a Python loop over repetitions; traced hyperparameters (config.Hypers) do not retrace."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def tiny():
 @pytest.fixture(scope="module")
 def tiny_result(tiny):
     s, dom = tiny
-    return batch.run_batch(dom, s, config.dynamic(s))
+    return batch.run_batch(dom, s, config.hypers(s))
 
 
 def _assert_same_repetitions(a: batch.BatchResult, b: batch.BatchResult, reps_a, reps_b) -> None:
@@ -53,7 +53,7 @@ def test_experiment__a_repetition_does_not_depend_on_its_place_in_a_chunk(tiny):
     elements in another loop tail when the repetitions are vmapped."""
     s, dom = tiny
     fn = batch.make_batch(dom, s)
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     keys = repetition_keys(s.experiment.seed, 3)
     mixed = jax.device_get(fn(dom.params, dyn, keys))
     copies = jax.device_get(fn(dom.params, dyn, keys[np.array([1, 1, 1])]))
@@ -74,7 +74,7 @@ def test_experiment__chunking_and_n_reps_do_not_change_a_repetitions_numbers(tin
         s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, **overrides}))
         caplog.clear()
         with caplog.at_level(logging.INFO, logger="jaxal.progress"):
-            other = batch.run_batch(dom, s2, config.dynamic(s2))
+            other = batch.run_batch(dom, s2, config.hypers(s2))
         _assert_same_repetitions(tiny_result, other, [0, 1, 2], reps)
         if overrides == {"experiment.n_reps": 5, "experiment.max_batch": 3}:  # 3 + (2 and a padded copy)
             lines = [r.getMessage().split(" done")[0] for r in caplog.records if r.name == "jaxal.progress"]
@@ -91,7 +91,7 @@ def test_experiment__vmapped_repetitions_give_the_looped_results_by_direction(ti
     tolerance (``tests.conftest.direction_tolerance``)."""
     s, dom = tiny
     s2 = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "experiment.repetitions": "vmap"}))
-    other = batch.run_batch(dom, s2, config.dynamic(s2))
+    other = batch.run_batch(dom, s2, config.hypers(s2))
     for name in ("policy_loss_1e-2", "terminal_x", "terminal_y", "constant_reward", "lscde_fallbacks"):
         np.testing.assert_allclose(other.metrics[name], tiny_result.metrics[name], rtol=1e-5, atol=1e-6,
                                    err_msg=name)
@@ -107,11 +107,12 @@ def test_experiment__dynamic_change_does_not_retrace(tiny):
     counted = chex.assert_max_traces(one, n=1)
     fn = jax.jit(counted)
     key = repetition_keys(0, 1)[0]
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     jax.block_until_ready(fn(dom.params, dyn, key))
     changed = dyn._replace(
-        sigma_grid=dyn.sigma_grid * 1.5, lambda_grid=dyn.lambda_grid * 0.5, gamma=jnp.asarray(0.9, jnp.float32),
-        epsilon=jnp.asarray(0.1, jnp.float32), step_size=jnp.asarray(0.5, jnp.float32),
+        lscde=dyn.lscde._replace(sigma_grid=dyn.lscde.sigma_grid * 1.5, lambda_grid=dyn.lscde.lambda_grid * 0.5),
+        reirl=dyn.reirl._replace(gamma=jnp.asarray(0.9, jnp.float32), epsilon=jnp.asarray(0.1, jnp.float32),
+                                 step_size=jnp.asarray(0.5, jnp.float32)),
     )
     jax.block_until_ready(fn(dom.params, changed, key))  # a second trace would raise
 
@@ -119,7 +120,7 @@ def test_experiment__dynamic_change_does_not_retrace(tiny):
 def test_experiment__same_seed_same_numbers_and_seeds_differ(tiny, tiny_result):
     s, dom = tiny
     fn = batch.make_batch(dom, s)
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     out_a, _, theta_a = fn(dom.params, dyn, repetition_keys(s.experiment.seed, 3))
     out_b, _, theta_b = fn(dom.params, dyn, repetition_keys(s.experiment.seed, 3))
     for name in out_a:
@@ -159,7 +160,7 @@ def test_experiment__optimisation_level_changes_compile_not_results(tiny, monkey
     out = {}
     for level in ("default", "1"):
         monkeypatch.setenv(devices.CPU_OPT_LEVEL_ENV, level)
-        out[level] = batch.run_batch(dom, s, config.dynamic(s))
+        out[level] = batch.run_batch(dom, s, config.hypers(s))
     # Where a rounding difference moves an instance across a stopping threshold, the iterations used and the last
     # residual differ (not the results): those diagnostics are held to what a valid stop is at either level, the
     # residual to the other level's within its tolerance scale.
@@ -252,11 +253,11 @@ def test_experiment__a_batch_compiled_ahead_is_the_one_run(tiny, tiny_result, mo
 
     monkeypatch.setattr(batch, "compile_plan", counting)
     ahead = CompileAhead()
-    ahead.start(build, s, config.dynamic(s))
+    ahead.start(build, s, config.hypers(s))
     time.sleep(0.3)
     assert built == []  # it waits until the batch running in the foreground has compiled
     ahead.release()
-    res = batch.run_batch(dom, s, config.dynamic(s), ahead)
+    res = batch.run_batch(dom, s, config.hypers(s), ahead)
     assert built == [True] and compiles == ["jaxal-compile-ahead"]  # the run compiled nothing itself
     assert set(res.metrics) == set(tiny_result.metrics)
     for k, v in tiny_result.metrics.items():
@@ -279,18 +280,18 @@ def test_experiment__a_failed_compile_ahead_leaves_the_compile_to_the_run(tiny, 
 
     monkeypatch.setattr(batch, "compile_plan", counting)
     ahead = CompileAhead()
-    ahead.start(broken_build, s, config.dynamic(s))
+    ahead.start(broken_build, s, config.hypers(s))
     ahead.release()
-    res = batch.run_batch(dom, s, config.dynamic(s), ahead)
+    res = batch.run_batch(dom, s, config.hypers(s), ahead)
     assert compiles == [threading.current_thread().name]
     np.testing.assert_array_equal(res.theta, tiny_result.theta)
     # ahead for other settings: not taken by this run
     other = config.load(tiny_grid_dict(**{"experiment.n_reps": 3, "reirl.n_iters": 7}))
-    ahead.start(lambda: grid3d2d.build(other), other, config.dynamic(other))
+    ahead.start(lambda: grid3d2d.build(other), other, config.hypers(other))
     ahead.release()
-    batch.run_batch(dom, s, config.dynamic(s), ahead)
+    batch.run_batch(dom, s, config.hypers(s), ahead)
     assert compiles.count(threading.current_thread().name) == 2
-    assert ahead.take(other, config.dynamic(other)) is not None  # still there for its own run
+    assert ahead.take(other, config.hypers(other)) is not None  # still there for its own run
     ahead.finish()
 
 
@@ -299,10 +300,10 @@ def test_experiment__compile_ahead_objects_are_their_owners(tiny):
     and a run given none compiles its own."""
     s, dom = tiny
     mine, theirs = CompileAhead(), CompileAhead()
-    theirs.start(lambda: grid3d2d.build(s), s, config.dynamic(s))
+    theirs.start(lambda: grid3d2d.build(s), s, config.hypers(s))
     theirs.release()
-    assert mine.take(s, config.dynamic(s)) is None
-    assert theirs.take(s, config.dynamic(s)) is not None
-    assert theirs.take(s, config.dynamic(s)) is None  # taken once
+    assert mine.take(s, config.hypers(s)) is None
+    assert theirs.take(s, config.hypers(s)) is not None
+    assert theirs.take(s, config.hypers(s)) is None  # taken once
     theirs.finish()
     mine.finish()

@@ -37,18 +37,15 @@ def _counts(out: dict) -> dict:
 
 def _converged_vs_fixed(b: Bench, id_: str, s: config.Settings, build, n_reps: int, what: str) -> None:
     """The batch with the configured stopping rules against the fixed counts: compiled apart, timed alternately."""
-    fixed = dataclasses.replace(s, reirl=dataclasses.replace(s.reirl, accelerate=False, until_converged=False),
+    fixed = dataclasses.replace(s, reirl=dataclasses.replace(s.reirl, accelerate=False, until_converged=False,
+                                                             batch_layout=FIXED_LAYOUT),
                                 vi=dataclasses.replace(s.vi, tol=FIXED_COUNTS["vi.tol"]))
     dom, dom_fixed = build(s), build(fixed)  # a domain's evaluation reads vi.* when it is built
     jax.block_until_ready((dom.params, dom_fixed.params))
     run_new, compile_new = compile_batch(dom, s, n_reps)
     # The fixed counts as they ran before the stopping rules: every instance for all n_iters, so a repetition's
     # instances folded into one loop (one [B, K] x [K, N] product per step) waste nothing and that layout is theirs.
-    layout, reirl.BATCH_LAYOUT = reirl.BATCH_LAYOUT, FIXED_LAYOUT
-    try:
-        run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
-    finally:
-        reirl.BATCH_LAYOUT = layout
+    run_fixed, compile_fixed = compile_batch(dom_fixed, fixed, n_reps)
     t = alternate({"new": run_new, "fixed": run_fixed}, max(1, b.plan.runs // 2))
     counts = _counts(run_new()[0])
     fixed_counts = _counts(run_fixed()[0])

@@ -9,7 +9,6 @@ import numpy as np
 
 from benchmarks.cost import lscde_flops, xla_flops
 from benchmarks.harness import Bench, alternate, med
-from jaxal import config
 from jaxal.core import lscde
 from reference import lscde_ref
 
@@ -18,7 +17,7 @@ def bench_lscde(b: Bench) -> None:
     plan = b.plan
     n = b_ = plan.lscde_n
     n_folds = 5
-    s = config.LSCDESettings()
+    s = lscde.LSCDEConfig()
     sigma_grid, lambda_grid = plan.lscde_grids or (s.sigma_grid, s.lambda_grid)
     rng = np.random.default_rng(0)
     coords = np.stack(np.unravel_index(np.arange(225), (15, 15)), axis=1) + 1.0

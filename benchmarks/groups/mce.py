@@ -8,8 +8,8 @@ import numpy as np
 
 from benchmarks.harness import Bench, alternate, med
 from benchmarks.problems import PAPER_GOALS, REIRL_METHODS, grid_reirl_instances
+from jaxal import rules
 from jaxal.core import mce, mdp, reirl
-from jaxal.engine import plan as engine_plan
 
 
 def bench_mce(b: Bench) -> None:
@@ -21,8 +21,8 @@ def bench_mce(b: Bench) -> None:
     model = mce.deterministic_model(jnp.asarray(ns), None)
     H, gamma = s.domain.horizon, jnp.float32(s.reirl.gamma)
     hyper = mce.MCEHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.irl.mce_learning_rate))
-    static = engine_plan.mce_settings(s, H)
-    _, reirl_static = engine_plan.stage_settings(s, s.domain.n_paired)
+    static = rules.static_part(s.irl, horizon=H)
+    reirl_static = rules.static_part(s.reirl)
     reirl_hyper = reirl.REIRLHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.reirl.step_size))
 
     def one_mce(f):

@@ -18,14 +18,14 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxal.config import Dynamic, Settings
+from jaxal.config import Hypers, Settings
 from jaxal.domains.base import Domain
 from jaxal.engine import batch
 from jaxal.engine.plan import make_plan
 
 
-def dyn_signature(dyn: Dynamic) -> tuple:
-    """The shapes and dtypes of the Dynamic values: with the settings, what a compiled batch is specific to."""
+def dyn_signature(dyn: Hypers) -> tuple:
+    """The shapes and dtypes of the traced values: with the settings, what a compiled batch is specific to."""
     return tuple((np.shape(v), np.result_type(v).str) for v in jax.tree.leaves(dyn))
 
 
@@ -43,7 +43,7 @@ class CompileAhead:
         # owner's ``release``): a compile ahead waits for it.
         self._foreground_compiled = threading.Event()
 
-    def start(self, build: Callable[[], Domain], s: Settings, dyn: Dynamic) -> None:
+    def start(self, build: Callable[[], Domain], s: Settings, dyn: Hypers) -> None:
         """Build the domain (``build()``) and compile the batch ``run_batch`` will run for ``s``, in a background
         thread, once the foreground batch is compiled. JAX's backends must be started (and
         ``experiment.devices`` set) before this is called."""
@@ -70,8 +70,8 @@ class CompileAhead:
             self._entries[key] = entry
         entry["thread"].start()
 
-    def take(self, s: Settings, dyn: Dynamic):
-        """The program compiled ahead for ``s`` and these Dynamic shapes (waiting for it), or None: none was
+    def take(self, s: Settings, dyn: Hypers):
+        """The program compiled ahead for ``s`` and these traced values' shapes (waiting for it), or None: none was
         started, or its compile failed."""
         with self._lock:
             entry = self._entries.pop((s, dyn_signature(dyn)), None)

@@ -21,7 +21,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxal import progress
-from jaxal.config import Dynamic, Settings
+from jaxal.config import Hypers, Settings
 from jaxal.domains.base import LEARNED_OUTPUTS, Domain
 from jaxal.engine import chunks
 from jaxal.engine.devices import REPS_AXIS, compiler_options
@@ -73,8 +73,9 @@ def make_batch(domain: Domain, s: Settings, mesh: Mesh | None = None) -> jax.sta
     """``jit(map_repetitions(one_repetition))`` (or ``jit(vmap(...))`` with ``experiment.repetitions=vmap``) over a
     chunk of repetition keys (``run_batch`` calls it once per chunk).
 
-    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the Dynamic
-    values are replicated. The number of keys must then be a multiple of the mesh size (``make_plan`` pads).
+    With a ``mesh`` the keys' leading axis is split over its devices (``shard_map``); params and the traced
+    values (``config.Hypers``) are replicated. The number of keys must then be a multiple of the mesh size
+    (``make_plan`` pads).
     """
     one = make_repetition(domain, s)
 
@@ -122,7 +123,7 @@ class CompiledBatch(NamedTuple):
     mode: str  # devices.sharding_mode
 
 
-def compile_batch(domain: Domain, s: Settings, dyn: Dynamic, ahead: CompileAhead | None = None) -> CompiledBatch:
+def compile_batch(domain: Domain, s: Settings, dyn: Hypers, ahead: CompileAhead | None = None) -> CompiledBatch:
     """Compile the whole experiment once for a chunk of repetitions, or take the program ``ahead`` compiled for
     these settings (``jaxal.engine.ahead``); ``run()`` then calls it once per chunk (``chunks.run_chunks``) and
     may be called again (the bench times it)."""
@@ -148,7 +149,7 @@ def compile_batch(domain: Domain, s: Settings, dyn: Dynamic, ahead: CompileAhead
     return CompiledBatch(run, compile_s, plan.n_devices, plan.mode)
 
 
-def run_batch(domain: Domain, s: Settings, dyn: Dynamic, ahead: CompileAhead | None = None) -> BatchResult:
+def run_batch(domain: Domain, s: Settings, dyn: Hypers, ahead: CompileAhead | None = None) -> BatchResult:
     """``compile_batch``, then its run, with the outputs in the results' layout; compile and run times apart."""
     batch = compile_batch(domain, s, dyn, ahead)
     t1 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""What a batch runs: its method rows, sweep points and stage settings, and where its repetitions go (keys, chunk
+"""What a batch runs: its method rows and sweep points, and where its repetitions go (keys, chunk
 size, devices, sharding mode, mesh).
 
 A plan is a function of the settings and the devices JAX sees, never of the domain's arrays, so a batch compiled
@@ -14,7 +14,7 @@ import numpy as np
 from jax.sharding import Mesh
 
 from jaxal.config import ConfigError, Settings
-from jaxal.core import defaults, lscde, mce, reirl
+from jaxal.core import defaults
 from jaxal.core.keys import repetition_keys
 from jaxal.domains.base import Domain
 from jaxal.engine import chunks, devices
@@ -23,22 +23,6 @@ from jaxal.engine import chunks, devices
 def sweep_values(s: Settings) -> tuple[int, ...]:
     """Numbers of paired samples swept inside the batch (one value when there is no sweep)."""
     return tuple(s.experiment.sweep.n_paired) if s.experiment.sweep.n_paired else (s.domain.n_paired,)
-
-
-def stage_settings(s: Settings, n_max: int) -> tuple[lscde.LSCDEStatic, reirl.REIRLStatic]:
-    """The static settings of the LSCDE and REIRL stages for paired sample sets of at most ``n_max``."""
-    lc, rc = s.lscde, s.reirl
-    lscde_static = lscde.LSCDEStatic(
-        n_folds=lc.n_folds,
-        fold_size=-(-n_max // lc.n_folds),
-        standardize=lc.standardize,
-        mask_heldout_centres=lc.cv_mask_heldout_centres,
-        score=lc.score,
-        per_dim_passes=lc.per_dim_passes,
-    )
-    reirl_static = reirl.REIRLStatic(rc.n_iters, rc.max_backtracks, rc.ladder_chunk, rc.tol, rc.direction_tol,
-                                     rc.window, rc.accelerate, rc.until_converged)
-    return lscde_static, reirl_static
 
 
 def row_labels(s: Settings) -> tuple[str, ...]:
@@ -50,12 +34,6 @@ def row_labels(s: Settings) -> tuple[str, ...]:
 def row_methods(s: Settings) -> tuple[str, ...]:
     """The method of each row of ``row_labels`` (without the solver's suffix)."""
     return tuple(m for _ in s.irl.solvers for m in s.experiment.methods)
-
-
-def mce_settings(s: Settings, horizon: int) -> mce.MCEStatic:
-    """The static settings of MCE IRL for trajectories of ``horizon`` states."""
-    i = s.irl
-    return mce.MCEStatic(horizon, i.mce_n_iters, i.mce_tol, i.mce_optimizer, i.mce_penalty, i.mce_direction_tol)
 
 
 def check_solvers(domain: Domain, s: Settings) -> None:

@@ -9,8 +9,8 @@ fits the LSCDE and linear maps once (``fit_point``); the condition and method ax
 matrix become matrix-matrix products. The sweep axis is vmapped outside them (``one_repetition``).
 
 Each step is a top-level function of a ``RepetitionSpec`` (what the domain and the settings fix), the domain's
-params, the Dynamic values and arrays, so each can be called and tested alone; ``make_repetition`` binds the
-spec and returns the repetition the batch maps over its keys (``jaxal.engine.batch``).
+params, the traced values (``config.Hypers``) and arrays, so each can be called and tested alone;
+``make_repetition`` binds the spec and returns the repetition the batch maps over its keys (``jaxal.engine.batch``).
 """
 
 from __future__ import annotations
@@ -22,8 +22,10 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxal.config import Dynamic, Settings
-from jaxal.core import features, lscde, mce, pipeline, reirl
+from jaxal import rules
+from jaxal.config import Hypers, Settings
+from jaxal.core import features, lscde, pipeline, reirl
+from jaxal.core import methods as method_table
 from jaxal.core.keys import repetition_subkeys
 from jaxal.core.pipeline import mean_features
 from jaxal.domains.base import Domain
@@ -54,7 +56,8 @@ def repetition_spec(domain: Domain, s: Settings) -> RepetitionSpec:
     methods = s.experiment.methods
     sweep = plan.sweep_values(s)
     n_max = max(sweep)
-    lscde_static, reirl_static = plan.stage_settings(s, n_max)
+    lscde_static = rules.static_part(s.lscde, fold_size=lscde.fold_size(n_max, s.lscde.n_folds))
+    reirl_static = rules.static_part(s.reirl)
     bandwidth = s.lscde.bandwidth
     plan.check_solvers(domain, s)
     return RepetitionSpec(
@@ -62,8 +65,14 @@ def repetition_spec(domain: Domain, s: Settings) -> RepetitionSpec:
         n_conditions=len(domain.condition_labels), sweep=sweep, n_max=n_max,
         n_kernels=min(s.lscde.n_kernels, n_max), lscde_static=lscde_static, reirl_static=reirl_static,
         bandwidth=bandwidth, expectation=s.mapping.expectation,
-        per_dim=bandwidth == "per_dim" or "Proposed (per-dim)" in methods, solvers=s.irl.solvers,
+        per_dim=bandwidth == "per_dim" or method_table.uses(methods, bandwidth="per_dim"), solvers=s.irl.solvers,
     )
+
+
+def discount(dyn: Hypers) -> jax.Array:
+    """The run's discount gamma (``reirl.gamma``, traced), which the features, eq. 7 and line 6 share."""
+    assert dyn.reirl.gamma is not None  # config.hypers always sets it
+    return dyn.reirl.gamma
 
 
 class SharedInputs(NamedTuple):
@@ -79,16 +88,16 @@ class SharedInputs(NamedTuple):
     f_rand: jax.Array | None  # [C, K] the Random baseline's
 
 
-def baseline(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array, c, kind: str, n_psi: int):
+def baseline(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array, c, kind: str, n_psi: int):
     """An agent-space baseline's feature expectation [K] for condition ``c`` (``kind``: optimal | random);
     None for a baseline that is not run, so a domain need not offer the others."""
-    if kind.capitalize() not in spec.methods:
+    if not method_table.uses(spec.methods, baseline=kind):
         return None
     obs = spec.domain.agent_demos(params, key, c, kind)
-    return mean_features(spec.domain.trajectory_features(params, obs, dyn.gamma), n_psi)
+    return mean_features(spec.domain.trajectory_features(params, obs, discount(dyn)), n_psi)
 
 
-def demonstrations(spec: RepetitionSpec, params, dyn: Dynamic, k_demos, k_opt, k_rand, n_psi: int, c):
+def demonstrations(spec: RepetitionSpec, params, dyn: Hypers, k_demos, k_opt, k_rand, n_psi: int, c):
     """Condition ``c``'s expert demonstrations and its baselines' feature expectations. The same keys for every
     condition: the start states are paired across goals."""
     x_demo = spec.domain.expert_demos(params, k_demos, c)
@@ -96,12 +105,12 @@ def demonstrations(spec: RepetitionSpec, params, dyn: Dynamic, k_demos, k_opt, k
                                                                                      "random", n_psi)
 
 
-def shared_inputs(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) -> SharedInputs:
+def shared_inputs(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array) -> SharedInputs:
     """The repetition's paired samples, REIRL's sample features and every condition's demonstrations, from its
     key (``jaxal.core.keys.repetition_subkeys``)."""
     k_pairs, k_centres, k_samples, k_demos, k_base = repetition_subkeys(key)
     x, y = spec.domain.paired_samples(params, k_pairs, spec.n_max)
-    F = spec.domain.trajectory_features(params, spec.domain.reirl_samples(params, k_samples), dyn.gamma)
+    F = spec.domain.trajectory_features(params, spec.domain.reirl_samples(params, k_samples), discount(dyn))
     conditions = jnp.arange(spec.n_conditions)
     k_opt, k_rand = jax.random.split(k_base)
     n_psi = features.n_features(spec.feats.kind, spec.feats.fmap, y.shape[-1])
@@ -110,7 +119,7 @@ def shared_inputs(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) ->
     return SharedInputs(x, y, F, k_centres, conditions, x_demos, f_opt, f_rand)
 
 
-def fit_point(spec: RepetitionSpec, dyn: Dynamic, x, y, k_centres, n_c) -> tuple[pipeline.Mappings, jax.Array]:
+def fit_point(spec: RepetitionSpec, dyn: Hypers, x, y, k_centres, n_c) -> tuple[pipeline.Mappings, jax.Array]:
     """Line 3 at one sweep point: the mappings of the first ``n_c`` paired samples (the rest masked), and the
     kernel mask of the chosen centres."""
     weight = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
@@ -119,37 +128,34 @@ def fit_point(spec: RepetitionSpec, dyn: Dynamic, x, y, k_centres, n_c) -> tuple
     # and a prefix of the samples keeps its folds: the sweep's folds are nested like its samples.
     fold_ids = jnp.arange(spec.n_max) % spec.lscde_static.n_folds
     data = lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
-    lscde_hyper = lscde.LSCDEHyper(dyn.sigma_grid, dyn.lambda_grid, dyn.scale_grid)
-    return pipeline.fit_mappings(data, lscde_hyper, spec.lscde_static, per_dim=spec.per_dim), kernel_mask
+    return pipeline.fit_mappings(data, dyn.lscde, spec.lscde_static, per_dim=spec.per_dim), kernel_mask
 
 
-def method_features(spec: RepetitionSpec, dyn: Dynamic, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c):
+def method_features(spec: RepetitionSpec, dyn: Hypers, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c):
     """Line 4 for one condition: every method's f_hat [M, K] and LSCDE fallback flag [M]."""
     base = pipeline.Baselines(f_opt_c, f_rand_c)
-    rows = [pipeline.method_feature_expectation(m, maps, spec.feats, x_demo, dyn.gamma, base, spec.expectation,
+    rows = [pipeline.method_feature_expectation(m, maps, spec.feats, x_demo, discount(dyn), base, spec.expectation,
                                                 spec.bandwidth) for m in spec.methods]
     return jnp.stack([f for f, _ in rows]), jnp.stack([fb for _, fb in rows])
 
 
-def reward_stage(spec: RepetitionSpec, params, dyn: Dynamic, solver: str, f_hat, F):
+def reward_stage(spec: RepetitionSpec, params, dyn: Hypers, solver: str, f_hat, F):
     """Line 5 with one estimator (``solver``: reirl | mce) on every f_hat [C, M, K]: its result [C, M, ...]."""
     if solver == "reirl":
-        reirl_hyper = reirl.REIRLHyper(dyn.epsilon, dyn.step_size)
-
         def solve(f):
-            return pipeline.estimate_reward(f, F, reirl_hyper, spec.reirl_static)
+            return pipeline.estimate_reward(f, F, dyn.reirl, spec.reirl_static)
     else:
         tabular_model = spec.domain.tabular_model
         assert tabular_model is not None  # repetition_spec refused MCE for a domain without one
         model, horizon = tabular_model(params)
-        lr = dyn.mce_learning_rate if dyn.mce_learning_rate is not None else spec.s.irl.mce_learning_rate
-        mce_hyper = mce.MCEHyper(dyn.epsilon, jnp.asarray(lr, f_hat.dtype))
-        mce_static = plan.mce_settings(spec.s, horizon)
+        mce_hyper = dyn.irl._replace(epsilon=dyn.reirl.epsilon,
+                                     learning_rate=jnp.asarray(dyn.irl.learning_rate, f_hat.dtype))
+        mce_static = rules.static_part(spec.s.irl, horizon=horizon)
 
         def solve(f):
-            return pipeline.estimate_reward_mce(f, model, dyn.gamma, mce_hyper, mce_static)
+            return pipeline.estimate_reward_mce(f, model, discount(dyn), mce_hyper, mce_static)
     # Conditions innermost: REIRL's batching rule folds that axis into one loop (a method's conditions
-    # stop at similar iterations) and loops over the methods (reirl.BATCH_LAYOUT, docs/design.md 3.3).
+    # stop at similar iterations) and loops over the methods (reirl.batch_layout, docs/design.md 3.3).
     return jax.vmap(jax.vmap(solve), in_axes=1, out_axes=1)(f_hat)
 
 
@@ -159,17 +165,17 @@ def stack_rows(xs: list):
     return xs[0] if len(xs) == 1 else jnp.concatenate(xs, axis=1)
 
 
-def evaluate(spec: RepetitionSpec, params, dyn: Dynamic, conditions, theta, theta_half) -> dict:
+def evaluate(spec: RepetitionSpec, params, dyn: Hypers, conditions, theta, theta_half) -> dict:
     """Line 6 and the metrics (the domain's ``evaluate``) for every condition [C] and row [M]."""
 
     def one(c, theta, theta_half):
-        return spec.domain.evaluate(params, c, theta, theta_half, dyn.gamma)
+        return spec.domain.evaluate(params, c, theta, theta_half, discount(dyn))
 
     per_method = jax.vmap(one, in_axes=(None, 0, 0))
     return jax.vmap(per_method)(conditions, theta, theta_half)
 
 
-def sweep_point(spec: RepetitionSpec, params, dyn: Dynamic, shared: SharedInputs, n_c) -> tuple[dict, dict, Any]:
+def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs, n_c) -> tuple[dict, dict, Any]:
     """Lines 3-6 at one sweep point: (the metrics [C, M], the LSCDE diagnostics, theta [C, M, K])."""
     maps, kernel_mask = fit_point(spec, dyn, shared.x, shared.y, shared.k_centres, n_c)
     per_condition = functools.partial(method_features, spec, dyn, maps)
@@ -186,7 +192,7 @@ def sweep_point(spec: RepetitionSpec, params, dyn: Dynamic, shared: SharedInputs
     return out, pipeline.fit_diagnostics(maps, kernel_mask), theta
 
 
-def one_repetition(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) -> tuple[dict, dict, Any]:
+def one_repetition(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array) -> tuple[dict, dict, Any]:
     """Algorithm 1 for the repetition of ``key``, every sweep point vmapped: (metrics [n_sweep, C, M],
     diagnostics [n_sweep, ...], theta [n_sweep, C, M, K])."""
     shared = shared_inputs(spec, params, dyn, key)
@@ -194,11 +200,11 @@ def one_repetition(spec: RepetitionSpec, params, dyn: Dynamic, key: jax.Array) -
     return jax.vmap(point)(jnp.asarray(spec.sweep, jnp.int32))
 
 
-def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Dynamic, jax.Array], tuple[dict, dict, Any]]:
+def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Hypers, jax.Array], tuple[dict, dict, Any]]:
     """``one_repetition`` for ``domain`` under ``s``: a function of (params, dyn, key)."""
     spec = repetition_spec(domain, s)
 
-    def repetition(params, dyn: Dynamic, key: jax.Array) -> tuple[dict, dict, Any]:
+    def repetition(params, dyn: Hypers, key: jax.Array) -> tuple[dict, dict, Any]:
         return one_repetition(spec, params, dyn, key)
 
     return repetition
