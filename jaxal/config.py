@@ -34,6 +34,7 @@ from jaxal.core.defaults import (  # noqa: F401
     METHODS,
     SOLVERS,
 )
+from jaxal.core.alignment_config import AlignmentConfig, CouplingHyper
 from jaxal.core.irl_config import IRLConfig, MCEHyper
 from jaxal.core.lscde_config import LSCDEConfig, LSCDEHyper
 from jaxal.core.reirl_config import REIRLConfig, REIRLHyper
@@ -84,6 +85,13 @@ class SweepSettings:
         rules.Rule(lambda n: n >= 2, "integers >= 2", each=True, skip_none=True),
         rules.no_repeats("no repeats (each value is a table column)", skip_none=True),
     )
+    # Unpaired samples per space (``alignment``; the method ``Proposed (OT)``), crossed with n_paired.
+    n_unpaired: tuple[int, ...] | None = rules.field(
+        None,
+        rules.non_empty("a non-empty list of integers >= 0", skip_none=True),
+        rules.Rule(lambda n: n >= 0, "integers >= 0", each=True, skip_none=True),
+        rules.no_repeats("no repeats (each value is a table column group)", skip_none=True),
+    )
 
 
 @dataclass(frozen=True)
@@ -93,7 +101,7 @@ class ExperimentSettings:
     seed: int = rules.field(0, rules.Rule(lambda v: 0 <= v <= SEED_MAX, f"an integer in [0, {SEED_MAX}] (32-bit seed)"))
     x64: bool = False
     methods: tuple[str, ...] = rules.field(
-        METHODS,
+        defaults.DEFAULT_METHODS,
         rules.one_of(METHODS, f"each one of {list(METHODS)}", each=True),
         rules.non_empty("a non-empty list"),
         rules.no_repeats(),
@@ -136,6 +144,7 @@ class Settings:
     mapping: MappingSettings = field(default_factory=MappingSettings)
     features: FeatureSettings = field(default_factory=FeatureSettings)
     vi: VIConfig = field(default_factory=VIConfig)
+    alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
 
 
 SECTIONS = {
@@ -146,6 +155,7 @@ SECTIONS = {
     "mapping": MappingSettings,
     "features": FeatureSettings,
     "vi": VIConfig,
+    "alignment": AlignmentConfig,
 }
 
 
@@ -156,6 +166,7 @@ class Hypers(NamedTuple):
     lscde: LSCDEHyper  # sigma_grid [n_sigma], lambda_grid [n_lambda], scale_grid [n_scale]
     reirl: REIRLHyper  # epsilon [], step_size [], gamma [] (the run's discount)
     irl: MCEHyper  # learning_rate [] (irl.mce_learning_rate)
+    alignment: CouplingHyper  # epsilon [], fused_penalty [] (read only where a method couples)
 
 
 def hypers(settings: Settings, dtype=np.float32) -> Hypers:
@@ -350,6 +361,24 @@ def validate_sections(s: Settings) -> None:
     if e.max_batch is not None:  # a chunk larger than the batch is a typo for another value, not a cap
         _check(e.max_batch <= e.n_reps, "experiment.max_batch", e.max_batch,
                f"null or an integer in [1, experiment.n_reps = {e.n_reps}]")
+    validate_alignment(s)
+
+
+def validate_alignment(s: Settings) -> None:
+    """The coupling's cross-field rules: ``Proposed (OT)`` needs a coupling kind, an unpaired sweep needs the
+    method, and GW runs at least its minimum of outer iterations within its cap."""
+    from jaxal.core import methods
+
+    a, e = s.alignment, s.experiment
+    coupled = methods.uses(e.methods, coupled=True)
+    if coupled:
+        _check(a.kind != "none", "alignment.kind", a.kind,
+               f"gw or fgw: experiment.methods {[m for m in e.methods if methods.TABLE[m].coupled]} couple")
+    if e.sweep.n_unpaired is not None:
+        _check(coupled, "experiment.sweep.n_unpaired", list(e.sweep.n_unpaired),
+               "null unless experiment.methods has a method that couples (Proposed (OT))")
+    _check(a.min_iters <= a.n_iters, "alignment.min_iters", a.min_iters,
+           f"an integer in [0, alignment.n_iters = {a.n_iters}]")
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:

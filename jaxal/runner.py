@@ -76,13 +76,15 @@ def sweep_columns(domain, s: config.Settings) -> list[dict] | None:
     (the tables then keep ``report.CSV_HEADER`` exactly)."""
     if s.experiment.sweep.n_paired is None:
         return None
-    return [{"condition_label": c, "n_paired": n} for c in domain.condition_labels for n in plan.sweep_values(s)]
+    crossed = plan.unpaired_swept(s)
+    return [{"condition_label": c, "n_paired": n, **({"n_unpaired": m} if crossed else {})}
+            for c in domain.condition_labels for n, m in plan.sweep_points(s)]
 
 
 def batch_coords(domain, s: config.Settings) -> dict:
     """The labels of each batch axis: the domain's conditions, the methods, the sweep's n_paired, repetitions."""
     return {"condition": list(domain.condition_labels), "method": list(plan.row_labels(s)),
-            "sweep": list(plan.sweep_values(s)), "repetition": list(range(s.experiment.n_reps))}
+            "sweep": list(plan.point_labels(s)), "repetition": list(range(s.experiment.n_reps))}
 
 
 def learned_arrays(res: batch.BatchResult, forward: ForwardRLResult | None) -> dict[str, np.ndarray]:
@@ -125,11 +127,12 @@ def include_by_condition(domain, s: config.Settings) -> np.ndarray:
 
 def condition_labels(domain, s: config.Settings) -> list[str]:
     """Labels of the table's condition column: goals, or sweep values when the batch has a sweep axis."""
-    sweep = plan.sweep_values(s)
     if s.experiment.sweep.n_paired is None:
         return list(domain.condition_labels)
+    # With an unpaired sweep each point is (n_paired, n_unpaired); otherwise the labels are n_paired's alone.
+    sweep = [f"{n} n_unpaired={m}" if plan.unpaired_swept(s) else str(n) for n, m in plan.sweep_points(s)]
     if len(domain.condition_labels) == 1:
-        return [str(n) for n in sweep]
+        return sweep
     return [f"{c} n_paired={n}" for c in domain.condition_labels for n in sweep]
 
 
@@ -141,7 +144,7 @@ def flatten_sweep(a: np.ndarray) -> np.ndarray:
 
 def include_mask(domain, s: config.Settings) -> np.ndarray:
     """[C', M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
-    return np.repeat(include_by_condition(domain, s), len(plan.sweep_values(s)), axis=0)
+    return np.repeat(include_by_condition(domain, s), len(plan.sweep_points(s)), axis=0)
 
 
 def summary(res: batch.BatchResult, s: config.Settings) -> dict:
@@ -160,6 +163,9 @@ def summary(res: batch.BatchResult, s: config.Settings) -> dict:
         **convergence(m),
         "sigma_at_edge": int(np.sum(res.fit["sigma_at_edge"])),
         "lambda_at_edge": int(np.sum(res.fit["lambda_at_edge"])),
+        # A coupling that stopped on its cap is counted (and per repetition in results.json's lscde), never hidden.
+        **({"coupling_not_converged": int(np.sum(~res.fit["coupling_converged"].astype(bool)))}
+           if "coupling_converged" in res.fit else {}),
     }
 
 
@@ -268,7 +274,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         else:  # a host stage's figures read its outputs too
             figures(res, domain, settings, out_dir, forward)
     report.atomic_write(os.path.join(out_dir, report.PER_REPETITION_NAME), report.per_repetition_csv(
-        res.metrics, domain.condition_labels, methods, plan.sweep_values(settings),
+        res.metrics, domain.condition_labels, methods, plan.point_labels(settings),
         include_by_condition(domain, settings)))
     learned = learned_arrays(res, forward)
     artifacts.write(out_dir, learned)
@@ -282,7 +288,8 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         "settings": resolved,
         "conditions": labels,
         "methods": methods,
-        "sweep": {"n_paired": list(plan.sweep_values(settings))},
+        "sweep": {"n_paired": list(plan.point_labels(settings)),
+                  **({"n_unpaired": [m for _, m in plan.sweep_points(settings)]} if plan.coupled(settings) else {})},
         "batch_shape": list(res.batch_shape),
         "batch_axes": list(BATCH_AXES),
         "batch_coords": batch_coords(domain, settings),

@@ -20,35 +20,19 @@ jaxal does not load it.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
 
 from jaxal.core import lscde
+from jaxal.core.alignment_config import CouplingHyper, CouplingStatic
 from jaxal.errors import ConfigError
 
-KINDS = ("gw", "fgw")
-
-
-@dataclasses.dataclass(frozen=True)
-class CouplingStatic:
-    """Static settings of the coupling (hashable: loop lengths and the problem's structure)."""
-
-    kind: str = "fgw"  # one of KINDS: gw (no anchor term) | fgw (fused with the anchors' distance profiles)
-    n_iters: int = 50  # cap on GW's outer iterations (each a Sinkhorn solve of the linearised problem)
-    min_iters: int = 5  # outer iterations always run (GW's first linearisations move the plan the most)
-    tol: float = 1e-4  # stop when the linearised cost changes by <= tol (relative) between two outer iterations
-    sinkhorn_iters: int = 2000  # cap on each inner Sinkhorn solve
-    sinkhorn_tol: float = 1e-3  # Sinkhorn's marginal error (l1) at which an inner solve has converged
-
-
-class CouplingHyper(NamedTuple):
-    """Traced values of the coupling."""
-
-    epsilon: jax.Array  # [] entropic regulariser, in units of the normalised costs (> 0)
-    fused_penalty: jax.Array  # [] alpha, the anchor term's weight beside the GW term
+KINDS = ("gw", "fgw")  # the problems solved (alignment.kind, besides none)
+# fold_in tags of a repetition's unpaired expert and learner draws: keys of their own, so the repetition's five
+# subkeys (``jaxal.core.keys.repetition_subkeys``), and every number that does not couple, stay as they were.
+UNPAIRED_TAGS = (101, 102)
 
 
 class Coupling(NamedTuple):

@@ -20,6 +20,7 @@ SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))
 
 # The methods of the paper's tables (sec. IV-C), in their row order (``jaxal.core.methods``).
 METHODS = methods.NAMES
+DEFAULT_METHODS = methods.DEFAULT  # experiment.methods when unset: the paper's rows
 EXPECTATIONS = ("mean", "density")  # psi_hat(x): psi(E[y|x]) (eq. 7) or E_{p(y|x)} psi(y) (docs/design.md 3.2)
 FEATURE_KINDS = ("onehot", "identity", "rbf")  # reward features psi (docs/design.md 3.2)
 LSCDE_SCORES = ("nll", "squared")  # held-out score of the cross-validation

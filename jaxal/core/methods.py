@@ -20,12 +20,15 @@ class Method(NamedTuple):
       (``mapping.expectation``).
     bandwidth: ``"per_dim"``: the per-dimension widths, or None: the run's (``lscde.bandwidth``).
     baseline: ``"optimal"`` / ``"random"``: the agent-space demonstrations' own feature expectation, or None.
+    coupled: the LSCDE mapping is fitted on the paired samples plus the weighted pairs of a coupling of unpaired
+      samples (``jaxal.core.coupling``, section ``alignment``; beyond the paper, docs/alignment.md).
     """
 
     mapping: str | None
     expectation: str | None = None
     bandwidth: str | None = None
     baseline: str | None = None
+    coupled: bool = False
 
 
 # Algorithm 1 (eq. 7 as written, with the closed-form density expectation, with per-dimension widths), the
@@ -37,8 +40,12 @@ TABLE: dict[str, Method] = {
     "LinearRegression": Method("linear", expectation="mean"),
     "Optimal": Method(None, baseline="optimal"),
     "Random": Method(None, baseline="random"),
+    # Beyond the paper: Proposed on the paired samples plus the coupled unpaired ones (docs/alignment.md).
+    "Proposed (OT)": Method("lscde", coupled=True),
 }
 NAMES = tuple(TABLE)
+# The rows a run has when experiment.methods is not set: the paper's (a coupled row needs unpaired samples).
+DEFAULT = tuple(n for n, row in TABLE.items() if not row.coupled)
 # The public API's names for its mappings (``jaxal.apprenticeship(mapping=...)``).
 ALIASES = {"lscde": "Proposed", "linear": "LinearRegression"}
 

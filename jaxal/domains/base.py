@@ -114,6 +114,9 @@ class Domain(NamedTuple):
         (successor lists with probabilities, reward features, the demonstrations' start distribution) and the
         number of states of a trajectory, for model-based reward estimators (MCE IRL, ``irl.solvers``). H must be
         the horizon of ``trajectory_features``' counts, so that the model's feature expectation is f_hat's.
+      unpaired_samples: None, or (params, k_x, k_y, m) -> (x_u [m, Dx], y_u [m, Dy]): m expert and m agent
+        samples drawn independently (from keys of their own, so no expert sample knows its counterpart), for the
+        coupling of a method such as ``Proposed (OT)`` (docs/alignment.md); a domain without it cannot run one.
     """
 
     name: str
@@ -129,6 +132,7 @@ class Domain(NamedTuple):
     trajectory_features: Callable[[Any, jax.Array, jax.Array], jax.Array]
     evaluate: Callable[[Any, jax.Array, jax.Array, jax.Array, jax.Array], dict]
     tabular_model: Callable[[Any], tuple[Any, int]] | None = None
+    unpaired_samples: Callable[[Any, jax.Array, jax.Array, int], tuple[jax.Array, jax.Array]] | None = None
 
 
 class DomainSpec(NamedTuple):

@@ -194,9 +194,16 @@ def build(s: Settings) -> Domain:
             out[f"terminal_{axis}"] = terminal[i]
         return out
 
+    def unpaired_samples(p: GridParams, k_x, k_y, m):
+        # Expert and learner states drawn uniformly (with replacement), each from its own key: unpaired.
+        x = p.expert.state_features[jax.random.randint(k_x, (m,), 0, p.expert.state_features.shape[0], jnp.int32)]
+        y = p.agent.state_features[jax.random.randint(k_y, (m,), 0, p.agent.state_features.shape[0], jnp.int32)]
+        return x, y
+
     return domain_tabular.tabular_domain(
         s, name="grid3d2d", params=params, condition_labels=tuple(condition_label(g) for g in _goals(s)),
-        feature_map=fmap, paired_samples=paired_samples, metrics_of=grid_metrics)
+        feature_map=fmap, paired_samples=paired_samples, metrics_of=grid_metrics)._replace(
+            unpaired_samples=unpaired_samples)
 
 
 # The paper's task (sec. IV-A): a 15^3 expert grid over a 15^2 agent grid, its three goals and Table III's sweep.

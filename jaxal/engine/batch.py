@@ -25,7 +25,7 @@ from jaxal.config import Hypers, Settings
 from jaxal.domains.base import LEARNED_OUTPUTS, Domain
 from jaxal.engine import chunks
 from jaxal.engine.devices import REPS_AXIS, compiler_options
-from jaxal.engine.plan import Plan, make_plan, row_labels, sweep_values
+from jaxal.engine.plan import Plan, make_plan, row_labels, sweep_points
 from jaxal.engine.repetition import make_repetition
 
 if TYPE_CHECKING:
@@ -163,7 +163,7 @@ def run_batch(domain: Domain, s: Settings, dyn: Hypers, ahead: CompileAhead | No
     shape = (
         len(domain.condition_labels),
         len(row_labels(s)),
-        len(sweep_values(s)),
+        len(sweep_points(s)),
         s.experiment.n_reps,
     )
     return BatchResult(out, fit, theta, shape, batch.compile_s, t2 - t1, batch.n_devices, batch.mode, learned)

@@ -25,6 +25,45 @@ def sweep_values(s: Settings) -> tuple[int, ...]:
     return tuple(s.experiment.sweep.n_paired) if s.experiment.sweep.n_paired else (s.domain.n_paired,)
 
 
+def coupled(s: Settings) -> bool:
+    """Whether a method of the run couples unpaired samples (``Proposed (OT)``): only then does the batch draw
+    them and run the coupling, so every other program is the one it always was."""
+    from jaxal.core import methods
+
+    return methods.uses(s.experiment.methods, coupled=True)
+
+
+def unpaired_values(s: Settings) -> tuple[int, ...]:
+    """Numbers of unpaired samples per space swept inside the batch (``alignment.n_unpaired`` without a sweep)."""
+    sweep = s.experiment.sweep.n_unpaired
+    return tuple(sweep) if sweep else (s.alignment.n_unpaired,)
+
+
+def sweep_points(s: Settings) -> tuple[tuple[int, int], ...]:
+    """The batch's sweep points (n_paired, n_unpaired), n_paired outer: every swept number of paired samples
+    with every swept number of unpaired ones (n_unpaired 0 where nothing couples)."""
+    unpaired = unpaired_values(s) if coupled(s) else (0,)
+    return tuple((n, m) for n in sweep_values(s) for m in unpaired)
+
+
+def point_labels(s: Settings) -> tuple[int, ...]:
+    """The n_paired of each sweep point (``sweep_points``): ``sweep_values`` itself unless n_unpaired is swept."""
+    return tuple(n for n, _ in sweep_points(s))
+
+
+def unpaired_swept(s: Settings) -> bool:
+    """Whether the sweep points cross n_paired with several numbers of unpaired samples."""
+    return coupled(s) and s.experiment.sweep.n_unpaired is not None
+
+
+def check_coupling(domain: Domain, s: Settings) -> None:
+    """A coupled method needs the domain's unpaired samples: a ConfigError for a domain without them."""
+    if coupled(s) and domain.unpaired_samples is None:
+        raise ConfigError("experiment.methods", list(s.experiment.methods),
+                          f"methods without coupling: domain {domain.name} has no unpaired samples "
+                          "(Domain.unpaired_samples) for Proposed (OT)")
+
+
 def row_labels(s: Settings) -> tuple[str, ...]:
     """The names of the batch's method rows: every method of ``experiment.methods`` once per reward estimator of
     ``irl.solvers``, solver-major (REIRL's rows carry the method's own name, MCE's ``<method> [MCE]``)."""

@@ -15,6 +15,7 @@ params, the traced values (``config.Hypers``) and arrays, so each can be called 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -24,7 +25,7 @@ import jax.numpy as jnp
 
 from jaxal import rules
 from jaxal.config import Hypers, Settings
-from jaxal.core import features, lscde, pipeline, reirl
+from jaxal.core import alignment_config, coupling, features, lscde, pipeline, reirl
 from jaxal.core import methods as method_table
 from jaxal.core.keys import repetition_subkeys
 from jaxal.core.pipeline import mean_features
@@ -49,6 +50,11 @@ class RepetitionSpec(NamedTuple):
     expectation: str  # mapping.expectation
     per_dim: bool  # the per-dimension search runs where a method uses it
     solvers: tuple[str, ...]  # irl.solvers
+    # The coupling of unpaired samples, only where a method couples (``plan.coupled``; docs/alignment.md):
+    points: tuple[tuple[int, int], ...] = ()  # plan.sweep_points: (n_paired, n_unpaired) per sweep point
+    n_unpaired_max: int = 0  # the unpaired samples are drawn once per space at this size
+    coupling_static: coupling.CouplingStatic | None = None  # None: nothing couples
+    top_k: int = 1  # alignment.top_k
 
 
 def repetition_spec(domain: Domain, s: Settings) -> RepetitionSpec:
@@ -60,12 +66,17 @@ def repetition_spec(domain: Domain, s: Settings) -> RepetitionSpec:
     reirl_static = rules.static_part(s.reirl)
     bandwidth = s.lscde.bandwidth
     plan.check_solvers(domain, s)
+    plan.check_coupling(domain, s)
+    points = plan.sweep_points(s)
+    coupled = plan.coupled(s)
     return RepetitionSpec(
         domain=domain, s=s, methods=methods, feats=features.Features.of(domain.feature_kind, domain.feature_map),
         n_conditions=len(domain.condition_labels), sweep=sweep, n_max=n_max,
         n_kernels=min(s.lscde.n_kernels, n_max), lscde_static=lscde_static, reirl_static=reirl_static,
         bandwidth=bandwidth, expectation=s.mapping.expectation,
         per_dim=bandwidth == "per_dim" or method_table.uses(methods, bandwidth="per_dim"), solvers=s.irl.solvers,
+        points=points, n_unpaired_max=max(m for _, m in points),
+        coupling_static=alignment_config.coupling_static(s.alignment) if coupled else None, top_k=s.alignment.top_k,
     )
 
 
@@ -86,6 +97,8 @@ class SharedInputs(NamedTuple):
     x_demos: jax.Array  # [C, ...] the expert demonstrations per condition
     f_opt: jax.Array | None  # [C, K] the Optimal baseline's feature expectation (None where it is not run)
     f_rand: jax.Array | None  # [C, K] the Random baseline's
+    x_u: jax.Array | None = None  # [m_max, Dx] unpaired expert samples (None where nothing couples)
+    y_u: jax.Array | None = None  # [m_max, Dy] unpaired agent samples
 
 
 def baseline(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array, c, kind: str, n_psi: int):
@@ -116,7 +129,13 @@ def shared_inputs(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array) -> 
     n_psi = features.n_features(spec.feats.kind, spec.feats.fmap, y.shape[-1])
     demos = functools.partial(demonstrations, spec, params, dyn, k_demos, k_opt, k_rand, n_psi)
     x_demos, f_opt, f_rand = jax.vmap(demos)(conditions)
-    return SharedInputs(x, y, F, k_centres, conditions, x_demos, f_opt, f_rand)
+    if spec.coupling_static is None:
+        return SharedInputs(x, y, F, k_centres, conditions, x_demos, f_opt, f_rand)
+    assert spec.domain.unpaired_samples is not None  # repetition_spec refused a coupling without them
+    k_x, k_y = (jax.random.fold_in(key, tag) for tag in coupling.UNPAIRED_TAGS)
+    # At least one row, so that a sweep whose points all have 0 unpaired samples keeps its shapes (weight 0).
+    x_u, y_u = spec.domain.unpaired_samples(params, k_x, k_y, max(spec.n_unpaired_max, 1))
+    return SharedInputs(x, y, F, k_centres, conditions, x_demos, f_opt, f_rand, x_u, y_u)
 
 
 def fit_point(spec: RepetitionSpec, dyn: Hypers, x, y, k_centres, n_c) -> tuple[pipeline.Mappings, jax.Array]:
@@ -131,11 +150,35 @@ def fit_point(spec: RepetitionSpec, dyn: Hypers, x, y, k_centres, n_c) -> tuple[
     return pipeline.fit_mappings(data, dyn.lscde, spec.lscde_static, per_dim=spec.per_dim), kernel_mask
 
 
-def method_features(spec: RepetitionSpec, dyn: Hypers, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c):
-    """Line 4 for one condition: every method's f_hat [M, K] and LSCDE fallback flag [M]."""
+def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_u) -> tuple[pipeline.Mappings, dict]:
+    """Line 3 of a coupled method at one sweep point (docs/alignment.md): the coupling of the first ``n_u``
+    unpaired samples of each space with the first ``n_c`` paired ones as anchors, and the LSCDE mapping of the
+    paired samples plus the coupling's ``top_k`` weighted pairs per unpaired expert sample; with the coupling's
+    convergence and outer iterations (reported per repetition, never silently used)."""
+    assert spec.coupling_static is not None and shared.x_u is not None and shared.y_u is not None
+    x, y, x_u, y_u = shared.x, shared.y, shared.x_u, shared.y_u
+    pair_w = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
+    u_w = (jnp.arange(x_u.shape[0]) < n_u).astype(x.dtype)
+    cp = coupling.couple(x_u, y_u, u_w, u_w, x, y, pair_w, dyn.alignment, spec.coupling_static)
+    pairs = coupling.top_k_pairs(x_u, y_u, cp.plan, spec.top_k)
+    n_kernels = min(spec.s.lscde.n_kernels, spec.n_max + pairs.x.shape[0])
+    data = coupling.lscde_data(shared.k_centres, x, y, pair_w, pairs, spec.lscde_static.n_folds, n_kernels)
+    # Folds by unpaired sample are not the paired samples' index folds: no fold_size bound (it would drop samples).
+    static = dataclasses.replace(spec.lscde_static, fold_size=None)
+    maps = pipeline.fit_mappings(data, dyn.lscde, static, linear=False, per_dim=spec.bandwidth == "per_dim")
+    # Empty (no unpaired samples at this point): converged by definition, as nothing was solved.
+    empty = n_u <= 0
+    return maps, {"coupling_converged": cp.converged | empty, "coupling_iters": jnp.where(empty, 0, cp.n_iters)}
+
+
+def method_features(spec: RepetitionSpec, dyn: Hypers, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c,
+                    maps_ot: pipeline.Mappings | None = None):
+    """Line 4 for one condition: every method's f_hat [M, K] and LSCDE fallback flag [M] (a coupled method maps
+    through ``maps_ot``, ``fit_coupled``'s)."""
     base = pipeline.Baselines(f_opt_c, f_rand_c)
-    rows = [pipeline.method_feature_expectation(m, maps, spec.feats, x_demo, discount(dyn), base, spec.expectation,
-                                                spec.bandwidth) for m in spec.methods]
+    rows = [pipeline.method_feature_expectation(
+        m, maps_ot if method_table.TABLE[m].coupled and maps_ot is not None else maps, spec.feats, x_demo,
+        discount(dyn), base, spec.expectation, spec.bandwidth) for m in spec.methods]
     return jnp.stack([f for f, _ in rows]), jnp.stack([fb for _, fb in rows])
 
 
@@ -175,10 +218,14 @@ def evaluate(spec: RepetitionSpec, params, dyn: Hypers, conditions, theta, theta
     return jax.vmap(per_method)(conditions, theta, theta_half)
 
 
-def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs, n_c) -> tuple[dict, dict, Any]:
-    """Lines 3-6 at one sweep point: (the metrics [C, M], the LSCDE diagnostics, theta [C, M, K])."""
+def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs, n_c, n_u=None
+                ) -> tuple[dict, dict, Any]:
+    """Lines 3-6 at one sweep point, ``n_c`` paired and (where a method couples) ``n_u`` unpaired samples: (the
+    metrics [C, M], the LSCDE and coupling diagnostics, theta [C, M, K])."""
     maps, kernel_mask = fit_point(spec, dyn, shared.x, shared.y, shared.k_centres, n_c)
-    per_condition = functools.partial(method_features, spec, dyn, maps)
+    maps_ot, coupling_fit = fit_coupled(spec, dyn, shared, n_c, n_u) if spec.coupling_static is not None \
+        else (None, {})
+    per_condition = functools.partial(method_features, spec, dyn, maps, maps_ot=maps_ot)
     f_hat, fallbacks = jax.vmap(per_condition)(shared.x_demos, shared.f_opt, shared.f_rand)  # [C, M, K], [C, M]
 
     # Each estimator on the same f_hat [C, M, K]; their rows are stacked along the method axis.
@@ -189,7 +236,7 @@ def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs,
 
     out = evaluate(spec, params, dyn, shared.conditions, theta, theta_half)
     out.update(lscde_fallbacks=stack_rows([fallbacks] * len(spec.solvers)), **stage)
-    return out, pipeline.fit_diagnostics(maps, kernel_mask), theta
+    return out, {**pipeline.fit_diagnostics(maps, kernel_mask), **coupling_fit}, theta
 
 
 def one_repetition(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array) -> tuple[dict, dict, Any]:
@@ -197,7 +244,10 @@ def one_repetition(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array) ->
     diagnostics [n_sweep, ...], theta [n_sweep, C, M, K])."""
     shared = shared_inputs(spec, params, dyn, key)
     point = functools.partial(sweep_point, spec, params, dyn, shared)
-    return jax.vmap(point)(jnp.asarray(spec.sweep, jnp.int32))
+    if spec.coupling_static is None:
+        return jax.vmap(point)(jnp.asarray(spec.sweep, jnp.int32))
+    n_c, n_u = (jnp.asarray(v, jnp.int32) for v in zip(*spec.points, strict=True))
+    return jax.vmap(point)(n_c, n_u)
 
 
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Hypers, jax.Array], tuple[dict, dict, Any]]:
