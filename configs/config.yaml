@@ -54,9 +54,9 @@ vi:
 alignment:                  # coupling of unpaired samples (docs/alignment.md), used by the method "Proposed (OT)"
   kind: none                # none (no coupling) | gw (Gromov-Wasserstein) | fgw (fused with the paired anchors)
   n_unpaired: 500           # unpaired samples per space and repetition (experiment.sweep.n_unpaired sweeps it)
-  epsilon: 0.003            # entropic regulariser, in units of the normalised costs
+  epsilon: 0.01             # entropic regulariser, in units of the normalised costs
   fused_penalty: 1.0        # weight of the anchor term beside the GW term (fgw)
-  top_k: 1                  # pairs read off each unpaired expert sample's row of the plan
+  top_k: 3                  # pairs read off each unpaired expert sample's row of the plan
   n_iters: 50               # cap on GW's outer iterations
   min_iters: 5              # outer iterations always run
   tol: 1.0e-4               # stop when the linearised cost changes by <= tol (relative)

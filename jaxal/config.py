@@ -24,6 +24,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from jaxal import rules
 from jaxal.core import defaults
+from jaxal.core.alignment_config import AlignmentConfig, CouplingHyper
 from jaxal.core.defaults import (  # noqa: F401
     BANDWIDTHS,
     EXPECTATIONS,
@@ -34,7 +35,6 @@ from jaxal.core.defaults import (  # noqa: F401
     METHODS,
     SOLVERS,
 )
-from jaxal.core.alignment_config import AlignmentConfig, CouplingHyper
 from jaxal.core.irl_config import IRLConfig, MCEHyper
 from jaxal.core.lscde_config import LSCDEConfig, LSCDEHyper
 from jaxal.core.reirl_config import REIRLConfig, REIRLHyper
@@ -345,8 +345,13 @@ def validate_common(s: Settings, n_paired_max: int, n_demos: int, horizon: int) 
     _check(n_demos >= 1, "domain.n_demos", n_demos, "an integer >= 1")
     _check(horizon >= 1, "domain.horizon", horizon, "an integer >= 1 (horizon > 0)")
     n_min = min(e.sweep.n_paired) if e.sweep.n_paired else n_paired_max
+    # A coupled method's folds also hold its coupled pairs (docs/alignment.md), so a run with one may sweep fewer
+    # paired samples than folds; a plain method's fit then leaves folds empty, as the coupling study did.
+    from jaxal.core import methods
+
     _check(
-        lc.n_folds <= n_min, "lscde.n_folds", lc.n_folds, f"at most the number of paired samples ({n_min})"
+        lc.n_folds <= n_min or methods.uses(e.methods, coupled=True), "lscde.n_folds", lc.n_folds,
+        f"at most the number of paired samples ({n_min})"
     )
 
 

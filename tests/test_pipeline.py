@@ -89,7 +89,7 @@ def test_defaults__one_set_shared_by_config_api_and_core():
     assert jaxal.DEFAULT_LAMBDA_GRID == config.LSCDEConfig().lambda_grid == defaults.LAMBDA_GRID
     assert jaxal.DEFAULT_SCALE_GRID == config.LSCDEConfig().scale_grid == defaults.SCALE_GRID
     assert config.METHODS is pipeline.METHODS is defaults.METHODS
-    assert config.ExperimentSettings().methods == defaults.METHODS
+    assert config.ExperimentSettings().methods == defaults.DEFAULT_METHODS
     assert config.EXPECTATIONS is mapping.EXPECTATIONS and config.FEATURE_KINDS is features.KINDS
     assert config.LSCDE_SCORES is lscde.SCORES and config.BANDWIDTHS is lscde.BANDWIDTHS
 

@@ -37,13 +37,13 @@ class AlignmentConfig:
     # unpaired samples drawn per space and repetition (a sweep's ``experiment.sweep.n_unpaired`` overrides it)
     n_unpaired: int = rules.field(500, rules.at_least(0, "an integer >= 0"), kernel=False)
     epsilon: float = rules.field(
-        0.003, rules.Rule(lambda v: rules.real_in(v, *EPSILON_RANGE),
+        0.01, rules.Rule(lambda v: rules.real_in(v, *EPSILON_RANGE),
                           f"a number in [{EPSILON_RANGE[0]:g}, {EPSILON_RANGE[1]:g}] (> 0)"), traced=True)
     fused_penalty: float = rules.field(
         1.0, rules.Rule(lambda v: rules.real_in(v, 0.0, PENALTY_MAX), f"a number in [0, {PENALTY_MAX:g}]"),
         traced=True)
     # pairs read off each unpaired expert sample's row of the plan (its k heaviest learner samples)
-    top_k: int = rules.field(1, rules.at_least(1), kernel=False)
+    top_k: int = rules.field(3, rules.at_least(1), kernel=False)
     n_iters: int = rules.field(50, rules.at_least(1, "an integer >= 1 (the cap)"))
     min_iters: int = rules.field(5, rules.at_least(0, "an integer >= 0"))  # and at most n_iters: validate
     tol: float = rules.field(1e-4, rules.tolerance())

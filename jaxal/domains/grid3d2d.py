@@ -225,6 +225,12 @@ NOTE_SWEEP = ("in the paper the loss falls from 10 to 50 paired samples and leve
               "paper's own run-to-run spread.")
 
 
+NOTE_UNPAIRED = ("beyond the paper: Proposed (OT) fits LSCDE on the paired samples plus the pairs of a fused "
+                 "Gromov-Wasserstein coupling of the unpaired ones, the paired samples as anchors (docs/alignment.md); "
+                 "Proposed ignores the unpaired samples, so its columns repeat across the groups. Couplings that "
+                 "did not converge are counted in results.json (summary.coupling_not_converged).")
+
+
 def _paper_task(s: Settings) -> bool:
     d = s.domain
     return (tuple(d.expert_shape), tuple(d.agent_shape)) == PAPER_SHAPES
@@ -249,6 +255,13 @@ def tables(s: Settings) -> list:
     loss = ("policy_loss_1e-2", "policy_loss_classic")
     axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
     columns = _paper_columns(s)
+    if s.experiment.sweep.n_unpaired is not None:
+        # Beyond the paper (docs/alignment.md): Table III's sweep crossed with unpaired samples, one column group
+        # per number of unpaired samples (conditions "<n_paired> n_unpaired=<m>", jaxal.runner.condition_labels).
+        goals = ", ".join(condition_label(g) for g in _goals(s))
+        return [TableSpec(s.experiment.name, "Table III with unpaired samples: policy loss L [1e-2] for the number "
+                          f"of paired samples and of unpaired samples per space (goal {goals})", loss[:1], {}, 2,
+                          note=NOTE_UNPAIRED)]
     if s.experiment.sweep.n_paired is not None:
         # Table III's layout: one column per number of paired samples, mean and sd rows, one metric per table.
         goals = ", ".join(condition_label(g) for g in _goals(s))
@@ -278,6 +291,9 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
         return
     methods = list(s.experiment.methods)
     psi_table = np.asarray(domain.params.psi_table, np.float64)
+    if s.experiment.sweep.n_unpaired is not None:
+        _unpaired_figure(res, s, out_dir)
+        return
     if s.experiment.sweep.n_paired is not None:
         _sweep_figure(res, s, out_dir)
         return
@@ -338,6 +354,47 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     ax.set_title(f"Table III: policy loss vs paired samples (mean, sd band, {loss.shape[-1]} reps)")
     ax.legend(fontsize=8)
     save_figure(fig, os.path.join(out_dir, f"fig_table3.{s.experiment.figure_format}"))
+
+
+def _unpaired_figure(res, s: Settings, out_dir: str) -> None:
+    """Policy loss against the number of paired samples, one line per number of unpaired samples for each method
+    that couples (one line for the others, which ignore them), mean with an sd band; the paper's Table III
+    (paired samples only) beside it where the run is the paper's task."""
+    import os
+
+    from jaxal import paper
+    from jaxal.core import methods as method_table
+    from jaxal.engine import plan
+
+    points = plan.sweep_points(s)
+    loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
+    fig = new_figure(figsize=(6.5, 4.2), layout="constrained")
+    ax = fig.subplots()
+    for ci, goal in enumerate(_goals(s)):
+        for mi, method in enumerate(plan.row_labels(s)):
+            coupled = method_table.TABLE[plan.row_methods(s)[mi]].coupled
+            for m in plan.unpaired_values(s) if coupled else plan.unpaired_values(s)[:1]:
+                idx = [i for i, (_, u) in enumerate(points) if u == m]
+                n = np.asarray([points[i][0] for i in idx])
+                v = loss[ci, mi][idx]
+                mean, sd = v.mean(axis=-1), v.std(axis=-1, ddof=1 if v.shape[-1] > 1 else 0)
+                label = f"{method}, {m} unpaired" if coupled else method
+                (line,) = ax.plot(n, mean, marker="o", label=f"{label} {condition_label(goal)}")
+                ax.fill_between(n, mean - sd, mean + sd, alpha=0.15, color=line.get_color())
+    sweep = plan.sweep_values(s)
+    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
+    cells = [(n, c) for n, c in cells if c is not None]
+    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
+        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
+                    color="black", capsize=3, label="paper, Table III, paired only (mean, sd)")
+    ax.set_xscale("log")
+    ax.set_xticks(sweep, [str(n) for n in sweep])
+    ax.minorticks_off()
+    ax.set_xlabel("number of paired samples")
+    ax.set_ylabel("policy loss L [1e-2]")
+    ax.set_title(f"Table III with unpaired samples (mean, sd band, {loss.shape[-1]} reps)")
+    ax.legend(fontsize=7)
+    save_figure(fig, os.path.join(out_dir, f"fig_table3_unpaired.{s.experiment.figure_format}"))
 
 
 SPEC = DomainSpec(name="grid3d2d", Config=Config, validate=validate, build=build, tables=tables, figures=figures)

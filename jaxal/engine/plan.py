@@ -40,10 +40,11 @@ def unpaired_values(s: Settings) -> tuple[int, ...]:
 
 
 def sweep_points(s: Settings) -> tuple[tuple[int, int], ...]:
-    """The batch's sweep points (n_paired, n_unpaired), n_paired outer: every swept number of paired samples
-    with every swept number of unpaired ones (n_unpaired 0 where nothing couples)."""
+    """The batch's sweep points (n_paired, n_unpaired), n_unpaired outer: every swept number of paired samples
+    with every swept number of unpaired ones (n_unpaired 0 where nothing couples), so a table's columns come in
+    one group per number of unpaired samples."""
     unpaired = unpaired_values(s) if coupled(s) else (0,)
-    return tuple((n, m) for n in sweep_values(s) for m in unpaired)
+    return tuple((n, m) for m in unpaired for n in sweep_values(s))
 
 
 def point_labels(s: Settings) -> tuple[int, ...]:

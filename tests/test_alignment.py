@@ -1,0 +1,104 @@
+"""Proposed (OT) as a method of the batch (docs/alignment.md): the alignment config's rules, the unpaired sweep axis
+crossed with n_paired in one batch, the method against Proposed where it has no unpaired samples, and couplings
+that stop on their cap reported in the summary; tiny grids, CPU-fast."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxal import config, runner
+from jaxal.domains import grid3d2d
+from jaxal.engine import batch, plan, repetition
+from tests.conftest import tiny_grid_dict
+
+OT = ["Proposed", "Proposed (OT)"]
+
+
+def _settings(**overrides) -> config.Settings:
+    base = {"experiment.methods": OT, "alignment.kind": "fgw", "alignment.n_unpaired": 30}
+    return config.load(tiny_grid_dict(**{**base, **overrides}))
+
+
+@pytest.fixture(scope="module")
+def swept():
+    s = _settings(**{"experiment.sweep": {"n_paired": [5, 10], "n_unpaired": [0, 30]}})
+    dom = grid3d2d.build(s)
+    return s, dom, batch.run_batch(dom, s, config.hypers(s))
+
+
+def test_alignment__sweep_points_cross_n_paired_with_n_unpaired_in_one_batch(swept):
+    s, dom, res = swept
+    assert plan.sweep_points(s) == ((5, 0), (10, 0), (5, 30), (10, 30))  # one column group per n_unpaired
+    assert res.batch_shape == (len(dom.condition_labels), len(OT), 4, s.experiment.n_reps)
+    assert res.metrics["policy_loss_1e-2"].shape == res.batch_shape
+    assert res.fit["coupling_converged"].shape == res.fit["coupling_iters"].shape == (4, s.experiment.n_reps)
+    labels = runner.condition_labels(dom, s)
+    assert labels == [f"{c} n_paired={n} n_unpaired={m}" for c in dom.condition_labels
+                      for n, m in plan.sweep_points(s)]
+    (spec,) = grid3d2d.tables(s)
+    assert spec.name == s.experiment.name and spec.metrics == ("policy_loss_1e-2",)
+    # Points without unpaired samples solve nothing: 0 outer iterations, converged by definition.
+    assert np.all(res.fit["coupling_iters"][:2] == 0) and np.all(res.fit["coupling_converged"][:2])
+    assert np.all(res.fit["coupling_iters"][2:] > 0)
+
+
+def test_alignment__without_unpaired_samples_the_method_is_proposed(swept):
+    """With 0 unpaired samples the coupled pairs all weigh 0: the fit sees Proposed's pairs, folds and (the
+    centres drawn among valid pairs only) centres, so its row equals Proposed's bit for bit."""
+    s, _, res = swept
+    i, j = OT.index("Proposed"), OT.index("Proposed (OT)")
+    np.testing.assert_array_equal(res.theta[:, j, :2], res.theta[:, i, :2])
+    np.testing.assert_array_equal(res.metrics["policy_loss_1e-2"][:, j, :2], res.metrics["policy_loss_1e-2"][:, i, :2])
+    # ... and Proposed does not depend on the unpaired samples at all.
+    np.testing.assert_array_equal(res.theta[:, i, :2], res.theta[:, i, 2:])
+    # With them the coupled fit differs.
+    assert not np.array_equal(res.theta[:, j, 2:], res.theta[:, i, 2:])
+
+
+def test_alignment__non_converged_couplings_are_counted_in_the_summary():
+    s = _settings(**{"alignment.n_iters": 1, "alignment.min_iters": 0, "alignment.tol": 1e-12,
+                     "experiment.n_reps": 1})
+    dom = grid3d2d.build(s)
+    res = batch.run_batch(dom, s, config.hypers(s))
+    converged = res.fit["coupling_converged"]
+    assert converged.shape == (1, 1) and not converged.any()
+    assert runner.summary(res, s)["coupling_not_converged"] == 1
+
+
+def test_alignment__nothing_couples_by_default():
+    s = config.load(tiny_grid_dict())
+    assert "Proposed (OT)" not in s.experiment.methods and s.alignment.kind == "none"
+    spec = repetition.repetition_spec(grid3d2d.build(s), s)
+    assert spec.coupling_static is None and plan.sweep_points(s) == ((s.domain.n_paired, 0),)
+
+
+@pytest.mark.parametrize("overrides, key", [
+    ({"alignment.kind": "none"}, "alignment.kind"),
+    ({"experiment.methods": ["Proposed"], "experiment.sweep": {"n_paired": [5, 10], "n_unpaired": [0, 30]}},
+     "experiment.sweep.n_unpaired"),
+    ({"experiment.sweep": {"n_paired": [5, 10], "n_unpaired": [30, 30]}}, "experiment.sweep.n_unpaired"),
+    ({"experiment.sweep": {"n_paired": [5, 10], "n_unpaired": [0, -5]}}, "experiment.sweep.n_unpaired"),
+    ({"alignment.epsilon": -0.1}, "alignment.epsilon"),
+    ({"alignment.min_iters": 6, "alignment.n_iters": 5}, "alignment.min_iters"),
+])
+def test_alignment__bad_settings_name_their_key(overrides, key):
+    with pytest.raises(config.ConfigError) as err:
+        _settings(**overrides)
+    assert err.value.key == key and "\n" not in str(err.value)
+
+
+def test_alignment__a_domain_without_unpaired_samples_refuses_the_method():
+    s = _settings()
+    dom = grid3d2d.build(s)._replace(unpaired_samples=None)
+    with pytest.raises(config.ConfigError, match=r"experiment\.methods=.*Domain\.unpaired_samples"):
+        repetition.repetition_spec(dom, s)
+
+
+def test_alignment__config_yaml_holds_the_defaults():
+    from omegaconf import OmegaConf
+
+    from tests.conftest import REPO
+
+    yaml = OmegaConf.to_container(OmegaConf.load(f"{REPO}/configs/config.yaml"))["alignment"]
+    assert config.AlignmentConfig(**yaml) == config.AlignmentConfig()
