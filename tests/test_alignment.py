@@ -102,3 +102,17 @@ def test_alignment__config_yaml_holds_the_defaults():
 
     yaml = OmegaConf.to_container(OmegaConf.load(f"{REPO}/configs/config.yaml"))["alignment"]
     assert config.AlignmentConfig(**yaml) == config.AlignmentConfig()
+
+
+def test_alignment__an_empty_coupling_stops_at_its_minimum_of_iterations():
+    """A sweep point without unpaired samples must not hold the vmapped GW loop to a real problem's iterations."""
+    import jax.numpy as jnp
+
+    from jaxal.core import coupling
+
+    x, y = jnp.arange(30.0).reshape(10, 3) % 7, jnp.arange(20.0).reshape(10, 2) % 5
+    static = coupling.CouplingStatic()
+    hyper = coupling.CouplingHyper(jnp.float32(0.01), jnp.float32(1.0))
+    out = coupling.couple(x, y, jnp.zeros(10), jnp.zeros(10), x[:3], y[:3], jnp.ones(3), hyper, static)
+    assert np.all(np.asarray(out.plan) == 0) and bool(out.converged)
+    assert int(out.n_iters) <= static.min_iters + 1

@@ -118,9 +118,11 @@ def couple(x_u: jax.Array, y_u: jax.Array, a: jax.Array, b: jax.Array, x_c: jax.
     a_sum = jnp.where(empty, 0.0, jnp.sum(a))
     a_safe, b_safe = jnp.where(empty, 1.0, a), jnp.where(empty, 1.0, b)
     pa, pb = a_safe / jnp.sum(a_safe), b_safe / jnp.sum(b_safe)
-    cx = normalised_sq_dists(x_u, x_u, pa, pa)
-    cy = normalised_sq_dists(y_u, y_u, pb, pb)
-    m = anchor_cost(x_u, y_u, pa, pb, x_c, y_c, anchor_mask)
+    # An empty side's costs are 0 as well: the solver then stops after its minimum of iterations, so a batched
+    # sweep's empty points do not hold the vmapped loop to a plain GW problem's iterations.
+    cx = jnp.where(empty, 0.0, normalised_sq_dists(x_u, x_u, pa, pa))
+    cy = jnp.where(empty, 0.0, normalised_sq_dists(y_u, y_u, pb, pb))
+    m = jnp.where(empty, 0.0, anchor_cost(x_u, y_u, pa, pb, x_c, y_c, anchor_mask))
     alpha = hyper.fused_penalty if static.kind == "fgw" else jnp.zeros_like(hyper.fused_penalty)
     alpha = jnp.where(jnp.sum(anchor_mask) > 0, alpha, 0.0)
     prob = quadratic_problem.QuadraticProblem(

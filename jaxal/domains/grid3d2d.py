@@ -364,16 +364,18 @@ def _unpaired_figure(res, s: Settings, out_dir: str) -> None:
 
     from jaxal import paper
     from jaxal.core import methods as method_table
-    from jaxal.engine import plan
 
-    points = plan.sweep_points(s)
+    # The batch's sweep points (jaxal.engine.plan.sweep_points with an unpaired sweep), n_unpaired outer.
+    sweep, unpaired = s.experiment.sweep.n_paired, s.experiment.sweep.n_unpaired
+    assert sweep is not None and unpaired is not None
+    points = [(n, m) for m in unpaired for n in sweep]
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
     fig = new_figure(figsize=(6.5, 4.2), layout="constrained")
     ax = fig.subplots()
     for ci, goal in enumerate(_goals(s)):
-        for mi, method in enumerate(plan.row_labels(s)):
-            coupled = method_table.TABLE[plan.row_methods(s)[mi]].coupled
-            for m in plan.unpaired_values(s) if coupled else plan.unpaired_values(s)[:1]:
+        for mi, method in enumerate(s.experiment.methods):  # REIRL's rows (the first ones, jaxal.engine.plan)
+            coupled = method_table.TABLE[method].coupled
+            for m in unpaired if coupled else unpaired[:1]:
                 idx = [i for i, (_, u) in enumerate(points) if u == m]
                 n = np.asarray([points[i][0] for i in idx])
                 v = loss[ci, mi][idx]
@@ -381,7 +383,6 @@ def _unpaired_figure(res, s: Settings, out_dir: str) -> None:
                 label = f"{method}, {m} unpaired" if coupled else method
                 (line,) = ax.plot(n, mean, marker="o", label=f"{label} {condition_label(goal)}")
                 ax.fill_between(n, mean - sd, mean + sd, alpha=0.15, color=line.get_color())
-    sweep = plan.sweep_values(s)
     cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
     cells = [(n, c) for n, c in cells if c is not None]
     if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
