@@ -324,12 +324,27 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     save_figure(fig, os.path.join(out_dir, f"fig2_reward.{s.experiment.figure_format}"))
 
 
+def _paper_sweep_axes(ax, s: Settings, sweep, label: str) -> None:
+    """The paper's Table III (mean and sd bars) where the run is the paper's task, and the sweep's axes: log x with
+    the sweep values themselves as ticks, not powers of ten."""
+    from jaxal import paper
+
+    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
+    cells = [(n, c) for n, c in cells if c is not None]
+    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
+        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
+                    color="black", capsize=3, label=label)
+    ax.set_xscale("log")
+    ax.set_xticks(sweep, [str(n) for n in sweep])
+    ax.minorticks_off()
+    ax.set_xlabel("number of paired samples")
+    ax.set_ylabel("policy loss L [1e-2]")
+
+
 def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III); the paper's
     Table III beside it (mean and sd bars) where the run is the paper's task."""
     import os
-
-    from jaxal import paper
 
     sweep = np.asarray(s.experiment.sweep.n_paired)
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
@@ -340,17 +355,7 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
             mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
             (line,) = ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
             ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25, color=line.get_color())
-    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
-    cells = [(n, c) for n, c in cells if c is not None]
-    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
-        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
-                    color="black", capsize=3,
-                    label=f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)} (mean, sd)")
-    ax.set_xscale("log")
-    ax.set_xticks(sweep, [str(n) for n in sweep])  # the sweep values themselves, not powers of ten
-    ax.minorticks_off()
-    ax.set_xlabel("number of paired samples")
-    ax.set_ylabel("policy loss L [1e-2]")
+    _paper_sweep_axes(ax, s, sweep, f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)} (mean, sd)")
     ax.set_title(f"Table III: policy loss vs paired samples (mean, sd band, {loss.shape[-1]} reps)")
     ax.legend(fontsize=8)
     save_figure(fig, os.path.join(out_dir, f"fig_table3.{s.experiment.figure_format}"))
@@ -362,7 +367,6 @@ def _unpaired_figure(res, s: Settings, out_dir: str) -> None:
     (paired samples only) beside it where the run is the paper's task."""
     import os
 
-    from jaxal import paper
     from jaxal.core import methods as method_table
 
     # The batch's sweep points (jaxal.engine.plan.sweep_points with an unpaired sweep), n_unpaired outer.
@@ -383,16 +387,7 @@ def _unpaired_figure(res, s: Settings, out_dir: str) -> None:
                 label = f"{method}, {m} unpaired" if coupled else method
                 (line,) = ax.plot(n, mean, marker="o", label=f"{label} {condition_label(goal)}")
                 ax.fill_between(n, mean - sd, mean + sd, alpha=0.15, color=line.get_color())
-    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
-    cells = [(n, c) for n, c in cells if c is not None]
-    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
-        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
-                    color="black", capsize=3, label="paper, Table III, paired only (mean, sd)")
-    ax.set_xscale("log")
-    ax.set_xticks(sweep, [str(n) for n in sweep])
-    ax.minorticks_off()
-    ax.set_xlabel("number of paired samples")
-    ax.set_ylabel("policy loss L [1e-2]")
+    _paper_sweep_axes(ax, s, sweep, "paper, Table III, paired only (mean, sd)")
     ax.set_title(f"Table III with unpaired samples (mean, sd band, {loss.shape[-1]} reps)")
     ax.legend(fontsize=7)
     save_figure(fig, os.path.join(out_dir, f"fig_table3_unpaired.{s.experiment.figure_format}"))
