@@ -47,7 +47,6 @@ from jaxal import api_checks as _checks
 from jaxal import rules as _rules
 from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
-from jaxal.core import lscde as _lscde
 from jaxal.core import mapping as _mapping
 from jaxal.core import mdp as _mdp
 from jaxal.core import methods as _methods
@@ -263,17 +262,10 @@ def fit_mapping(
 
 
 def _fit_mapping(x_pairs, y_pairs, key, config: LSCDEConfig, sample_weight, shuffle_folds: bool) -> LSCDEMap:
-    x, y = _float(x_pairs), _float(y_pairs)
-    n = x.shape[0]
-    # folds by index (shuffled or not) hold at most ceil(n / n_folds)
-    static, hyper = _rules.split(config, convert=_float, fold_size=_lscde.fold_size(n, config.n_folds))
-    weight = jnp.ones((n,), x.dtype) if sample_weight is None else _float(sample_weight)
-    centre_idx, kernel_mask = _lscde.choose_centres(key, weight, min(static.n_kernels, n))
-    fold_ids = jnp.arange(n) % static.n_folds
-    if shuffle_folds:
-        fold_ids = fold_ids[jax.random.permutation(jax.random.fold_in(key, 1), n)]
-    data = _lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
-    maps = _pipeline.fit_mappings(data, hyper, static, linear=False, per_dim=static.bandwidth == "per_dim")
+    static, hyper = _rules.split(config, convert=_float)
+    weight = None if sample_weight is None else _float(sample_weight)
+    maps = _pipeline.fit_mappings(key, _float(x_pairs), _float(y_pairs), weight, hyper, static, linear=False,
+                                  per_dim=static.bandwidth == "per_dim", shuffle_folds=shuffle_folds)
     return _pipeline.proposed_mapping(maps, static.bandwidth)
 
 

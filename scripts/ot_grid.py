@@ -60,7 +60,7 @@ def make_cell(dom, s: config.Settings, n_c_max: int, m: int, pairs: str, k: int,
         ot = (coupling.top_k_pairs(x_u, y_u, cp.plan, k) if pairs == "top_k"
               else coupling.barycentric_pairs(x_u, y_u, cp.plan))
         data = coupling.lscde_data(k_centres, x_c, y_c, pair_w, ot, lscde_static.n_folds, n_kernels)
-        maps = pipeline.fit_mappings(data, dyn.lscde, lscde_static,
+        maps = pipeline.fit_prepared(data, dyn.lscde, lscde_static,
                                      linear=False)
         F = dom.trajectory_features(p, dom.reirl_samples(p, k_samples), dyn.reirl.gamma)
         x_demo = dom.expert_demos(p, k_demos, 0)

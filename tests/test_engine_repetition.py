@@ -29,7 +29,7 @@ def whole():
     s = config.load(tiny_grid_dict(**{"experiment.sweep": {"n_paired": [8, 20]}}))
     dom = grid3d2d.build(s)
     spec = R.repetition_spec(dom, s)
-    dyn = jax.tree.map(jnp.asarray, config.dynamic(s))
+    dyn = jax.tree.map(jnp.asarray, config.hypers(s))
     key = repetition_keys(s.experiment.seed, 1)[0]
     out = jax.device_get(jax.jit(R.make_repetition(dom, s))(dom.params, dyn, key))
     shared = jax.jit(functools.partial(R.shared_inputs, spec))(dom.params, dyn, key)

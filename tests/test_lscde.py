@@ -2,6 +2,8 @@
 formulas of eq. 5-7, numerical integrals, and a known conditional density (docs/design.md 3.1-3.2)."""
 
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -376,6 +378,30 @@ def test_lscde__choose_centres_is_uniform():
     # the first slot alone is uniform too (not just the set)
     first = np.bincount(idx[:, 0], minlength=10)
     assert np.all(np.abs(first - 200) < 60), first
+
+
+@pytest.mark.parametrize("n,n_folds,n_kernels,shuffle", [(23, 5, 10, False), (23, 5, 40, False), (23, 4, 10, True)])
+def test_lscde__fit_data_is_the_stages_centres_and_folds(n, n_folds, n_kernels, shuffle):
+    """The stage's entry: centres from the key among the valid samples, at most n of them; folds by index i mod
+    n_folds (permuted by fold_in(key, 1) when shuffled, still balanced); fold_size the largest fold."""
+    x, y = jnp.arange(2.0 * n).reshape(n, 2), jnp.arange(1.0 * n).reshape(n, 1)
+    key = jax.random.key(3)
+    static = lscde.LSCDEStatic(n_folds=n_folds, n_kernels=n_kernels, score="squared")
+    weight = jnp.asarray(np.arange(n) < n - 4, jnp.float32)
+    for w in (None, weight):
+        data, st = lscde.fit_data(key, x, y, w, static, shuffle_folds=shuffle)
+        want_w = np.ones(n) if w is None else np.asarray(weight)
+        np.testing.assert_array_equal(data.sample_weight, want_w)
+        ci, km = lscde.choose_centres(key, jnp.asarray(want_w, jnp.float32), min(n_kernels, n))
+        np.testing.assert_array_equal(data.centre_idx, ci)
+        np.testing.assert_array_equal(data.kernel_mask, km)
+        folds = np.arange(n) % n_folds
+        if shuffle:
+            folds = folds[np.asarray(jax.random.permutation(jax.random.fold_in(key, 1), n))]
+            assert not np.array_equal(folds, np.arange(n) % n_folds)
+        np.testing.assert_array_equal(data.fold_ids, folds)
+        assert st == dataclasses.replace(static, fold_size=int(np.bincount(folds).max()))
+        assert data.x is x and data.y is y
 
 
 # ---------------------------------------------------------------- degenerate cases

@@ -261,7 +261,7 @@ def test_mapping__per_dim_mapping_in_both_modes(x64):
     against the float64 reference (the density of each state, normalised over the states, with each agent
     dimension's own width)."""
     x, y, ci = _data(seed=7)
-    fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
+    fit = jax.jit(pipeline.fit_prepared, static_argnames=("static", "per_dim"))
     lm = fit(lscde.LSCDEData(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B)),
              lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID, np.logspace(-1, 2, 7)),
              static=lscde.LSCDEStatic(n_folds=5, standardize=True), per_dim=True).per_dim

@@ -23,9 +23,10 @@ def fitted():
     w = jnp.ones(N)
     ci, km = lscde.choose_centres(jax.random.key(1), w, B)
     hyper = lscde.LSCDEHyper(jnp.asarray([0.5, 1.0, 2.0]), jnp.asarray([0.01, 0.1]), jnp.asarray([0.5, 1.0, 10.0]))
-    static = lscde.LSCDEStatic(n_folds=3, fold_size=N // 3)
+    static = lscde.LSCDEStatic(n_folds=3, fold_size=N // 3, n_kernels=B)
+    # the stage's own entry: centres from the key, folds by index, fold_size set by the stage
     fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
-    maps = fit(lscde.LSCDEData(x, y, w, jnp.arange(N) % 3, ci, km), hyper, static=static, per_dim=True)
+    maps = fit(jax.random.key(1), x, y, w, hyper, static=lscde.LSCDEStatic(n_folds=3, n_kernels=B), per_dim=True)
     states = np.stack(np.meshgrid(np.arange(1, 5), np.arange(1, 5), indexing="ij"), -1).reshape(-1, 2)
     feats = features.Features("onehot", jnp.asarray(states, jnp.float32), jnp.ones(()))
     demos = jnp.asarray(x[:8].reshape(2, 4, DX))
@@ -38,6 +39,7 @@ def test_pipeline__fit_mappings_is_the_shared_fit_and_its_refinement(fitted):
     data = lscde.LSCDEData(x, y, w, folds, ci, km)
     shared = jax.jit(mapping.fit_lscde_mapping, static_argnums=2)(data, hyper, static)
     np.testing.assert_array_equal(maps.shared.model.alpha, shared.model.alpha)
+    np.testing.assert_array_equal(maps.shared.cv.scores, shared.cv.scores)  # the same folds and centres
     refined = jax.jit(mapping.refine_per_dim, static_argnums=3)(shared, data, hyper, static)
     np.testing.assert_array_equal(maps.per_dim.model.sigma, refined.model.sigma)
     np.testing.assert_array_equal(maps.per_dim.model.alpha, refined.model.alpha)

@@ -21,34 +21,39 @@ def bench_lscde(b: Bench) -> None:
     sigma_grid, lambda_grid = plan.lscde_grids or (s.sigma_grid, s.lambda_grid)
     rng = np.random.default_rng(0)
     coords = np.stack(np.unravel_index(np.arange(225), (15, 15)), axis=1) + 1.0
-    X, Y, Cidx = [], [], []
+    X, Y = [], []
     for _ in range(plan.lscde_reps):  # the grid's paired samples: y uniform on the agent states, x = (y, z)
         y = coords[rng.integers(225, size=n)]
         X.append(np.column_stack([y, rng.integers(1, 16, size=n)]).astype(np.float64))
         Y.append(y)
-        Cidx.append(rng.choice(n, size=b_, replace=False))
-    X, Y, Cidx = np.stack(X), np.stack(Y), np.stack(Cidx)
-    fold_np = np.arange(n) % n_folds
-    Xj, Yj, Cj = jnp.asarray(X, jnp.float32), jnp.asarray(Y, jnp.float32), jnp.asarray(Cidx, jnp.int32)
+    X, Y = np.stack(X), np.stack(Y)
+    keys = jax.random.split(jax.random.key(0), plan.lscde_reps)  # each repetition's centres (the stage's entry)
+    Xj, Yj = jnp.asarray(X, jnp.float32), jnp.asarray(Y, jnp.float32)
     sg, lg = jnp.asarray(sigma_grid, jnp.float32), jnp.asarray(lambda_grid, jnp.float32)
-    w, kmask, folds = jnp.ones(n, jnp.float32), jnp.ones(b_, jnp.float32), jnp.asarray(fold_np, jnp.int32)
     hyper = lscde.LSCDEHyper(sg, lg, jnp.asarray(s.scale_grid, jnp.float32))
-    static = lscde.LSCDEStatic(n_folds, fold_size=-(-n // n_folds), per_dim_passes=s.per_dim_passes)
+    static = lscde.LSCDEStatic(n_folds, n_kernels=b_, per_dim_passes=s.per_dim_passes)
 
-    def fit(x, y, c):
-        model, cv = lscde.cross_validate(lscde.LSCDEData(x, y, w, folds, c, kmask), hyper, static)
+    def prepare(k, x, y):  # the samples' folds (by index) and centres, as the engine and the API fit them
+        return lscde.fit_data(k, x, y, None, static)
+
+    data_R = jax.jit(jax.vmap(lambda k, x, y: prepare(k, x, y)[0]))(keys, Xj, Yj)
+    fold_np, Cidx = np.asarray(data_R.fold_ids[0]), np.asarray(data_R.centre_idx)
+
+    def fit(k, x, y):
+        data, st = prepare(k, x, y)
+        model, cv = lscde.cross_validate(data, hyper, st)
         return model.alpha, cv.sigma_index, cv.lambda_index
 
-    ours1 = jax.jit(fit).lower(Xj[0], Yj[0], Cj[0]).compile()
-    oursR = jax.jit(jax.vmap(fit)).lower(Xj, Yj, Cj).compile()
+    ours1 = jax.jit(fit).lower(keys[0], Xj[0], Yj[0]).compile()
+    oursR = jax.jit(jax.vmap(fit)).lower(keys, Xj, Yj).compile()
 
-    def fit_per_dim(x, y, c):  # the shared CV, then the per-dimension search from its optimum (Proposed (per-dim))
-        data = lscde.LSCDEData(x, y, w, folds, c, kmask)
-        _, cv = lscde.cross_validate(data, hyper, static)
-        model, pd = lscde.refine_per_dim(data, cv, hyper, static)
+    def fit_per_dim(k, x, y):  # the shared CV, then the per-dimension search from its optimum (Proposed (per-dim))
+        data, st = prepare(k, x, y)
+        _, cv = lscde.cross_validate(data, hyper, st)
+        model, pd = lscde.refine_per_dim(data, cv, hyper, st)
         return model.alpha, pd.scales
 
-    pdR = jax.jit(jax.vmap(fit_per_dim)).lower(Xj, Yj, Cj).compile()
+    pdR = jax.jit(jax.vmap(fit_per_dim)).lower(keys, Xj, Yj).compile()
 
     def np_fit(r):
         return lscde_ref.fit_cv(X[r], Y[r], fold_np, Cidx[r], sigma_grid, lambda_grid, n_folds)
@@ -56,10 +61,10 @@ def bench_lscde(b: Bench) -> None:
     def np_all():
         return [np_fit(r) for r in range(plan.lscde_reps)]
 
-    t = alternate({"ours1": lambda: ours1(Xj[0], Yj[0], Cj[0]), "np1": lambda: (np_fit(0), None)[1],
-                   "oursR": lambda: oursR(Xj, Yj, Cj), "npR": lambda: (np_all(), None)[1],
-                   "pdR": lambda: pdR(Xj, Yj, Cj)}, plan.runs)
-    _, si, li = oursR(Xj, Yj, Cj)
+    t = alternate({"ours1": lambda: ours1(keys[0], Xj[0], Yj[0]), "np1": lambda: (np_fit(0), None)[1],
+                   "oursR": lambda: oursR(keys, Xj, Yj), "npR": lambda: (np_all(), None)[1],
+                   "pdR": lambda: pdR(keys, Xj, Yj)}, plan.runs)
+    _, si, li = oursR(keys, Xj, Yj)
     ref = np_all()
     same = sum(int(np.isclose(sigma_grid[int(si[r])], m["sigma"]) and np.isclose(lambda_grid[int(li[r])], m["lam"]))
                for r, m in enumerate(ref))

@@ -17,6 +17,7 @@ the same cross-validation. A scalar ``sigma`` is computed exactly as before (eq.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -133,6 +134,43 @@ def choose_centres(key: jax.Array, sample_weight: jax.Array, n_kernels: int) -> 
     kernel_mask = (slots < n_valid).astype(sample_weight.dtype)
     centre_idx = jnp.where(slots < n_valid, order[:n_kernels], order[0]).astype(jnp.int32)
     return centre_idx, kernel_mask
+
+
+def fit_data(
+    key: jax.Array,
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array | None,
+    static: LSCDEStatic,
+    *,
+    shuffle_folds: bool = False,
+) -> tuple[LSCDEData, LSCDEStatic]:
+    """The one fit's ``LSCDEData`` and its ``static`` from the raw paired samples x [n, dx], y [n, dy]: the
+    stage's entry (Algorithm 1, line 3), so the engine, the API and the bench prepare a fit alike.
+
+    b = min(static.n_kernels, n) centres are drawn with ``key`` among the valid samples (``choose_centres``).
+    Folds are by index, i mod n_folds: the paired samples are i.i.d., so these are random folds, and a prefix of
+    the samples keeps its folds (a sweep over sample counts nests its folds like its samples). With
+    ``shuffle_folds`` the same balanced folds are permuted by ``fold_in(key, 1)``, for samples in an order (e.g.
+    along trajectories). Either way a fold holds at most ceil(n / n_folds) samples, the returned static's
+    ``fold_size``.
+
+    Args:
+      key: PRNG key of the centres (and of the fold permutation).
+      sample_weight: [n] 1 valid / 0 padding, or None (all valid).
+      static: the fit's static settings (``rules.static_part(LSCDEConfig)``); its ``fold_size`` is set here.
+      shuffle_folds: static.
+    Returns:
+      (``LSCDEData``, ``static`` with ``fold_size``).
+    """
+    n = x.shape[0]
+    static = dataclasses.replace(static, fold_size=fold_size(n, static.n_folds))
+    weight = jnp.ones((n,), x.dtype) if sample_weight is None else sample_weight
+    centre_idx, kernel_mask = choose_centres(key, weight, min(static.n_kernels, n))
+    fold_ids = jnp.arange(n) % static.n_folds
+    if shuffle_folds:
+        fold_ids = fold_ids[jax.random.permutation(jax.random.fold_in(key, 1), n)]
+    return LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask), static
 
 
 def design_matrices(

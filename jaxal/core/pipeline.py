@@ -1,7 +1,8 @@
 """The stages of Algorithm 1 (paper sec. III), each written once for ONE repetition.
 
-1. ``fit_mappings`` (line 3): the expert -> agent mappings of the paired samples: LSCDE with eq. 5's shared
-   width (cross-validated), optionally refined to per-dimension widths, and the linear-regression baseline;
+1. ``fit_mappings`` (line 3): the expert -> agent mappings of the raw paired samples, with the kernel centres
+   and folds the stage chooses from a key: LSCDE with eq. 5's shared width (cross-validated), optionally
+   refined to per-dimension widths, and the linear-regression baseline;
 2. ``method_feature_expectation`` (line 4): the demonstrations' feature expectation f_hat (eq. 7, generalised
    to psi) for one method of the tables (``METHODS``), from its mapping, or the agent-space baselines';
 3. ``estimate_reward`` (line 5): REIRL on f_hat against the sampled trajectories' features, or
@@ -42,6 +43,35 @@ class Baselines(NamedTuple):
 
 
 def fit_mappings(
+    key: jax.Array,
+    x: jax.Array,
+    y: jax.Array,
+    sample_weight: jax.Array | None,
+    hyper: lscde.LSCDEHyper,
+    static: lscde.LSCDEStatic,
+    *,
+    linear: bool = True,
+    per_dim: bool = False,
+    shuffle_folds: bool = False,
+) -> Mappings:
+    """Fit the mappings of paired samples x [n, dx], y [n, dy] (Algorithm 1, line 3; docs/design.md 3.1): the
+    stage chooses its kernel centres from ``key`` and its folds (``lscde.fit_data``), then fits
+    (``fit_prepared``).
+
+    Args:
+      key: PRNG key of the kernel centres (and of the fold permutation with ``shuffle_folds``).
+      sample_weight: [n] 1 valid / 0 padding (a sweep's prefix of the samples), or None (all valid).
+      hyper, static: the LSCDE fit's grids and static settings (``rules.split`` of an ``LSCDEConfig``; the
+        stage sets ``fold_size``).
+      linear, per_dim: static, as ``fit_prepared``; shuffle_folds: static, as ``lscde.fit_data``.
+    Returns:
+      ``Mappings``.
+    """
+    data, static = lscde.fit_data(key, x, y, sample_weight, static, shuffle_folds=shuffle_folds)
+    return fit_prepared(data, hyper, static, linear=linear, per_dim=per_dim)
+
+
+def fit_prepared(
     data: lscde.LSCDEData,
     hyper: lscde.LSCDEHyper,
     static: lscde.LSCDEStatic,
@@ -49,7 +79,8 @@ def fit_mappings(
     linear: bool = True,
     per_dim: bool = False,
 ) -> Mappings:
-    """Fit the mappings of paired samples x [n, dx], y [n, dy] (Algorithm 1, line 3; docs/design.md 3.1).
+    """``fit_mappings`` on samples whose folds and centres are already chosen (e.g. the coupling's pairs, which
+    keep each pair's twin in its fold: ``jaxal.core.coupling.lscde_data``).
 
     The per-dimension search refines the shared fit of the same samples, folds and centres, so the shared and
     per-dimension mappings differ only in their widths.

@@ -123,12 +123,10 @@ def fit_point(spec: RepetitionSpec, dyn: Hypers, x, y, k_centres, n_c) -> tuple[
     """Line 3 at one sweep point: the mappings of the first ``n_c`` paired samples (the rest masked), and the
     kernel mask of the chosen centres."""
     weight = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
-    centre_idx, kernel_mask = lscde.choose_centres(k_centres, weight, spec.n_kernels)
-    # Paired samples are i.i.d. (or shuffled by the domain), so folds by index are random folds,
-    # and a prefix of the samples keeps its folds: the sweep's folds are nested like its samples.
-    fold_ids = jnp.arange(spec.n_max) % spec.lscde_static.n_folds
-    data = lscde.LSCDEData(x, y, weight, fold_ids, centre_idx, kernel_mask)
-    return pipeline.fit_mappings(data, dyn.lscde, spec.lscde_static, per_dim=spec.per_dim), kernel_mask
+    # Folds by index (lscde.fit_data): a prefix of the samples keeps its folds, so the sweep's folds are nested
+    # like its samples.
+    maps = pipeline.fit_mappings(k_centres, x, y, weight, dyn.lscde, spec.lscde_static, per_dim=spec.per_dim)
+    return maps, maps.shared.model.kernel_mask
 
 
 def method_features(spec: RepetitionSpec, dyn: Hypers, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c):
