@@ -54,8 +54,8 @@ def arms():
 def reference_table4(s, dom, theta, c):
     """Table IV's metrics of R_hat(s) = theta_s (onehot features) for condition c, by the references."""
     a = dom.params
-    nxt = np.asarray(a.agent_next)
-    feats = np.asarray(a.agent_features, np.float64)
+    nxt = np.asarray(a.agent.table)
+    feats = np.asarray(a.agent.state_features, np.float64)
     scale = max(np.max(np.abs(theta)), 1e-30)
     ties = theta >= theta.max() - TIE_RTOL * scale
     V = mdp_ref.value_iteration(nxt, theta, s.reirl.gamma, VI_SWEEPS)
@@ -109,8 +109,8 @@ def test_arms_reference__demonstrations_follow_their_policies(arms):
     s, dom, _, inputs = arms
     a = dom.params
     g = s.reirl.gamma
-    ex_next, ag_next = np.asarray(a.expert_next), np.asarray(a.agent_next)
-    ex_feats = np.asarray(a.expert_features, np.float64)
+    ex_next, ag_next = np.asarray(a.expert.table), np.asarray(a.agent.table)
+    ex_feats = np.asarray(a.expert.state_features, np.float64)
 
     def tied(nxt, goal):
         return mdp_ref.tied_actions(nxt, mdp_ref.value_iteration(nxt, mdp_ref.onehot_reward(nxt.shape[0], goal), g,

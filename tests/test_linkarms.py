@@ -275,10 +275,10 @@ def test_angles_from_features_roundtrip():
 
 
 def test_params_features_match_states(params):
-    pairs = ((params.agent_states, params.agent_features), (params.expert_states, params.expert_features))
+    pairs = ((params.agent_states, params.agent.state_features), (params.expert_states, params.expert.state_features))
     for states, feats in pairs:
         np.testing.assert_allclose(np.asarray(feats), L.features_from_bins(np.asarray(states)), atol=1e-6)
-    f = np.asarray(params.agent_features)
+    f = np.asarray(params.agent.state_features)
     assert not np.any(np.signbit(f) & (f == 0))  # no -0.0 to print as "-0.00" in Table IV
 
 
@@ -286,12 +286,12 @@ def test_params_features_match_states(params):
 
 
 def test_params_shapes(params):
-    assert params.agent_next.shape == (3344, 27) and params.agent_next.dtype == np.int32
-    assert params.expert_next.shape == (240, 9)
-    assert params.agent_states.shape == (3344, 3) and params.agent_features.shape == (3344, 6)
-    assert params.expert_states.shape == (240, 2) and params.expert_features.shape == (240, 4)
+    assert params.agent.table.shape == (3344, 27) and params.agent.table.dtype == np.int32
+    assert params.expert.table.shape == (240, 9)
+    assert params.agent_states.shape == (3344, 3) and params.agent.state_features.shape == (3344, 6)
+    assert params.expert_states.shape == (240, 2) and params.expert.state_features.shape == (240, 4)
     assert params.pair_x.shape == (48, 4) and params.pair_y.shape == (48, 6)
-    assert params.agent_features.dtype == np.float32
+    assert params.agent.state_features.dtype == np.float32
     assert all(isinstance(leaf, jax.Array) for leaf in jax.tree.leaves(params))
 
 
@@ -301,9 +301,9 @@ def test_goals_and_init(params):
     g = np.asarray(params.agent_goal)
     assert g[1] == -1
     np.testing.assert_array_equal(ags[g[0]], [4, 4, 4])
-    np.testing.assert_allclose(np.asarray(params.agent_features[g[0]]), [0, 1, 0, 2, 0, 3], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(params.agent.state_features[g[0]]), [0, 1, 0, 2, 0, 3], atol=1e-6)
     np.testing.assert_array_equal(ags[int(params.agent_init)], [12, 12, 12])
-    f_init = np.asarray(params.agent_features[params.agent_init])
+    f_init = np.asarray(params.agent.state_features[params.agent_init])
     np.testing.assert_allclose(f_init, [0, -1, 0, -2, 0, -3], atol=1e-6)
     assert L.CONDITION_HAS_TRUTH == (True, False) and len(L.CONDITION_LABELS) == 2
 

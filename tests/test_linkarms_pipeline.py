@@ -78,7 +78,7 @@ def test_linkarms__expert_demos_reach_and_stay_at_the_goal(arms):
 def test_linkarms__agent_demos_and_samples_follow_the_tables(arms):
     _, dom = arms
     p = dom.params
-    nxt = np.asarray(p.agent_next)
+    nxt = np.asarray(p.agent.table)
     opt = np.asarray(jax.jit(dom.agent_demos, static_argnums=3)(p, jax.random.key(0), 0, "optimal"))
     assert opt.shape == (30, 50)
     np.testing.assert_array_equal(opt[:, -1], int(p.agent_goal[0]))

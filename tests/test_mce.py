@@ -187,9 +187,9 @@ def test_greedy_policy_under_the_recovered_reward_reaches_the_goal():
     side, H, gamma = 5, 12, jnp.float32(0.98)
     ns, _, stay = mdp.grid_next_state((side, side))
     S = ns.shape[0]
-    model = mce.deterministic_model(jnp.asarray(ns), None)
+    model = mce.TabularModel(core_tabular.deterministic(ns), None)
     for goal in (0, 12, 18):
-        mask, _ = tabular.optimal_masks(jnp.asarray(ns), jnp.asarray([goal]), gamma, 200)
+        mask, _ = tabular.goal_masks(model.mdp, jnp.asarray([goal]), gamma, 200)
         log_pi = jnp.log(mask[0] / jnp.sum(mask[0], axis=1, keepdims=True))
         f_hat = mce.visitation(model, jnp.broadcast_to(log_pi, (H - 1,) + log_pi.shape), gamma)
         res = mce.mce_irl(f_hat, model, gamma, mce.MCEHyper(jnp.float32(0.05), jnp.float32(mce.LEARNING_RATE)),

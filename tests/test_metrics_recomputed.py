@@ -233,7 +233,7 @@ GRID_VI_SWEEPS, GRID_VI_RESIDUAL = tabular_vi(_deterministic_vi(lambda ctx: _gri
 
 def _arms_final(ctx, idx):
     arms = ctx.domain.params
-    return int(mdp_ref.follow_policy(np.asarray(arms.agent_next), ctx.run.artifacts["greedy_policy"][idx],
+    return int(mdp_ref.follow_policy(np.asarray(arms.agent.table), ctx.run.artifacts["greedy_policy"][idx],
                                      int(arms.agent_init), ctx.s.domain.eval_steps))
 
 
@@ -241,7 +241,7 @@ def arms_end(i: int):
     """Coordinate i of the link end points (x1, y1, x2, y2, x3, y3) of the greedy rollout's terminal posture."""
 
     def recompute(ctx):
-        feats = np.asarray(ctx.domain.params.agent_features, np.float64)
+        feats = np.asarray(ctx.domain.params.agent.state_features, np.float64)
         return ctx.per_instance(lambda idx, c: feats[_arms_final(ctx, idx), i])
 
     return recompute
@@ -255,7 +255,7 @@ def _expert_direction(ctx, c) -> float:
 
 
 def _arms_direction_error(ctx, idx, c) -> float:
-    feats = np.asarray(ctx.domain.params.agent_features, np.float64)
+    feats = np.asarray(ctx.domain.params.agent.state_features, np.float64)
     tip = feats[_arms_final(ctx, idx), -2:]
     gap = np.arctan2(tip[1], tip[0]) - _expert_direction(ctx, c)
     return abs((gap + np.pi) % (2 * np.pi) - np.pi)
@@ -279,7 +279,7 @@ def arms_goal_reached(ctx):
 
 
 def arms_terminal_fixed(ctx):
-    nxt = np.asarray(ctx.domain.params.agent_next)
+    nxt = np.asarray(ctx.domain.params.agent.table)
 
     def one(idx, c):
         final = _arms_final(ctx, idx)
@@ -293,7 +293,7 @@ def arms_terminal_at_argmax(ctx):
 
 
 ARMS_VI_SWEEPS, ARMS_VI_RESIDUAL = tabular_vi(
-    _deterministic_vi(lambda ctx: np.asarray(ctx.domain.params.agent_next)))
+    _deterministic_vi(lambda ctx: np.asarray(ctx.domain.params.agent.table)))
 
 
 # ------------------------------------------------------------------------------------------ frozenlake
@@ -709,7 +709,7 @@ def _greedy_q(ctx, idx):
         V, res, _ = lake_ref.value_iteration(P, reward, gamma, ctx.s.vi.n_sweeps, ctx.s.vi.tol)
         q = reward[:, None] + gamma * (P @ V).T
     else:
-        nxt = _grid(ctx)[0] if ctx.s.domain.name == "grid3d2d" else np.asarray(ctx.domain.params.agent_next)
+        nxt = _grid(ctx)[0] if ctx.s.domain.name == "grid3d2d" else np.asarray(ctx.domain.params.agent.table)
         V, res = mdp_ref.value_iteration(nxt, reward, gamma, ctx.s.vi.n_sweeps, return_residual=True,
                                          tol=ctx.s.vi.tol)
         q = reward[:, None] + gamma * V[nxt]

@@ -10,6 +10,7 @@ import pytest
 import jaxal
 from jaxal import config
 from jaxal.core import defaults, features, lscde, mapping, mdp, pipeline, reirl
+from jaxal.core import tabular as core_tabular
 from jaxal.domains import tabular
 
 N, B, DX, DY = 30, 12, 3, 2
@@ -101,22 +102,23 @@ def test_api__types_are_the_core_types():
     assert jaxal.Features is features.Features and jaxal.REIRLResult is reirl.REIRLResult
 
 
-def test_tabular__optimal_masks_allow_everything_without_a_goal():
+def test_tabular__goal_masks_allow_everything_without_a_goal():
     next_state, _, _ = mdp.grid_next_state((4, 4))
-    mask, V = tabular.optimal_masks(jnp.asarray(next_state), jnp.asarray([5, -1], jnp.int32), jnp.float32(0.9), 50)
+    m = core_tabular.deterministic(next_state)
+    mask, V = tabular.goal_masks(m, jnp.asarray([5, -1], jnp.int32), jnp.float32(0.9), 50)
     assert mask.shape == (2, 16, 9) and bool(jnp.all(mask[1])) and not bool(jnp.all(mask[0]))
     assert float(V[1].max()) == 0.0 and int(jnp.argmax(V[0])) == 5
     # The optimal walk reaches the goal from every start within the grid's diameter.
-    traj = tabular.uniform_start_walks(jax.random.key(0), jnp.asarray(next_state), mask[0], 8, 5)
+    traj = core_tabular.start_walks(jax.random.key(0), m, mask[0], 8, 5, uniform=True)
     assert bool(jnp.all(traj[:, -1] == 5))
 
 
 def test_tabular__implicit_visit_counts_average_like_the_dense_counts():
     traj = jax.random.randint(jax.random.key(0), (7, 6), 0, 10)
     gamma = jnp.float32(0.9)
-    dense = tabular.visit_features(traj, 10, gamma, "onehot", jnp.zeros((0,)))
-    implicit = tabular.visit_features(traj, 10, gamma, "onehot", jnp.zeros((0,)), implicit=True)
+    dense = core_tabular.visit_features(traj, 10, gamma, None)
+    implicit = core_tabular.visit_features(traj, 10, gamma, None, implicit=True)
     assert isinstance(implicit, reirl.VisitCounts) and dense.shape == (7, 10)
     np.testing.assert_allclose(pipeline.mean_features(implicit, 10), dense.mean(0), rtol=1e-6)
     psi = jax.random.uniform(jax.random.key(1), (10, 3))
-    np.testing.assert_allclose(tabular.visit_features(traj, 10, gamma, "rbf", psi), dense @ psi, rtol=1e-6)
+    np.testing.assert_allclose(core_tabular.visit_features(traj, 10, gamma, psi), dense @ psi, rtol=1e-6)

@@ -179,7 +179,7 @@ def test_load_run__round_trips_every_domain(run_dirs, results):
                                        atol=1e-6)
         if part != "mc2pendulum":
             policy = art["greedy_policy"]
-            table = domain.params.agent.next_state if part == "grid" else domain.params.agent_next
+            table = domain.params.agent.next_state if part == "grid" else domain.params.agent.table
             n_states = np.asarray(table).shape
             assert policy.shape == shape + (n_states[0],) and np.issubdtype(policy.dtype, np.integer), part
             assert policy.min() >= 0 and policy.max() < n_states[1], part

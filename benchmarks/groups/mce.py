@@ -9,7 +9,7 @@ import numpy as np
 from benchmarks.harness import Bench, alternate, med
 from benchmarks.problems import PAPER_GOALS, REIRL_METHODS, grid_reirl_instances
 from jaxal import rules
-from jaxal.core import mce, mdp, reirl
+from jaxal.core import mce, mdp, reirl, tabular
 
 
 def bench_mce(b: Bench) -> None:
@@ -18,7 +18,7 @@ def bench_mce(b: Bench) -> None:
     s, F64, f64 = grid_reirl_instances(b)
     f32, F32 = jnp.asarray(f64, jnp.float32), jnp.asarray(F64, jnp.float32)
     ns, _, _ = mdp.grid_next_state(tuple(s.domain.agent_shape))
-    model = mce.deterministic_model(jnp.asarray(ns), None)
+    model = mce.TabularModel(tabular.deterministic(ns), None)
     H, gamma = s.domain.horizon, jnp.float32(s.reirl.gamma)
     hyper = mce.MCEHyper(jnp.float32(s.reirl.epsilon), jnp.float32(s.irl.mce_learning_rate))
     static = rules.static_part(s.irl, horizon=H)

@@ -15,7 +15,7 @@ from benchmarks.harness import Bench, alternate, med
 from benchmarks.problems import PAPER_GOALS, grid_reirl_instances
 from benchmarks.process import REPO_DIR
 from jaxal import config
-from jaxal.core import mce, mdp
+from jaxal.core import mce, mdp, tabular
 
 IMITATION_PYTHON_ENV = "JAXAL_IMITATION_PYTHON"  # a Python with imitation 1.0.1 and torch (not a jaxal dependency)
 PEER_ITERS = 100  # a fixed iteration count for both sides of mce_vs_imitation (no stopping rule on either)
@@ -45,7 +45,7 @@ def _mce_vs_imitation(b: Bench, ns: np.ndarray, f_hat: np.ndarray, s: config.Set
     T[np.arange(S)[:, None], np.arange(A)[None, :], ns] = 1.0
     d0 = np.full(S, 1.0 / S)
     theta_check = np.random.default_rng(2).normal(size=S)
-    model = mce.deterministic_model(jnp.asarray(ns), None)
+    model = mce.TabularModel(tabular.deterministic(ns), None)
     with tempfile.TemporaryDirectory() as tmp:
         inp, out = os.path.join(tmp, "in.npz"), os.path.join(tmp, "out.json")
         # imitation's horizon h counts h + 1 states: h = H - 1 counts jaxal's H.

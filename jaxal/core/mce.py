@@ -66,13 +66,6 @@ class TabularModel(NamedTuple):
         return self.mdp.initial
 
 
-def deterministic_model(next_state: jax.Array, psi: jax.Array | None, d0: jax.Array | None = None) -> TabularModel:
-    """A next-state table [S, A] as the one-successor case (B = 1, prob = 1); d0 uniform by default (the tabular
-    domains' demonstrations start from uniform random states)."""
-    dtype = jnp.float32 if psi is None else psi.dtype
-    return TabularModel(tabular.deterministic(next_state, initial=d0, dtype=dtype), psi)
-
-
 class MCEResult(NamedTuple):
     """Outcome of one MCE IRL run (the fields the engine reads from REIRL's result, without its line search)."""
 

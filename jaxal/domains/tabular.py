@@ -41,21 +41,16 @@ class Evaluation(NamedTuple):
 
 
 @functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def optimal_masks(next_state: jax.Array, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
-    """Optimal actions (within ``mdp.TIE_RTOL``) and values for reward 1 at each goal state of a next-state table.
+def goal_masks(m: TabularMDP, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
+    """Optimal actions (within ``mdp.TIE_RTOL``: uniform tie-breaking) and values for reward 1 at each goal state of
+    a ``TabularMDP`` (deterministic or stochastic).
 
     Args:
-      next_state: [S, A] int32; goals: [G] int32 goal states, -1 where a condition has none (then every action
-        is allowed and V = 0); gamma: [] discount; n_sweeps: static value-iteration sweeps.
+      m: the MDP; goals: [G] int32 goal states, -1 where a condition has none (then every action is allowed and
+        V = 0); gamma: [] discount; n_sweeps: static value-iteration sweeps.
     Returns:
       (mask [G, S, A] bool, V [G, S]).
     """
-    return goal_masks(tabular.deterministic(next_state), goals, gamma, n_sweeps)
-
-
-@functools.partial(jax.jit, static_argnames=("n_sweeps",))
-def goal_masks(m: TabularMDP, goals: jax.Array, gamma: jax.Array, n_sweeps: int):
-    """``optimal_masks`` of a ``TabularMDP`` (deterministic or stochastic) -> (mask [G, S, A] bool, V [G, S])."""
     masks, values = tabular.optimal_masks(m, jax.nn.one_hot(goals, m.n_states), gamma, n_sweeps)
     return jnp.where(goals[:, None, None] >= 0, masks, True), values
 
@@ -81,7 +76,8 @@ def tabular_domain(
     ``params`` is the domain's pytree (a NamedTuple); the builder reads its fields ``expert`` and ``agent``
     (``TabularMDP``s: the state features are x(s) and y(s); ``initial`` is where walks start),
     ``expert_opt_mask`` [C, S_x, A_x] and ``agent_opt_mask`` [C, S_y, A_y] (the optimal actions per condition,
-    e.g. ``goal_masks``) and ``psi_table`` [S_y, K] (the reward features of every learner state).
+    e.g. ``goal_masks``) and ``psi_table`` [S_y, K] (the reward features of every learner state), or None with
+    one-hot features (psi = I, so R_hat = theta without an [S_y, S_y] identity: the link arms' 3344 states).
 
     Args:
       s: the run's settings (``domain.n_demos``, ``domain.horizon``, ``reirl.n_samples``, ``features.kind``,
@@ -120,8 +116,11 @@ def tabular_domain(
     def trajectory_features(p, obs, gamma):
         return tabular.visit_features(obs, p.agent.n_states, gamma, psi_of(p), implicit)
 
+    def reward_of(p, theta):
+        return theta if p.psi_table is None else p.psi_table @ theta
+
     def evaluate(p, c, theta, theta_half, gamma):
-        reward = p.psi_table @ theta
+        reward = reward_of(p, theta)
         ties = metrics.argmax_ties(reward)
         model = p.agent if planning_model is None else planning_model(p, reward)
         sol = tabular.solve(model, reward, gamma, n_sweeps, tol)
@@ -130,7 +129,7 @@ def tabular_domain(
         if clash:
             raise ValueError(f"{name}: metrics_of returns {clash}, names tabular_domain reserves ({RESERVED})")
         out.update(constant_reward=jnp.all(ties),
-                   argmax_stable=jnp.all(ties == metrics.argmax_ties(p.psi_table @ theta_half)),
+                   argmax_stable=jnp.all(ties == metrics.argmax_ties(reward_of(p, theta_half))),
                    vi_residual=sol.residual, vi_sweeps=sol.sweeps)
         if learned:
             out.update(R_hat=reward, greedy_policy=sol.policy)
@@ -156,62 +155,3 @@ def tabular_domain(
         evaluate=evaluate,
         tabular_model=tabular_model,
     )
-
-
-# ---------------------------------------------------------------------------------------------------------
-# The earlier pieces, written on the core type (linkarms still calls them)
-
-
-class TabularTables(NamedTuple):
-    """The arrays of a tabular domain that ``demonstration_functions`` uses (views into its params)."""
-
-    expert_next: jax.Array  # [S_expert, A_expert] int32 next-state table
-    expert_features: jax.Array  # [S_expert, dx] expert features of each state
-    expert_opt_mask: jax.Array  # [C, S_expert, A_expert] bool optimal expert actions per condition
-    agent_next: jax.Array  # [S_agent, A_agent] int32
-    agent_opt_mask: jax.Array  # [C, S_agent, A_agent] bool optimal agent actions (the Optimal baseline)
-    psi_table: jax.Array  # [S_agent, K] reward features of every agent state (unused for onehot)
-
-
-def uniform_start_walks(key: jax.Array, next_state: jax.Array, mask: jax.Array, n: int, horizon: int) -> jax.Array:
-    """n walks [n, horizon] of a next-state table from uniform random starts (``tabular.start_walks``)."""
-    return tabular.start_walks(key, tabular.deterministic(next_state), mask, n, horizon, uniform=True)
-
-
-def visit_features(obs: jax.Array, n_states: int, gamma: jax.Array, kind: str, psi_table: jax.Array,
-                   implicit: bool = False):
-    """``tabular.visit_features`` with the feature kind named: one-hot counts the visits."""
-    return tabular.visit_features(obs, n_states, gamma, None if kind == "onehot" else psi_table, implicit)
-
-
-def demonstration_functions(tables: Callable[[Any], TabularTables], *, n_demos: int, horizon: int, n_samples: int,
-                            kind: str, implicit: bool = False) -> dict:
-    """A deterministic tabular ``Domain``'s ``expert_demos``, ``agent_demos``, ``reirl_samples`` and
-    ``trajectory_features`` from ``tables`` (params -> ``TabularTables``): ``tabular_domain``'s, uniform starts."""
-
-    def expert_demos(p, key, c):
-        t = tables(p)
-        return t.expert_features[uniform_start_walks(key, t.expert_next, t.expert_opt_mask[c], n_demos, horizon)]
-
-    def agent_demos(p, key, c, kind_: str):
-        t = tables(p)
-        mask = t.agent_opt_mask[c] if kind_ == "optimal" else jnp.ones_like(t.agent_opt_mask[c])
-        return uniform_start_walks(key, t.agent_next, mask, n_demos, horizon)
-
-    def reirl_samples(p, key):
-        t = tables(p)
-        return uniform_start_walks(key, t.agent_next, jnp.ones(t.agent_next.shape, bool), n_samples, horizon)
-
-    def trajectory_features(p, obs, gamma):
-        t = tables(p)
-        return visit_features(obs, t.agent_next.shape[0], gamma, kind, t.psi_table, implicit)
-
-    return dict(expert_demos=expert_demos, agent_demos=agent_demos, reirl_samples=reirl_samples,
-                trajectory_features=trajectory_features)
-
-
-def greedy_solution(next_state: jax.Array, reward: jax.Array, gamma: jax.Array, n_sweeps: int, tol: float,
-                    stay: int) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """``tabular.solve`` on a next-state table -> (policy int32 [S], last residual [], sweeps used [])."""
-    sol = tabular.solve(tabular.deterministic(next_state, stay_action=stay), reward, gamma, n_sweeps, tol)
-    return sol.policy, sol.residual, sol.sweeps

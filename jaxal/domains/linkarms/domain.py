@@ -10,11 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal.config import Settings
-from jaxal.core import mce, mdp, metrics
+from jaxal.core import mdp
 from jaxal.domains import tabular
 from jaxal.domains.base import Domain, PaperRef, TableSpec
 from jaxal.domains.linkarms.config import degrees_text
-from jaxal.domains.linkarms.geometry import AGENT_STAY, BIN_WIDTH, end_effector_direction, wrap_angle
+from jaxal.domains.linkarms.geometry import BIN_WIDTH, end_effector_direction, wrap_angle
 from jaxal.domains.linkarms.pairs import paired_samples
 from jaxal.domains.linkarms.params import ArmsParams, build_params, feature_map
 
@@ -31,65 +31,38 @@ def condition_labels(n: int) -> tuple[str, ...]:
 
 
 def build(s: Settings) -> Domain:
-    """The link arms as a ``Domain`` (sec. IV-B; docs/design.md 4.2)."""
+    """The link arms as a ``Domain`` (sec. IV-B; docs/design.md 4.2): ``tabular.tabular_domain`` with the arms'
+    paired samples and metrics (the greedy rollout from ``agent_init``).
+
+    The expert's goal is absorbing (only "stay" and moves blocked back onto the goal are optimal there), so the
+    demonstrations pad themselves. "optimal" where a condition has no agent ground truth (b) is the uniform random
+    policy: harmless, and the report leaves Optimal out of such conditions (condition_has_truth).
+    """
     d = s.domain
-    kind = s.features.kind
     params = build_params(s)
-    fmap = feature_map(params.agent_features, s.features.rbf_width)
-    n_sweeps, eval_steps = s.vi.n_sweeps, d.eval_steps
+    fmap = feature_map(params.agent.state_features, s.features.rbf_width)
+    eval_steps = d.eval_steps
 
-    def tables(p: ArmsParams) -> tabular.TabularTables:
-        # The expert's goal is absorbing (only "stay" and moves blocked back onto the goal are optimal there), so
-        # the demonstrations pad themselves. "optimal" where a condition has no agent ground truth (b) is the
-        # uniform random policy: harmless, and the report leaves Optimal out of such conditions
-        # (condition_has_truth).
-        return tabular.TabularTables(p.expert_next, p.expert_features, p.expert_opt_mask, p.agent_next,
-                                     p.agent_opt_mask, p.psi_table)
-
-    def evaluate(p: ArmsParams, c, theta, theta_half, gamma):
-        reward = theta if kind == "onehot" else p.psi_table @ theta
-        reward_half = theta_half if kind == "onehot" else p.psi_table @ theta_half
-        ties = metrics.argmax_ties(reward)
-        policy, residual, vi_sweeps = tabular.greedy_solution(p.agent_next, reward, gamma, n_sweeps, s.vi.tol,
-                                                              AGENT_STAY)
-        successor = mdp.policy_successor(p.agent_next, policy)
+    def arms_metrics(p: ArmsParams, c, ev: tabular.Evaluation):
+        successor = mdp.policy_successor(p.agent.table, ev.policy)
         final = mdp.rollout(successor, p.agent_init, eval_steps)
-        ends = p.agent_features[final]
+        ends = p.agent.state_features[final]
         error = jnp.abs(wrap_angle(end_effector_direction(ends) - p.expert_direction[c]))
         goal = p.agent_goal[c]
         out = {name: ends[i] for i, name in enumerate(END_METRICS)}
         out.update(
-            direction_match=(error <= HALF_BIN + DIRECTION_TOL).astype(reward.dtype),
+            direction_match=(error <= HALF_BIN + DIRECTION_TOL).astype(ev.reward.dtype),
             direction_error_deg=jnp.rad2deg(error),
-            goal_reached=jnp.where(goal >= 0, (final == goal).astype(reward.dtype), jnp.nan),
+            goal_reached=jnp.where(goal >= 0, (final == goal).astype(ev.reward.dtype), jnp.nan),
             terminal_fixed=successor[final] == final,
-            terminal_at_argmax=ties[final],
-            constant_reward=jnp.all(ties),
-            argmax_stable=jnp.all(ties == metrics.argmax_ties(reward_half)),
-            vi_residual=residual,
-            vi_sweeps=vi_sweeps,
-            R_hat=reward,  # learned outputs (artifacts.npz), not metrics
-            greedy_policy=policy,
+            terminal_at_argmax=ev.ties[final],
         )
         return out
 
-    def tabular_model(p: ArmsParams):
-        # Demonstrations start uniformly over the agent's postures and count ``horizon`` states (tabular.py).
-        return mce.deterministic_model(p.agent_next, None if kind == "onehot" else p.psi_table), d.horizon
-
-    return Domain(
-        name="linkarms",
-        condition_labels=condition_labels(len(d.expert_goals)),
-        condition_has_truth=tuple(g is not None for g in d.agent_goals),
-        feature_kind=kind,
-        feature_map=fmap,
-        params=params,
-        paired_samples=paired_samples,
-        evaluate=evaluate,
-        **tabular.demonstration_functions(tables, n_demos=d.n_demos, horizon=d.horizon, n_samples=s.reirl.n_samples,
-                                          kind=kind, implicit=d.visit_counts),
-        tabular_model=tabular_model,
-    )
+    return tabular.tabular_domain(
+        s, name="linkarms", params=params, condition_labels=condition_labels(len(d.expert_goals)),
+        condition_has_truth=tuple(g is not None for g in d.agent_goals), feature_map=fmap,
+        paired_samples=paired_samples, metrics_of=arms_metrics, implicit=d.visit_counts)
 
 
 def _conditions_text(s: Settings) -> str:

@@ -15,9 +15,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxal.config import Settings
-from jaxal.core import features
-from jaxal.domains import tabular
-from jaxal.domains.linkarms.geometry import angle_to_bin, end_effector_direction, features_from_bins, state_index
+from jaxal.core import features, tabular
+from jaxal.core.tabular import TabularMDP
+from jaxal.domains import tabular as domain_tabular
+from jaxal.domains.linkarms.geometry import (
+    AGENT_STAY,
+    angle_to_bin,
+    end_effector_direction,
+    features_from_bins,
+    state_index,
+)
 from jaxal.domains.linkarms.pairs import basic_pair_bins
 from jaxal.domains.linkarms.transitions import allowed_index, build_tables
 
@@ -25,15 +32,16 @@ from jaxal.domains.linkarms.transitions import allowed_index, build_tables
 class ArmsParams(NamedTuple):
     """Arrays of the link-arms domain (sec. IV-B); indices refer to ALLOWED states unless said otherwise.
 
-    Static facts (stay actions, labels) are module constants, so that no Python int becomes a traced leaf.
+    The fields ``expert``, ``agent``, ``expert_opt_mask``, ``agent_opt_mask`` and ``psi_table`` are the ones
+    ``jaxal.domains.tabular.tabular_domain`` reads. Labels are module constants, so that no Python value becomes a
+    traced leaf.
     """
 
-    agent_next: jax.Array  # [S_agent, 27] int32, next allowed agent state per action
+    agent: TabularMDP  # 3344 allowed postures, 27 actions (stay: AGENT_STAY), y(s) = the end points
+    #   (x1, y1, x2, y2, x3, y3) float32, d_0 uniform (the demonstrations' and REIRL samples' starts)
     agent_states: jax.Array  # [S_agent, 3] int32, bin index of each link
-    agent_features: jax.Array  # [S_agent, 6] float32, end points (x1, y1, x2, y2, x3, y3)
-    expert_next: jax.Array  # [S_expert, 9] int32
+    expert: TabularMDP  # 240 allowed postures, 9 actions, x(s) = the end points (x1, y1, x2, y2) float32
     expert_states: jax.Array  # [S_expert, 2] int32
-    expert_features: jax.Array  # [S_expert, 4] float32, end points (x1, y1, x2, y2)
     expert_goal: jax.Array  # [C] int32, expert goal state per condition (C = 2 in the paper)
     agent_goal: jax.Array  # [C] int32, true agent goal per condition, -1 where there is none (b)
     agent_init: jax.Array  # [] int32, agent initial state for evaluation, (-pi/2, -pi/2, -pi/2)
@@ -45,7 +53,7 @@ class ArmsParams(NamedTuple):
     expert_opt_mask: jax.Array  # [C, S_expert, 9] bool, optimal expert actions (uniform tie-breaking)
     agent_opt_mask: jax.Array  # [C, S_agent, 27] bool, optimal agent actions; all True without a truth
     expert_direction: jax.Array  # [C] float32, direction atan2(y, x) of the expert goal's tip
-    psi_table: jax.Array  # [S_agent, K] reward features of every agent state; [0] for onehot (psi = I)
+    psi_table: jax.Array | None  # [S_agent, K] reward features of every agent state; None for onehot (psi = I)
 
 
 def _radians(angles):
@@ -69,26 +77,28 @@ def build_params(s: Settings) -> ArmsParams:
     agent_goal = [-1 if g is None else allowed_index(ag, _radians(g)) for g in d.agent_goals]
     i32 = functools.partial(jnp.asarray, dtype=jnp.int32)
     f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
-    agent_next, agent_features, expert_next = i32(ag.next_state), f32(ag.features), i32(ex.next_state)
+    agent_features = f32(ag.features)
     expert_goal_a, agent_goal_a = i32(expert_goal), i32(agent_goal)
     gamma = jnp.asarray(s.reirl.gamma, jnp.float32)
-    # Optimal actions; where a condition has no agent ground truth (agent_goal = -1) every action.
-    ex_mask, _ = tabular.optimal_masks(expert_next, expert_goal_a, gamma, s.vi.n_sweeps)
-    ag_mask, _ = tabular.optimal_masks(agent_next, agent_goal_a, gamma, s.vi.n_sweeps)
-    tips = features_from_bins(angle_to_bin(np.deg2rad(np.asarray(d.expert_goals, np.float64))))
     kind = s.features.kind
     if kind == "onehot":
-        psi_table = jnp.zeros((0,), jnp.float32)
+        psi_table = None
     else:
         fmap = feature_map(agent_features, s.features.rbf_width)
         psi_table = jax.vmap(lambda y: features.psi(kind, fmap, y))(agent_features)
+    # MCE IRL's model reads prob and d_0 in the reward features' dtype (float32 for one-hot).
+    dtype = jnp.float32 if psi_table is None else psi_table.dtype
+    agent = tabular.deterministic(ag.next_state, agent_features, stay_action=AGENT_STAY, dtype=dtype)
+    expert = tabular.deterministic(ex.next_state, f32(ex.features))
+    # Optimal actions; where a condition has no agent ground truth (agent_goal = -1) every action.
+    ex_mask, _ = domain_tabular.goal_masks(expert, expert_goal_a, gamma, s.vi.n_sweeps)
+    ag_mask, _ = domain_tabular.goal_masks(agent, agent_goal_a, gamma, s.vi.n_sweeps)
+    tips = features_from_bins(angle_to_bin(np.deg2rad(np.asarray(d.expert_goals, np.float64))))
     return ArmsParams(
-        agent_next=agent_next,
+        agent=agent,
         agent_states=i32(ag.states),
-        agent_features=agent_features,
-        expert_next=expert_next,
+        expert=expert,
         expert_states=i32(ex.states),
-        expert_features=f32(ex.features),
         expert_goal=expert_goal_a,
         agent_goal=agent_goal_a,
         agent_init=i32(allowed_index(ag, _radians(d.agent_init))),
