@@ -161,3 +161,15 @@ def test_metrics__moving_average_matches_numpy(window):
     np.testing.assert_allclose(out, expect, rtol=1e-5, atol=1e-5)
     # one curve (no batch axis)
     np.testing.assert_allclose(metrics.moving_average(jnp.asarray(x[0]), window), expect[0], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("reward,half,constant,stable", [
+    ([0.0, 2.0, 1.0], [0.0, 1.0, 0.5], False, True),  # the same maximiser at half the iterations
+    ([0.0, 2.0, 1.0], [3.0, 1.0, 0.5], False, False),  # another maximiser
+    ([1.0, 1.0, 1.0], [1.0, 1.0, 1.0], True, True),  # constant: every state tied
+    ([1.0, 1.0, 1.0], [0.0, 1.0, 0.0], True, False),
+])
+def test_reward_flags__constant_and_stable_argmax(reward, half, constant, stable):
+    flags = metrics.reward_flags(metrics.argmax_ties(jnp.asarray(reward)), jnp.asarray(half))
+    assert list(flags) == ["constant_reward", "argmax_stable"]
+    assert bool(flags["constant_reward"]) is constant and bool(flags["argmax_stable"]) is stable

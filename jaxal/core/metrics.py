@@ -19,6 +19,13 @@ def argmax_ties(reward: jax.Array, rtol: float = ARGMAX_RTOL) -> jax.Array:
     return reward >= best - rtol * scale
 
 
+def reward_flags(ties: jax.Array, reward_half: jax.Array) -> dict:
+    """The learned reward's two reserved flags, from its ties (``argmax_ties``) and the reward of theta_half:
+    ``constant_reward`` (every state tied for the maximum) and ``argmax_stable`` (theta_half's reward has the
+    same maximisers, so the stopping iteration did not decide them)."""
+    return {"constant_reward": jnp.all(ties), "argmax_stable": jnp.all(ties == argmax_ties(reward_half))}
+
+
 def policy_loss_table(vbar: jax.Array, goals: jax.Array) -> jax.Array:
     """L(g, g') = mean_s |Vbar_g(s) - Vbar_g'(s)| for each true goal g in ``goals`` and every g' -> [G, S]."""
     return jax.vmap(lambda g: jnp.mean(jnp.abs(vbar[g][None, :] - vbar), axis=1))(goals)

@@ -128,9 +128,8 @@ def tabular_domain(
         clash = sorted(set(out) & set(RESERVED))
         if clash:
             raise ValueError(f"{name}: metrics_of returns {clash}, names tabular_domain reserves ({RESERVED})")
-        out.update(constant_reward=jnp.all(ties),
-                   argmax_stable=jnp.all(ties == metrics.argmax_ties(reward_of(p, theta_half))),
-                   vi_residual=sol.residual, vi_sweeps=sol.sweeps)
+        out.update(metrics.reward_flags(ties, reward_of(p, theta_half)), vi_residual=sol.residual,
+                   vi_sweeps=sol.sweeps)
         if learned:
             out.update(R_hat=reward, greedy_policy=sol.policy)
         return out

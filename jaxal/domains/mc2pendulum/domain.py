@@ -80,8 +80,7 @@ def build(s: Settings) -> Domain:
             "reward_hanging": agent_psi(p, jnp.zeros(2, r.dtype)) @ theta / scale,
             "reward_argmax_abs_phi": argmax[0],
             "reward_argmax_abs_phi_dot": argmax[1],
-            "constant_reward": jnp.all(ties),
-            "argmax_stable": jnp.all(ties == metrics.argmax_ties(lattice_rewards(p, theta_half))),
+            **metrics.reward_flags(ties, lattice_rewards(p, theta_half)),
             "R_hat": r,  # on the reward lattice: a learned output (artifacts.npz), not a metric
         }
 
