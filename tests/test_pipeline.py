@@ -10,6 +10,7 @@ import pytest
 import jaxal
 from jaxal import config
 from jaxal.core import defaults, features, lscde, mapping, mdp, pipeline, reirl
+from jaxal.core import tabular as core_tabular
 from jaxal.domains import tabular
 
 N, B, DX, DY = 30, 12, 3, 2
@@ -23,9 +24,10 @@ def fitted():
     w = jnp.ones(N)
     ci, km = lscde.choose_centres(jax.random.key(1), w, B)
     hyper = lscde.LSCDEHyper(jnp.asarray([0.5, 1.0, 2.0]), jnp.asarray([0.01, 0.1]), jnp.asarray([0.5, 1.0, 10.0]))
-    static = lscde.LSCDEStatic(n_folds=3, fold_size=N // 3)
+    static = lscde.LSCDEStatic(n_folds=3, fold_size=N // 3, n_kernels=B)
+    # the stage's own entry: centres from the key, folds by index, fold_size set by the stage
     fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
-    maps = fit(lscde.LSCDEData(x, y, w, jnp.arange(N) % 3, ci, km), hyper, static=static, per_dim=True)
+    maps = fit(jax.random.key(1), x, y, w, hyper, static=lscde.LSCDEStatic(n_folds=3, n_kernels=B), per_dim=True)
     states = np.stack(np.meshgrid(np.arange(1, 5), np.arange(1, 5), indexing="ij"), -1).reshape(-1, 2)
     feats = features.Features("onehot", jnp.asarray(states, jnp.float32), jnp.ones(()))
     demos = jnp.asarray(x[:8].reshape(2, 4, DX))
@@ -38,6 +40,7 @@ def test_pipeline__fit_mappings_is_the_shared_fit_and_its_refinement(fitted):
     data = lscde.LSCDEData(x, y, w, folds, ci, km)
     shared = jax.jit(mapping.fit_lscde_mapping, static_argnums=2)(data, hyper, static)
     np.testing.assert_array_equal(maps.shared.model.alpha, shared.model.alpha)
+    np.testing.assert_array_equal(maps.shared.cv.scores, shared.cv.scores)  # the same folds and centres
     refined = jax.jit(mapping.refine_per_dim, static_argnums=3)(shared, data, hyper, static)
     np.testing.assert_array_equal(maps.per_dim.model.sigma, refined.model.sigma)
     np.testing.assert_array_equal(maps.per_dim.model.alpha, refined.model.alpha)
@@ -99,22 +102,23 @@ def test_api__types_are_the_core_types():
     assert jaxal.Features is features.Features and jaxal.REIRLResult is reirl.REIRLResult
 
 
-def test_tabular__optimal_masks_allow_everything_without_a_goal():
+def test_tabular__goal_masks_allow_everything_without_a_goal():
     next_state, _, _ = mdp.grid_next_state((4, 4))
-    mask, V = tabular.optimal_masks(jnp.asarray(next_state), jnp.asarray([5, -1], jnp.int32), jnp.float32(0.9), 50)
+    m = core_tabular.deterministic(next_state)
+    mask, V = tabular.goal_masks(m, jnp.asarray([5, -1], jnp.int32), jnp.float32(0.9), 50)
     assert mask.shape == (2, 16, 9) and bool(jnp.all(mask[1])) and not bool(jnp.all(mask[0]))
     assert float(V[1].max()) == 0.0 and int(jnp.argmax(V[0])) == 5
     # The optimal walk reaches the goal from every start within the grid's diameter.
-    traj = tabular.uniform_start_walks(jax.random.key(0), jnp.asarray(next_state), mask[0], 8, 5)
+    traj = core_tabular.start_walks(jax.random.key(0), m, mask[0], 8, 5, uniform=True)
     assert bool(jnp.all(traj[:, -1] == 5))
 
 
 def test_tabular__implicit_visit_counts_average_like_the_dense_counts():
     traj = jax.random.randint(jax.random.key(0), (7, 6), 0, 10)
     gamma = jnp.float32(0.9)
-    dense = tabular.visit_features(traj, 10, gamma, "onehot", jnp.zeros((0,)))
-    implicit = tabular.visit_features(traj, 10, gamma, "onehot", jnp.zeros((0,)), implicit=True)
+    dense = core_tabular.visit_features(traj, 10, gamma, None)
+    implicit = core_tabular.visit_features(traj, 10, gamma, None, implicit=True)
     assert isinstance(implicit, reirl.VisitCounts) and dense.shape == (7, 10)
     np.testing.assert_allclose(pipeline.mean_features(implicit, 10), dense.mean(0), rtol=1e-6)
     psi = jax.random.uniform(jax.random.key(1), (10, 3))
-    np.testing.assert_allclose(tabular.visit_features(traj, 10, gamma, "rbf", psi), dense @ psi, rtol=1e-6)
+    np.testing.assert_allclose(core_tabular.visit_features(traj, 10, gamma, psi), dense @ psi, rtol=1e-6)
