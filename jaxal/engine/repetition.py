@@ -163,7 +163,7 @@ def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_
     data = coupling.lscde_data(shared.k_centres, x, y, pair_w, pairs, spec.lscde_static.n_folds, n_kernels)
     # Folds by unpaired sample are not the paired samples' index folds: no fold_size bound (it would drop samples).
     static = dataclasses.replace(spec.lscde_static, fold_size=None)
-    maps = pipeline.fit_mappings(data, dyn.lscde, static, linear=False, per_dim=spec.bandwidth == "per_dim")
+    maps = pipeline.fit_prepared(data, dyn.lscde, static, linear=False, per_dim=spec.bandwidth == "per_dim")
     # Empty (no unpaired samples at this point): converged by definition, as nothing was solved.
     empty = n_u <= 0
     return maps, {"coupling_converged": cp.converged | empty, "coupling_iters": jnp.where(empty, 0, cp.n_iters)}
