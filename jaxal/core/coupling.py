@@ -20,35 +20,19 @@ jaxal does not load it.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
 
 from jaxal.core import lscde
+from jaxal.core.alignment_config import CouplingHyper, CouplingStatic
 from jaxal.errors import ConfigError
 
-KINDS = ("gw", "fgw")
-
-
-@dataclasses.dataclass(frozen=True)
-class CouplingStatic:
-    """Static settings of the coupling (hashable: loop lengths and the problem's structure)."""
-
-    kind: str = "fgw"  # one of KINDS: gw (no anchor term) | fgw (fused with the anchors' distance profiles)
-    n_iters: int = 50  # cap on GW's outer iterations (each a Sinkhorn solve of the linearised problem)
-    min_iters: int = 5  # outer iterations always run (GW's first linearisations move the plan the most)
-    tol: float = 1e-4  # stop when the linearised cost changes by <= tol (relative) between two outer iterations
-    sinkhorn_iters: int = 2000  # cap on each inner Sinkhorn solve
-    sinkhorn_tol: float = 1e-3  # Sinkhorn's marginal error (l1) at which an inner solve has converged
-
-
-class CouplingHyper(NamedTuple):
-    """Traced values of the coupling."""
-
-    epsilon: jax.Array  # [] entropic regulariser, in units of the normalised costs (> 0)
-    fused_penalty: jax.Array  # [] alpha, the anchor term's weight beside the GW term
+KINDS = ("gw", "fgw")  # the problems solved (alignment.kind, besides none)
+# fold_in tags of a repetition's unpaired expert and learner draws: keys of their own, so the repetition's five
+# subkeys (``jaxal.core.keys.repetition_subkeys``), and every number that does not couple, stay as they were.
+UNPAIRED_TAGS = (101, 102)
 
 
 class Coupling(NamedTuple):
@@ -134,9 +118,11 @@ def couple(x_u: jax.Array, y_u: jax.Array, a: jax.Array, b: jax.Array, x_c: jax.
     a_sum = jnp.where(empty, 0.0, jnp.sum(a))
     a_safe, b_safe = jnp.where(empty, 1.0, a), jnp.where(empty, 1.0, b)
     pa, pb = a_safe / jnp.sum(a_safe), b_safe / jnp.sum(b_safe)
-    cx = normalised_sq_dists(x_u, x_u, pa, pa)
-    cy = normalised_sq_dists(y_u, y_u, pb, pb)
-    m = anchor_cost(x_u, y_u, pa, pb, x_c, y_c, anchor_mask)
+    # An empty side's costs are 0 as well: the solver then stops after its minimum of iterations, so a batched
+    # sweep's empty points do not hold the vmapped loop to a plain GW problem's iterations.
+    cx = jnp.where(empty, 0.0, normalised_sq_dists(x_u, x_u, pa, pa))
+    cy = jnp.where(empty, 0.0, normalised_sq_dists(y_u, y_u, pb, pb))
+    m = jnp.where(empty, 0.0, anchor_cost(x_u, y_u, pa, pb, x_c, y_c, anchor_mask))
     alpha = hyper.fused_penalty if static.kind == "fgw" else jnp.zeros_like(hyper.fused_penalty)
     alpha = jnp.where(jnp.sum(anchor_mask) > 0, alpha, 0.0)
     prob = quadratic_problem.QuadraticProblem(

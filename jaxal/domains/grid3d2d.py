@@ -194,9 +194,16 @@ def build(s: Settings) -> Domain:
             out[f"terminal_{axis}"] = terminal[i]
         return out
 
+    def unpaired_samples(p: GridParams, k_x, k_y, m):
+        # Expert and learner states drawn uniformly (with replacement), each from its own key: unpaired.
+        x = p.expert.state_features[jax.random.randint(k_x, (m,), 0, p.expert.state_features.shape[0], jnp.int32)]
+        y = p.agent.state_features[jax.random.randint(k_y, (m,), 0, p.agent.state_features.shape[0], jnp.int32)]
+        return x, y
+
     return domain_tabular.tabular_domain(
         s, name="grid3d2d", params=params, condition_labels=tuple(condition_label(g) for g in _goals(s)),
-        feature_map=fmap, paired_samples=paired_samples, metrics_of=grid_metrics)
+        feature_map=fmap, paired_samples=paired_samples, metrics_of=grid_metrics)._replace(
+            unpaired_samples=unpaired_samples)
 
 
 # The paper's task (sec. IV-A): a 15^3 expert grid over a 15^2 agent grid, its three goals and Table III's sweep.
@@ -216,6 +223,12 @@ NOTE_TERMINAL = ("the terminal state is the state of highest estimated reward (t
 NOTE_SWEEP = ("in the paper the loss falls from 10 to 50 paired samples and levels off after; its column 100 is "
               "Table I's setting at (12,12,12) run again (1.59 there against 1.83 in Table I), a measure of the "
               "paper's own run-to-run spread.")
+
+
+NOTE_UNPAIRED = ("beyond the paper: Proposed (OT) fits LSCDE on the paired samples plus the pairs of a fused "
+                 "Gromov-Wasserstein coupling of the unpaired ones, the paired samples as anchors (docs/alignment.md); "
+                 "Proposed ignores the unpaired samples, so its columns repeat across the groups. Couplings that "
+                 "did not converge are counted in results.json (summary.coupling_not_converged).")
 
 
 def _paper_task(s: Settings) -> bool:
@@ -242,6 +255,13 @@ def tables(s: Settings) -> list:
     loss = ("policy_loss_1e-2", "policy_loss_classic")
     axes = tuple(f"terminal_{a}" for a in "xyzw"[: len(s.domain.agent_shape)])
     columns = _paper_columns(s)
+    if s.experiment.sweep.n_unpaired is not None:
+        # Beyond the paper (docs/alignment.md): Table III's sweep crossed with unpaired samples, one column group
+        # per number of unpaired samples (conditions "<n_paired> n_unpaired=<m>", jaxal.runner.condition_labels).
+        goals = ", ".join(condition_label(g) for g in _goals(s))
+        return [TableSpec(s.experiment.name, "Table III with unpaired samples: policy loss L [1e-2] for the number "
+                          f"of paired samples and of unpaired samples per space (goal {goals})", loss[:1], {}, 2,
+                          note=NOTE_UNPAIRED)]
     if s.experiment.sweep.n_paired is not None:
         # Table III's layout: one column per number of paired samples, mean and sd rows, one metric per table.
         goals = ", ".join(condition_label(g) for g in _goals(s))
@@ -271,6 +291,9 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
         return
     methods = list(s.experiment.methods)
     psi_table = np.asarray(domain.params.psi_table, np.float64)
+    if s.experiment.sweep.n_unpaired is not None:
+        _unpaired_figure(res, s, out_dir)
+        return
     if s.experiment.sweep.n_paired is not None:
         _sweep_figure(res, s, out_dir)
         return
@@ -301,12 +324,27 @@ def figures(res, domain: Domain, s: Settings, out_dir: str) -> None:
     save_figure(fig, os.path.join(out_dir, f"fig2_reward.{s.experiment.figure_format}"))
 
 
+def _paper_sweep_axes(ax, s: Settings, sweep, label: str) -> None:
+    """The paper's Table III (mean and sd bars) where the run is the paper's task, and the sweep's axes: log x with
+    the sweep values themselves as ticks, not powers of ten."""
+    from jaxal import paper
+
+    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
+    cells = [(n, c) for n, c in cells if c is not None]
+    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
+        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
+                    color="black", capsize=3, label=label)
+    ax.set_xscale("log")
+    ax.set_xticks(sweep, [str(n) for n in sweep])
+    ax.minorticks_off()
+    ax.set_xlabel("number of paired samples")
+    ax.set_ylabel("policy loss L [1e-2]")
+
+
 def _sweep_figure(res, s: Settings, out_dir: str) -> None:
     """Policy loss against the number of paired samples, mean with an sd band, log x-axis (Table III); the paper's
     Table III beside it (mean and sd bars) where the run is the paper's task."""
     import os
-
-    from jaxal import paper
 
     sweep = np.asarray(s.experiment.sweep.n_paired)
     loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
@@ -317,20 +355,42 @@ def _sweep_figure(res, s: Settings, out_dir: str) -> None:
             mean, sd = loss[ci, mi].mean(axis=-1), loss[ci, mi].std(axis=-1, ddof=1 if loss.shape[-1] > 1 else 0)
             (line,) = ax.plot(sweep, mean, marker="o", label=f"{method} {condition_label(goal)}")
             ax.fill_between(sweep, mean - sd, mean + sd, alpha=0.25, color=line.get_color())
-    cells = [(n, paper.lookup("III", "Proposed", str(n), "policy_loss_1e-2")) for n in sweep]
-    cells = [(n, c) for n, c in cells if c is not None]
-    if _paper_task(s) and PAPER_SWEEP_GOAL in _goals(s) and cells:
-        ax.errorbar([n for n, _ in cells], [c.mean for _, c in cells], yerr=[c.sd for _, c in cells], fmt="s",
-                    color="black", capsize=3,
-                    label=f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)} (mean, sd)")
-    ax.set_xscale("log")
-    ax.set_xticks(sweep, [str(n) for n in sweep])  # the sweep values themselves, not powers of ten
-    ax.minorticks_off()
-    ax.set_xlabel("number of paired samples")
-    ax.set_ylabel("policy loss L [1e-2]")
+    _paper_sweep_axes(ax, s, sweep, f"paper, Table III {condition_label(PAPER_SWEEP_GOAL)} (mean, sd)")
     ax.set_title(f"Table III: policy loss vs paired samples (mean, sd band, {loss.shape[-1]} reps)")
     ax.legend(fontsize=8)
     save_figure(fig, os.path.join(out_dir, f"fig_table3.{s.experiment.figure_format}"))
+
+
+def _unpaired_figure(res, s: Settings, out_dir: str) -> None:
+    """Policy loss against the number of paired samples, one line per number of unpaired samples for each method
+    that couples (one line for the others, which ignore them), mean with an sd band; the paper's Table III
+    (paired samples only) beside it where the run is the paper's task."""
+    import os
+
+    from jaxal.core import methods as method_table
+
+    # The batch's sweep points (jaxal.engine.plan.sweep_points with an unpaired sweep), n_unpaired outer.
+    sweep, unpaired = s.experiment.sweep.n_paired, s.experiment.sweep.n_unpaired
+    assert sweep is not None and unpaired is not None
+    points = [(n, m) for m in unpaired for n in sweep]
+    loss = res.metrics["policy_loss_1e-2"]  # [C, M, S, R]
+    fig = new_figure(figsize=(6.5, 4.2), layout="constrained")
+    ax = fig.subplots()
+    for ci, goal in enumerate(_goals(s)):
+        for mi, method in enumerate(s.experiment.methods):  # REIRL's rows (the first ones, jaxal.engine.plan)
+            coupled = method_table.TABLE[method].coupled
+            for m in unpaired if coupled else unpaired[:1]:
+                idx = [i for i, (_, u) in enumerate(points) if u == m]
+                n = np.asarray([points[i][0] for i in idx])
+                v = loss[ci, mi][idx]
+                mean, sd = v.mean(axis=-1), v.std(axis=-1, ddof=1 if v.shape[-1] > 1 else 0)
+                label = f"{method}, {m} unpaired" if coupled else method
+                (line,) = ax.plot(n, mean, marker="o", label=f"{label} {condition_label(goal)}")
+                ax.fill_between(n, mean - sd, mean + sd, alpha=0.15, color=line.get_color())
+    _paper_sweep_axes(ax, s, sweep, "paper, Table III, paired only (mean, sd)")
+    ax.set_title(f"Table III with unpaired samples (mean, sd band, {loss.shape[-1]} reps)")
+    ax.legend(fontsize=7)
+    save_figure(fig, os.path.join(out_dir, f"fig_table3_unpaired.{s.experiment.figure_format}"))
 
 
 SPEC = DomainSpec(name="grid3d2d", Config=Config, validate=validate, build=build, tables=tables, figures=figures)
