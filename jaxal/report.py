@@ -83,21 +83,24 @@ def _value(v) -> str:
 
 
 def per_repetition_csv(metrics: dict, conditions: Sequence[str], methods: Sequence[str], sweep: Sequence[int],
-                       include: np.ndarray | None = None) -> str:
+                       include: np.ndarray | None = None, unpaired: Sequence[int] | None = None) -> str:
     """``PER_REPETITION_HEADER`` rows from metrics shaped [C, M, n_sweep, n_reps], the domain's own condition
     labels (not a sweep's combined ones) and the swept numbers of paired samples; ``include`` [C, M] bool leaves
-    out combinations without a meaning, as in the tables."""
+    out combinations without a meaning, as in the tables. ``unpaired``: each sweep point's number of unpaired
+    samples (a run that couples them, docs/alignment.md), written as a last column ``n_unpaired`` (a further
+    column, as ``jaxal.collect`` stacks them)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(PER_REPETITION_HEADER)
+    writer.writerow((*PER_REPETITION_HEADER, *(("n_unpaired",) if unpaired is not None else ())))
     for ci, cond in enumerate(conditions):
         for mi, method in enumerate(methods):
             if include is not None and not include[ci, mi]:
                 continue
             for si, n_paired in enumerate(sweep):
+                more = [int(unpaired[si])] if unpaired is not None else []
                 for name, arr in metrics.items():
                     for r, v in enumerate(np.asarray(arr)[ci, mi, si]):
-                        writer.writerow([cond, method, int(n_paired), r, name, _value(v)])
+                        writer.writerow([cond, method, int(n_paired), r, name, _value(v), *more])
     return buf.getvalue()
 
 

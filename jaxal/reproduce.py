@@ -7,6 +7,11 @@ Runs, one after another in this process, the four parts of the paper with its se
   linkarms     Table IV, Figs. 3 and 4      python -m jaxal domain=linkarms                     (sec. IV-B)
   mc2pendulum  Fig. 5                       python -m jaxal domain=mc2pendulum                  (sec. IV-C)
 
+and, only when named in ``--only`` (beyond the paper, and longer than the four together):
+
+  table3_ot    Table III with unpaired samples coupled by optimal transport (docs/alignment.md)
+               python -m jaxal domain=grid3d2d experiment=table3_ot
+
 into ``reproduce/<timestamp>/<part>/`` (each part's usual outputs: results.json, tables as .csv and .md, figures
 as .png) and writes ``reproduce/<timestamp>/REPORT.md``, which gathers the tables in the paper's layout, embeds the
 figures, and records the settings, the reproduction decisions (links), the versions, the device, the machine's
@@ -17,6 +22,7 @@ compilation cache.
     python -m jaxal.reproduce                      # the paper's settings
     python -m jaxal.reproduce --quick              # tiny sizes: the same code paths in about a minute
     python -m jaxal.reproduce --only grid,table3   # some parts
+    python -m jaxal.reproduce --only table3_ot     # the extended Table III (not in the default run)
     python -m jaxal.reproduce experiment.devices=auto   # extra overrides for every part
 
 Exit code 0 when every part ran, 1 when one failed (the report says which and why), 2 for bad arguments.
@@ -54,6 +60,7 @@ class Part(NamedTuple):
     overrides: tuple[str, ...]
     quick: tuple[str, ...]  # extra overrides of --quick (tiny sizes, the same code paths)
     doc: str | None  # the domain's own notes (relative to the repository)
+    paper: bool = True  # one of the paper's parts, run by default; False: beyond the paper, run when named
 
 
 QUICK_GRID = (
@@ -75,8 +82,13 @@ PARTS = (
           "domain.dpg.chunk=5", "domain.dpg.max_steps=60", "domain.dpg.window=4", "lscde.n_kernels=30",
           "lscde.sigma_grid=[0.3,1.0]", "lscde.lambda_grid=[0.1,1.0]", "reirl.n_samples=40", "reirl.n_iters=10",
           "experiment.n_reps=2"), "docs/mc2pendulum.md"),
+    Part("table3_ot", "Beyond the paper: Table III with unpaired samples coupled by optimal transport", "IV-A",
+         ("domain=grid3d2d", "experiment=table3_ot"),
+         (*QUICK_GRID, "domain.goals=[[4,4,4]]", "experiment.sweep.n_paired=[3,6]",
+          "experiment.sweep.n_unpaired=[0,40]"), "docs/alignment.md", paper=False),
 )
 PART_NAMES = tuple(p.name for p in PARTS)
+DEFAULT_PARTS = tuple(p.name for p in PARTS if p.paper)  # what a plain ``make reproduce`` runs
 # The settings shown in the report for every part (the rest is in each part's results.json).
 SHOWN_SECTIONS = ("domain", "experiment", "lscde", "reirl", "mapping", "features", "vi")
 
@@ -357,8 +369,10 @@ def write_report(root: str, records: list[dict], meta: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m jaxal.reproduce", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes (a smoke test of every part)")
-    parser.add_argument("--only", default=",".join(PART_NAMES),
-                        help=f"comma-separated parts to run, in order (default: all of {','.join(PART_NAMES)})")
+    more = ",".join(n for n in PART_NAMES if n not in DEFAULT_PARTS)
+    parser.add_argument("--only", default=",".join(DEFAULT_PARTS),
+                        help=f"comma-separated parts to run, in order (default: the paper's, "
+                             f"{','.join(DEFAULT_PARTS)}; also {more})")
     parser.add_argument("--out", default=DEFAULT_OUT, help="parent folder of the timestamped output folder")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every part, e.g. experiment.seed=1")
     args = parser.parse_args(argv)

@@ -275,7 +275,8 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
             figures(res, domain, settings, out_dir, forward)
     report.atomic_write(os.path.join(out_dir, report.PER_REPETITION_NAME), report.per_repetition_csv(
         res.metrics, domain.condition_labels, methods, plan.point_labels(settings),
-        include_by_condition(domain, settings)))
+        include_by_condition(domain, settings),
+        unpaired=[m for _, m in plan.sweep_points(settings)] if plan.coupled(settings) else None))
     learned = learned_arrays(res, forward)
     artifacts.write(out_dir, learned)
     compile_s = batch_compile_s + (forward.compile_s if forward is not None else 0.0)

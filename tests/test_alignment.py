@@ -116,3 +116,25 @@ def test_alignment__an_empty_coupling_stops_at_its_minimum_of_iterations():
     out = coupling.couple(x, y, jnp.zeros(10), jnp.zeros(10), x[:3], y[:3], jnp.ones(3), hyper, static)
     assert np.all(np.asarray(out.plan) == 0) and bool(out.converged)
     assert int(out.n_iters) <= static.min_iters + 1
+
+
+def test_alignment__per_repetition_rows_name_their_unpaired_count(swept):
+    """A coupled run's per_repetition.csv carries each row's n_unpaired as a last column, which jaxal.collect
+    stacks as a further column."""
+    import csv
+
+    from jaxal import report
+
+    s, dom, res = swept
+    text = report.per_repetition_csv(res.metrics, dom.condition_labels, OT, plan.point_labels(s),
+                                     unpaired=[m for _, m in plan.sweep_points(s)])
+    rows = list(csv.DictReader(text.splitlines()))
+    assert list(rows[0]) == [*report.PER_REPETITION_HEADER, "n_unpaired"]
+    pairs = {(r["n_paired"], r["n_unpaired"]) for r in rows}
+    assert pairs == {("5", "0"), ("10", "0"), ("5", "30"), ("10", "30")}
+    loss = [r for r in rows if r["method"] == "Proposed (OT)" and r["metric"] == "policy_loss_1e-2"
+            and r["n_paired"] == "10" and r["n_unpaired"] == "30" and r["condition"] == dom.condition_labels[0]]
+    assert [float(r["value"]) for r in loss] == pytest.approx(
+        res.metrics["policy_loss_1e-2"][0, OT.index("Proposed (OT)"), 3].tolist())
+    plain = report.per_repetition_csv(res.metrics, dom.condition_labels, OT, plan.point_labels(s))
+    assert plain.splitlines()[0] == ",".join(report.PER_REPETITION_HEADER)

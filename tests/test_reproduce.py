@@ -65,11 +65,15 @@ def test_reproduce__report_gathers_every_part(tmp_path, monkeypatch):
     monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra, owner: ahead.append((part.name, owner)))
     assert reproduce.main(["--out", str(tmp_path)]) == 0
     root, text = _report(tmp_path)
-    # Each part compiles the next one while it runs, into one CompileAhead that every part's run is given.
-    assert [name for name, _ in ahead] == [p.name for p in reproduce.PARTS][1:]
+    # The paper's parts, and only they, by default; each compiles the next one while it runs, into one
+    # CompileAhead that every part's run is given.
+    paper_parts = [p for p in reproduce.PARTS if p.paper]
+    assert [p.name for p in paper_parts] == ["grid", "table3", "linkarms", "mc2pendulum"]
+    assert [name for name, _ in ahead] == [p.name for p in paper_parts][1:]
     owners = {id(o) for _, o in ahead} | {id(o) for o in given}
-    assert len(owners) == 1 and given[0] is not None and len(given) == len(reproduce.PARTS)
-    for part in reproduce.PARTS:
+    assert len(owners) == 1 and given[0] is not None and len(given) == len(paper_parts)
+    assert "## table3_ot" not in text
+    for part in paper_parts:
         assert f"## {part.name}: {part.title}" in text
         assert os.path.isfile(os.path.join(root, part.name, "config.yaml"))  # the resolved composition
     for name in ("grid3d2d", "grid3d2d_t3", "linkarms", "mc2pendulum"):
@@ -101,6 +105,25 @@ def test_reproduce__a_failed_part_is_reported_and_the_others_still_run(tmp_path,
     assert "1 part(s) failed: linkarms" in text and "RuntimeError: boom in linkarms" in text
     assert "**Table of mc2pendulum**" in text and "Quick mode" in text
     assert "reirl.n_iters=10" in text  # --quick's tiny sizes
+
+
+def test_reproduce__the_extended_table3_runs_when_named(tmp_path, monkeypatch):
+    from jaxal import cli
+
+    seen = []
+
+    def run(cfg, out_dir, ahead=None):
+        seen.append((cfg.experiment.name, list(cfg.experiment.methods), cfg.alignment.kind,
+                     list(cfg.experiment.sweep.n_unpaired)))
+        return _fake_run()(cfg, out_dir, ahead)
+
+    monkeypatch.setattr(cli, "run", run)
+    monkeypatch.setattr(reproduce, "compile_next", lambda part, quick, extra, owner: None)
+    assert reproduce.main(["--out", str(tmp_path), "--only", "table3_ot"]) == 0
+    assert seen == [("table3_ot", ["Proposed", "Proposed (OT)"], "fgw", [0, 200, 500])]
+    _, text = _report(tmp_path)
+    assert "## table3_ot: Beyond the paper" in text and "docs/alignment.md" in text
+    assert "`python -m jaxal domain=grid3d2d experiment=table3_ot`" in text
 
 
 def test_reproduce__unknown_part_is_a_usage_error(capsys):
