@@ -13,7 +13,7 @@ from collections.abc import Callable
 import jax
 
 from benchmarks import plots, record
-from benchmarks.groups import cold, converged, floors, grid, lscde, mce, peers, reirl, scaling, table3, vi
+from benchmarks.groups import cold, converged, coupling, floors, grid, lscde, mce, peers, reirl, scaling, table3, vi
 from benchmarks.harness import Bench, log
 from benchmarks.plans import FULL, GROUPS, QUICK, TINY, Plan
 from jaxal import report
@@ -31,8 +31,8 @@ def _grid(b: Bench) -> None:
 # returns its figure's data.
 GROUP_RUNS: dict[str, Callable[[Bench], object]] = {
     "grid": _grid, "table3": table3.bench_table3, "vi": vi.bench_vi, "lscde": lscde.bench_lscde,
-    "reirl": reirl.bench_reirl, "mce": mce.bench_mce, "peers": peers.bench_peers, "scaling": scaling.bench_scaling,
-    "converged": converged.bench_converged,
+    "coupling": coupling.bench_coupling, "reirl": reirl.bench_reirl, "mce": mce.bench_mce, "peers": peers.bench_peers,
+    "scaling": scaling.bench_scaling, "converged": converged.bench_converged,
 }
 
 

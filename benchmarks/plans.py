@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from jaxal import config
 
-GROUPS = ("grid", "cold", "table3", "vi", "lscde", "reirl", "mce", "peers", "scaling", "converged")
+GROUPS = ("grid", "cold", "table3", "vi", "lscde", "coupling", "reirl", "mce", "peers", "scaling", "converged")
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,8 @@ class Plan:
     lscde_n: int  # paired samples (= kernels)
     lscde_grids: tuple | None  # (sigma_grid, lambda_grid); None: the paper's 9 x 9
     lscde_reps: int
+    coupling_paired: int  # paired samples (anchors) of the coupling group's fit
+    coupling_unpaired: tuple  # unpaired samples per space, one fit each
     scaling_reps: tuple
     scaling_grids: tuple  # (agent side, expert shape, repetitions, runs)
     big_runs: int  # runs of scaling points with more than 20 repetitions (no warm-up: each is minutes)
@@ -44,14 +46,15 @@ GRID_METHODS = tuple(m for m in config.METHODS if m != "Proposed (per-dim)")
 FULL = Plan(
     name="full", runs=5, n_reps=20, loop_reps=20, numpy_reps=1, grid={}, methods=GRID_METHODS,
     table3_sweep=(10, 25, 50, 100, 150, 200), table3_reps=20, cold_runs=2, vi_shape=(15, 15, 15), vi_goals=20,
-    lscde_n=100, lscde_grids=None, lscde_reps=20, scaling_reps=(1, 5, 20, 80, 320),
+    lscde_n=100, lscde_grids=None, lscde_reps=20, coupling_paired=10, coupling_unpaired=(200, 500),
+    scaling_reps=(1, 5, 20, 80, 320),
     scaling_grids=((15, (15, 15, 15), 5, 5), (30, (30, 30, 30), 2, 3), (60, (60, 60, 15), 1, 1)), big_runs=1,
     cond_loop=True, share_cache=False, budget_s=300.0, matmul_n=2048, copy_mib=256,
 )
 QUICK = dataclasses.replace(
     FULL, name="quick", runs=2, n_reps=5, loop_reps=5, table3_sweep=(10, 100, 200), table3_reps=5, cold_runs=1,
-    vi_goals=5, lscde_reps=5, scaling_reps=(1, 5), scaling_grids=((15, (15, 15, 15), 5, 2), (30, (30, 30, 30), 2, 1)),
-    matmul_n=1024, copy_mib=64,
+    vi_goals=5, lscde_reps=5, coupling_unpaired=(50, 200), scaling_reps=(1, 5),
+    scaling_grids=((15, (15, 15, 15), 5, 2), (30, (30, 30, 30), 2, 1)), matmul_n=1024, copy_mib=64,
 )
 
 
@@ -66,7 +69,8 @@ TINY_GRID = {
 TINY = dataclasses.replace(
     FULL, name="tiny", runs=2, n_reps=2, loop_reps=1, grid=TINY_GRID, methods=("Random",), table3_sweep=None,
     table3_reps=2, cold_runs=1, vi_shape=(7, 7, 7), vi_goals=3, lscde_n=20,
-    lscde_grids=((0.3, 1.0, 3.0), (0.01, 0.1, 1.0)), lscde_reps=3, scaling_reps=(1, 2),
+    lscde_grids=((0.3, 1.0, 3.0), (0.01, 0.1, 1.0)), lscde_reps=3, coupling_paired=5,
+    coupling_unpaired=(20,), scaling_reps=(1, 2),
     scaling_grids=((15, (15, 15, 15), 2, 2),), cond_loop=False, share_cache=True, budget_s=0.0, matmul_n=2048,
     copy_mib=8,
 )

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 from benchmarks import cli, cost, harness, plans, problems
+from benchmarks.groups import coupling
 from tests.conftest import REPO
 
 
@@ -42,6 +43,7 @@ def test_bench__tiny_run_writes_the_schema(tmp_path):
         assert math.isclose(r["ratio"], r["seconds"] / r["vs_seconds"], rel_tol=1e-9)
         assert r["ratio"] >= 1, (r["id"], r["ratio"], r["note"])
     _assert_floors_count_the_run(rows)
+    _assert_coupling_rows(rows)
     md = (out / "latest.md").read_text()
     assert "| id | seconds | vs | vs seconds | ratio | runs |" in md
     assert data["machine"]["cpu"] in md
@@ -69,6 +71,29 @@ def _assert_floors_count_the_run(rows):
                         rel_tol=1e-12)
     vi = rows["floor_vi20"]["counted"]
     assert vi["goals"] <= vi["vi_sweeps"] <= vi["goals"] * vi["cap"], vi
+
+
+def _assert_coupling_rows(rows):
+    """The coupling group's rows at each of the plan's unpaired counts: the coupled fit against Proposed's, its
+    ratio the other way round (coupled / plain, as ``lscde20_per_dim``), and the coupling's outer iterations within
+    the alignment section's bounds, the same in the coupled fit as in the coupling alone (the same inputs)."""
+    plan = plans.TINY
+    for m in plan.coupling_unpaired:
+        a = coupling.coupling_settings(plan, m).alignment
+        fit, alone = rows[f"coupled_fit_m{m}_vs_lscde"], rows[f"coupling_m{m}_s"]
+        comp = rows[f"coupled_fit_m{m}_compile"]
+        for r in (fit, comp):
+            assert r["vs"] and r["seconds"] > 0 and r["vs_seconds"] > 0, r
+            assert math.isclose(r["ratio"], r["seconds"] / r["vs_seconds"], rel_tol=1e-9), r
+        assert alone["seconds"] > 0 and alone["vs"] is None and alone["ratio"] is None
+        assert comp["coupling_compile_s"] > 0
+        for r in (fit, alone):
+            assert (r["n_paired"], r["n_unpaired"]) == (plan.coupling_paired, m)
+            assert r["lscde_pairs"] == plan.coupling_paired + a.top_k * m
+            assert a.min_iters <= r["coupling_iters"] <= a.n_iters, r
+            assert isinstance(r["coupling_converged"], bool)
+        assert (fit["coupling_iters"], fit["coupling_converged"]) == (alone["coupling_iters"],
+                                                                     alone["coupling_converged"])
 
 
 def test_bench__every_group_of_the_command_line_runs():
