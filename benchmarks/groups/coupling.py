@@ -112,15 +112,16 @@ def _bench_one(b: Bench, dom, key, m: int, plain: dict) -> None:
     counts = {"coupling_iters": iters, "coupling_converged": converged, "n_paired": n_c, "n_unpaired": m,
               "lscde_pairs": n_pairs}
     b.add(f"coupled_fit_m{m}_vs_lscde", med(t["coupled"]),
-          f"Proposed's fit: LSCDE on the {n_c} pairs (repetition.fit_point)", med(t["plain"]),
+          f"Proposed's fit: LSCDE on the {n_c} pairs, {spec.n_kernels} kernels (repetition.fit_point)", med(t["plain"]),
           ratio=med(t["coupled"]) / med(t["plain"]), runs=plan.runs, what=what + " (repetition.fit_coupled)",
           note=f"ratio = coupled / plain (> 1: the coupled fit takes that many times as long); {conv}; the coupling "
-               f"alone is {med(t['couple']) / med(t['coupled']):.0%} of the coupled fit", **counts)
+               f"alone is {med(t['couple']) / med(t['coupled']):.0%} of the coupled fit", **counts,
+          runs_s={"coupled": t["coupled"], "plain": t["plain"]})
     b.add(f"coupling_m{m}_s", med(t["couple"]), runs=plan.runs,
           what=f"the coupling alone (coupling.couple) of {m} x {m} unpaired samples with {n_c} anchors",
           note=f"coupling: {alone_iters} outer iterations, "
                f"{'converged' if alone_converged else 'NOT converged (stopped on a cap)'}",
-          **{**counts, "coupling_iters": alone_iters, "coupling_converged": alone_converged})
+          **{**counts, "coupling_iters": alone_iters, "coupling_converged": alone_converged}, runs_s=t["couple"])
     b.add(f"coupled_fit_m{m}_compile", coupled_compile, "compile of Proposed's fit", plain_compile,
           ratio=coupled_compile / plain_compile, runs=1,
           what=f"compile (lowering + XLA, the engine's compiler options) of coupled_fit_m{m}_vs_lscde's two fits",
