@@ -82,7 +82,8 @@ class SweepSettings:
     n_paired: tuple[int, ...] | None = rules.field(
         None,
         rules.non_empty("a non-empty list of integers >= 2", skip_none=True),
-        rules.Rule(lambda n: n >= 2, "integers >= 2", each=True, skip_none=True),
+        # 0 and 1 only where a method couples unpaired samples (``validate_sections``)
+        rules.Rule(lambda n: n >= 0, "integers >= 2 (>= 0 with a method that couples)", each=True, skip_none=True),
         rules.no_repeats("no repeats (each value is a table column)", skip_none=True),
     )
     # Unpaired samples per space (``alignment``; the method ``Proposed (OT)``), crossed with n_paired.
@@ -382,6 +383,11 @@ def validate_alignment(s: Settings) -> None:
     if e.sweep.n_unpaired is not None:
         _check(coupled, "experiment.sweep.n_unpaired", list(e.sweep.n_unpaired),
                "null unless experiment.methods has a method that couples (Proposed (OT))")
+    if e.sweep.n_paired is not None:
+        # Fewer than 2 paired samples leave a plain mapping nothing to fit; a coupled method still has its
+        # coupling's pairs (GW alone at 0 pairs, docs/alignment.md), so such a sweep point needs one.
+        _check(min(e.sweep.n_paired) >= 2 or coupled, "experiment.sweep.n_paired", list(e.sweep.n_paired),
+               "integers >= 2 (0 and 1 only with a method that couples, Proposed (OT))")
     _check(a.min_iters <= a.n_iters, "alignment.min_iters", a.min_iters,
            f"an integer in [0, alignment.n_iters = {a.n_iters}]")
 

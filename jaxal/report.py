@@ -86,17 +86,19 @@ def per_repetition_csv(metrics: dict, conditions: Sequence[str], methods: Sequen
                        include: np.ndarray | None = None, unpaired: Sequence[int] | None = None) -> str:
     """``PER_REPETITION_HEADER`` rows from metrics shaped [C, M, n_sweep, n_reps], the domain's own condition
     labels (not a sweep's combined ones) and the swept numbers of paired samples; ``include`` [C, M] bool leaves
-    out combinations without a meaning, as in the tables. ``unpaired``: each sweep point's number of unpaired
-    samples (a run that couples them, docs/alignment.md), written as a last column ``n_unpaired`` (a further
-    column, as ``jaxal.collect`` stacks them)."""
+    out combinations without a meaning, as in the tables ([C, M, n_sweep]: per sweep point). ``unpaired``: each
+    sweep point's number of unpaired samples (a run that couples them, docs/alignment.md), written as a last
+    column ``n_unpaired`` (a further column, as ``jaxal.collect`` stacks them)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow((*PER_REPETITION_HEADER, *(("n_unpaired",) if unpaired is not None else ())))
     for ci, cond in enumerate(conditions):
         for mi, method in enumerate(methods):
-            if include is not None and not include[ci, mi]:
+            if include is not None and not np.any(include[ci, mi]):
                 continue
             for si, n_paired in enumerate(sweep):
+                if include is not None and np.ndim(include) == 3 and not include[ci, mi, si]:
+                    continue
                 more = [int(unpaired[si])] if unpaired is not None else []
                 for name, arr in metrics.items():
                     for r, v in enumerate(np.asarray(arr)[ci, mi, si]):
@@ -128,15 +130,19 @@ def with_paper(rows: list[dict], ref, method_names: dict[str, str] | None = None
 
 
 def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], digits: int = 2, ref=None,
-                 note: str | None = None) -> str:
+                 note: str | None = None, order: Sequence[str] | None = None) -> str:
     """A Markdown table in the paper's layout: rows "<method> (mean)" / "<method> (sd)", a column per
     condition (and per metric when a table has several, e.g. Table II's x and y).
 
     Rows that carry the paper's cells (``with_paper``) add, under their method, the paper's mean and sd and a
     verdict per cell, then the table's summary line, the rule behind the verdicts and ``note``, the reading.
+    ``order``: the conditions' column order (the run's labels), else the rows' order; a condition without rows
+    has no column either way.
     """
     methods = list(dict.fromkeys(r["method"] for r in rows))
     conditions = list(dict.fromkeys(r["condition"] for r in rows))
+    if order is not None:
+        conditions = [c for c in order if c in set(conditions)]
     metric_names = list(dict.fromkeys(r["metric"] for r in rows))
     index = {(r["method"], r["condition"], r["metric"]): r for r in rows}
     columns = [(c, m) for c in conditions for m in metric_names]
@@ -183,10 +189,10 @@ def paper_layout(rows: list[dict], title: str, metric_labels: dict[str, str], di
 
 
 def write_table(out_dir: str, name: str, rows: list[dict], title: str, metric_labels: dict[str, str],
-                digits: int = 2, ref=None, note: str | None = None) -> str:
+                digits: int = 2, ref=None, note: str | None = None, order: Sequence[str] | None = None) -> str:
     """Write ``<name>.csv`` (long form, with the paper's columns where ``rows`` carry them) and ``<name>.md``
-    (paper layout); return the Markdown."""
-    md = paper_layout(rows, title, metric_labels, digits, ref, note)
+    (paper layout, columns in ``order``); return the Markdown."""
+    md = paper_layout(rows, title, metric_labels, digits, ref, note, order)
     atomic_write(os.path.join(out_dir, f"{name}.csv"), rows_to_csv(rows))
     atomic_write(os.path.join(out_dir, f"{name}.md"), md)
     return md

@@ -142,46 +142,87 @@ def flatten_sweep(a: np.ndarray) -> np.ndarray:
     return np.moveaxis(a, 2, 1).reshape((C * S, M) + a.shape[3:])
 
 
+def include_points(domain, s: config.Settings) -> np.ndarray:
+    """[C, M, S] False where a combination has no meaning: the Optimal row without an agent ground truth, and a
+    mapping at a sweep point without samples to learn it from (``plan.applicable``)."""
+    return include_by_condition(domain, s)[:, :, None] & plan.applicable(s)[None]
+
+
 def include_mask(domain, s: config.Settings) -> np.ndarray:
-    """[C', M] False where a combination has no meaning (the Optimal row without an agent ground truth)."""
-    return np.repeat(include_by_condition(domain, s), len(plan.sweep_points(s)), axis=0)
+    """[C', M] ``include_points`` with the sweep points as table conditions (``flatten_sweep``)."""
+    return flatten_sweep(include_points(domain, s))
+
+
+def without_inapplicable(res: batch.BatchResult, s: config.Settings) -> batch.BatchResult:
+    """The batch with NaN in its float metrics where a method had no samples to learn from (``plan.applicable``),
+    so no table or figure reads a number computed from nothing (the per-repetition CSV leaves those rows out and
+    the summary does not count them); unchanged where every point applies."""
+    ok = plan.applicable(s)  # [M, S]
+    if ok.all():
+        return res
+    metrics = {}
+    for k, v in res.metrics.items():
+        v = np.asarray(v)
+        keep = ok.reshape((1, *ok.shape) + (1,) * (v.ndim - 3))
+        metrics[k] = np.where(keep, v, np.nan).astype(v.dtype) if np.issubdtype(v.dtype, np.floating) else v
+    return res._replace(metrics=metrics)
+
+
+def _applicable(v, ok: np.ndarray | None) -> np.ndarray:
+    """The entries of a metric [C, M, S, ...] at applicable (method, sweep point)s, flattened (all without ok)."""
+    v = np.asarray(v)
+    if ok is None:
+        return v.ravel()
+    return np.moveaxis(v, 0, 2)[ok].ravel()  # [M, S, C, ...][ok] -> [n_ok, C, ...]
 
 
 def summary(res: batch.BatchResult, s: config.Settings) -> dict:
-    """What fell back or failed to converge, counted over the whole batch (never hidden)."""
+    """What fell back or failed to converge, counted over the whole batch (never hidden), at the applicable
+    (method, sweep point)s (``plan.applicable``: a mapping with no samples to learn from is not counted)."""
     m = res.metrics
     methods = plan.row_labels(s)
-    grad = {meth: float(np.median(m["reirl_grad_norm"][:, i])) for i, meth in enumerate(methods)}
+    ok = plan.applicable(s)
+    ok = None if ok.all() else ok
+    grad = {meth: float(np.median(_applicable(m["reirl_grad_norm"][:, i:i + 1], None if ok is None else ok[i:i + 1])))
+            for i, meth in enumerate(methods)}
+    # The plain fit's diagnostics [S, R]: a point with fewer than 2 pairs has a fit that no method uses.
+    plain = np.asarray([n >= 2 for n, _ in plan.sweep_points(s)])
+
+    def fit_count(key: str) -> int:
+        return int(np.sum(np.asarray(res.fit[key])[plain]))
+
     return {
-        "lscde_fallbacks": int(np.sum(m["lscde_fallbacks"])),
-        "lscde_all_alpha_zero": int(np.sum(res.fit["all_alpha_zero"])),
-        "reirl_nonfinite_steps": int(np.sum(m["reirl_nonfinite_steps"])),
-        "constant_rewards": int(np.sum(m["constant_reward"])) if "constant_reward" in m else 0,
-        "argmax_unstable": int(np.sum(~m["argmax_stable"].astype(bool))) if "argmax_stable" in m else 0,
-        **({"vi_residual_max": float(np.max(m["vi_residual"]))} if "vi_residual" in m else {}),
+        "lscde_fallbacks": int(np.sum(_applicable(m["lscde_fallbacks"], ok))),
+        "lscde_all_alpha_zero": fit_count("all_alpha_zero"),
+        "reirl_nonfinite_steps": int(np.sum(_applicable(m["reirl_nonfinite_steps"], ok))),
+        "constant_rewards": int(np.sum(_applicable(m["constant_reward"], ok))) if "constant_reward" in m else 0,
+        "argmax_unstable": int(np.sum(~_applicable(m["argmax_stable"], ok).astype(bool)))
+        if "argmax_stable" in m else 0,
+        **({"vi_residual_max": float(np.max(_applicable(m["vi_residual"], ok)))} if "vi_residual" in m else {}),
         "reirl_grad_norm_median": grad,
-        **convergence(m),
-        "sigma_at_edge": int(np.sum(res.fit["sigma_at_edge"])),
-        "lambda_at_edge": int(np.sum(res.fit["lambda_at_edge"])),
+        **convergence(m, ok),
+        "sigma_at_edge": fit_count("sigma_at_edge"),
+        "lambda_at_edge": fit_count("lambda_at_edge"),
         # A coupling that stopped on its cap is counted (and per repetition in results.json's lscde), never hidden.
         **({"coupling_not_converged": int(np.sum(~res.fit["coupling_converged"].astype(bool)))}
            if "coupling_converged" in res.fit else {}),
     }
 
 
-def convergence(m: dict) -> dict:
-    """How many iterations REIRL and value iteration used and why REIRL stopped, over the whole batch."""
+def convergence(m: dict, ok: np.ndarray | None = None) -> dict:
+    """How many iterations REIRL and value iteration used and why REIRL stopped, over the whole batch (its
+    applicable [M, S] (method, sweep point)s where ``ok`` is given)."""
     out = {}
     if "reirl_iters" in m:
-        iters = np.asarray(m["reirl_iters"]).ravel()
-        reasons = np.asarray(m["reirl_stop_reason"]).ravel()
+        iters = _applicable(m["reirl_iters"], ok)
+        reasons = _applicable(m["reirl_stop_reason"], ok)
         out["reirl_iters"] = _distribution(iters)
         out["reirl_stop_reasons"] = {name: int(np.sum(reasons == i)) for i, name in enumerate(reirl.STOP_REASONS)}
         # Only a bounded dual's maximiser (the gradient stop) has a scale; elsewhere theta's direction is the result.
         defined = int(np.sum(reasons == reirl.STOP_GRADIENT))
         out["reward_scale"] = {"defined": defined, "direction_only": int(reasons.size) - defined}
     if "vi_sweeps" in m:
-        out["vi_sweeps"] = _distribution(np.asarray(m["vi_sweeps"]).ravel())
+        out["vi_sweeps"] = _distribution(_applicable(m["vi_sweeps"], ok))
     return out
 
 
@@ -245,10 +286,11 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
     build_s = time.perf_counter() - t
     dtype = np.float64 if settings.experiment.x64 else np.float32
     stage(f"built in {build_s:.2f} s; compiling and running the batch")
-    res = batch.run_batch(domain, settings, config.hypers(settings, dtype), ahead)
+    res = without_inapplicable(batch.run_batch(domain, settings, config.hypers(settings, dtype), ahead), settings)
     stage(f"batch {res.batch_shape} [conditions, methods, sweep, reps]: compile {res.compile_s:.2f} s, "
           f"run {res.run_s:.2f} s")
-    stage(convergence_line(convergence(res.metrics)))
+    ok = plan.applicable(settings)
+    stage(convergence_line(convergence(res.metrics, None if ok.all() else ok)))
     batch_compile_s, batch_run_s = res.compile_s, res.run_s
     forward: ForwardRLResult | None = None
     if forward_rl is not None:
@@ -266,7 +308,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         rows = report.long_rows(flat, names, labels, spec.metrics, include, columns)
         rows = report.with_paper(rows, spec.paper, dict(zip(names, methods, strict=True)))
         console.append(report.write_table(out_dir, spec.name, rows, spec.title, spec.labels, spec.digits,
-                                          spec.paper, spec.note))
+                                          spec.paper, spec.note, order=labels))
     figures = module.figures
     if settings.experiment.figures and figures is not None:
         if forward is None:
@@ -275,7 +317,7 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
             figures(res, domain, settings, out_dir, forward)
     report.atomic_write(os.path.join(out_dir, report.PER_REPETITION_NAME), report.per_repetition_csv(
         res.metrics, domain.condition_labels, methods, plan.point_labels(settings),
-        include_by_condition(domain, settings),
+        include_points(domain, settings),
         unpaired=[m for _, m in plan.sweep_points(settings)] if plan.coupled(settings) else None))
     learned = learned_arrays(res, forward)
     artifacts.write(out_dir, learned)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxal import config, runner
+from jaxal import config, report, runner
 from jaxal.domains import grid3d2d
 from jaxal.engine import batch, plan, repetition
 from tests.conftest import tiny_grid_dict
@@ -123,8 +123,6 @@ def test_alignment__per_repetition_rows_name_their_unpaired_count(swept):
     stacks as a further column."""
     import csv
 
-    from jaxal import report
-
     s, dom, res = swept
     text = report.per_repetition_csv(res.metrics, dom.condition_labels, OT, plan.point_labels(s),
                                      unpaired=[m for _, m in plan.sweep_points(s)])
@@ -138,3 +136,39 @@ def test_alignment__per_repetition_rows_name_their_unpaired_count(swept):
         res.metrics["policy_loss_1e-2"][0, OT.index("Proposed (OT)"), 3].tolist())
     plain = report.per_repetition_csv(res.metrics, dom.condition_labels, OT, plan.point_labels(s))
     assert plain.splitlines()[0] == ",".join(report.PER_REPETITION_HEADER)
+
+
+def test_alignment__zero_pairs_is_gw_alone_and_plain_mappings_are_left_out():
+    """A sweep of a run that couples may go down to 0 paired samples: Proposed (OT) then couples by GW alone
+    (no anchors) and fits on the coupling's pairs; a mapping with nothing to learn from (Proposed at 0 pairs,
+    Proposed (OT) at 0 pairs and 0 unpaired) is no number: NaN in the metrics, no table cell, no per-repetition
+    row, not counted in the summary. The baselines need no pairs."""
+    methods = ["Proposed", "Proposed (OT)", "Optimal"]
+    s = _settings(**{"experiment.methods": methods, "experiment.n_reps": 1, "domain.goals": [[4, 4, 4]],
+                     "experiment.sweep": {"n_paired": [0, 5], "n_unpaired": [0, 30]}})
+    assert plan.sweep_points(s) == ((0, 0), (5, 0), (0, 30), (5, 30))
+    np.testing.assert_array_equal(plan.applicable(s), [[False, True, False, True],    # Proposed
+                                                       [False, True, True, True],     # Proposed (OT)
+                                                       [True, True, True, True]])     # Optimal
+    dom = grid3d2d.build(s)
+    raw = batch.run_batch(dom, s, config.hypers(s))
+    res = runner.without_inapplicable(raw, s)
+    loss = res.metrics["policy_loss_1e-2"][0]  # [M, S, R]
+    assert np.all(np.isnan(loss[0, [0, 2]])) and np.all(np.isnan(loss[1, 0]))
+    assert np.all(np.isfinite(loss[1, 1:])) and np.all(np.isfinite(loss[2]))
+    np.testing.assert_array_equal(res.metrics["reirl_iters"], raw.metrics["reirl_iters"])  # counts kept as they are
+    # GW alone at (0, 30): a real coupling ran, with no anchor to pin its symmetry.
+    assert int(res.fit["coupling_iters"][2, 0]) > 0 and bool(res.fit["coupling_converged"][2, 0])
+    # The summary counts the applicable runs only: 9 (method, point) runs of 12 apply.
+    summ = runner.summary(res, s)
+    assert sum(summ["reirl_stop_reasons"].values()) == 9
+    assert summ["lscde_all_alpha_zero"] == 0  # the plain fit at 0 pairs has no data and is not counted
+    assert int(np.sum(raw.fit["all_alpha_zero"])) >= 1
+    labels = runner.condition_labels(dom, s)
+    include = runner.include_mask(dom, s)
+    rows = report.long_rows({k: runner.flatten_sweep(v) for k, v in res.metrics.items()}, methods, labels,
+                            ["policy_loss_1e-2"], include)
+    cells = {(r["method"], r["condition"]) for r in rows}
+    assert ("Proposed", labels[0]) not in cells and ("Proposed", labels[2]) not in cells
+    assert ("Proposed (OT)", labels[2]) in cells and ("Proposed (OT)", labels[0]) not in cells
+    assert all(np.isfinite(r["mean"]) for r in rows)

@@ -52,6 +52,19 @@ def point_labels(s: Settings) -> tuple[int, ...]:
     return tuple(n for n, _ in sweep_points(s))
 
 
+def applicable(s: Settings) -> np.ndarray:
+    """[M, S] bool over ``row_labels`` x ``sweep_points``: False where a method has nothing to learn its mapping
+    from: fewer than 2 paired samples (a sweep of a run that couples may go down to 0, docs/alignment.md) and,
+    for a coupled method, no unpaired samples either. The agent-space baselines need no pairs."""
+    from jaxal.core import methods as method_table
+
+    rows = []
+    for m in row_methods(s):
+        row = method_table.TABLE[m]
+        rows.append([row.mapping is None or n >= 2 or (row.coupled and u > 0) for n, u in sweep_points(s)])
+    return np.asarray(rows, bool).reshape(len(rows), len(sweep_points(s)))
+
+
 def unpaired_swept(s: Settings) -> bool:
     """Whether the sweep points cross n_paired with several numbers of unpaired samples."""
     return coupled(s) and s.experiment.sweep.n_unpaired is not None
