@@ -84,7 +84,7 @@ PARTS = (
           "experiment.n_reps=2"), "docs/mc2pendulum.md"),
     Part("table3_ot", "Beyond the paper: Table III with unpaired samples coupled by optimal transport", "IV-A",
          ("domain=grid3d2d", "experiment=table3_ot"),
-         (*QUICK_GRID, "domain.goals=[[4,4,4]]", "experiment.sweep.n_paired=[3,6]",
+         (*QUICK_GRID, "domain.goals=[[4,4,4]]", "experiment.sweep.n_paired=[0,3,6]",
           "experiment.sweep.n_unpaired=[0,40]"), "docs/alignment.md", paper=False),
 )
 PART_NAMES = tuple(p.name for p in PARTS)
