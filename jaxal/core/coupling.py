@@ -45,9 +45,11 @@ class Coupling(NamedTuple):
     gw_cost: jax.Array  # [] the GW term alone at the normalised plan (``gw_objective``)
 
 
-def check(x_u, y_u, x_c, y_c, hyper: CouplingHyper, static: CouplingStatic) -> None:
+def check(x_u, y_u, x_c, y_c, hyper: CouplingHyper, static: CouplingStatic,
+          count_key: str = "alignment.n_unpaired") -> None:
     """One-line ``ConfigError`` for settings the coupling cannot use, before any work: shapes always, epsilon
-    and alpha where they are concrete (under jit the caller checks its config's values)."""
+    and alpha where they are concrete (under jit the caller checks its config's values). ``count_key`` names what
+    sets the number of unpaired samples (the command line's ``alignment.n_unpaired``; the API's ``unpaired``)."""
     if static.kind not in KINDS:
         raise ConfigError("alignment.kind", static.kind, " | ".join(KINDS))
     for key, value, allowed in (("alignment.epsilon", hyper.epsilon, "a number > 0"),
@@ -63,7 +65,7 @@ def check(x_u, y_u, x_c, y_c, hyper: CouplingHyper, static: CouplingStatic) -> N
                               f"[m, {jnp.shape(ref)[1]}]: {space} samples as wide as the paired ones")
     n_c, m = jnp.shape(x_c)[0], min(jnp.shape(x_u)[0], jnp.shape(y_u)[0])
     if n_c > m:
-        raise ConfigError("alignment.n_unpaired", m, f"at least the {n_c} paired samples (anchors) in each space")
+        raise ConfigError(count_key, m, f"at least the {n_c} paired samples (anchors) in each space")
 
 
 def normalised_sq_dists(a: jax.Array, b: jax.Array, wa: jax.Array, wb: jax.Array) -> jax.Array:

@@ -2,7 +2,9 @@
 
 1. ``fit_mappings`` (line 3): the expert -> agent mappings of the raw paired samples, with the kernel centres
    and folds the stage chooses from a key: LSCDE with eq. 5's shared width (cross-validated), optionally
-   refined to per-dimension widths, and the linear-regression baseline;
+   refined to per-dimension widths, and the linear-regression baseline; ``fit_coupled_mappings``: the same LSCDE
+   fit on the paired samples plus the weighted pairs of a coupling of unpaired samples (beyond the paper,
+   docs/alignment.md);
 2. ``method_feature_expectation`` (line 4): the demonstrations' feature expectation f_hat (eq. 7, generalised
    to psi) for one method of the tables (``METHODS``), from its mapping, or the agent-space baselines';
 3. ``estimate_reward`` (line 5): REIRL on f_hat against the sampled trajectories' features, or
@@ -17,12 +19,13 @@ Static sizes and traced values come grouped per stage (``lscde.LSCDEStatic`` / `
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jaxal.core import defaults, features, lscde, mapping, mce, methods, reirl
+from jaxal.core import coupling, defaults, features, lscde, mapping, mce, methods, reirl
 
 METHODS = methods.NAMES
 
@@ -97,6 +100,63 @@ def fit_prepared(
     lin = mapping.fit_linear(data.x, data.y, data.sample_weight) if linear else None
     refined = mapping.refine_per_dim(shared, data, hyper, static) if per_dim else None
     return Mappings(shared, lin, refined)
+
+
+def fit_coupled_mappings(
+    key: jax.Array,
+    x: jax.Array,
+    y: jax.Array,
+    pair_weight: jax.Array,
+    x_u: jax.Array,
+    y_u: jax.Array,
+    a: jax.Array,
+    b: jax.Array,
+    hyper: lscde.LSCDEHyper,
+    static: lscde.LSCDEStatic,
+    coupling_hyper: coupling.CouplingHyper,
+    coupling_static: coupling.CouplingStatic,
+    *,
+    top_k: int,
+    shuffle_folds: bool = False,
+) -> tuple[Mappings, coupling.Coupling]:
+    """Line 3 of ``Proposed (OT)`` (docs/alignment.md, "From the plan to LSCDE's pairs"): the (fused) GW coupling
+    of the unpaired samples with the paired ones as anchors (``coupling.couple``), its ``top_k`` heaviest entries
+    of each unpaired expert sample's row as weighted pairs (``coupling.top_k_pairs``), and the LSCDE mapping of the
+    paired samples plus those pairs (``coupling.lscde_data``, ``fit_prepared``). The engine's ``fit_coupled`` and
+    the public API's coupled fit are this function.
+
+    Args:
+      key: PRNG key of the kernel centres, b = min(static.n_kernels, n + m_x top_k) drawn among all valid pairs
+        (and, with ``shuffle_folds``, of the fold permutation).
+      x, y: [n, dx], [n, dy] the paired samples (the anchors); pair_weight: [n] 1 valid / 0 padding.
+      x_u, y_u: [m_x, dx], [m_y, dy] the unpaired samples; a, b: [m_x], [m_y] their weights (1 valid / 0 padding).
+      hyper, static: the LSCDE fit's grids and static settings (its ``fold_size`` is not used: the coupled pairs'
+        folds are not the paired samples' index folds); ``static.bandwidth == "per_dim"`` also refines the fit.
+      coupling_hyper, coupling_static: the coupling's epsilon and anchor weight (traced), kind, caps, tolerances.
+      top_k: static, pairs read off each row of the plan.
+      shuffle_folds: static; False: the paired samples' folds by index and the coupled pairs' by their unpaired
+        expert sample (the engine's); True: both permuted by ``fold_in(key, 1)``, still grouping each unpaired
+        expert sample's pairs in one fold (for samples in an order, as ``lscde.fit_data``).
+    Returns:
+      (``Mappings`` without the linear map, ``coupling.Coupling``: the plan and its convergence, which the caller
+      must report: a coupling stopped on its cap is never silently used).
+    """
+    cp = coupling.couple(x_u, y_u, a, b, x, y, pair_weight, coupling_hyper, coupling_static)
+    pairs = coupling.top_k_pairs(x_u, y_u, cp.plan, top_k)
+    n_kernels = min(static.n_kernels, x.shape[0] + pairs.x.shape[0])
+    data = coupling.lscde_data(key, x, y, pair_weight, pairs, static.n_folds, n_kernels)
+    if shuffle_folds:
+        # Balanced random folds by a permutation of the paired samples and of the unpaired expert samples: a
+        # coupled pair's fold still follows its unpaired sample, so no held-out x has a twin in its training folds.
+        k_fold = jax.random.fold_in(key, 1)
+        perm_c = jax.random.permutation(k_fold, x.shape[0])
+        perm_u = jax.random.permutation(jax.random.fold_in(k_fold, 1), x_u.shape[0])
+        order = jnp.concatenate([perm_c, perm_u[pairs.row]])
+        data = data._replace(fold_ids=(order % static.n_folds).astype(jnp.int32))
+    # Folds by unpaired sample are not the paired samples' index folds: no fold_size bound (it would drop samples).
+    static = dataclasses.replace(static, fold_size=None)
+    maps = fit_prepared(data, hyper, static, linear=False, per_dim=static.bandwidth == "per_dim")
+    return maps, cp
 
 
 def proposed_mapping(mappings: Mappings, bandwidth: str) -> mapping.LSCDEMapping:

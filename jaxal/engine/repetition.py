@@ -15,7 +15,6 @@ params, the traced values (``config.Hypers``) and arrays, so each can be called 
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -149,21 +148,17 @@ def fit_point(spec: RepetitionSpec, dyn: Hypers, x, y, k_centres, n_c) -> tuple[
 
 
 def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_u) -> tuple[pipeline.Mappings, dict]:
-    """Line 3 of a coupled method at one sweep point (docs/alignment.md): the coupling of the first ``n_u``
-    unpaired samples of each space with the first ``n_c`` paired ones as anchors, and the LSCDE mapping of the
-    paired samples plus the coupling's ``top_k`` weighted pairs per unpaired expert sample; with the coupling's
-    convergence and outer iterations (reported per repetition, never silently used)."""
+    """Line 3 of a coupled method at one sweep point (docs/alignment.md; ``pipeline.fit_coupled_mappings``): the
+    coupling of the first ``n_u`` unpaired samples of each space with the first ``n_c`` paired ones as anchors, and
+    the LSCDE mapping of the paired samples plus the coupling's ``top_k`` weighted pairs per unpaired expert sample;
+    with the coupling's convergence and outer iterations (reported per repetition, never silently used)."""
     assert spec.coupling_static is not None and shared.x_u is not None and shared.y_u is not None
     x, y, x_u, y_u = shared.x, shared.y, shared.x_u, shared.y_u
     pair_w = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
     u_w = (jnp.arange(x_u.shape[0]) < n_u).astype(x.dtype)
-    cp = coupling.couple(x_u, y_u, u_w, u_w, x, y, pair_w, dyn.alignment, spec.coupling_static)
-    pairs = coupling.top_k_pairs(x_u, y_u, cp.plan, spec.top_k)
-    n_kernels = min(spec.s.lscde.n_kernels, spec.n_max + pairs.x.shape[0])
-    data = coupling.lscde_data(shared.k_centres, x, y, pair_w, pairs, spec.lscde_static.n_folds, n_kernels)
-    # Folds by unpaired sample are not the paired samples' index folds: no fold_size bound (it would drop samples).
-    static = dataclasses.replace(spec.lscde_static, fold_size=None)
-    maps = pipeline.fit_prepared(data, dyn.lscde, static, linear=False, per_dim=spec.bandwidth == "per_dim")
+    maps, cp = pipeline.fit_coupled_mappings(shared.k_centres, x, y, pair_w, x_u, y_u, u_w, u_w, dyn.lscde,
+                                             spec.lscde_static, dyn.alignment, spec.coupling_static,
+                                             top_k=spec.top_k)
     # Empty (no unpaired samples at this point): converged by definition, as nothing was solved.
     empty = n_u <= 0
     return maps, {"coupling_converged": cp.converged | empty, "coupling_iters": jnp.where(empty, 0, cp.n_iters)}
