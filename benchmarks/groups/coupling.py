@@ -3,9 +3,9 @@
 unpaired expert and m unpaired learner samples with the n_c pairs as anchors, the top-k pairs of each row, LSCDE on
 the n_c + k m weighted pairs), and the coupling alone.
 
-Both fits are the engine's own functions (``jaxal.engine.repetition.fit_point`` and ``fit_coupled``) on one
-repetition's samples as the engine draws them (``shared_inputs``), each jitted with the engine's compiler options;
-the compile is timed once, apart from the runs.
+Both fits are the engine's own functions (``jaxal.engine.repetition.fit_point``, and ``couple_point`` then
+``fit_coupled``) on one repetition's samples as the engine draws them (``shared_inputs``), each jitted with the
+engine's compiler options; the compile is timed once, apart from the runs.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import jax.numpy as jnp
 from benchmarks.harness import Bench, alternate, med
 from benchmarks.problems import build_grid, dynamic, grid_settings
 from jaxal import config
-from jaxal.core import coupling
 from jaxal.core.keys import repetition_keys
 from jaxal.engine import repetition
 from jaxal.engine.devices import compiler_options
@@ -57,15 +56,14 @@ def _plain(spec: repetition.RepetitionSpec, dyn, x, y, k_centres, n_c):
 def _coupled(spec: repetition.RepetitionSpec, dyn, x, y, k_centres, x_u, y_u, n_c, n_u):
     """Proposed (OT)'s line 3: the coupling, its top-k pairs and LSCDE on the weighted pairs."""
     shared = repetition.SharedInputs(x, y, None, k_centres, None, None, None, None, x_u, y_u)
-    return repetition.fit_coupled(spec, dyn, shared, n_c, n_u)
+    cp = repetition.couple_point(spec, dyn, shared, n_c, n_u)
+    return repetition.fit_coupled(spec, dyn, shared, n_c, n_u, cp.plan), cp
 
 
 def _couple(spec: repetition.RepetitionSpec, dyn, x, y, x_u, y_u, n_c, n_u):
-    """The coupling alone, with the weights and anchors ``fit_coupled`` gives it."""
-    assert spec.coupling_static is not None
-    pair_w = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
-    u_w = (jnp.arange(x_u.shape[0]) < n_u).astype(x.dtype)
-    return coupling.couple(x_u, y_u, u_w, u_w, x, y, pair_w, dyn.alignment, spec.coupling_static)
+    """The coupling alone, as ``fit_coupled`` is given it (``repetition.couple_point``)."""
+    shared = repetition.SharedInputs(x, y, None, None, None, None, None, None, x_u, y_u)
+    return repetition.couple_point(spec, dyn, shared, n_c, n_u)
 
 
 def bench_coupling(b: Bench) -> None:
@@ -96,9 +94,9 @@ def _bench_one(b: Bench, dom, key, m: int, plain: dict) -> None:
     t = alternate({"plain": lambda: plain_fn(dyn, x, y, k_centres, n_c_arr),
                    "coupled": lambda: coupled_fn(dyn, x, y, k_centres, x_u, y_u, n_c_arr, n_u),
                    "couple": lambda: couple_fn(dyn, x, y, x_u, y_u, n_c_arr, n_u)}, plan.runs)
-    _, diag = coupled_fn(dyn, x, y, k_centres, x_u, y_u, n_c_arr, n_u)
+    _, fit_cp = coupled_fn(dyn, x, y, k_centres, x_u, y_u, n_c_arr, n_u)
     cp = couple_fn(dyn, x, y, x_u, y_u, n_c_arr, n_u)
-    iters, converged = int(diag["coupling_iters"]), bool(diag["coupling_converged"])
+    iters, converged = int(fit_cp.n_iters), bool(fit_cp.converged)
     alone_iters, alone_converged = int(cp.n_iters), bool(cp.converged)
     n_pairs = n_c + spec.top_k * m
     a = s.alignment

@@ -120,29 +120,60 @@ def fit_coupled_mappings(
     shuffle_folds: bool = False,
 ) -> tuple[Mappings, coupling.Coupling]:
     """Line 3 of ``Proposed (OT)`` (docs/alignment.md, "From the plan to LSCDE's pairs"): the (fused) GW coupling
-    of the unpaired samples with the paired ones as anchors (``coupling.couple``), its ``top_k`` heaviest entries
-    of each unpaired expert sample's row as weighted pairs (``coupling.top_k_pairs``), and the LSCDE mapping of the
-    paired samples plus those pairs (``coupling.lscde_data``, ``fit_prepared``). The engine's ``fit_coupled`` and
-    the public API's coupled fit are this function.
+    of the unpaired samples with the paired ones as anchors (``couple_samples``), then the LSCDE mapping of the
+    paired samples plus the coupling's pairs (``fit_on_coupling``). The public API's coupled fit is this function;
+    the engine calls its two steps apart (its couplings run one sweep point after another).
 
     Args:
       key: PRNG key of the kernel centres, b = min(static.n_kernels, n + m_x top_k) drawn among all valid pairs
         (and, with ``shuffle_folds``, of the fold permutation).
       x, y: [n, dx], [n, dy] the paired samples (the anchors); pair_weight: [n] 1 valid / 0 padding.
       x_u, y_u: [m_x, dx], [m_y, dy] the unpaired samples; a, b: [m_x], [m_y] their weights (1 valid / 0 padding).
-      hyper, static: the LSCDE fit's grids and static settings (its ``fold_size`` is not used: the coupled pairs'
-        folds are not the paired samples' index folds); ``static.bandwidth == "per_dim"`` also refines the fit.
+      hyper, static: the LSCDE fit's grids and static settings (``static.standardize`` also sets the coupling's
+        units; its ``fold_size`` is not used: ``fit_on_coupling`` bounds the coupled folds itself);
+        ``static.bandwidth == "per_dim"`` also refines the fit.
       coupling_hyper, coupling_static: the coupling's epsilon and anchor weight (traced), kind, caps, tolerances.
       top_k: static, pairs read off each row of the plan.
-      shuffle_folds: static; False: the paired samples' folds by index and the coupled pairs' by their unpaired
-        expert sample (the engine's); True: both permuted by ``fold_in(key, 1)``, still grouping each unpaired
-        expert sample's pairs in one fold (for samples in an order, as ``lscde.fit_data``).
+      shuffle_folds: static; see ``fit_on_coupling``.
     Returns:
       (``Mappings`` without the linear map, ``coupling.Coupling``: the plan and its convergence, which the caller
       must report: a coupling stopped on its cap is never silently used).
     """
-    cp = coupling.couple(x_u, y_u, a, b, x, y, pair_weight, coupling_hyper, coupling_static)
-    pairs = coupling.top_k_pairs(x_u, y_u, cp.plan, top_k)
+    cp = couple_samples(x, y, pair_weight, x_u, y_u, a, b, coupling_hyper, coupling_static,
+                        standardize=static.standardize)
+    maps = fit_on_coupling(key, x, y, pair_weight, x_u, y_u, cp.plan, hyper, static, top_k=top_k,
+                           shuffle_folds=shuffle_folds)
+    return maps, cp
+
+
+def couple_samples(x, y, pair_weight, x_u, y_u, a, b, coupling_hyper: coupling.CouplingHyper,
+                   coupling_static: coupling.CouplingStatic, *, standardize: bool = False) -> coupling.Coupling:
+    """The coupling step of ``fit_coupled_mappings``: ``coupling.couple`` of the unpaired samples with the paired
+    ones as anchors, in the units LSCDE fits in: with ``standardize`` each dimension standardised over the
+    unpaired samples (docs/alignment.md, "On the other domains": in raw units one wide dimension, such as the
+    mountain car's position, would make every distance). The plan is the same either way in shape; the pairs
+    read off it stay in raw units."""
+    if not standardize:
+        return coupling.couple(x_u, y_u, a, b, x, y, pair_weight, coupling_hyper, coupling_static)
+    # Each space over its own unpaired samples and weights (their numbers may differ).
+    ux = mapping.fit_standardizer(x_u, x_u, a, True)
+    uy = mapping.fit_standardizer(y_u, y_u, b, True)
+    return coupling.couple((x_u - ux.x_mean) / ux.x_scale, (y_u - uy.x_mean) / uy.x_scale, a, b,
+                           (x - ux.x_mean) / ux.x_scale, (y - uy.x_mean) / uy.x_scale, pair_weight, coupling_hyper,
+                           coupling_static)
+
+
+def fit_on_coupling(key, x, y, pair_weight, x_u, y_u, plan, hyper: lscde.LSCDEHyper, static: lscde.LSCDEStatic,
+                    *, top_k: int, shuffle_folds: bool = False) -> Mappings:
+    """The fitting step of ``fit_coupled_mappings``: the ``top_k`` heaviest entries of each row of the coupling's
+    ``plan`` [m_x, m_y] as weighted pairs (``coupling.top_k_pairs``) and the LSCDE mapping of the paired samples
+    plus those pairs (``coupling.lscde_data``, ``fit_prepared``).
+
+    shuffle_folds: static; False: the paired samples' folds by index and the coupled pairs' by their unpaired
+    expert sample (the engine's); True: both permuted by ``fold_in(key, 1)``, still grouping each unpaired expert
+    sample's pairs in one fold (for samples in an order, as ``lscde.fit_data``).
+    """
+    pairs = coupling.top_k_pairs(x_u, y_u, plan, top_k)
     n_kernels = min(static.n_kernels, x.shape[0] + pairs.x.shape[0])
     data = coupling.lscde_data(key, x, y, pair_weight, pairs, static.n_folds, n_kernels)
     if shuffle_folds:
@@ -153,10 +184,12 @@ def fit_coupled_mappings(
         perm_u = jax.random.permutation(jax.random.fold_in(k_fold, 1), x_u.shape[0])
         order = jnp.concatenate([perm_c, perm_u[pairs.row]])
         data = data._replace(fold_ids=(order % static.n_folds).astype(jnp.int32))
-    # Folds by unpaired sample are not the paired samples' index folds: no fold_size bound (it would drop samples).
-    static = dataclasses.replace(static, fold_size=None)
-    maps = fit_prepared(data, hyper, static, linear=False, per_dim=static.bandwidth == "per_dim")
-    return maps, cp
+    # Each fold holds at most ceil(n / F) paired samples and the top_k pairs of ceil(m_x / F) unpaired expert
+    # samples (both by index mod F, or by a permutation's): held-out scores are computed on that many slots, not
+    # on all n + m_x top_k pairs masked (measured: a third less time at 25 + 3 x 500 pairs).
+    fold_size = -(-x.shape[0] // static.n_folds) + top_k * -(-x_u.shape[0] // static.n_folds)
+    static = dataclasses.replace(static, fold_size=fold_size)
+    return fit_prepared(data, hyper, static, linear=False, per_dim=static.bandwidth == "per_dim")
 
 
 def proposed_mapping(mappings: Mappings, bandwidth: str) -> mapping.LSCDEMapping:

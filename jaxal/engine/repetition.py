@@ -147,21 +147,31 @@ def fit_point(spec: RepetitionSpec, dyn: Hypers, x, y, k_centres, n_c) -> tuple[
     return maps, maps.shared.model.kernel_mask
 
 
-def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_u) -> tuple[pipeline.Mappings, dict]:
-    """Line 3 of a coupled method at one sweep point (docs/alignment.md; ``pipeline.fit_coupled_mappings``): the
-    coupling of the first ``n_u`` unpaired samples of each space with the first ``n_c`` paired ones as anchors, and
-    the LSCDE mapping of the paired samples plus the coupling's ``top_k`` weighted pairs per unpaired expert sample;
-    with the coupling's convergence and outer iterations (reported per repetition, never silently used)."""
+def point_weights(spec: RepetitionSpec, shared: SharedInputs, n_c, n_u) -> tuple[jax.Array, jax.Array]:
+    """The weights (1 valid / 0 padding) of the paired [n_max] and unpaired [m_max] samples at a sweep point."""
+    assert shared.x_u is not None
+    return ((jnp.arange(spec.n_max) < n_c).astype(shared.x.dtype),
+            (jnp.arange(shared.x_u.shape[0]) < n_u).astype(shared.x.dtype))
+
+
+def couple_point(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_u) -> coupling.Coupling:
+    """The coupling of the first ``n_u`` unpaired samples of each space with the first ``n_c`` paired ones as
+    anchors (``pipeline.couple_samples``; docs/alignment.md)."""
     assert spec.coupling_static is not None and shared.x_u is not None and shared.y_u is not None
-    x, y, x_u, y_u = shared.x, shared.y, shared.x_u, shared.y_u
-    pair_w = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
-    u_w = (jnp.arange(x_u.shape[0]) < n_u).astype(x.dtype)
-    maps, cp = pipeline.fit_coupled_mappings(shared.k_centres, x, y, pair_w, x_u, y_u, u_w, u_w, dyn.lscde,
-                                             spec.lscde_static, dyn.alignment, spec.coupling_static,
-                                             top_k=spec.top_k)
-    # Empty (no unpaired samples at this point): converged by definition, as nothing was solved.
-    empty = n_u <= 0
-    return maps, {"coupling_converged": cp.converged | empty, "coupling_iters": jnp.where(empty, 0, cp.n_iters)}
+    pair_w, u_w = point_weights(spec, shared, n_c, n_u)
+    return pipeline.couple_samples(shared.x, shared.y, pair_w, shared.x_u, shared.y_u, u_w, u_w, dyn.alignment,
+                                   spec.coupling_static, standardize=spec.lscde_static.standardize)
+
+
+def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_u, plan: jax.Array
+                ) -> pipeline.Mappings:
+    """Line 3 of a coupled method at one sweep point (docs/alignment.md; ``pipeline.fit_on_coupling``): the LSCDE
+    mapping of the first ``n_c`` paired samples plus the ``top_k`` weighted pairs per unpaired expert sample of
+    the point's coupling ``plan`` [m_max, m_max] (``couple_point``)."""
+    assert shared.x_u is not None and shared.y_u is not None
+    pair_w, _ = point_weights(spec, shared, n_c, n_u)
+    return pipeline.fit_on_coupling(shared.k_centres, shared.x, shared.y, pair_w, shared.x_u, shared.y_u, plan,
+                                    dyn.lscde, spec.lscde_static, top_k=spec.top_k)
 
 
 def method_features(spec: RepetitionSpec, dyn: Hypers, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c,
@@ -211,13 +221,18 @@ def evaluate(spec: RepetitionSpec, params, dyn: Hypers, conditions, theta, theta
     return jax.vmap(per_method)(conditions, theta, theta_half)
 
 
-def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs, n_c, n_u=None
-                ) -> tuple[dict, dict, Any]:
-    """Lines 3-6 at one sweep point, ``n_c`` paired and (where a method couples) ``n_u`` unpaired samples: (the
-    metrics [C, M], the LSCDE and coupling diagnostics, theta [C, M, K])."""
+def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs, n_c) -> tuple[dict, dict, Any]:
+    """Lines 3-6 at one sweep point of ``n_c`` paired samples: (the metrics [C, M], the LSCDE diagnostics, theta
+    [C, M, K])."""
     maps, kernel_mask = fit_point(spec, dyn, shared.x, shared.y, shared.k_centres, n_c)
-    maps_ot, coupling_fit = fit_coupled(spec, dyn, shared, n_c, n_u) if spec.coupling_static is not None \
-        else (None, {})
+    return point_stages(spec, params, dyn, shared, maps, kernel_mask)
+
+
+def point_stages(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs, maps: pipeline.Mappings,
+                 kernel_mask, maps_ot: pipeline.Mappings | None = None, coupling_fit: dict | None = None
+                 ) -> tuple[dict, dict, Any]:
+    """Lines 4-6 at one sweep point from its mappings (a coupled method's are ``maps_ot``, with the coupling's
+    diagnostics ``coupling_fit``): (the metrics [C, M], the fit diagnostics, theta [C, M, K])."""
     per_condition = functools.partial(method_features, spec, dyn, maps, maps_ot=maps_ot)
     f_hat, fallbacks = jax.vmap(per_condition)(shared.x_demos, shared.f_opt, shared.f_rand)  # [C, M, K], [C, M]
 
@@ -229,18 +244,47 @@ def sweep_point(spec: RepetitionSpec, params, dyn: Hypers, shared: SharedInputs,
 
     out = evaluate(spec, params, dyn, shared.conditions, theta, theta_half)
     out.update(lscde_fallbacks=stack_rows([fallbacks] * len(spec.solvers)), **stage)
-    return out, {**pipeline.fit_diagnostics(maps, kernel_mask), **coupling_fit}, theta
+    return out, {**pipeline.fit_diagnostics(maps, kernel_mask), **(coupling_fit or {})}, theta
+
+
+def coupled_mappings(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_u
+                     ) -> tuple[pipeline.Mappings, dict]:
+    """Every sweep point's coupled mapping [n_sweep, ...] and coupling diagnostics.
+
+    Only the points with unpaired samples couple (which they are is static: ``spec.points``), and their couplings
+    run one after another (``lax.map``): GW's outer loop and its Sinkhorn solves are while loops, which vmapped
+    run every point for as many iterations as the slowest (measured 3-6 times slower on the extended Table III).
+    A point without unpaired samples has a zero plan: its coupled pairs all weigh 0, so its fit is Proposed's
+    (the same pairs, folds and centres), converged with 0 iterations. The LSCDE fits are vmapped over all points.
+    """
+    assert shared.x_u is not None and shared.y_u is not None
+    coupled = [i for i, (_, m) in enumerate(spec.points) if m > 0]
+    n_points = len(spec.points)
+    plans = jnp.zeros((n_points, shared.x_u.shape[0], shared.y_u.shape[0]), shared.x.dtype)
+    converged = jnp.ones(n_points, bool)
+    iters = jnp.zeros(n_points, jnp.int32)
+    if coupled:
+        idx = jnp.asarray(coupled, jnp.int32)
+        cps = jax.lax.map(lambda cu: couple_point(spec, dyn, shared, cu[0], cu[1]), (n_c[idx], n_u[idx]))
+        plans = plans.at[idx].set(cps.plan.astype(plans.dtype))
+        converged = converged.at[idx].set(cps.converged)
+        iters = iters.at[idx].set(cps.n_iters)
+    fit = functools.partial(fit_coupled, spec, dyn, shared)
+    maps_ot = jax.vmap(lambda c, u, plan: fit(c, u, plan))(n_c, n_u, plans)
+    return maps_ot, {"coupling_converged": converged, "coupling_iters": iters}
 
 
 def one_repetition(spec: RepetitionSpec, params, dyn: Hypers, key: jax.Array) -> tuple[dict, dict, Any]:
     """Algorithm 1 for the repetition of ``key``, every sweep point vmapped: (metrics [n_sweep, C, M],
     diagnostics [n_sweep, ...], theta [n_sweep, C, M, K])."""
     shared = shared_inputs(spec, params, dyn, key)
-    point = functools.partial(sweep_point, spec, params, dyn, shared)
     if spec.coupling_static is None:
-        return jax.vmap(point)(jnp.asarray(spec.sweep, jnp.int32))
+        return jax.vmap(functools.partial(sweep_point, spec, params, dyn, shared))(jnp.asarray(spec.sweep, jnp.int32))
     n_c, n_u = (jnp.asarray(v, jnp.int32) for v in zip(*spec.points, strict=True))
-    return jax.vmap(point)(n_c, n_u)
+    maps, kernel_mask = jax.vmap(lambda c: fit_point(spec, dyn, shared.x, shared.y, shared.k_centres, c))(n_c)
+    maps_ot, coupling_fit = coupled_mappings(spec, dyn, shared, n_c, n_u)
+    stages = functools.partial(point_stages, spec, params, dyn, shared)
+    return jax.vmap(stages)(maps, kernel_mask, maps_ot, coupling_fit)
 
 
 def make_repetition(domain: Domain, s: Settings) -> Callable[[Any, Hypers, jax.Array], tuple[dict, dict, Any]]:
