@@ -21,7 +21,10 @@ if TYPE_CHECKING:
     from jaxal.api import DEFAULT_LAMBDA_GRID as DEFAULT_LAMBDA_GRID
     from jaxal.api import DEFAULT_SCALE_GRID as DEFAULT_SCALE_GRID
     from jaxal.api import DEFAULT_SIGMA_GRID as DEFAULT_SIGMA_GRID
+    from jaxal.api import AlignmentConfig as AlignmentConfig
     from jaxal.api import ApprenticeshipResult as ApprenticeshipResult
+    from jaxal.api import CoupledMapping as CoupledMapping
+    from jaxal.api import Coupling as Coupling
     from jaxal.api import Features as Features
     from jaxal.api import LinearMap as LinearMap
     from jaxal.api import LSCDEConfig as LSCDEConfig
@@ -33,6 +36,7 @@ if TYPE_CHECKING:
     from jaxal.api import VIConfig as VIConfig
     from jaxal.api import VisitCounts as VisitCounts
     from jaxal.api import apprenticeship as apprenticeship
+    from jaxal.api import fit_coupled_mapping as fit_coupled_mapping
     from jaxal.api import fit_linear_mapping as fit_linear_mapping
     from jaxal.api import fit_mapping as fit_mapping
     from jaxal.api import grid_mdp as grid_mdp
@@ -55,7 +59,10 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
     "DEFAULT_LAMBDA_GRID",
     "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
+    "AlignmentConfig",
     "ApprenticeshipResult",
+    "CoupledMapping",
+    "Coupling",
     "Features",
     "LSCDEConfig",
     "LSCDEMap",
@@ -67,6 +74,7 @@ _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packagi
     "VIConfig",
     "VisitCounts",
     "apprenticeship",
+    "fit_coupled_mapping",
     "fit_linear_mapping",
     "fit_mapping",
     "grid_mdp",

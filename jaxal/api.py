@@ -20,6 +20,9 @@ The pieces, in the order of Algorithm 1 (paper sec. III):
 * ``fit_mapping``: LSCDE p(y|x) from paired samples with cross-validated (sigma, lambda) (eq. 3-5);
   the returned ``LSCDEMap`` gives ``conditional_mean`` (eq. 7 before averaging), ``density`` (p(y|x), eq. 6's
   integrand) and ``feature_expectation`` (eq. 7, generalised to reward features psi);
+* ``fit_coupled_mapping``: beyond the paper, the same fit on the paired samples plus the weighted pairs of an
+  optimal-transport coupling of unpaired samples of each space (``AlignmentConfig``, the command line's
+  ``alignment.*``; docs/alignment.md), with the coupling's convergence; ``apprenticeship(unpaired=...)`` uses it;
 * ``reirl``: relative-entropy IRL on a feature expectation and sampled trajectories' features;
 * ``value_iteration`` / ``solve``: forward RL on a tabular MDP (deterministic, or stochastic: ``tabular_mdp``
   with outcome probabilities, e.g. a gymnasium environment read by ``jaxal.from_gymnasium``);
@@ -37,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import inspect
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -45,6 +49,8 @@ import numpy as np
 
 from jaxal import api_checks as _checks
 from jaxal import rules as _rules
+from jaxal.core import alignment_config as _alignment_config
+from jaxal.core import coupling as _coupling
 from jaxal.core import defaults as _defaults
 from jaxal.core import features as _features
 from jaxal.core import mapping as _mapping
@@ -53,6 +59,7 @@ from jaxal.core import methods as _methods
 from jaxal.core import pipeline as _pipeline
 from jaxal.core import reirl as _reirl
 from jaxal.core import tabular as _tabular
+from jaxal.core.alignment_config import AlignmentConfig
 from jaxal.core.lscde_config import LSCDEConfig
 from jaxal.core.reirl_config import REIRLConfig
 from jaxal.core.vi_config import VIConfig
@@ -62,7 +69,10 @@ __all__ = [
     "DEFAULT_LAMBDA_GRID",
     "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
+    "AlignmentConfig",
     "ApprenticeshipResult",
+    "CoupledMapping",
+    "Coupling",
     "Features",
     "LSCDEConfig",
     "LSCDEMap",
@@ -74,6 +84,7 @@ __all__ = [
     "VIConfig",
     "VisitCounts",
     "apprenticeship",
+    "fit_coupled_mapping",
     "fit_linear_mapping",
     "fit_mapping",
     "grid_mdp",
@@ -98,17 +109,19 @@ Features = _features.Features  # reward features psi: kind (static), centres, wi
 LSCDEMap = _mapping.LSCDEMapping  # fit_mapping's result: .conditional_mean, .density, .feature_expectation, ...
 LinearMap = _mapping.LinearMapping  # fit_linear_mapping's result: .conditional_mean, .feature_expectation
 REIRLResult = _reirl.REIRLResult
+Coupling = _coupling.Coupling  # a coupling of unpaired samples: plan, converged, n_iters, cost, gw_cost
 from jaxal.core.reirl import VisitCounts  # noqa: E402  (re-exported beside the API's own types)
 
 _float = _features.as_float
 
 # A config is a pytree: its traced fields are the leaves (jit traces them), its static fields the structure (part of
 # the compiled program), as rejax marks ``pytree_node``.
-for _cls in (LSCDEConfig, REIRLConfig, VIConfig):
+for _cls in (LSCDEConfig, REIRLConfig, VIConfig, AlignmentConfig):
     jax.tree_util.register_dataclass(
         _cls, data_fields=list(_rules.traced_names(_cls)),
         meta_fields=[f.name for f in dataclasses.fields(_cls) if f.name not in _rules.traced_names(_cls)])
 _LSCDE, _REIRL, _VI = LSCDEConfig(), REIRLConfig(), VIConfig()  # the defaults (the command line's)
+_ALIGNMENT = AlignmentConfig()  # kind none, as on the command line: a coupled fit names its kind
 
 
 def _is_array(value) -> bool:
@@ -140,11 +153,13 @@ def _check_folds(config: LSCDEConfig, n: int) -> None:
         raise ConfigError("lscde.n_folds", config.n_folds, f"at most the number of paired samples ({n})")
 
 
-def _public(check, static_argnames=()):
+def _public(check, static_argnames=(), after=None, prepare=None):
     """``jax.jit`` with ``check`` run on the bound arguments first, outside the trace: a wrong type (a string, a
     bare array for a tuple) fails there with the check's one line instead of inside jit's argument handling, and
-    under a caller's jit or vmap the shapes it reads are static. The wrapper keeps the jitted function's
-    ``_cache_size`` and ``lower``."""
+    under a caller's jit or vmap the shapes it reads are static. ``prepare(arguments)`` may then replace arguments
+    the call does not read (so they do not recompile it); ``after(result, **arguments)`` runs on the result (e.g.
+    a warning that needs its concrete values). The wrapper keeps the jitted function's ``_cache_size`` and
+    ``lower``."""
 
     def wrap(fn):
         signature = inspect.signature(fn)
@@ -155,7 +170,14 @@ def _public(check, static_argnames=()):
             bound = signature.bind(*args, **kwargs)
             bound.apply_defaults()
             check(**bound.arguments)
-            return jitted(*args, **kwargs)
+            if prepare is None:
+                out = jitted(*args, **kwargs)
+            else:
+                prepare(bound.arguments)
+                out = jitted(*bound.args, **bound.kwargs)
+            if after is not None:
+                after(out, **bound.arguments)
+            return out
 
         public._cache_size = jitted._cache_size
         public.lower = jitted.lower
@@ -267,6 +289,120 @@ def _fit_mapping(x_pairs, y_pairs, key, config: LSCDEConfig, sample_weight, shuf
     maps = _pipeline.fit_mappings(key, _float(x_pairs), _float(y_pairs), weight, hyper, static, linear=False,
                                   per_dim=static.bandwidth == "per_dim", shuffle_folds=shuffle_folds)
     return _pipeline.proposed_mapping(maps, static.bandwidth)
+
+
+class CoupledMapping(NamedTuple):
+    """``fit_coupled_mapping``'s result: the mapping and the coupling it was fitted on."""
+
+    mapping: LSCDEMap  # LSCDE on the paired samples plus the coupling's weighted pairs
+    coupling: Coupling  # the plan [m_x, m_y] and its convergence (``converged``, ``n_iters``): check it
+
+
+def _check_unpaired(unpaired, alignment, x_pairs, y_pairs, lscde: LSCDEConfig) -> None:
+    """Unpaired samples (x_u [m_x, dx], y_u [m_y, dy]) and the coupling's settings, by the command line's rules
+    (``jaxal.core.coupling.check``: the same one-line ``ConfigError``s), before any work."""
+    if not (isinstance(unpaired, tuple | list) and len(unpaired) == 2):
+        raise ValueError(f"unpaired: expected a tuple (x_u [m_x, dx], y_u [m_y, dy]) of unpaired expert and learner "
+                         f"samples, got {type(unpaired).__name__}"
+                         + (f" of length {len(unpaired)}" if isinstance(unpaired, tuple | list) else ""))
+    _check_config(alignment, AlignmentConfig, "alignment")
+    if alignment.kind == "none":
+        raise ConfigError("alignment.kind", alignment.kind,
+                          "gw or fgw: unpaired samples are given (unpaired=), and none couples nothing")
+    x_u, y_u = unpaired
+    for name, value in (("unpaired.x", x_u), ("unpaired.y", y_u)):
+        if _checks._shape_dtype(value) is None:
+            _checks.Dims().array(name, value, ("m", "d"))  # not an array: the one-line ValueError
+    hyper = _alignment_config.CouplingHyper(alignment.epsilon, alignment.fused_penalty)
+    _coupling.check(x_u, y_u, x_pairs, y_pairs, hyper, _alignment_config.coupling_static(alignment),
+                    count_key="unpaired")
+    dims = _checks.Dims(dx=(np.shape(x_pairs)[1], "x_pairs"), dy=(np.shape(y_pairs)[1], "y_pairs"))
+    dims.array("unpaired.x", x_u, ("m_x", "dx"), hint="unpaired expert samples")  # the dtypes (shapes: above)
+    dims.array("unpaired.y", y_u, ("m_y", "dy"), hint="unpaired learner samples")
+    m_x, m_y = dims.sizes["m_x"][0], dims.sizes["m_y"][0]
+    if alignment.top_k > m_y:
+        raise ConfigError("alignment.top_k", alignment.top_k,
+                          f"at most the {m_y} unpaired learner samples (the heaviest entries of each row of the plan)")
+    # The coupled pairs' folds follow their unpaired expert sample (docs/alignment.md): every fold holds some
+    # where there are at least n_folds of them (the paired samples alone may be fewer, as on the command line).
+    if lscde.n_folds > m_x:
+        raise ConfigError("lscde.n_folds", lscde.n_folds, f"at most the number of unpaired expert samples ({m_x})")
+
+
+def _check_fit_coupled_mapping(x_pairs, y_pairs, unpaired, key, config, alignment, sample_weight, **_) -> None:
+    """``fit_coupled_mapping``'s arguments, checked before it is traced."""
+    _check_config(config, LSCDEConfig, "lscde")
+    _checks.key("key", key)
+    _check_pairs(x_pairs, y_pairs, sample_weight)
+    _check_unpaired(unpaired, alignment, x_pairs, y_pairs, config)
+
+
+def _warn_unconverged(result, alignment: AlignmentConfig, **_) -> None:
+    """A coupling that stopped on a cap is never silently used: a warning where its flag is concrete (under a
+    caller's jit or vmap it is traced: the result's ``coupling.converged`` says it)."""
+    cp = result.coupling
+    if cp is None or isinstance(cp.converged, jax.core.Tracer) or np.ndim(cp.converged) != 0 or bool(cp.converged):
+        return
+    warnings.warn(
+        f"the coupling of the unpaired samples did not converge ({int(cp.n_iters)} outer iterations of at most "
+        f"alignment.n_iters={alignment.n_iters}; or a Sinkhorn solve reached alignment.sinkhorn_iters="
+        f"{alignment.sinkhorn_iters}, or the plan is not finite): the mapping was fitted on an unconverged plan "
+        "(result.coupling.converged is False); raise alignment.n_iters, or alignment.epsilon",
+        RuntimeWarning, stacklevel=3)
+
+
+@_public(_check_fit_coupled_mapping, static_argnames=("shuffle_folds",), after=_warn_unconverged)
+def fit_coupled_mapping(
+    x_pairs: jax.Array,
+    y_pairs: jax.Array,
+    unpaired: tuple[jax.Array, jax.Array],
+    *,
+    key: jax.Array,
+    config: LSCDEConfig = _LSCDE,
+    alignment: AlignmentConfig = _ALIGNMENT,
+    sample_weight=None,
+    shuffle_folds: bool = True,
+) -> CoupledMapping:
+    """LSCDE p(y|x) on the paired samples plus the pairs of an optimal-transport coupling of unpaired samples
+    (beyond the paper: the method ``Proposed (OT)``, docs/alignment.md; ``jaxal.core.pipeline.fit_coupled_mappings``,
+    the engine's stage).
+
+    The unpaired samples of each space are coupled by entropic (fused) Gromov-Wasserstein, the paired samples as
+    anchors; the ``alignment.top_k`` heaviest entries of each unpaired expert sample's row of the plan become
+    weighted pairs, which join the paired samples (weight 1) in ``fit_mapping``'s cross-validated fit, each
+    unpaired expert sample's pairs in one fold. A coupling that stopped on a cap warns (``RuntimeWarning`` naming
+    ``alignment.n_iters``) and is flagged in the result's ``coupling.converged``.
+
+    Args:
+      x_pairs: [n, dx], y_pairs: [n, dy] the paired samples (the anchors: at most as many as unpaired samples).
+      unpaired: (x_u [m_x, dx], y_u [m_y, dy]) unpaired expert and learner samples, no correspondence known.
+      key: PRNG key (kernel centres, drawn among all pairs; fold assignment when ``shuffle_folds``).
+      config: the fit's ``lscde.*`` (``LSCDEConfig``); ``n_folds`` at most m_x.
+      alignment: the coupling's ``alignment.*`` (``AlignmentConfig``: kind ``"fgw"`` or ``"gw"``, epsilon and
+        fused_penalty traced, top_k, n_iters, min_iters, tol, sinkhorn_iters, sinkhorn_tol; docs/reference.md).
+        ``n_unpaired`` is the command line's number of draws and is not read: the arrays are the samples.
+      sample_weight: [n] optional 1/0 weights of the paired samples (0 = padding, never an anchor).
+      shuffle_folds: static; random balanced folds (True), or the engine's (False: the paired samples by index,
+        the coupled pairs by their unpaired expert sample's index), which reproduces the engine's fit exactly.
+    Returns:
+      ``CoupledMapping`` (``mapping``: an ``LSCDEMap``; ``coupling``: the ``Coupling``).
+    """
+    fitted, cp = _fit_coupled(x_pairs, y_pairs, unpaired, key, config, alignment, sample_weight, shuffle_folds)
+    return CoupledMapping(fitted, cp)
+
+
+def _fit_coupled(x_pairs, y_pairs, unpaired, key, config: LSCDEConfig, alignment: AlignmentConfig, sample_weight,
+                 shuffle_folds: bool) -> tuple[LSCDEMap, Coupling]:
+    static, hyper = _rules.split(config, convert=_float)
+    c_static = _alignment_config.coupling_static(alignment)
+    c_hyper = _rules.hyper_part(alignment, convert=_float)
+    x, y = _float(x_pairs), _float(y_pairs)
+    x_u, y_u = (_float(v) for v in unpaired)
+    weight = jnp.ones((x.shape[0],), x.dtype) if sample_weight is None else _float(sample_weight)
+    maps, cp = _pipeline.fit_coupled_mappings(
+        key, x, y, weight, x_u, y_u, jnp.ones((x_u.shape[0],), x.dtype), jnp.ones((y_u.shape[0],), x.dtype), hyper,
+        static, c_hyper, c_static, top_k=alignment.top_k, shuffle_folds=shuffle_folds)
+    return _pipeline.proposed_mapping(maps, static.bandwidth), cp
 
 
 def _positive_ints(**sizes) -> None:
@@ -640,6 +776,9 @@ class ApprenticeshipResult(NamedTuple):
     policy: jax.Array  # int32[S] greedy policy under R_hat
     goal: jax.Array  # int32 [] argmax_s R_hat(s) (the lowest index among ties)
     vi_residual: jax.Array  # [] value iteration's last-sweep residual
+    # The coupling of the unpaired samples the mapping was fitted with (``unpaired=``; its ``converged`` and
+    # ``n_iters`` say whether it stopped on its rule), None without them.
+    coupling: Coupling | None = None
 
 
 def _mapping_row(mapping: str) -> _methods.Method:
@@ -652,9 +791,15 @@ def _mapping_row(mapping: str) -> _methods.Method:
 
 
 def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, mapping, expectation, horizon, lscde, reirl, vi,
-                          **_) -> None:
+                          unpaired, alignment, **_) -> None:
     """``apprenticeship``'s arguments, checked before it is traced."""
     row = _mapping_row(mapping)
+    if unpaired is None and row.coupled:
+        raise ValueError(f"mapping={mapping!r} fits on the paired samples plus coupled unpaired ones: pass "
+                         "unpaired=(x_u [m_x, dx], y_u [m_y, dy]) and alignment=jaxal.AlignmentConfig(kind='fgw')")
+    if unpaired is not None and row.mapping != "lscde":
+        raise ValueError(f"unpaired: mapping={mapping!r} takes no unpaired samples (the coupled fit is LSCDE's: "
+                         "'lscde' or 'Proposed (OT)')")
     _one_of("expectation", expectation, _defaults.EXPECTATIONS)
     if row.mapping == "linear" and expectation != "mean":
         raise ValueError(f"a linear mapping has no density: expectation={expectation!r}; use 'mean'")
@@ -667,7 +812,9 @@ def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, mapping, exp
                          + (f" of length {len(pairs)}" if isinstance(pairs, tuple | list) else ""))
     x_pairs, y_pairs = pairs
     dims = _check_pairs(x_pairs, y_pairs)
-    if row.mapping == "lscde":
+    if unpaired is not None:
+        _check_unpaired(unpaired, alignment, x_pairs, y_pairs, lscde)
+    elif row.mapping == "lscde":
         _check_folds(lscde, dims.sizes["n"][0])
     dims.array("demos_x", demos_x, ("M", "H", "dx"), hint="one [H, dx] walk per demonstration; pad short ones "
                "with their final state")
@@ -679,7 +826,15 @@ def _check_apprenticeship(key, pairs, demos_x, agent_mdp, features, mapping, exp
         raise ValueError(f"horizon: expected None (the demonstrations' H) or an integer >= 1, got {horizon!r}")
 
 
-@_public(_check_apprenticeship, static_argnames=("mapping", "expectation", "horizon", "shuffle_folds"))
+def _unread_alignment(arguments: dict) -> None:
+    """Without unpaired samples the alignment config is not read: the default stands in for it, so that passing
+    one does not compile another program."""
+    if arguments["unpaired"] is None:
+        arguments["alignment"] = _ALIGNMENT
+
+
+@_public(_check_apprenticeship, static_argnames=("mapping", "expectation", "horizon", "shuffle_folds"),
+         after=_warn_unconverged, prepare=_unread_alignment)
 def apprenticeship(
     key: jax.Array,
     pairs: tuple[jax.Array, jax.Array],
@@ -694,12 +849,15 @@ def apprenticeship(
     lscde: LSCDEConfig = _LSCDE,
     reirl: REIRLConfig = _REIRL,
     vi: VIConfig = _VI,
+    unpaired: tuple[jax.Array, jax.Array] | None = None,
+    alignment: AlignmentConfig = _ALIGNMENT,
 ) -> ApprenticeshipResult:
     """Algorithm 1 end to end: LSCDE -> eq. 7 feature expectation -> REIRL -> value iteration -> greedy policy.
 
     The expert is seen only through its features; the agent lives in a tabular MDP with its own features.
 
-    1. (line 3) ``fit_mapping`` on the paired samples (or ``fit_linear_mapping`` with ``mapping="linear"``);
+    1. (line 3) ``fit_mapping`` on the paired samples (or ``fit_linear_mapping`` with ``mapping="linear"``;
+       with ``unpaired``, ``fit_coupled_mapping`` on the paired samples plus the coupled unpaired ones);
     2. (line 4) f_hat of the demonstrations in the agent space (eq. 7, generalised to psi; ``expectation``);
     3. (line 5) REIRL against ``reirl.n_samples`` trajectories of a uniform random policy from
        ``agent_mdp.initial``, of the demonstrations' horizon (docs/design.md 3.3: the same H, or the reward's level
@@ -723,8 +881,14 @@ def apprenticeship(
         (``LSCDEConfig``, ``REIRLConfig``, ``VIConfig``; docs/reference.md). ``reirl.gamma`` is the discount of
         the features, REIRL and value iteration; gamma, epsilon, step_size and the grids are traced (no
         recompile).
+      unpaired: None, or (x_u [m_x, dx], y_u [m_y, dy]) unpaired expert and learner samples: the LSCDE mapping is
+        then fitted on the paired samples plus the pairs of their coupling (the method ``Proposed (OT)``;
+        ``fit_coupled_mapping``, docs/alignment.md); ``lscde.n_folds`` at most m_x.
+      alignment: the coupling's config, the command line's ``alignment.*`` (``AlignmentConfig``; its kind
+        ``"fgw"`` or ``"gw"`` where ``unpaired`` is given, not read without it).
     Returns:
-      ``ApprenticeshipResult``.
+      ``ApprenticeshipResult``; with ``unpaired`` its ``coupling`` (a coupling that stopped on a cap warns,
+      naming ``alignment.n_iters``, and has ``coupling.converged`` False).
     """
     row = _mapping_row(mapping)
     x_pairs, y_pairs = pairs
@@ -732,9 +896,13 @@ def apprenticeship(
     demos_x = _float(demos_x)
     reirl_static, reirl_hyper = _rules.split(reirl, convert=_float)
     gamma = reirl_hyper.gamma
+    cp = None
     if row.mapping == "lscde":
         config = lscde if row.bandwidth is None else dataclasses.replace(lscde, bandwidth=row.bandwidth)
-        fitted = _fit_mapping(x_pairs, y_pairs, k_map, config, None, shuffle_folds)
+        if unpaired is None:
+            fitted = _fit_mapping(x_pairs, y_pairs, k_map, config, None, shuffle_folds)
+        else:
+            fitted, cp = _fit_coupled(x_pairs, y_pairs, unpaired, k_map, config, alignment, None, shuffle_folds)
     else:
         fitted = fit_linear_mapping(x_pairs, y_pairs)
     f_hat, n_fallbacks = _pipeline.demo_feature_expectation(fitted, features, demos_x, gamma,
@@ -746,4 +914,5 @@ def apprenticeship(
     reward = features.psi(agent_mdp.state_features) @ res.theta
     sol = solve(agent_mdp, reward, gamma=gamma, n_sweeps=vi.n_sweeps, tol=vi.tol)
     goal = jnp.argmax(reward).astype(jnp.int32)
-    return ApprenticeshipResult(fitted, f_hat, n_fallbacks, res, reward, sol.values, sol.policy, goal, sol.residual)
+    return ApprenticeshipResult(fitted, f_hat, n_fallbacks, res, reward, sol.values, sol.policy, goal, sol.residual,
+                                cp)
