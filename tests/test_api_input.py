@@ -208,6 +208,18 @@ def test_trajectory_features_and_reirl():
         jaxal.reirl(jnp.ones(9), F, config=jaxal.REIRLConfig(tol=0.0))
 
 
+def test_fit_coupled_mapping__unpaired_samples_named():
+    # The coupling's own rules (ConfigError naming alignment.* / unpaired.*) are in tests/test_api_alignment.py.
+    align = jaxal.AlignmentConfig(kind="fgw")
+    with raises("unpaired: expected a tuple (x_u [m_x, dx], y_u [m_y, dy])", "got ArrayImpl"):
+        jaxal.fit_coupled_mapping(X, Y, X, key=KEY, alignment=align)
+    with raises("unpaired.y: expected a float array [m_y, dy] with dy = 2 (from y_pairs), got shape (20, 2) bool"):
+        jaxal.fit_coupled_mapping(X, Y, (jnp.ones((20, DX)), jnp.ones((20, DY), bool)), key=KEY, alignment=align)
+    with raises("sample_weight: expected a float array [n] with n = 12 (from x_pairs), got shape (3,)"):
+        jaxal.fit_coupled_mapping(X, Y, (jnp.ones((20, DX)), jnp.ones((20, DY))), key=KEY, alignment=align,
+                                  sample_weight=jnp.ones(3))
+
+
 def test_every_public_function_is_covered():
     # Each lower-case callable jaxal exports is called with bad input above (or is jaxal.run: tests/test_run_api.py;
     # from_gymnasium / load_run: tests/test_gym.py, tests/test_bad_files.py).
