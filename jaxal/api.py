@@ -383,7 +383,8 @@ def fit_coupled_mapping(
         ``n_unpaired`` is the command line's number of draws and is not read: the arrays are the samples.
       sample_weight: [n] optional 1/0 weights of the paired samples (0 = padding, never an anchor).
       shuffle_folds: static; random balanced folds (True), or the engine's (False: the paired samples by index,
-        the coupled pairs by their unpaired expert sample's index), which reproduces the engine's fit exactly.
+        the coupled pairs by their unpaired expert sample's index), which gives the engine's fit (to float32
+        rounding: another compiled program of the same stage).
     Returns:
       ``CoupledMapping`` (``mapping``: an ``LSCDEMap``; ``coupling``: the ``Coupling``).
     """
