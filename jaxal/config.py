@@ -390,6 +390,12 @@ def validate_alignment(s: Settings) -> None:
                "integers >= 2 (0 and 1 only with a method that couples, Proposed (OT))")
     _check(a.min_iters <= a.n_iters, "alignment.min_iters", a.min_iters,
            f"an integer in [0, alignment.n_iters = {a.n_iters}]")
+    if coupled:
+        # top_k pairs per row of the plan need as many learner samples at every point that couples.
+        counts = [m for m in (e.sweep.n_unpaired or (a.n_unpaired,)) if m > 0]
+        if counts:
+            _check(a.top_k <= min(counts), "alignment.top_k", a.top_k,
+                   f"an integer in [1, {min(counts)}] (the fewest unpaired samples a sweep point couples)")
 
 
 def key_error(key: str, domains: Sequence[str]) -> str | None:

@@ -55,9 +55,10 @@ def problem():
 
 
 def test_api_alignment__the_coupled_fit_is_the_engine_stage(problem):
-    """fit_coupled_mapping with the engine's folds (shuffle_folds=False) is repetition.fit_coupled on the same
-    samples, key and settings (the command line's sections equal to the API's configs), for all paired samples and
-    for a padded prefix of them (sample_weight)."""
+    """fit_coupled_mapping with the engine's folds (shuffle_folds=False) is the engine's coupled fit
+    (repetition.couple_point, then fit_coupled on its plan) on the same samples, key and settings (the command
+    line's sections equal to the API's configs), for all paired samples and for a padded prefix of them
+    (sample_weight)."""
     p = problem
     s = config.load(tiny_grid_dict(**{
         "experiment.methods": ["Proposed", "Proposed (OT)"], "domain.n_paired": 4, "alignment.kind": "fgw",
@@ -68,9 +69,13 @@ def test_api_alignment__the_coupled_fit_is_the_engine_stage(problem):
     k_centres = jax.random.key(7)
     x, y, x_u, y_u = (jnp.asarray(p[k]) for k in ("x", "y", "x_u", "y_u"))  # the engine holds JAX arrays
     shared = repetition.SharedInputs(x, y, None, k_centres, None, None, None, None, x_u, y_u)
-    engine = jax.jit(lambda dyn, shared, n_c: repetition.fit_coupled(spec, dyn, shared, n_c, 36))
+    def engine_stage(dyn, shared, n_c):
+        cp = repetition.couple_point(spec, dyn, shared, n_c, 36)
+        return repetition.fit_coupled(spec, dyn, shared, n_c, 36, cp.plan), cp
+
+    engine = jax.jit(engine_stage)
     for n_c in (4, 3):
-        maps, fit = engine(config.hypers(s), shared, jnp.int32(n_c))
+        maps, cp = engine(config.hypers(s), shared, jnp.int32(n_c))
         weight = (np.arange(4) < n_c).astype(np.float32)
         out = jaxal.fit_coupled_mapping(p["x"], p["y"], (p["x_u"], p["y_u"]), key=k_centres, config=s.lscde,
                                         alignment=s.alignment, sample_weight=weight, shuffle_folds=False)
@@ -81,8 +86,8 @@ def test_api_alignment__the_coupled_fit_is_the_engine_stage(problem):
             np.testing.assert_array_equal(getattr(out.mapping.model, field), getattr(maps.shared.model, field))
         for u, v in zip(jax.tree.leaves(out.mapping), jax.tree.leaves(maps.shared), strict=True):
             np.testing.assert_allclose(u, v, rtol=1e-4, atol=1e-6)
-        assert bool(out.coupling.converged) == bool(fit["coupling_converged"])
-        assert int(out.coupling.n_iters) == int(fit["coupling_iters"]) > 0
+        assert bool(out.coupling.converged) == bool(cp.converged)
+        assert int(out.coupling.n_iters) == int(cp.n_iters) > 0
 
 
 def _bad_cases(p):

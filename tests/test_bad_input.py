@@ -154,6 +154,8 @@ LOAD_CASES = [
     (G, {"alignment.epsilon": 0.0}, "alignment.epsilon"),
     (G, {"alignment.fused_penalty": -1.0}, "alignment.fused_penalty"),
     (G, {"alignment.top_k": 0}, "alignment.top_k"),
+    (G, {"alignment.top_k": 4, "experiment.methods": ["Proposed (OT)"], "alignment.kind": "fgw",
+         "experiment.sweep": {"n_paired": [10, 20], "n_unpaired": [0, 3]}}, "alignment.top_k"),
     (G, {"alignment.n_iters": 0}, "alignment.n_iters"),
     (G, {"alignment.min_iters": 60}, "alignment.min_iters"),
     (G, {"alignment.tol": 0.0}, "alignment.tol"),
