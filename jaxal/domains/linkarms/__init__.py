@@ -4,7 +4,7 @@ One role a module, from the bottom up:
 
   geometry     the 16-bin angle lattice, state and action indices, forward kinematics, the forbidden-state test
   transitions  the next-state tables over allowed states (built once, float64 NumPy)
-  pairs        the 48 paired samples of Fig. 3
+  pairs        the 48 paired samples of Fig. 3, and unpaired draws of their postures (coupling)
   config       ``domain.*`` keys: ``Config`` and ``validate``
   params       ``ArmsParams``, the domain's one params pytree, and ``build_params(settings)``
   domain       ``build(settings) -> Domain`` (the evaluation of a learned reward) and ``tables``
@@ -64,7 +64,7 @@ from jaxal.domains.linkarms.geometry import (
     stay_action,
     wrap_angle,
 )
-from jaxal.domains.linkarms.pairs import BASIC_BENDS, N_PAIRS, basic_pair_bins, paired_samples
+from jaxal.domains.linkarms.pairs import BASIC_BENDS, N_PAIRS, basic_pair_bins, paired_samples, unpaired_samples
 from jaxal.domains.linkarms.params import ArmsParams, build_params, feature_map
 from jaxal.domains.linkarms.plots import (
     POSTURE_COLOURS,
@@ -122,6 +122,7 @@ __all__ = [
     "N_PAIRS",
     "basic_pair_bins",
     "paired_samples",
+    "unpaired_samples",
     "ArmsParams",
     "build_params",
     "feature_map",

@@ -15,7 +15,7 @@ from jaxal.domains import tabular
 from jaxal.domains.base import Domain, PaperRef, TableSpec
 from jaxal.domains.linkarms.config import degrees_text
 from jaxal.domains.linkarms.geometry import BIN_WIDTH, end_effector_direction, wrap_angle
-from jaxal.domains.linkarms.pairs import paired_samples
+from jaxal.domains.linkarms.pairs import paired_samples, unpaired_samples
 from jaxal.domains.linkarms.params import ArmsParams, build_params, feature_map
 
 HALF_BIN = BIN_WIDTH / 2.0  # 11.25 degrees: "points where the expert does" (docs/design.md 4.2)
@@ -62,7 +62,8 @@ def build(s: Settings) -> Domain:
     return tabular.tabular_domain(
         s, name="linkarms", params=params, condition_labels=condition_labels(len(d.expert_goals)),
         condition_has_truth=tuple(g is not None for g in d.agent_goals), feature_map=fmap,
-        paired_samples=paired_samples, metrics_of=arms_metrics, implicit=d.visit_counts)
+        paired_samples=paired_samples, metrics_of=arms_metrics, implicit=d.visit_counts)._replace(
+            unpaired_samples=unpaired_samples)
 
 
 def _conditions_text(s: Settings) -> str:

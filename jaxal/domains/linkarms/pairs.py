@@ -1,5 +1,6 @@
 """The paired samples of Fig. 3 (paper sec. IV-B): three basic postures, each rotated through the 16 base angles,
-expert and agent side by side (docs/linkarms.md gives the reasons for the correspondence).
+expert and agent side by side (docs/linkarms.md gives the reasons for the correspondence); and unpaired draws of
+the same postures, one space at a time, for a coupled method (docs/alignment.md).
 """
 
 from __future__ import annotations
@@ -45,3 +46,17 @@ def paired_samples(params: ArmsParams, key: jax.Array, n_max: int) -> tuple[jax.
     n = min(int(n_max), params.pair_x.shape[0])
     perm = jax.random.permutation(key, jnp.arange(params.pair_x.shape[0], dtype=jnp.int32))[:n]
     return params.pair_x[perm], params.pair_y[perm]
+
+
+def unpaired_samples(params: ArmsParams, k_x: jax.Array, k_y: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
+    """m expert samples x_u [m, 4] and m agent samples y_u [m, 6] for the coupling (``Domain.unpaired_samples``,
+    docs/alignment.md "On the other domains").
+
+    Each side is drawn from the marginal of ``paired_samples`` in its own space: uniformly, with replacement, among
+    the 48 postures of Fig. 3 (expert side with ``k_x``, agent side with ``k_y``). The two index draws are
+    independent, so no expert sample knows its counterpart; the features are the end points the mapping uses.
+    """
+    n = params.pair_x.shape[0]
+    ix = jax.random.randint(k_x, (m,), 0, n, jnp.int32)
+    iy = jax.random.randint(k_y, (m,), 0, n, jnp.int32)
+    return params.pair_x[ix], params.pair_y[iy]
