@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from jaxal import rules
 from jaxal.config import Hypers, Settings
-from jaxal.core import alignment_config, coupling, features, lscde, pipeline, reirl
+from jaxal.core import alignment_config, coupling, features, lscde, mapping, pipeline, reirl
 from jaxal.core import methods as method_table
 from jaxal.core.keys import repetition_subkeys
 from jaxal.core.pipeline import mean_features
@@ -157,7 +157,16 @@ def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_
     x, y, x_u, y_u = shared.x, shared.y, shared.x_u, shared.y_u
     pair_w = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
     u_w = (jnp.arange(x_u.shape[0]) < n_u).astype(x.dtype)
-    cp = coupling.couple(x_u, y_u, u_w, u_w, x, y, pair_w, dyn.alignment, spec.coupling_static)
+    if spec.lscde_static.standardize:
+        # The coupling compares distances in the units LSCDE fits in: each dimension standardised, here over the
+        # unpaired samples (docs/alignment.md, "On the other domains": in raw units the mountain car's position
+        # and the pendulum's velocity would make every distance). The pairs read off the plan stay in raw units.
+        u = mapping.fit_standardizer(x_u, y_u, u_w, True)
+        cp = coupling.couple((x_u - u.x_mean) / u.x_scale, (y_u - u.y_mean) / u.y_scale, u_w, u_w,
+                             (x - u.x_mean) / u.x_scale, (y - u.y_mean) / u.y_scale, pair_w, dyn.alignment,
+                             spec.coupling_static)
+    else:
+        cp = coupling.couple(x_u, y_u, u_w, u_w, x, y, pair_w, dyn.alignment, spec.coupling_static)
     pairs = coupling.top_k_pairs(x_u, y_u, cp.plan, spec.top_k)
     n_kernels = min(spec.s.lscde.n_kernels, spec.n_max + pairs.x.shape[0])
     data = coupling.lscde_data(shared.k_centres, x, y, pair_w, pairs, spec.lscde_static.n_folds, n_kernels)

@@ -37,6 +37,7 @@ METHOD_LABELS = {
     "Proposed": "Proposed",
     "Proposed (density)": "Proposed (density)",
     "Proposed (per-dim)": "Proposed (per-dim)",
+    "Proposed (OT)": "Proposed (OT)",
     "LinearRegression": "LinearRegression",
     "Random": "Random",
 }
@@ -126,6 +127,8 @@ def validate(s: Settings) -> None:
            "reirl only (MCE IRL needs a tabular model; the pendulum's states are continuous)")
     _check(s.experiment.sweep.n_paired is None, "experiment.sweep.n_paired", s.experiment.sweep.n_paired,
            "null (mc2pendulum has no sweep; set domain.n_paired)")
+    _check(s.experiment.sweep.n_unpaired is None, "experiment.sweep.n_unpaired", s.experiment.sweep.n_unpaired,
+           "null (mc2pendulum has no sweep; set alignment.n_unpaired)")
     _check(s.features.kind == "rbf", "features.kind", s.features.kind,
            "rbf (the pendulum's reward features are the RBF lattice of domain.lattice)")
     # Not a field rule: validate_common's horizon >= 1 comes first, with its own message.

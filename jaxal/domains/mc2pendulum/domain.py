@@ -21,7 +21,7 @@ from jaxal.domains.mc2pendulum.lattices import (
     lattice_rewards,
     trajectory_features,
 )
-from jaxal.domains.mc2pendulum.pairs import paired_samples, pairs_key
+from jaxal.domains.mc2pendulum.pairs import paired_samples, pairs_key, unpaired_samples
 from jaxal.domains.mc2pendulum.trajectories import expert_demos, reirl_samples
 
 CONDITION_LABELS = ("swing-up",)
@@ -53,6 +53,9 @@ def build(s: Settings) -> Domain:
         if d.pairs == "shared":
             key = pairs_key(s, key)
         return paired_samples(p, key, n_max, *explore)
+
+    def unpaired(p, k_x, k_y, m):
+        return unpaired_samples(p, k_x, k_y, m, *explore)
 
     def demos(p, key, c):
         return expert_demos(p, key, c, d.n_demos, d.horizon)
@@ -97,6 +100,7 @@ def build(s: Settings) -> Domain:
         reirl_samples=samples,
         trajectory_features=trajectory_features,
         evaluate=evaluate,
+        unpaired_samples=unpaired,
     )
 
 

@@ -111,8 +111,14 @@ def interpolate_trajectory(features: jax.Array, last: jax.Array, k: int = N_PAIR
     Returns:
       [k, d] features at the k equal times.
     """
+    return interpolate_at(features, last, jnp.linspace(0.0, 1.0, k))
+
+
+def interpolate_at(features: jax.Array, last: jax.Array, tau: jax.Array) -> jax.Array:
+    """A trajectory's features [len(tau), d] at normalised times ``tau`` in [0, 1] (the linear interpolation of
+    ``interpolate_trajectory``, at any times)."""
     n = features.shape[0]
-    pos = jnp.linspace(0.0, 1.0, k) * last.astype(features.dtype)
+    pos = tau.astype(features.dtype) * last.astype(features.dtype)
     i0 = jnp.clip(jnp.floor(pos).astype(jnp.int32), 0, n - 1)
     i1 = jnp.minimum(i0 + 1, jnp.minimum(last, n - 1))
     frac = (pos - i0.astype(features.dtype))[:, None]
@@ -192,3 +198,51 @@ def redraw_pairs(params: MC2PendulumParams, s: Settings, n_trials: int) -> dict:
 
     expert, agent, x, y = jax.vmap(one)(keys)
     return jax.tree.map(np.asarray, {"expert": expert, "agent": agent, "x": x, "y": y})
+
+
+def unpaired_draws(
+    params: MC2PendulumParams,
+    k_x: jax.Array,
+    k_y: jax.Array,
+    m: int,
+    n_candidates: int = N_CANDIDATES,
+    max_steps: int = MAX_STEPS,
+    select: str = "first",
+    policy: str = "pump",
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, Trajectory, Trajectory]:
+    """The draws behind ``unpaired_samples``: (x_u [m, 2], y_u [m, 2], their normalised times tau_x [m], tau_y [m],
+    the expert demonstration and the exploration trajectory they were read from), so that a study can place each
+    expert sample's counterpart by the pairs' own rule (the same normalised time)."""
+    kx_start, kx_tau = jax.random.split(k_x)
+    ky_explore, ky_tau = jax.random.split(k_y)
+    p0 = _uniform(kx_start, (), params.car.start_low, params.car.start_high)
+    expert = expert_rollout(params.car, p0)
+    agent = exploration_trajectory(params, ky_explore, n_candidates, max_steps, select, policy)
+    tau_x = _uniform(kx_tau, (m,), 0.0, 1.0)
+    tau_y = _uniform(ky_tau, (m,), 0.0, 1.0)
+    x_u = interpolate_at(expert.features, expert.last, tau_x)
+    y_u = interpolate_at(agent.features, agent.last, tau_y)
+    return x_u, y_u, tau_x, tau_y, expert, agent
+
+
+def unpaired_samples(
+    params: MC2PendulumParams,
+    k_x: jax.Array,
+    k_y: jax.Array,
+    m: int,
+    n_candidates: int = N_CANDIDATES,
+    max_steps: int = MAX_STEPS,
+    select: str = "first",
+    policy: str = "pump",
+) -> tuple[jax.Array, jax.Array]:
+    """m mountain-car samples x_u [m, 2] and m pendulum samples y_u [m, 2] for the coupling
+    (``Domain.unpaired_samples``; docs/alignment.md "On the other domains").
+
+    Each side as ``paired_samples`` draws its own: one expert demonstration from a standard start (from ``k_x``)
+    and one exploration trajectory from hanging to upright (from ``k_y``), but each read at m normalised times
+    drawn uniformly on [0, 1) with its own key, not at the pairs' common grid. The two trajectories and the two
+    sets of times are independent, so no expert sample knows its counterpart. Raw features, as the mapping's
+    inputs (LSCDE standardises them itself).
+    """
+    x_u, y_u, *_ = unpaired_draws(params, k_x, k_y, m, n_candidates, max_steps, select, policy)
+    return x_u, y_u

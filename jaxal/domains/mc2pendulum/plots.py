@@ -23,6 +23,7 @@ METHOD_COLOURS = {
     "LinearRegression": "tab:red",
     "Proposed (density)": "tab:cyan",
     "Proposed (per-dim)": "tab:purple",
+    "Proposed (OT)": "tab:green",
     "Random": "tab:gray",
 }
 
