@@ -40,8 +40,8 @@ def arms(run: str) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for i, (n, m) in sorted(enumerate(points), key=lambda t: (t[1][0], t[1][1])):
         for method in r["methods"]:
-            if method == "Proposed" and m > 0:
-                continue  # Proposed ignores the unpaired samples: its row is the n_unpaired = 0 one
+            if (method == "Proposed") != (m == 0):
+                continue  # Proposed ignores the unpaired samples, and without them Proposed (OT) is Proposed
             a = pr[f"a n_paired={n} n_unpaired={m}"][method]
             b = pr[f"b n_paired={n} n_unpaired={m}"][method]
             tip = np.hypot(np.asarray(a["end3_x"]) - GOAL_TIP[0], np.asarray(a["end3_y"]) - GOAL_TIP[1])
@@ -54,6 +54,7 @@ def pendulum(runs: list[str]) -> None:
     print("| n_paired | n_unpaired | method | mean steps: mean | median | sd | first MA < 200: mean | median | sd "
           "| n below | greedy success (hanging) | greedy success (16 starts) | couplings not converged | seed |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = {}  # (n_paired, n_unpaired, method) -> row: Proposed's, the same in every run at its n_paired, once
     for run in runs:
         with open(os.path.join(run, "results.json")) as fh:
             r = json.load(fh)
@@ -66,11 +67,14 @@ def pendulum(runs: list[str]) -> None:
             below = first[np.isfinite(first)]
             first_s = (f"{below.mean():.0f} | {np.median(np.where(np.isfinite(first), first, 1000.0)):.0f} | "
                        f"{below.std(ddof=1) if below.size > 1 else 0.0:.0f}") if below.size else " | | "
-            not_conv = f"{int(np.sum(~conv))}/{conv.size}" if method == "Proposed (OT)" else ""
-            print(f"| {n} | {m if method == 'Proposed (OT)' else 0} | {method} | "
-                  f"{stats(np.asarray(t['mean_steps']))} | {first_s} | {below.size}/{first.size} | "
-                  f"{np.mean(t['success_share']):.2f} | {np.mean(t['starts_success_share']):.2f} | {not_conv} | "
-                  f"{st['experiment']['seed']} |")
+            coupled = method == "Proposed (OT)"
+            not_conv = f"{int(np.sum(~conv))}/{conv.size}" if coupled else ""
+            rows[(n, m if coupled else 0, method)] = (
+                f"| {n} | {m if coupled else 0} | {method} | {stats(np.asarray(t['mean_steps']))} | {first_s} | "
+                f"{below.size}/{first.size} | {np.mean(t['success_share']):.2f} | "
+                f"{np.mean(t['starts_success_share']):.2f} | {not_conv} | {st['experiment']['seed']} |")
+    for key in sorted(rows):
+        print(rows[key])
 
 
 def main() -> None:
