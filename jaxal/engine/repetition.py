@@ -152,7 +152,8 @@ def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_
     """Line 3 of a coupled method at one sweep point (docs/alignment.md): the coupling of the first ``n_u``
     unpaired samples of each space with the first ``n_c`` paired ones as anchors, and the LSCDE mapping of the
     paired samples plus the coupling's ``top_k`` weighted pairs per unpaired expert sample; with the coupling's
-    convergence and outer iterations (reported per repetition, never silently used)."""
+    convergence and outer iterations (reported per repetition, never silently used). Where LSCDE standardises
+    (``lscde.standardize``), the coupling sees standardised copies of the samples ("On the other domains")."""
     assert spec.coupling_static is not None and shared.x_u is not None and shared.y_u is not None
     x, y, x_u, y_u = shared.x, shared.y, shared.x_u, shared.y_u
     pair_w = (jnp.arange(spec.n_max) < n_c).astype(x.dtype)
