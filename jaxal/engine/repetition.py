@@ -177,7 +177,7 @@ def fit_coupled(spec: RepetitionSpec, dyn: Hypers, shared: SharedInputs, n_c, n_
 def method_features(spec: RepetitionSpec, dyn: Hypers, maps: pipeline.Mappings, x_demo, f_opt_c, f_rand_c,
                     maps_ot: pipeline.Mappings | None = None):
     """Line 4 for one condition: every method's f_hat [M, K] and LSCDE fallback flag [M] (a coupled method maps
-    through ``maps_ot``, ``fit_coupled``'s)."""
+    through ``maps_ot``, ``coupled_mappings``')."""
     base = pipeline.Baselines(f_opt_c, f_rand_c)
     rows = [pipeline.method_feature_expectation(
         m, maps_ot if method_table.TABLE[m].coupled and maps_ot is not None else maps, spec.feats, x_demo,
