@@ -236,11 +236,18 @@ def _distribution(v: np.ndarray) -> dict:
     return {"min": int(q[0]), "median": float(q[1]), "p90": float(q[2]), "max": int(q[3]), "mean": float(np.mean(v))}
 
 
-def per_repetition(res: batch.BatchResult, labels: list[str], methods) -> dict:
-    """condition -> method -> metric -> [n_reps] values."""
+def per_repetition(res: batch.BatchResult, labels: list[str], methods, applicable: np.ndarray | None = None
+                   ) -> dict:
+    """condition -> method -> metric -> [n_reps] values; null for every metric, counts and flags included, where
+    ``applicable`` [C', M] (``plan.applicable`` with the sweep points as conditions) says a method had nothing
+    to learn from."""
     flat = {k: flatten_sweep(v) for k, v in res.metrics.items()}
+
+    def values(v, ci, mi):
+        return v[ci, mi] if applicable is None or applicable[ci, mi] else [None] * v.shape[2]
+
     return {
-        cond: {meth: {k: v[ci, mi] for k, v in flat.items()} for mi, meth in enumerate(methods)}
+        cond: {meth: {k: values(v, ci, mi) for k, v in flat.items()} for mi, meth in enumerate(methods)}
         for ci, cond in enumerate(labels)
     }
 
@@ -336,7 +343,8 @@ def run(settings: config.Settings, resolved: dict, out_dir: str, t_start: float,
         "batch_shape": list(res.batch_shape),
         "batch_axes": list(BATCH_AXES),
         "batch_coords": batch_coords(domain, settings),
-        "per_repetition": per_repetition(res, labels, methods),
+        "per_repetition": per_repetition(res, labels, methods, flatten_sweep(
+            np.broadcast_to(plan.applicable(settings)[None], res.batch_shape[:3]))),
         "lscde": {k: v for k, v in res.fit.items()},
         "summary": {**summary(res, settings), **(forward.summary if forward is not None else {})},
         "timing": {"build_s": build_s, "batch_compile_s": batch_compile_s, "batch_run_s": batch_run_s,

@@ -172,3 +172,8 @@ def test_alignment__zero_pairs_is_gw_alone_and_plain_mappings_are_left_out():
     assert ("Proposed", labels[0]) not in cells and ("Proposed", labels[2]) not in cells
     assert ("Proposed (OT)", labels[2]) in cells and ("Proposed (OT)", labels[0]) not in cells
     assert all(np.isfinite(r["mean"]) for r in rows)
+    # results.json's per_repetition: null for every metric of those cells, counts included.
+    ok = runner.flatten_sweep(np.broadcast_to(plan.applicable(s)[None], res.batch_shape[:3]))
+    per_rep = runner.per_repetition(res, labels, methods, ok)
+    assert per_rep[labels[0]]["Proposed"]["reirl_iters"] == [None]
+    assert per_rep[labels[2]]["Proposed (OT)"]["reirl_iters"].tolist() == raw.metrics["reirl_iters"][0, 1, 2].tolist()

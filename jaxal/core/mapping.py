@@ -138,17 +138,18 @@ def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, stand
             jnp.zeros(y.shape[-1], y.dtype),
             jnp.ones(y.shape[-1], y.dtype),
         )
-    wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
-
-    def moments(z):
-        mean = sample_weight @ z / wsum
-        var = sample_weight @ (z - mean) ** 2 / wsum
-        # A constant dimension keeps unit scale rather than dividing by zero.
-        return mean, jnp.where(var > 0, jnp.sqrt(jnp.where(var > 0, var, 1.0)), 1.0)
-
-    xm, xs = moments(x)
-    ym, ys = moments(y)
+    xm, xs = weighted_moments(x, sample_weight)
+    ym, ys = weighted_moments(y, sample_weight)
     return Standardizer(xm, xs, ym, ys)
+
+
+def weighted_moments(z: jax.Array, sample_weight: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Each dimension's weighted mean and sd over the samples z [n, d] (``fit_standardizer``'s units)."""
+    wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
+    mean = sample_weight @ z / wsum
+    var = sample_weight @ (z - mean) ** 2 / wsum
+    # A constant dimension keeps unit scale rather than dividing by zero.
+    return mean, jnp.where(var > 0, jnp.sqrt(jnp.where(var > 0, var, 1.0)), 1.0)
 
 
 def _standardised(units: Standardizer, data: lscde.LSCDEData) -> lscde.LSCDEData:

@@ -156,11 +156,9 @@ def couple_samples(x, y, pair_weight, x_u, y_u, a, b, coupling_hyper: coupling.C
     if not standardize:
         return coupling.couple(x_u, y_u, a, b, x, y, pair_weight, coupling_hyper, coupling_static)
     # Each space over its own unpaired samples and weights (their numbers may differ).
-    ux = mapping.fit_standardizer(x_u, x_u, a, True)
-    uy = mapping.fit_standardizer(y_u, y_u, b, True)
-    return coupling.couple((x_u - ux.x_mean) / ux.x_scale, (y_u - uy.x_mean) / uy.x_scale, a, b,
-                           (x - ux.x_mean) / ux.x_scale, (y - uy.x_mean) / uy.x_scale, pair_weight, coupling_hyper,
-                           coupling_static)
+    (xm, xs), (ym, ys) = mapping.weighted_moments(x_u, a), mapping.weighted_moments(y_u, b)
+    return coupling.couple((x_u - xm) / xs, (y_u - ym) / ys, a, b, (x - xm) / xs, (y - ym) / ys, pair_weight,
+                           coupling_hyper, coupling_static)
 
 
 def fit_on_coupling(key, x, y, pair_weight, x_u, y_u, plan, hyper: lscde.LSCDEHyper, static: lscde.LSCDEStatic,

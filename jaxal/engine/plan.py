@@ -62,7 +62,7 @@ def applicable(s: Settings) -> np.ndarray:
     for m in row_methods(s):
         row = method_table.TABLE[m]
         rows.append([row.mapping is None or n >= 2 or (row.coupled and u > 0) for n, u in sweep_points(s)])
-    return np.asarray(rows, bool).reshape(len(rows), len(sweep_points(s)))
+    return np.asarray(rows, bool)
 
 
 def unpaired_swept(s: Settings) -> bool:
