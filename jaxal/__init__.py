@@ -19,7 +19,6 @@ from jaxal.version import __version__
 # same names on first use.
 if TYPE_CHECKING:
     from jaxal.api import DEFAULT_LAMBDA_GRID as DEFAULT_LAMBDA_GRID
-    from jaxal.api import DEFAULT_SCALE_GRID as DEFAULT_SCALE_GRID
     from jaxal.api import DEFAULT_SIGMA_GRID as DEFAULT_SIGMA_GRID
     from jaxal.api import AlignmentConfig as AlignmentConfig
     from jaxal.api import ApprenticeshipResult as ApprenticeshipResult
@@ -57,7 +56,6 @@ if TYPE_CHECKING:
 
 _API = (  # the same names as the TYPE_CHECKING import above (tests/test_packaging.py holds them equal)
     "DEFAULT_LAMBDA_GRID",
-    "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
     "AlignmentConfig",
     "ApprenticeshipResult",

@@ -67,7 +67,6 @@ from jaxal.errors import ConfigError
 
 __all__ = [
     "DEFAULT_LAMBDA_GRID",
-    "DEFAULT_SCALE_GRID",
     "DEFAULT_SIGMA_GRID",
     "AlignmentConfig",
     "ApprenticeshipResult",
@@ -102,7 +101,6 @@ __all__ = [
 # The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in: the engine's defaults.
 DEFAULT_SIGMA_GRID = _defaults.SIGMA_GRID
 DEFAULT_LAMBDA_GRID = _defaults.LAMBDA_GRID
-DEFAULT_SCALE_GRID = _defaults.SCALE_GRID  # per-dimension multiples of the shared sigma
 
 # The engine's own types (the API adds no parallel ones).
 Features = _features.Features  # reward features psi: kind (static), centres, width; .psi, .n_features
@@ -269,11 +267,12 @@ def fit_mapping(
       y_pairs: [n, dy] the corresponding agent features (y^c_i).
       key: PRNG key (kernel centres; fold assignment when ``shuffle_folds``).
       config: the fit's settings, the command line's ``lscde.*`` (``LSCDEConfig``: n_kernels, n_folds (at most
-        n), sigma_grid, lambda_grid, standardize, score, cv_mask_heldout_centres, bandwidth, scale_grid,
-        per_dim_passes; docs/reference.md). ``bandwidth="per_dim"``: a width per expert and agent dimension,
-        sigma_d = s_d sigma*, chosen by coordinate-wise passes of the same cross-validation over ``scale_grid``
-        from the shared optimum (``jaxal.core.lscde.refine_per_dim``); ``model.sigma`` is then [dx + dy] (expert
-        dimensions first) and ``per_dim`` records the scales and which dimensions are off.
+        n), sigma_grid, lambda_grid, standardize, score, cv_mask_heldout_centres, bandwidth, per_dim_passes,
+        per_dim_step, per_dim_tol, per_dim_scale_range; docs/reference.md). ``bandwidth="per_dim"``: a width per
+        expert and agent dimension, sigma_d = s_d sigma*, and lambda chosen by a compass search on the same
+        cross-validation score from the shared optimum (``jaxal.core.lscde.refine_per_dim``); ``model.sigma`` is
+        then [dx + dy] (expert dimensions first) and ``per_dim`` records the scales and which dimensions are off
+        (a width of at least 100 sd of the samples on its dimension).
       sample_weight: [n] optional 1/0 weights (0 = padding, never used), e.g. to share one shape across sets.
       shuffle_folds: static; random balanced folds (True), or folds by index i mod n_folds (the experiment
         engine's choice for i.i.d. samples). Use True when the samples are ordered (e.g. along trajectories).

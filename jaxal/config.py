@@ -164,7 +164,7 @@ class Hypers(NamedTuple):
     """The run's traced values, per stage (docs/design.md 2): each stage config's ``Hyper`` (``jaxal.rules.split``).
     MCE's ``epsilon`` is REIRL's (``reirl.epsilon``): the batch sets it from ``reirl``."""
 
-    lscde: LSCDEHyper  # sigma_grid [n_sigma], lambda_grid [n_lambda], scale_grid [n_scale]
+    lscde: LSCDEHyper  # sigma_grid [n_sigma], lambda_grid [n_lambda]
     reirl: REIRLHyper  # epsilon [], step_size [], gamma [] (the run's discount)
     irl: MCEHyper  # learning_rate [] (irl.mce_learning_rate)
     alignment: CouplingHyper  # epsilon [], fused_penalty [] (read only where a method couples)

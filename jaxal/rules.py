@@ -88,7 +88,9 @@ def declared(cls, prefix: str) -> dict[str, tuple[Rule, ...]]:
 
 
 def check_fields(obj: Any, prefix: str) -> None:
-    """Raise ``ConfigError`` for the first declared rule a field of dataclass instance ``obj`` breaks."""
+    """Raise ``ConfigError`` for the first declared rule a field of dataclass instance ``obj`` breaks, then for the
+    first of its class's ``cross_field_rules`` (rules relating fields of the one section: each a function of
+    ``obj`` giving None or (field name, value, allowed))."""
     from jaxal.errors import ConfigError
 
     for f in dataclasses.fields(obj):
@@ -99,6 +101,11 @@ def check_fields(obj: Any, prefix: str) -> None:
             problem = rule.error(value)
             if problem is not None:
                 raise ConfigError(key, problem[0], problem[1])
+    for cross in getattr(type(obj), "cross_field_rules", ()):
+        broken = cross(obj)
+        if broken is not None:
+            name, value, allowed = broken
+            raise ConfigError(f"{prefix}.{name}", value, allowed)
 
 
 def describe(hint) -> str:

@@ -288,26 +288,54 @@ def cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds: int) 
     return scores / n_folds
 
 
-def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_score, lambda_grid, scale_grid,
-                   n_folds: int, n_passes: int) -> dict:
-    """Coordinate-wise search of per-dimension scales s_d (widths s_d sigma0), from all s_d = 1 and the shared
-    optimum's lambda and score: each pass visits every dimension and tries every (scale, lambda); the first
-    minimum (scale-major) replaces the current point only if strictly lower. Returns dict(scales, lam, score,
-    alpha) with alpha refitted on all samples."""
+def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_score, lambda_grid, n_folds: int,
+                   n_passes: int, step: float, tol: float, scale_range, width_range=(1e-6, 1e6)) -> dict:
+    """Compass search of theta = (log s_1 .. log s_D, log lambda) (widths s_d sigma0), from s = 1 and the shared
+    optimum's lambda and score, written as a plain loop: the passes visit the D + 1 coordinates in turn; at
+    coordinate c the points theta + h_c e_c and theta - h_c e_c (in that order, clipped to the bounds) are scored,
+    the first minimum replaces theta only if strictly lower than the best so far and not clipped to theta itself,
+    and h_c then doubles, else halves; a coordinate with h_c < tol decades is not tried, and the loop ends once
+    no coordinate is left. Then the whole lambda grid at the chosen widths. Returns dict(scales, lam, score,
+    alpha, steps) with alpha refitted on all samples."""
     x, y = _as_2d(x), _as_2d(y)
     n_dims = x.shape[1] + y.shape[1]
-    scales = np.ones(n_dims)
-    li, best = int(lambda_index0), float(start_score)
-    for _ in range(n_passes):
-        for d in range(n_dims):
-            table = np.zeros((len(scale_grid), len(lambda_grid)))
-            for i, s in enumerate(scale_grid):
-                trial = scales.copy()
-                trial[d] = s
-                table[i] = cv_scores_pd(x, y, fold_ids, centre_idx, sigma0 * trial, lambda_grid, n_folds)
-            i, j = np.unravel_index(np.argmin(table), table.shape)
-            if table[i, j] < best:
-                scales[d], li, best = scale_grid[i], j, table[i, j]
+    n_coords = n_dims + 1
+    ln10 = np.log(10.0)
+    lo = np.r_[np.full(n_dims, np.log(scale_range[0])), np.log(np.min(lambda_grid))]
+    hi = np.r_[np.full(n_dims, np.log(scale_range[1])), np.log(np.max(lambda_grid))]
+    lam0 = float(lambda_grid[lambda_index0])
+    theta = np.r_[np.zeros(n_dims), np.log(lam0)]
+    h = np.full(n_coords, step * ln10)
+    best = float(start_score)
+
+    def widths_of(t):
+        return np.clip(sigma0 * np.exp(t[:n_dims]), *width_range)
+
+    steps = 0
+    for i in range(n_passes * n_coords):
+        if np.all(h < tol * ln10):
+            break
+        steps += 1
+        c = i % n_coords
+        if h[c] < tol * ln10:
+            h[c] *= 0.5
+            continue
+        moved = False
+        for sign in (1.0, -1.0):
+            t = theta.copy()
+            t[c] = np.clip(t[c] + sign * h[c], lo[c], hi[c])
+            score = cv_scores_pd(x, y, fold_ids, centre_idx, widths_of(t), [np.exp(t[n_dims])], n_folds)[0]
+            if t[c] != theta[c] and score < best and (not moved or score < cand_score):
+                cand, cand_score, moved = t, score, True
+        if moved:
+            theta, best = cand, cand_score
+        h[c] *= 2.0 if moved else 0.5
+    widths = widths_of(theta)
+    grid = cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds)
+    j = int(np.argmin(grid))
+    lam = float(np.exp(theta[n_dims])) if best < start_score else lam0
+    if grid[j] < best:
+        lam, best = float(lambda_grid[j]), float(grid[j])
     u, v = x[np.asarray(centre_idx)], y[np.asarray(centre_idx)]
-    alpha = fit_pd(x, y, u, v, sigma0 * scales, lambda_grid[li])
-    return dict(scales=scales, lam=float(lambda_grid[li]), score=best, alpha=alpha)
+    alpha = fit_pd(x, y, u, v, widths, lam)
+    return dict(scales=np.exp(theta[:n_dims]), lam=lam, score=best, alpha=alpha, steps=steps)

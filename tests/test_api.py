@@ -157,7 +157,7 @@ def _irrelevant_dim_problem(seed, n=100, side=7, zspan=3.0):
 
 
 def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
-    """With an uninformative z, the per-dimension widths down-weight z (at least tenfold, off in some draws) and the
+    """With an uninformative z, the per-dimension widths down-weight z (at least fivefold the shared width) and the
     demonstrations' feature expectation puts more of its mass on the goal, recovering it more often than eq. 5."""
     mdp = jaxal.grid_mdp((7, 7))
     feats = jaxal.onehot_features(mdp.state_features)
@@ -173,18 +173,41 @@ def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
             if bw == "per_dim":
                 z_scale.append(float(m.per_dim.scales[2]))
                 assert m.sigma.shape == (5,) and bool(m.per_dim.score <= m.per_dim.shared_score)
-                assert bool(m.per_dim.off[2]) == (z_scale[-1] == max(jaxal.DEFAULT_SCALE_GRID))
-    assert min(z_scale) >= 10.0 and max(z_scale) == max(jaxal.DEFAULT_SCALE_GRID), z_scale
+                # off: a width of at least OFF_SPREADS sd of the samples on that dimension (not standardised here)
+                spread = np.concatenate([x.std(0), y.std(0)])
+                np.testing.assert_array_equal(m.per_dim.off, np.asarray(m.sigma) >= lscde.OFF_SPREADS * spread)
+    assert min(z_scale) >= 5.0, z_scale
     assert hits["per_dim"] > hits["shared"], hits
     assert mass["per_dim"] > mass["shared"] + 0.2, mass
+
+
+def _pure_noise_problem(seed, n=100):
+    """x = (x1, z): y = sin(2 x1) + noise depends on x1 alone, z is standard normal noise."""
+    rng = np.random.default_rng(seed)
+    x1, z = rng.uniform(-2.0, 2.0, n), rng.normal(0.0, 1.0, n)
+    y = np.sin(2.0 * x1) + 0.1 * rng.normal(size=n)
+    return np.stack([x1, z], 1).astype(np.float32), y[:, None].astype(np.float32)
+
+
+def test_fit_mapping__per_dim_widens_an_axis_of_pure_noise_beyond_the_informative_one():
+    """On an expert axis of pure noise the search keeps a width, relative to the axis's spread, at least five times
+    the informative axis's, in every draw; its CV score never exceeds the shared optimum's."""
+    for seed in range(6):
+        x, y = _pure_noise_problem(seed)
+        m = jaxal.fit_mapping(x, y, key=jax.random.key(seed), config=jaxal.LSCDEConfig(bandwidth="per_dim"))
+        relative = np.asarray(m.sigma[:2]) / x.std(0)
+        assert relative[1] >= 5.0 * relative[0], (seed, relative)
+        assert bool(m.per_dim.score <= m.per_dim.shared_score)
 
 
 def test_fit_mapping__bad_bandwidth_settings_read_the_command_lines_error():
     x, y = _pairs(jax.random.key(0))
     for kwargs, name in [({"bandwidth": "perdim"}, "lscde.bandwidth="),
-                         ({"bandwidth": "per_dim", "scale_grid": ()}, "lscde.scale_grid="),
-                         ({"bandwidth": "per_dim", "scale_grid": (1.0, 0.0)}, "lscde.scale_grid="),
-                         ({"bandwidth": "per_dim", "scale_grid": (1e7,)}, "lscde.scale_grid="),
+                         ({"bandwidth": "per_dim", "per_dim_scale_range": (1.0,)}, "lscde.per_dim_scale_range="),
+                         ({"bandwidth": "per_dim", "per_dim_scale_range": (1.0, 0.0)}, "lscde.per_dim_scale_range="),
+                         ({"bandwidth": "per_dim", "per_dim_scale_range": (0.1, 1e7)}, "lscde.per_dim_scale_range="),
+                         ({"bandwidth": "per_dim", "per_dim_step": 0.0}, "lscde.per_dim_step="),
+                         ({"bandwidth": "per_dim", "per_dim_tol": 1.0}, "lscde.per_dim_tol="),
                          ({"bandwidth": "per_dim", "per_dim_passes": 0}, "lscde.per_dim_passes=")]:
         cfg = jaxal.LSCDEConfig(**kwargs)
         with pytest.raises(ConfigError, match=name) as api_error:

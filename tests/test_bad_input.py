@@ -37,7 +37,8 @@ CLI_CASES = [
     (["lscde.lambda_grid=[0.1,1e13]"], ["lscde.lambda_grid=10000000000000.0", "[1e-12, 1e+12]"]),
     (["lscde.score=kl"], ["lscde.score='kl'", "['nll', 'squared']"]),
     (["lscde.bandwidth=wide"], ["lscde.bandwidth='wide'", "['shared', 'per_dim']"]),
-    (["lscde.scale_grid=[0.5,0]"], ["lscde.scale_grid=0.0", "scales in [1e-06, 1e+06]"]),
+    (["lscde.per_dim_scale_range=[0.5,0]"], ["lscde.per_dim_scale_range=[0.5, 0.0]", "1e-06 <= low <= 1 <= high"]),
+    (["lscde.per_dim_tol=1"], ["lscde.per_dim_tol=1.0", "(0, lscde.per_dim_step = 0.5]"]),
     (["lscde.n_folds=1"], ["lscde.n_folds=1", ">= 2"]),
     (["reirl.epsilon=-0.1"], ["reirl.epsilon=-0.1", "[0, 1e+30]"]),
     (["reirl.step_size=0"], ["reirl.step_size=0.0", "(0, 1e+30]"]),
@@ -168,12 +169,20 @@ LOAD_CASES = [
     (G, {"lscde.sigma_grid": ["wide"]}, "lscde.sigma_grid[0]"),
     (G, {"lscde.sigma_grid": 0.5}, "lscde.sigma_grid"),
     (G, {"lscde.bandwidth": "per-dim"}, "lscde.bandwidth"),
-    (G, {"lscde.scale_grid": []}, "lscde.scale_grid"),
-    (G, {"lscde.scale_grid": [-1.0]}, "lscde.scale_grid"),
-    (G, {"lscde.scale_grid": [2e6]}, "lscde.scale_grid"),
-    (G, {"lscde.scale_grid": [1e-7]}, "lscde.scale_grid"),
-    (G, {"lscde.scale_grid": ["inf"]}, "lscde.scale_grid"),
     (G, {"lscde.per_dim_passes": 0}, "lscde.per_dim_passes"),
+    (G, {"lscde.per_dim_step": 0.0}, "lscde.per_dim_step"),
+    (G, {"lscde.per_dim_step": 7.0}, "lscde.per_dim_step"),
+    (G, {"lscde.per_dim_step": "nan"}, "lscde.per_dim_step"),
+    (G, {"lscde.per_dim_tol": -0.1}, "lscde.per_dim_tol"),
+    (G, {"lscde.per_dim_tol": 0.6}, "lscde.per_dim_tol"),  # above the first step
+    (G, {"lscde.per_dim_scale_range": []}, "lscde.per_dim_scale_range"),
+    (G, {"lscde.per_dim_scale_range": [0.1]}, "lscde.per_dim_scale_range"),
+    (G, {"lscde.per_dim_scale_range": [0.1, 10.0, 100.0]}, "lscde.per_dim_scale_range"),
+    (G, {"lscde.per_dim_scale_range": [-1.0, 10.0]}, "lscde.per_dim_scale_range"),
+    (G, {"lscde.per_dim_scale_range": [2.0, 10.0]}, "lscde.per_dim_scale_range"),  # excludes the shared optimum
+    (G, {"lscde.per_dim_scale_range": [0.1, 2e6]}, "lscde.per_dim_scale_range"),
+    (G, {"lscde.per_dim_scale_range": [0.1, "inf"]}, "lscde.per_dim_scale_range"),
+    (G, {"lscde.per_dim_scale_range": 5.0}, "lscde.per_dim_scale_range"),
     (G, {"lscde.lambda_grid": []}, "lscde.lambda_grid"),
     (G, {"lscde.lambda_grid": [1e-13]}, "lscde.lambda_grid"),
     (G, {"lscde.lambda_grid": ["inf"]}, "lscde.lambda_grid"),
@@ -275,9 +284,10 @@ def test_bad_input__load_rejects_and_names_the_key(domain, overrides, key):
 @pytest.mark.parametrize(
     "domain, overrides",
     [
-        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.scale_grid": [1.0], "lscde.lambda_grid": [1e-12, 1e12],
+        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.per_dim_scale_range": [1.0, 1.0], "lscde.lambda_grid": [1e-12, 1e12],
              "features.rbf_width": 1e-6}),
-        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.scale_grid": [1e-6, 1e6]}),  # widths clipped to the range
+        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.per_dim_scale_range": [1e-6, 1e6]}),  # widths clipped to the range
+        (G, {"lscde.per_dim_passes": 1, "lscde.per_dim_step": 6.0, "lscde.per_dim_tol": 6.0}),
         (G, {"experiment.seed": 2**32 - 1, "reirl.gamma": 0.0, "reirl.epsilon": 0.0, "reirl.max_backtracks": 0}),
         (G, {"lscde.n_folds": 20, "domain.n_paired": 20}),
         (G, {"reirl.tol": 1.0, "reirl.direction_tol": 1e-30, "vi.tol": 1e-30, "reirl.window": 1}),

@@ -144,7 +144,7 @@ def test_cli__cfg_job_resolve_prints_the_resolved_grids():
     assert proc.returncode == 0, proc.stderr[-3000:]
     cfg = yaml.safe_load(proc.stdout)
     assert cfg["lscde"]["sigma_grid"] == pytest.approx(config.logspace(-1.5, 1.5, 9))
-    assert cfg["lscde"]["scale_grid"] == pytest.approx(config.logspace(-1, 2, 7))
+    assert cfg["lscde"]["per_dim_scale_range"] == pytest.approx(list(config.LSCDEConfig().per_dim_scale_range))
     assert cfg["lscde"]["n_kernels"] == 7 and cfg["domain"]["name"] == "grid3d2d"
 
 

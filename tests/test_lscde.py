@@ -526,42 +526,60 @@ def test_lscde__per_dim_with_equal_widths_equals_shared(x64):
     xq = np.random.default_rng(3).uniform(0.0, 3.0, (N, DX))
     np.testing.assert_allclose(_log_density(per, xq, y), _log_density(shared, xq, y), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(_weights(per, xq)[0], _weights(shared, xq)[0], rtol=1e-10, atol=1e-14)
-    # The search with the single scale 1 keeps the shared optimum: same widths, lambda and alpha.
+    # A search whose bounds allow no move keeps the shared optimum: same widths, lambda and alpha.
     folds = np.arange(N) % 5
     sg = np.logspace(-0.5, 1.5, 7)
-    m0, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
+    m0, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID[3:4]),
                  lscde.LSCDEStatic(5))
     m1, pd = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv,
-                     lscde.LSCDEHyper(sg, LAMBDA_GRID, np.array([1.0])),
-                     lscde.LSCDEStatic(n_folds=5))
+                     lscde.LSCDEHyper(sg, LAMBDA_GRID[3:4]),
+                     lscde.LSCDEStatic(n_folds=5, per_dim_scale_range=(1.0, 1.0)))
     np.testing.assert_array_equal(m1.sigma, np.full(DX + DY, float(m0.sigma)))
-    assert float(m1.lam) == float(m0.lam) and float(pd.score) == float(pd.shared_score)
-    assert not np.any(pd.off)  # a grid that never widens switches no dimension off
+    assert float(m1.lam) == float(m0.lam) == LAMBDA_GRID[3] and float(pd.score) <= float(pd.shared_score)
+    assert not np.any(pd.off)
     np.testing.assert_allclose(m1.alpha, m0.alpha, rtol=1e-10, atol=1e-14)
 
 
 def test_lscde__per_dim_search_matches_reference(x64):
-    """The jitted coordinate search equals the float64 NumPy loop: scales, lambda, score and alpha."""
+    """The jitted compass search equals the float64 NumPy loop: scales, lambda, score, alpha and its steps."""
     x, y, ci = _data(seed=20, noise=0.2)
     x = np.concatenate([x[:, :2], 3.0 * np.random.default_rng(0).uniform(0, 3, (N, 1))], axis=1)  # x_3 irrelevant
     folds = np.arange(N) % 5
     sg = np.logspace(-0.5, 1.5, 7)
-    scale_grid = np.logspace(-1, 2, 7)
     _, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                 lscde.LSCDEStatic(5))
+    static = lscde.LSCDEStatic(n_folds=5, per_dim_passes=3)
     model, pd = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv,
-                        lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
-                        lscde.LSCDEStatic(n_folds=5, per_dim_passes=2))
+                        lscde.LSCDEHyper(sg, LAMBDA_GRID), static)
     ref = lscde_ref.refine_per_dim(x, y, folds, ci, float(sg[int(cv.sigma_index)]), int(cv.lambda_index),
-                                   float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, scale_grid, 5, 2)
-    # The search moved: lambda away from the shared optimum's, and the irrelevant x_3 switched off.
-    assert ref["lam"] != float(LAMBDA_GRID[int(cv.lambda_index)]) and ref["scales"][2] == scale_grid.max()
-    np.testing.assert_array_equal(pd.scales, ref["scales"])
-    assert float(model.lam) == ref["lam"]
+                                   float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, 5, 3,
+                                   static.per_dim_step, static.per_dim_tol, static.per_dim_scale_range)
+    # The search moved: some width and lambda away from the shared optimum's.
+    assert ref["lam"] != float(LAMBDA_GRID[int(cv.lambda_index)]) and np.any(ref["scales"] != 1.0)
+    np.testing.assert_allclose(pd.scales, ref["scales"], rtol=1e-12)
+    np.testing.assert_allclose(float(model.lam), ref["lam"], rtol=1e-12)
+    assert int(pd.steps) == ref["steps"]
     np.testing.assert_allclose(pd.score, ref["score"], rtol=1e-9)
-    np.testing.assert_allclose(model.alpha, ref["alpha"], rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(pd.off, ref["scales"] >= scale_grid.max())
+    np.testing.assert_allclose(model.alpha, ref["alpha"], rtol=1e-8, atol=1e-12)
+    spread = np.r_[x.std(axis=0), y.std(axis=0)]
+    np.testing.assert_array_equal(pd.off, np.asarray(model.sigma) >= 100.0 * spread)
     assert float(pd.score) < float(pd.shared_score)
+    # The irrelevant axis ends the widest relative to its spread.
+    assert np.argmax(np.asarray(model.sigma)[:DX] / spread[:DX]) == 2
+
+
+@pytest.mark.parametrize("score,mask,fold_size", [("nll", False, 8), ("nll", True, None), ("squared", False, 8),
+                                                  ("squared", True, None)])
+def test_lscde__width_scores_equal_fold_scores(x64, score, mask, fold_size):
+    """The search's scorer (kernels built once per width vector) gives the grid's held-out scores (built per
+    fold) at per-dimension widths, for both scores, with and without held-out centres masked or fold sizes."""
+    x, y, ci = _data(seed=21, noise=0.1)
+    d = lscde._CVData(jnp.asarray(x), jnp.asarray(y), jnp.ones(N), jnp.arange(N) % 5, jnp.asarray(ci), jnp.ones(B),
+                      lscde.LSCDEStatic(5, fold_size=fold_size, score=score, mask_heldout_centres=mask))
+    widths = np.array([0.4, 1.3, 0.2, 2.5, 0.7])[: DX + DY]
+    fast = lscde.width_scores(d, widths, LAMBDA_GRID)
+    grid = lscde._grid_scores(d, widths[None], LAMBDA_GRID)[0]
+    np.testing.assert_allclose(fast, grid, rtol=1e-10, atol=1e-12)
 
 
 def test_lscde__per_dim_float32_jit_matches_eager():
@@ -576,6 +594,9 @@ def test_lscde__per_dim_float32_jit_matches_eager():
     jitted = jax.jit(lambda c: lscde._grid_scores(d, c, lg))(cand)
     eager = lscde._grid_scores(d, jnp.asarray(cand), lg)
     np.testing.assert_allclose(jitted, eager, rtol=1e-5)
+    # The search's own scorer, vmapped over candidates as its steps are.
+    fast = jax.jit(jax.vmap(lambda c: lscde.width_scores(d, c, lg)))(cand)
+    np.testing.assert_allclose(fast, eager, rtol=1e-5)
 
 
 def test_lscde__padded_per_dim_search_equals_unpadded(x64):
@@ -584,16 +605,16 @@ def test_lscde__padded_per_dim_search_equals_unpadded(x64):
     folds = np.arange(N) % 5
     folds_p = np.random.default_rng(7).integers(0, 5, xp.shape[0])
     folds_p[real] = folds
-    sg, scale_grid = np.logspace(-0.5, 1.5, 7), np.logspace(-1, 2, 7)
+    sg = np.logspace(-0.5, 1.5, 7)
     _, cv0 = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                  lscde.LSCDEStatic(5))
     _, cv1 = _cv(lscde.LSCDEData(xp, yp, weight, folds_p, cip, kmask), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                  lscde.LSCDEStatic(5))
     m0, pd0 = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv0,
-                      lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
+                      lscde.LSCDEHyper(sg, LAMBDA_GRID),
                       lscde.LSCDEStatic(n_folds=5))
     m1, pd1 = _refine(lscde.LSCDEData(xp, yp, weight, folds_p, cip, kmask), cv1,
-                      lscde.LSCDEHyper(sg, LAMBDA_GRID, scale_grid),
+                      lscde.LSCDEHyper(sg, LAMBDA_GRID),
                       lscde.LSCDEStatic(n_folds=5))
     np.testing.assert_array_equal(pd1.scales, pd0.scales)
     assert float(m1.lam) == float(m0.lam)

@@ -263,7 +263,7 @@ def test_mapping__per_dim_mapping_in_both_modes(x64):
     x, y, ci = _data(seed=7)
     fit = jax.jit(pipeline.fit_prepared, static_argnames=("static", "per_dim"))
     lm = fit(lscde.LSCDEData(x, y, np.ones(N), np.arange(N) % 5, ci, np.ones(B)),
-             lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID, np.logspace(-1, 2, 7)),
+             lscde.LSCDEHyper(SIGMA_GRID, LAMBDA_GRID),
              static=lscde.LSCDEStatic(n_folds=5, standardize=True), per_dim=True).per_dim
     widths = np.asarray(lm.model.sigma)
     assert widths.shape == (DX + DY,) and lm.per_dim is not None

@@ -23,7 +23,7 @@ def fitted():
     x = np.concatenate([y, rng.integers(1, 5, (N, DX - DY))], 1).astype(np.float32)
     w = jnp.ones(N)
     ci, km = lscde.choose_centres(jax.random.key(1), w, B)
-    hyper = lscde.LSCDEHyper(jnp.asarray([0.5, 1.0, 2.0]), jnp.asarray([0.01, 0.1]), jnp.asarray([0.5, 1.0, 10.0]))
+    hyper = lscde.LSCDEHyper(jnp.asarray([0.5, 1.0, 2.0]), jnp.asarray([0.01, 0.1]))
     static = lscde.LSCDEStatic(n_folds=3, fold_size=N // 3, n_kernels=B)
     # the stage's own entry: centres from the key, folds by index, fold_size set by the stage
     fit = jax.jit(pipeline.fit_mappings, static_argnames=("static", "per_dim"))
@@ -90,7 +90,8 @@ def test_pipeline__estimate_reward_is_reirl_with_grouped_settings():
 def test_defaults__one_set_shared_by_config_api_and_core():
     assert jaxal.DEFAULT_SIGMA_GRID == config.LSCDEConfig().sigma_grid == defaults.SIGMA_GRID
     assert jaxal.DEFAULT_LAMBDA_GRID == config.LSCDEConfig().lambda_grid == defaults.LAMBDA_GRID
-    assert jaxal.DEFAULT_SCALE_GRID == config.LSCDEConfig().scale_grid == defaults.SCALE_GRID
+    assert config.LSCDEConfig().per_dim_scale_range == defaults.PER_DIM_SCALE_RANGE
+    assert lscde.OFF_SPREADS == defaults.OFF_SPREADS
     assert config.METHODS is pipeline.METHODS is defaults.METHODS
     assert config.ExperimentSettings().methods == defaults.DEFAULT_METHODS
     assert config.EXPECTATIONS is mapping.EXPECTATIONS and config.FEATURE_KINDS is features.KINDS

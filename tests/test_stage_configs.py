@@ -80,7 +80,8 @@ def test_stage_configs__split_gives_the_kernels_static_and_float32_hyper():
     assert static.fold_size == 7 and static.mask_heldout_centres == s.lscde.cv_mask_heldout_centres
     assert static.n_folds == s.lscde.n_folds and static.bandwidth == s.lscde.bandwidth
     np.testing.assert_array_equal(hyper.sigma_grid, np.asarray(s.lscde.sigma_grid, np.float32))
-    assert hyper.sigma_grid.dtype == np.float32 and hyper.scale_grid.shape == (len(s.lscde.scale_grid),)
+    assert hyper.sigma_grid.dtype == np.float32 and static.per_dim_step == s.lscde.per_dim_step
+    assert static.per_dim_scale_range == s.lscde.per_dim_scale_range and not hasattr(hyper, "scale_grid")
     static, hyper = rules.split(s.reirl)
     assert (static.n_iters, static.tol, static.batch_layout) == (s.reirl.n_iters, s.reirl.tol, "auto")
     assert hyper.gamma.dtype == np.float32 and float(hyper.gamma) == np.float32(s.reirl.gamma)

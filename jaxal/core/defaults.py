@@ -14,9 +14,14 @@ from jaxal.core import methods
 # The paper's cross-validation grids (docs/design.md 3.1), in the units the fit works in.
 SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
 LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
-# Per-dimension multiples of the shared optimum's sigma: half-decade steps from a tenth (sharper) to a hundred
-# (the top: "off", a factor above 0.99 over 14 shared widths).
-SCALE_GRID = tuple(float(v) for v in np.logspace(-1, 2, 7))
+# The per-dimension width search (``lscde.refine_per_dim``): passes over the coordinates, its first step and its
+# tolerance in decades of the width (half a decade: the old scale grid's spacing), and the scales' bounds (multiples
+# of the shared optimum's sigma).
+PER_DIM_PASSES = 4
+PER_DIM_STEP = 0.5
+PER_DIM_TOL = 0.05
+PER_DIM_SCALE_RANGE = (1e-2, 1e4)
+OFF_SPREADS = 100.0  # a width of at least this many sd of the samples on its dimension switches the dimension off
 
 # The methods of the paper's tables (sec. IV-C), in their row order (``jaxal.core.methods``).
 METHODS = methods.NAMES
@@ -29,7 +34,7 @@ SOLVERS = ("reirl", "mce")  # reward estimators (Algorithm 1, line 5): REIRL (se
 SOLVER_SUFFIX = {"reirl": "", "mce": " [MCE]"}  # what a solver's rows add to the method names in the tables
 MCE_OPTIMIZERS = ("fista", "sgd", "adam")
 MCE_PENALTIES = ("l1", "l2", "none")
-SCALE_RANGE = (1e-6, 1e6)  # per-dimension multiples of sigma; the widths stay in the sigma range (clipped)
+SCALE_RANGE = (1e-6, 1e6)  # bounds of per_dim_scale_range; the widths stay in the sigma range (clipped)
 # Ranges of the user-set reals that become float32 arrays (docs/reference.md, "Bad input"): beyond them the
 # kernels are already all 0 or all 1 (sigma), the ridge is below or above float32 resolution (lambda), or the value
 # itself is not representable in float32.

@@ -11,8 +11,8 @@ Beyond eq. 5, ``sigma`` may also be a vector [dx + dy] of per-dimension widths (
 
     phi_l(x, y) = exp(-sum_d (x_d - u_ld)^2 / 2 sigma_d^2) exp(-sum_e (y_e - v_le)^2 / 2 sigma_{dx+e}^2),
 
-chosen by ``refine_per_dim``: coordinate-wise passes over per-dimension multiples of the shared optimum, scored by
-the same cross-validation. A scalar ``sigma`` is computed exactly as before (eq. 5 bit for bit).
+chosen by ``refine_per_dim``: a compass search on the log-widths and log-lambda of the same cross-validation
+score, from the shared optimum. A scalar ``sigma`` is computed exactly as before (eq. 5 bit for bit).
 """
 
 from __future__ import annotations
@@ -33,6 +33,9 @@ BANDWIDTHS = defaults.BANDWIDTHS
 # Per-dimension widths s_d sigma* are kept in the range allowed for sigma itself (docs/reference.md, "Bad input":
 # beyond it the kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale grid.
 WIDTH_RANGE = defaults.SIGMA_RANGE
+# A per-dimension width at least this many standard deviations of the samples on its dimension is "off": between two
+# samples 12 sd apart its kernel factor is still exp(-12^2 / (2 100^2)) = 0.993.
+OFF_SPREADS = defaults.OFF_SPREADS
 
 
 class LSCDEData(NamedTuple):
@@ -72,9 +75,11 @@ class PerDimResult(NamedTuple):
     """Outcome of the per-dimension width search (``refine_per_dim``), started from the shared optimum."""
 
     scales: jax.Array  # [dx + dy] chosen multiples of the shared sigma (1 where the shared width was kept)
-    off: jax.Array  # [dx + dy] bool: the width is at the top of the scale grid (the dimension is switched off)
+    # [dx + dy] bool: the width is at least OFF_SPREADS times the samples' sd on that dimension (switched off)
+    off: jax.Array
     score: jax.Array  # [] held-out score at the chosen widths and lambda (never above the shared optimum's)
     shared_score: jax.Array  # [] the shared optimum's held-out score (the start)
+    steps: jax.Array  # [] int32 coordinate steps the search took (at most per_dim_passes x (dx + dy + 1))
 
 
 def split_widths(sigma: jax.Array, dx: int) -> tuple[jax.Array, jax.Array]:
@@ -383,7 +388,7 @@ def cross_validate(data: LSCDEData, hyper: LSCDEHyper, static: LSCDEStatic) -> t
       data: the paired samples x [n, dx], y [n, dy], their weights, folds and kernel centres (``LSCDEData``).
       hyper: the candidate grids ``sigma_grid`` [n_sigma] and ``lambda_grid`` [n_lambda] (traced: no recompile).
       static: folds, fold size, held-out score and centre masking (``LSCDEStatic``; ``standardize`` and
-        ``per_dim_passes`` are not read here).
+        the ``per_dim_*`` settings are not read here).
     Returns:
       (model refitted on all samples at the chosen (sigma, lambda), CVResult).
     """
@@ -411,65 +416,155 @@ def _check_score(static: LSCDEStatic) -> None:
         raise ValueError(f"lscde.score={static.score!r} is not one of {SCORES}")
 
 
+
 def _widths(sigma0: jax.Array, scales: jax.Array) -> jax.Array:
     return jnp.clip(sigma0 * scales, *WIDTH_RANGE)
+
+
+def width_scores(d: _CVData, widths: jax.Array, lambdas: jax.Array) -> jax.Array:
+    """The cross-validation score (mean over the folds of the held-out score) of per-dimension widths ``widths``
+    [dx + dy] at each lambda of ``lambdas`` [n_lambda] -> [n_lambda]: ``_fold_scores``' numbers (eq. 9-11 per fold,
+    then the held-out -log p(y|x) or eq. 16), built so that a search can afford many of them.
+
+    The three kernel matrices k(x_i, u_l), k(y_i, v_l), k(v_l, v_l') do not depend on the fold, so they are
+    computed once per width vector here (``_fold_scores`` builds them per fold); each fold reweights them, and its
+    held-out score reads the rows of its own samples. The same operations in another order: equal to
+    ``_fold_scores`` to float rounding (tests/test_per_dim.py).
+    """
+    st = d.static
+    x, y = d.x, d.y
+    u, v = x[d.centre_idx], y[d.centre_idx]
+    sx, sy = split_widths(widths, x.shape[-1])
+    log_kx, log_ky = _log_kernel(x, u, sx, 2.0), _log_kernel(y, v, sy, 2.0)  # [n, b]
+    kx, ky = jnp.exp(log_kx), jnp.exp(log_ky)
+    kvv = jnp.exp(_log_kernel(v, v, sy, 4.0))
+    norm = jnp.prod(jnp.sqrt(jnp.pi) * sy)
+    log_z0 = _log_gauss_norm(sy, y.shape[-1], jnp.sqrt(2.0 * jnp.pi))
+
+    def per_fold(fold):
+        in_fold = d.fold_ids == fold
+        train_w, test_w = d.sample_weight * (~in_fold), d.sample_weight * in_fold
+        kmask = d.kernel_mask
+        if st.mask_heldout_centres:
+            kmask = kmask * (~in_fold[d.centre_idx])
+        kxm = kx * kmask
+        weighted = kxm * train_w[:, None]
+        wsum = jnp.maximum(jnp.sum(train_w), 1.0)
+        H = norm * kvv * (weighted.T @ kxm) / wsum
+        h = jnp.sum(weighted * ky, axis=0) / wsum
+        Hm = _masked_system(H, kmask)
+        if st.fold_size is None:
+            idx, w_te = jnp.arange(x.shape[0]), test_w
+        else:
+            idx = jnp.nonzero(in_fold, size=st.fold_size, fill_value=0)[0]
+            w_te = jnp.where(jnp.arange(st.fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
+        te_sum = jnp.maximum(jnp.sum(w_te), 1.0)
+        lkx, lky, kx_te = log_kx[idx], log_ky[idx], kxm[idx]
+
+        def per_lambda(lam):
+            alpha = _alpha_from_system(Hm, h, lam, kmask)
+            if st.score == "nll":
+                log_a = jnp.where(alpha > 0, jnp.log(jnp.where(alpha > 0, alpha, 1.0)), -jnp.inf)
+                log_num = jax.nn.logsumexp(log_a + lkx + lky, axis=1)
+                log_z = log_z0 + jax.nn.logsumexp(log_a + lkx, axis=1)
+                logp = jnp.where(jnp.isfinite(log_z), log_num - log_z, -jnp.inf)
+                return -jnp.sum(w_te * jnp.maximum(logp, jnp.log(DENSITY_FLOOR))) / te_sum
+            w_kx = kx_te * w_te[:, None]
+            H_te = norm * kvv * (w_kx.T @ kx_te) / te_sum
+            h_te = jnp.sum(w_kx * ky[idx], axis=0) / te_sum
+            return 0.5 * alpha @ H_te @ alpha - h_te @ alpha
+
+        return jax.vmap(per_lambda)(lambdas)
+
+    return jnp.mean(jax.vmap(per_fold)(jnp.arange(st.n_folds)), axis=0)
+
+
+def spread(a: jax.Array, weight: jax.Array) -> jax.Array:
+    """Standard deviation of each column of ``a`` [n, d] over the samples, weighted by ``weight`` [n] -> [d]."""
+    wsum = jnp.maximum(jnp.sum(weight), 1.0)
+    mean = weight @ a / wsum
+    return jnp.sqrt(weight @ (a - mean) ** 2 / wsum)
 
 
 def refine_per_dim(
     data: LSCDEData, cv: CVResult, hyper: LSCDEHyper, static: LSCDEStatic
 ) -> tuple[LSCDEModel, PerDimResult]:
-    """Per-dimension widths sigma_d = s_d sigma* by coordinate-wise cross-validation, from the shared optimum.
+    """Per-dimension widths sigma_d = s_d sigma* and lambda by a compass search on the cross-validation score.
 
-    Beyond eq. 5 (which has one sigma): starting from the shared CV's (sigma*, lambda*) with every s_d = 1, each
-    pass visits the dx + dy dimensions in turn and scores, with the same folds and held-out score as
-    ``cross_validate``, every scale of ``scale_grid`` for that dimension (the others held) jointly with every
-    lambda; the best pair replaces the current one only if it lowers the held-out score, so the result is never
-    worse in CV than the shared optimum. A dimension whose best width is the top of ``scale_grid`` is reported
+    Beyond eq. 5 (which has one sigma). The objective is the shared CV's: the mean over the same folds of the same
+    held-out score (``cross_validate``), here a function of theta = (log s_1 .. log s_{dx+dy}, log lambda). From
+    the shared optimum (s = 1, lambda*), ``static.per_dim_passes`` passes visit the dx + dy + 1 coordinates of
+    theta in turn; at coordinate c the two points theta +- h_c e_c are scored (``width_scores``), the better one
+    replaces theta only if it lowers the best score so far, and then h_c doubles (a move that worked is tried
+    further next time) or else halves (the optimum along c is closer than h_c). Every h_c starts at
+    ``per_dim_step`` decades; a coordinate whose step fell below ``per_dim_tol`` decades is not tried again, and the
+    search ends when none is left. The scales stay within ``per_dim_scale_range`` (and the widths within
+    ``WIDTH_RANGE``), lambda within ``lambda_grid``'s range. A last pass scores the whole lambda grid at the
+    chosen widths (a grid value is taken where it scores lower). So the result is never worse in CV than the
+    shared optimum, and each step costs two width vectors at one lambda (the old coordinate grid: seven at nine).
+
+    A dimension whose width ends at least ``OFF_SPREADS`` times the data's standard deviation on it is reported
     ``off``: its kernel factor is nearly constant over the data, so it hardly affects eq. 5 and eq. 7.
 
-    The search is one ``lax.fori_loop`` of n_passes x (dx + dy) steps, each a vmapped [n_scale, n_folds,
-    n_lambda] computation like the shared grid's, so it stays jitted and vmaps over repetitions and sweeps.
+    The search is one ``lax.while_loop`` (under vmap it runs until every instance has stopped, the stopped ones
+    frozen), so it stays jitted and vmaps over repetitions and sweeps.
 
     Args:
       cv: the shared cross-validation of the same data (``cross_validate`` with the same folds and centres).
-      hyper: the grids ``cv`` was computed on, and ``scale_grid`` [n_scale], the positive multiples of sigma*
-        tried per dimension (traced); the widths are clipped to ``WIDTH_RANGE``.
-      static: as in ``cross_validate``; ``per_dim_passes`` is the number of passes over the dimensions.
+      hyper: the grids ``cv`` was computed on.
+      static: as in ``cross_validate``; ``per_dim_passes``, ``per_dim_step``, ``per_dim_tol`` and
+        ``per_dim_scale_range`` set the search.
       Other arguments as in ``cross_validate``.
     Returns:
       (model refitted on all samples at the chosen widths [dx + dy] and lambda, PerDimResult).
     """
     _check_score(static)
-    if hyper.scale_grid is None:
-        raise ValueError("the per-dimension search needs LSCDEHyper.scale_grid")
-    sigma_grid, lambda_grid, scale_grid = hyper
+    sigma_grid, lambda_grid = hyper.sigma_grid, hyper.lambda_grid
     x, y, sample_weight, fold_ids, centre_idx, kernel_mask = data
     d = _CVData(*data, static)
     n_dims = x.shape[-1] + y.shape[-1]
+    n_coords = n_dims + 1
     sigma0 = sigma_grid[cv.sigma_index]
     shared_score = cv.scores[cv.sigma_index, cv.lambda_index]
-    n_lambda = lambda_grid.shape[0]
+    dtype = sigma0.dtype
+    ln10 = jnp.log(jnp.asarray(10.0, dtype))
+    log_lo, log_hi = (jnp.log(jnp.asarray(v, dtype)) for v in static.per_dim_scale_range)
+    lo = jnp.concatenate([jnp.full((n_dims,), log_lo), jnp.log(jnp.min(lambda_grid))[None]])
+    hi = jnp.concatenate([jnp.full((n_dims,), log_hi), jnp.log(jnp.max(lambda_grid))[None]])
+    tol = static.per_dim_tol * ln10
 
-    def step(i, carry):
-        scales, li, best = carry
-        dim = i % n_dims
-        cand = jnp.broadcast_to(scales, (scale_grid.shape[0], n_dims)).at[:, dim].set(scale_grid)
-        scores = _grid_scores(d, _widths(sigma0, cand), lambda_grid)  # [n_scale, n_lambda]
-        flat = jnp.argmin(scores)
-        ci, cli = jnp.divmod(flat, n_lambda)
-        better = scores[ci, cli] < best
-        return (
-            jnp.where(better, cand[ci], scales),
-            jnp.where(better, cli.astype(jnp.int32), li),
-            jnp.where(better, scores[ci, cli], best),
-        )
+    def cv_score(theta):
+        score = width_scores(d, _widths(sigma0, jnp.exp(theta[:n_dims])), jnp.exp(theta[n_dims:]))[0]
+        return jnp.where(jnp.isfinite(score), score, jnp.inf)  # a non-finite score never wins a comparison
 
-    start = (jnp.ones((n_dims,), sigma0.dtype), jnp.asarray(cv.lambda_index, jnp.int32), shared_score)
-    scales, li, best = jax.lax.fori_loop(0, static.per_dim_passes * n_dims, step, start)
-    model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, _widths(sigma0, scales),
-                lambda_grid[li])
-    # "Off" means widened to the grid's top; a grid that never widens (top <= 1) switches nothing off.
-    assert scale_grid is not None  # checked on entry
-    top = jnp.max(scale_grid)
-    off = (scales >= top) & (top > 1)
-    return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score)
+    def cond(carry):
+        i, _, step, _ = carry
+        return (i < static.per_dim_passes * n_coords) & jnp.any(step >= tol)
+
+    def body(carry):
+        i, theta, step, best = carry
+        c = i % n_coords
+        e = jax.nn.one_hot(c, n_coords, dtype=dtype)
+        cand = jnp.clip(jnp.stack([theta + step[c] * e, theta - step[c] * e]), lo, hi)
+        # A move the bounds clipped to nothing would re-score theta itself: it is not a candidate.
+        scores = jnp.where(cand[:, c] != theta[c], jax.vmap(cv_score)(cand), jnp.inf)
+        j = jnp.argmin(scores)
+        accept = (scores[j] < best) & (step[c] >= tol)
+        step = step.at[c].multiply(jnp.where(accept, 2.0, 0.5))
+        return i + 1, jnp.where(accept, cand[j], theta), step, jnp.where(accept, scores[j], best)
+
+    theta0 = jnp.concatenate([jnp.zeros((n_dims,), dtype), jnp.log(lambda_grid[cv.lambda_index])[None]])
+    step0 = jnp.full((n_coords,), static.per_dim_step * ln10, dtype)
+    start = (jnp.asarray(0, jnp.int32), theta0, step0, shared_score)
+    steps, theta, _, best = jax.lax.while_loop(cond, body, start)
+    scales = jnp.exp(theta[:n_dims])
+    widths = _widths(sigma0, scales)
+    grid = width_scores(d, widths, lambda_grid)  # [n_lambda]
+    j = jnp.argmin(grid)
+    # exp(log lambda*) need not round back to lambda*: the start's lambda is kept exactly where no step beat it.
+    lam_steps = jnp.where(best < shared_score, jnp.exp(theta[n_dims]), lambda_grid[cv.lambda_index])
+    lam = jnp.where(grid[j] < best, lambda_grid[j], lam_steps)
+    best = jnp.minimum(grid[j], best)
+    model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, widths, lam)
+    off = widths >= OFF_SPREADS * jnp.concatenate([spread(x, sample_weight), spread(y, sample_weight)])
+    return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score, steps=steps)

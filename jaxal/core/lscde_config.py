@@ -19,8 +19,12 @@ if TYPE_CHECKING:
 _SIGMA = (f"Gaussian widths in [{defaults.SIGMA_RANGE[0]:g}, {defaults.SIGMA_RANGE[1]:g}] (in the units the fit "
           "works in)")
 _LAMBDA = f"ridge regularisers in [{defaults.LAMBDA_RANGE[0]:g}, {defaults.LAMBDA_RANGE[1]:g}]"
-_SCALES = (f"a non-empty list of scales in [{defaults.SCALE_RANGE[0]:g}, {defaults.SCALE_RANGE[1]:g}] (multiples "
-           "of the shared sigma)")
+_SCALES = (f"two scales [low, high] with {defaults.SCALE_RANGE[0]:g} <= low <= 1 <= high <= "
+           f"{defaults.SCALE_RANGE[1]:g} (multiples of the shared sigma)")
+
+
+def _scale_range(v) -> bool:
+    return (len(v) == 2 and all(rules.real_in(b, *defaults.SCALE_RANGE) for b in v) and v[0] <= 1.0 <= v[1])
 
 
 @dataclass(frozen=True)
@@ -51,16 +55,23 @@ class LSCDEConfig:
     standardize: bool = rules.field(False)
     # Proposed / Proposed (density): eq. 5's one sigma, or per-dimension widths
     bandwidth: str = rules.field("shared", rules.one_of(defaults.BANDWIDTHS))
-    # Per-dimension multiples of the shared optimum's sigma (Proposed (per-dim), bandwidth=per_dim): half-decade
-    # steps from a tenth (sharper) to a hundred (the top: "off", a factor above 0.99 over 14 shared widths).
-    # The widths they give are clipped to SIGMA_RANGE by the search.
-    scale_grid: tuple[float, ...] = rules.field(
-        defaults.SCALE_GRID,
-        rules.non_empty(_SCALES),
-        rules.Rule(lambda v: rules.real_in(v, *defaults.SCALE_RANGE), _SCALES, each=True),
-        traced=True,
-    )
-    per_dim_passes: int = rules.field(2, rules.at_least(1))
+    # The per-dimension width search (Proposed (per-dim), bandwidth=per_dim; lscde.refine_per_dim): passes over the
+    # dx + dy + 1 coordinates (log widths, log lambda), the first step and the tolerance in decades, and the
+    # bounds of the scales s_d = sigma_d / sigma* (the widths they give are clipped to SIGMA_RANGE).
+    per_dim_passes: int = rules.field(defaults.PER_DIM_PASSES, rules.at_least(1))
+    per_dim_step: float = rules.field(defaults.PER_DIM_STEP, rules.positive_real(6.0, "a step in decades in (0, 6]"))
+    per_dim_tol: float = rules.field(defaults.PER_DIM_TOL, rules.positive_real(6.0, "a tolerance in decades in (0, 6]"))
+    per_dim_scale_range: tuple[float, ...] = rules.field(
+        defaults.PER_DIM_SCALE_RANGE, rules.Rule(_scale_range, _SCALES))
+
+    @staticmethod
+    def _tol_within_step(c: LSCDEConfig):
+        # A tolerance above the first step would end the search before its first move.
+        if c.per_dim_tol > c.per_dim_step:
+            return "per_dim_tol", c.per_dim_tol, f"a tolerance in (0, lscde.per_dim_step = {c.per_dim_step:g}]"
+        return None
+
+    cross_field_rules: ClassVar[tuple] = (_tol_within_step,)
 
 
 _D = LSCDEConfig
@@ -81,7 +92,10 @@ class LSCDEStatic:
     standardize: bool = _D.standardize
     mask_heldout_centres: bool = _D.cv_mask_heldout_centres  # drop, in each fold, the kernels centred held out
     score: str = _D.score  # held-out score: one of defaults.LSCDE_SCORES
-    per_dim_passes: int = _D.per_dim_passes  # passes of the per-dimension search over the dimensions
+    per_dim_passes: int = _D.per_dim_passes  # the per-dimension search's passes over its coordinates
+    per_dim_step: float = _D.per_dim_step  # its first step, in decades
+    per_dim_tol: float = _D.per_dim_tol  # a coordinate whose step fell below this (decades) is done
+    per_dim_scale_range: tuple[float, ...] = _D.per_dim_scale_range  # bounds of s_d = sigma_d / sigma*
     n_kernels: int = _D.n_kernels  # the most kernels b (the stage uses min(n_kernels, n))
     bandwidth: str = _D.bandwidth  # the proposed mapping's widths: eq. 5's one sigma, or per-dimension widths
 
@@ -91,7 +105,6 @@ class LSCDEHyper(NamedTuple):
 
     sigma_grid: jax.Array  # [n_sigma] kernel widths (eq. 5)
     lambda_grid: jax.Array  # [n_lambda] ridge regularisers
-    scale_grid: jax.Array | None = None  # [n_scale] per-dimension multiples of sigma* (``refine_per_dim`` only)
 
 
 def fold_size(n: int, n_folds: int) -> int:

@@ -91,8 +91,7 @@ def fit_prepared(
     Args:
       data: the samples, their weights (1 valid / 0 padding), folds and kernel centres (``lscde.LSCDEData``).
       hyper, static: the LSCDE fit's grids and static settings.
-      linear: static, also fit the linear-regression mapping; per_dim: static, also refine to per-dimension widths
-        (needs ``hyper.scale_grid``).
+      linear: static, also fit the linear-regression mapping; per_dim: static, also refine to per-dimension widths.
     Returns:
       ``Mappings``.
     """
@@ -330,6 +329,7 @@ def fit_diagnostics(mappings: Mappings, kernel_mask: jax.Array) -> dict:
             per_dim_lambda=pd.model.lam,
             per_dim_score=pd.per_dim.score,
             shared_score=pd.per_dim.shared_score,
+            per_dim_steps=pd.per_dim.steps,
             per_dim_all_alpha_zero=~jnp.any(pd.model.alpha > 0),
             model_per_dim_alpha=pd.model.alpha,  # the same centres and units as the shared model
         )
