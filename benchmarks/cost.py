@@ -56,6 +56,32 @@ def lscde_flops(n: int, b: int, dx: int, dy: int, n_sigma: int, n_folds: int, n_
     return n_sigma * n_folds * per_fold + refit
 
 
+def width_scores_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda: int) -> float:
+    """One ``lscde.width_scores`` call: the CV score of one width vector at n_lambda lambdas.
+
+    The three kernel matrices once (as in ``lscde_flops``); per fold H and h on the training rows
+    (2 n_train b^2 + 2 b^2 + 2 n_train b); per (fold, lambda) one Cholesky factorisation and its two triangular
+    solves (b^3 / 3 + 2 b^2) and the held-out score (6 n_test b).
+    """
+    n_test = n / n_folds
+    n_train = n - n_test
+    kernels = n * b * (3 * dx + 2) + n * b * (3 * dy + 2) + b * b * (3 * dy + 2)
+    per_fold = 2 * n_train * b * b + 2 * b * b + 2 * n_train * b
+    per_fold += n_lambda * (b**3 / 3 + 2 * b * b + 6 * n_test * b)
+    return kernels + n_folds * per_fold
+
+
+def per_dim_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda: int, coordinate_steps: int) -> float:
+    """The per-dimension search after the shared CV (``lscde.refine_per_dim``): two candidate width vectors at one
+    lambda per coordinate step it took, the final pass over the lambda grid, and the refit (b^3 / 3 + the
+    kernels and H on all n samples)."""
+    step = width_scores_flops(n, b, dx, dy, n_folds, 1)
+    final = width_scores_flops(n, b, dx, dy, n_folds, n_lambda)
+    kernels = n * b * (3 * dx + 2) + n * b * (3 * dy + 2) + b * b * (3 * dy + 2)
+    refit = kernels + 2 * n * b * b + 2 * b * b + 2 * n * b + b**3 / 3 + 2 * b * b
+    return 2 * coordinate_steps * step + final + refit
+
+
 def vi_flops(n_states: int, n_actions: int, sweeps: int) -> float:
     """Value iteration: per sweep and state, A gathered successor values, A - 1 comparisons, gamma * and R +."""
     return sweeps * n_states * (n_actions + 1)

@@ -19,8 +19,8 @@ lscde:
   cv_mask_heldout_centres: false        # reference behaviour: centres drawn once from all samples
   standardize: false        # fit in raw units (grid, arms); true for mountain car -> pendulum
   bandwidth: shared         # Proposed rows: shared (eq. 5, one sigma) | per_dim (per-dimension widths by CV)
-  per_dim_passes: 4         # per-dimension search: passes over the coordinates (log widths, log lambda)
-  per_dim_step: 0.5         # its first step, in decades of the width (doubled after a move, halved after none)
+  per_dim_passes: 6         # per-dimension search: passes over the coordinates (log widths, log lambda)
+  per_dim_step: 0.5         # its first step, in decades (doubled after a move, halved after a miss both ways)
   per_dim_tol: 0.05         # a coordinate whose step fell below this many decades is done
   per_dim_scale_range: [0.01, 10000]    # bounds of the scales sigma_d / sigma* (the shared optimum's width)
 reirl:

@@ -291,12 +291,12 @@ def cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds: int) 
 def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_score, lambda_grid, n_folds: int,
                    n_passes: int, step: float, tol: float, scale_range, width_range=(1e-6, 1e6)) -> dict:
     """Compass search of theta = (log s_1 .. log s_D, log lambda) (widths s_d sigma0), from s = 1 and the shared
-    optimum's lambda and score, written as a plain loop: the passes visit the D + 1 coordinates in turn; at
-    coordinate c the points theta + h_c e_c and theta - h_c e_c (in that order, clipped to the bounds) are scored,
-    the first minimum replaces theta only if strictly lower than the best so far and not clipped to theta itself,
-    and h_c then doubles, else halves; a coordinate with h_c < tol decades is not tried, and the loop ends once
-    no coordinate is left. Then the whole lambda grid at the chosen widths. Returns dict(scales, lam, score,
-    alpha, steps) with alpha refitted on all samples."""
+    optimum's lambda and score, written as a plain loop: the passes visit the D + 1 coordinates in turn and each
+    visit scores theta + d_c h_c e_c (d_c = +1 at first; the opposite sign where the bounds would clip the step
+    to nothing). A strictly lower score than the best so far moves theta there and doubles h_c; otherwise d_c
+    flips and the second failure in a row halves h_c. A coordinate with h_c < tol decades is not tried, and the
+    loop ends once no coordinate is left. Then the whole lambda grid at the chosen widths. Returns dict(scales,
+    lam, score, alpha, steps) with alpha refitted on all samples."""
     x, y = _as_2d(x), _as_2d(y)
     n_dims = x.shape[1] + y.shape[1]
     n_coords = n_dims + 1
@@ -306,10 +306,17 @@ def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_scor
     lam0 = float(lambda_grid[lambda_index0])
     theta = np.r_[np.zeros(n_dims), np.log(lam0)]
     h = np.full(n_coords, step * ln10)
+    direction = np.ones(n_coords)
+    failed = np.zeros(n_coords, bool)
     best = float(start_score)
 
     def widths_of(t):
         return np.clip(sigma0 * np.exp(t[:n_dims]), *width_range)
+
+    def moved(c, sign):
+        t = theta.copy()
+        t[c] = np.clip(t[c] + sign * h[c], lo[c], hi[c])
+        return t
 
     steps = 0
     for i in range(n_passes * n_coords):
@@ -318,18 +325,22 @@ def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_scor
         steps += 1
         c = i % n_coords
         if h[c] < tol * ln10:
-            h[c] *= 0.5
             continue
-        moved = False
-        for sign in (1.0, -1.0):
-            t = theta.copy()
-            t[c] = np.clip(t[c] + sign * h[c], lo[c], hi[c])
-            score = cv_scores_pd(x, y, fold_ids, centre_idx, widths_of(t), [np.exp(t[n_dims])], n_folds)[0]
-            if t[c] != theta[c] and score < best and (not moved or score < cand_score):
-                cand, cand_score, moved = t, score, True
-        if moved:
-            theta, best = cand, cand_score
-        h[c] *= 2.0 if moved else 0.5
+        sign = direction[c] if moved(c, direction[c])[c] != theta[c] else -direction[c]
+        t = moved(c, sign)
+        if t[c] == theta[c]:  # no room either way
+            failed[c] = False
+            continue
+        score = cv_scores_pd(x, y, fold_ids, centre_idx, widths_of(t), [np.exp(t[n_dims])], n_folds)[0]
+        if score < best:
+            theta, best = t, score
+            h[c] *= 2.0
+            direction[c], failed[c] = sign, False
+        else:
+            direction[c] = -sign
+            if failed[c]:
+                h[c] *= 0.5
+            failed[c] = not failed[c]
     widths = widths_of(theta)
     grid = cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds)
     j = int(np.argmin(grid))

@@ -548,11 +548,11 @@ def test_lscde__per_dim_search_matches_reference(x64):
     sg = np.logspace(-0.5, 1.5, 7)
     _, cv = _cv(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), lscde.LSCDEHyper(sg, LAMBDA_GRID),
                 lscde.LSCDEStatic(5))
-    static = lscde.LSCDEStatic(n_folds=5, per_dim_passes=3)
+    static = lscde.LSCDEStatic(n_folds=5, per_dim_passes=6)
     model, pd = _refine(lscde.LSCDEData(x, y, np.ones(N), folds, ci, np.ones(B)), cv,
                         lscde.LSCDEHyper(sg, LAMBDA_GRID), static)
     ref = lscde_ref.refine_per_dim(x, y, folds, ci, float(sg[int(cv.sigma_index)]), int(cv.lambda_index),
-                                   float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, 5, 3,
+                                   float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, 5, 6,
                                    static.per_dim_step, static.per_dim_tol, static.per_dim_scale_range)
     # The search moved: some width and lambda away from the shared optimum's.
     assert ref["lam"] != float(LAMBDA_GRID[int(cv.lambda_index)]) and np.any(ref["scales"] != 1.0)

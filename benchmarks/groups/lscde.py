@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.cost import lscde_flops, xla_flops
+from benchmarks.cost import lscde_flops, per_dim_flops, xla_flops
 from benchmarks.harness import Bench, alternate, med
 from jaxal.core import lscde
 from reference import lscde_ref
@@ -30,8 +30,9 @@ def bench_lscde(b: Bench) -> None:
     keys = jax.random.split(jax.random.key(0), plan.lscde_reps)  # each repetition's centres (the stage's entry)
     Xj, Yj = jnp.asarray(X, jnp.float32), jnp.asarray(Y, jnp.float32)
     sg, lg = jnp.asarray(sigma_grid, jnp.float32), jnp.asarray(lambda_grid, jnp.float32)
-    hyper = lscde.LSCDEHyper(sg, lg, jnp.asarray(s.scale_grid, jnp.float32))
-    static = lscde.LSCDEStatic(n_folds, n_kernels=b_, per_dim_passes=s.per_dim_passes)
+    hyper = lscde.LSCDEHyper(sg, lg)
+    static = lscde.LSCDEStatic(n_folds, n_kernels=b_, per_dim_passes=s.per_dim_passes, per_dim_step=s.per_dim_step,
+                               per_dim_tol=s.per_dim_tol, per_dim_scale_range=s.per_dim_scale_range)
 
     def prepare(k, x, y):  # the samples' folds (by index) and centres, as the engine and the API fit them
         return lscde.fit_data(k, x, y, None, static)
@@ -51,7 +52,7 @@ def bench_lscde(b: Bench) -> None:
         data, st = prepare(k, x, y)
         _, cv = lscde.cross_validate(data, hyper, st)
         model, pd = lscde.refine_per_dim(data, cv, hyper, st)
-        return model.alpha, pd.scales
+        return model.alpha, pd.scales, pd.steps, pd.score, pd.shared_score
 
     pdR = jax.jit(jax.vmap(fit_per_dim)).lower(keys, Xj, Yj).compile()
 
@@ -79,13 +80,16 @@ def bench_lscde(b: Bench) -> None:
     flops = plan.lscde_reps * lscde_flops(n, b_, 3, 2, len(sigma_grid), n_folds, len(lambda_grid))
     nbytes = 4.0 * plan.lscde_reps * (n * 5 + b_ + 2 * b_)  # samples and centres in, alpha and choices out
     b.shared["floor_lscde"] = (med(t["oursR"]), flops, nbytes, xla_flops(oursR), plan.lscde_reps)
-    steps = s.per_dim_passes * 5 * len(s.scale_grid)  # candidate widths scored, as many (fold x lambda) fits each
+    _, _, pd_steps, pd_score, pd_shared = (np.asarray(a) for a in pdR(keys, Xj, Yj))
+    # the floor counts the steps the run took, from its own diagnostics (the cap is per_dim_passes x 6 coordinates)
     b.add("lscde20_per_dim", med(t["pdR"]), "lscde20 (the shared CV alone)", med(t["oursR"]),
           ratio=med(t["pdR"]) / med(t["oursR"]), runs=plan.runs,
-          what=what + f", then the per-dimension search ({s.per_dim_passes} passes x 5 dimensions x "
-                      f"{len(s.scale_grid)} scales), {plan.lscde_reps} repetitions (vmap)",
-          note=f"ratio = per-dim / shared: the search scores {steps} candidate widths against the shared grid's "
-               f"{len(sigma_grid)}, so {(steps + len(sigma_grid)) / len(sigma_grid):.1f}x the shared CV's work is "
-               "its floor in units of the shared CV")
-    pd_flops = plan.lscde_reps * lscde_flops(n, b_, 3, 2, len(sigma_grid) + steps, n_folds, len(lambda_grid))
+          what=what + f", then the per-dimension compass search (at most {s.per_dim_passes} passes x 6 coordinates, "
+                      f"two width vectors at one lambda a step, then the lambda grid), {plan.lscde_reps} "
+                      "repetitions (vmap)",
+          note=f"ratio = per-dim / shared; coordinate steps taken per repetition: median "
+               f"{int(np.median(pd_steps))} (min {int(pd_steps.min())}, max {int(pd_steps.max())}); mean CV score "
+               f"{float(pd_score.mean()):.3f} against the shared optimum's {float(pd_shared.mean()):.3f}, lower in "
+               f"{int((pd_score < pd_shared).sum())}/{plan.lscde_reps}")
+    pd_flops = flops + sum(per_dim_flops(n, b_, 3, 2, n_folds, len(lambda_grid), int(k)) for k in pd_steps)
     b.shared["floor_lscde_per_dim"] = (med(t["pdR"]), pd_flops, nbytes, xla_flops(pdR), plan.lscde_reps)

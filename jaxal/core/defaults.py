@@ -15,9 +15,9 @@ from jaxal.core import methods
 SIGMA_GRID = tuple(float(v) for v in np.logspace(-1.5, 1.5, 9))
 LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
 # The per-dimension width search (``lscde.refine_per_dim``): passes over the coordinates, its first step and its
-# tolerance in decades of the width (half a decade: the old scale grid's spacing), and the scales' bounds (multiples
+# tolerance in decades of the width, and the scales' bounds (multiples
 # of the shared optimum's sigma).
-PER_DIM_PASSES = 4
+PER_DIM_PASSES = 6
 PER_DIM_STEP = 0.5
 PER_DIM_TOL = 0.05
 PER_DIM_SCALE_RANGE = (1e-2, 1e4)

@@ -79,7 +79,7 @@ class PerDimResult(NamedTuple):
     off: jax.Array
     score: jax.Array  # [] held-out score at the chosen widths and lambda (never above the shared optimum's)
     shared_score: jax.Array  # [] the shared optimum's held-out score (the start)
-    steps: jax.Array  # [] int32 coordinate steps the search took (at most per_dim_passes x (dx + dy + 1))
+    steps: jax.Array  # [] int32 coordinate visits (one scored point each; at most per_dim_passes x (dx + dy + 1))
 
 
 def split_widths(sigma: jax.Array, dx: int) -> tuple[jax.Array, jax.Array]:
@@ -494,14 +494,16 @@ def refine_per_dim(
     Beyond eq. 5 (which has one sigma). The objective is the shared CV's: the mean over the same folds of the same
     held-out score (``cross_validate``), here a function of theta = (log s_1 .. log s_{dx+dy}, log lambda). From
     the shared optimum (s = 1, lambda*), ``static.per_dim_passes`` passes visit the dx + dy + 1 coordinates of
-    theta in turn; at coordinate c the two points theta +- h_c e_c are scored (``width_scores``), the better one
-    replaces theta only if it lowers the best score so far, and then h_c doubles (a move that worked is tried
-    further next time) or else halves (the optimum along c is closer than h_c). Every h_c starts at
-    ``per_dim_step`` decades; a coordinate whose step fell below ``per_dim_tol`` decades is not tried again, and the
-    search ends when none is left. The scales stay within ``per_dim_scale_range`` (and the widths within
-    ``WIDTH_RANGE``), lambda within ``lambda_grid``'s range. A last pass scores the whole lambda grid at the
-    chosen widths (a grid value is taken where it scores lower). So the result is never worse in CV than the
-    shared optimum, and each step costs two width vectors at one lambda (the old coordinate grid: seven at nine).
+    theta in turn, and each visit scores one point (``width_scores``): theta + d_c h_c e_c, a step h_c along the
+    coordinate's current direction d_c (at first +1: wider, a larger lambda; the other one where a bound leaves
+    no room). The point replaces theta only if it lowers the best score so far; then h_c doubles (a move that
+    worked is tried further next time). Otherwise d_c reverses, and after two failures in a row (both directions)
+    h_c halves (the optimum along c is closer than h_c). Every h_c starts at ``per_dim_step`` decades; a coordinate
+    whose step fell below ``per_dim_tol`` decades is not tried again, and the search ends when none is left. The
+    scales stay within ``per_dim_scale_range`` (and the widths within ``WIDTH_RANGE``), lambda within
+    ``lambda_grid``'s range. A last pass scores the whole lambda grid at the chosen widths (a grid value is taken
+    where it scores lower). So the result is never worse in CV than the shared optimum, and a step costs one width
+    vector at one lambda (the coordinate grid this replaces: seven width vectors at nine lambdas).
 
     A dimension whose width ends at least ``OFF_SPREADS`` times the data's standard deviation on it is reported
     ``off``: its kernel factor is nearly constant over the data, so it hardly affects eq. 5 and eq. 7.
@@ -538,25 +540,33 @@ def refine_per_dim(
         return jnp.where(jnp.isfinite(score), score, jnp.inf)  # a non-finite score never wins a comparison
 
     def cond(carry):
-        i, _, step, _ = carry
+        i, _, step, *_ = carry
         return (i < static.per_dim_passes * n_coords) & jnp.any(step >= tol)
 
     def body(carry):
-        i, theta, step, best = carry
+        i, theta, step, direction, failed, best = carry
         c = i % n_coords
         e = jax.nn.one_hot(c, n_coords, dtype=dtype)
-        cand = jnp.clip(jnp.stack([theta + step[c] * e, theta - step[c] * e]), lo, hi)
-        # A move the bounds clipped to nothing would re-score theta itself: it is not a candidate.
-        scores = jnp.where(cand[:, c] != theta[c], jax.vmap(cv_score)(cand), jnp.inf)
-        j = jnp.argmin(scores)
-        accept = (scores[j] < best) & (step[c] >= tol)
-        step = step.at[c].multiply(jnp.where(accept, 2.0, 0.5))
-        return i + 1, jnp.where(accept, cand[j], theta), step, jnp.where(accept, scores[j], best)
+        # At a bound the remembered direction would re-score theta itself: the other one is tried instead.
+        at_bound = jnp.clip(theta + direction[c] * step[c] * e, lo, hi)[c] == theta[c]
+        sign = jnp.where(at_bound, -direction[c], direction[c])
+        cand = jnp.clip(theta + sign * step[c] * e, lo, hi)
+        live = (cand[c] != theta[c]) & (step[c] >= tol)
+        score = jnp.where(live, cv_score(cand), jnp.inf)
+        accept = score < best
+        # A failure reverses the direction; the second failure in a row (both directions) halves the step.
+        halve = live & ~accept & failed[c]
+        step = step.at[c].multiply(jnp.where(accept, 2.0, jnp.where(halve, 0.5, 1.0)))
+        direction = direction.at[c].set(jnp.where(accept | ~live, sign, -sign))
+        failed = failed.at[c].set(live & ~accept & ~failed[c])
+        return i + 1, jnp.where(accept, cand, theta), step, direction, failed, jnp.where(accept, score, best)
 
     theta0 = jnp.concatenate([jnp.zeros((n_dims,), dtype), jnp.log(lambda_grid[cv.lambda_index])[None]])
     step0 = jnp.full((n_coords,), static.per_dim_step * ln10, dtype)
-    start = (jnp.asarray(0, jnp.int32), theta0, step0, shared_score)
-    steps, theta, _, best = jax.lax.while_loop(cond, body, start)
+    # wider (and a larger lambda) first: the smoother model is the first candidate
+    start = (jnp.asarray(0, jnp.int32), theta0, step0, jnp.ones((n_coords,), dtype), jnp.zeros((n_coords,), bool),
+             shared_score)
+    steps, theta, _, _, _, best = jax.lax.while_loop(cond, body, start)
     scales = jnp.exp(theta[:n_dims])
     widths = _widths(sigma0, scales)
     grid = width_scores(d, widths, lambda_grid)  # [n_lambda]
