@@ -72,14 +72,14 @@ def width_scores_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda:
 
 
 def per_dim_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda: int, coordinate_steps: int) -> float:
-    """The per-dimension search after the shared CV (``lscde.refine_per_dim``): two candidate width vectors at one
-    lambda per coordinate step it took, the final pass over the lambda grid, and the refit (b^3 / 3 + the
+    """The per-dimension search after the shared CV (``lscde.refine_per_dim``): one candidate width vector at one
+    lambda per coordinate visit it made, the final pass over the lambda grid, and the refit (b^3 / 3 + the
     kernels and H on all n samples)."""
     step = width_scores_flops(n, b, dx, dy, n_folds, 1)
     final = width_scores_flops(n, b, dx, dy, n_folds, n_lambda)
     kernels = n * b * (3 * dx + 2) + n * b * (3 * dy + 2) + b * b * (3 * dy + 2)
     refit = kernels + 2 * n * b * b + 2 * b * b + 2 * n * b + b**3 / 3 + 2 * b * b
-    return 2 * coordinate_steps * step + final + refit
+    return coordinate_steps * step + final + refit
 
 
 def vi_flops(n_states: int, n_actions: int, sweeps: int) -> float:

@@ -157,11 +157,12 @@ def _irrelevant_dim_problem(seed, n=100, side=7, zspan=3.0):
 
 
 def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
-    """With an uninformative z, the per-dimension widths down-weight z (at least fivefold the shared width) and the
-    demonstrations' feature expectation puts more of its mass on the goal, recovering it more often than eq. 5."""
+    """With an uninformative z, the per-dimension widths down-weight z (relative to its spread, at least five times
+    as wide as the informative axes) and the demonstrations' feature expectation puts more of its mass on the goal,
+    recovering it more often than eq. 5."""
     mdp = jaxal.grid_mdp((7, 7))
     feats = jaxal.onehot_features(mdp.state_features)
-    hits, mass, z_scale = {"shared": 0, "per_dim": 0}, {"shared": 0.0, "per_dim": 0.0}, []
+    hits, mass = {"shared": 0, "per_dim": 0}, {"shared": 0.0, "per_dim": 0.0}
     for seed in range(6):
         x, y, demos, goal = _irrelevant_dim_problem(seed)
         gi = int(np.flatnonzero((np.asarray(mdp.state_features) == goal).all(1))[0])
@@ -171,12 +172,12 @@ def test_fit_mapping__per_dim_ignores_an_irrelevant_expert_dimension():
             hits[bw] += int(np.argmax(f) == gi)
             mass[bw] += f[gi] / f.sum() / 6
             if bw == "per_dim":
-                z_scale.append(float(m.per_dim.scales[2]))
                 assert m.sigma.shape == (5,) and bool(m.per_dim.score <= m.per_dim.shared_score)
+                relative = np.asarray(m.sigma[:3]) / x.std(0)
+                assert relative[2] >= 5.0 * relative[:2].max(), (seed, relative)
                 # off: a width of at least OFF_SPREADS sd of the samples on that dimension (not standardised here)
                 spread = np.concatenate([x.std(0), y.std(0)])
                 np.testing.assert_array_equal(m.per_dim.off, np.asarray(m.sigma) >= lscde.OFF_SPREADS * spread)
-    assert min(z_scale) >= 5.0, z_scale
     assert hits["per_dim"] > hits["shared"], hits
     assert mass["per_dim"] > mass["shared"] + 0.2, mass
 

@@ -62,7 +62,7 @@ def bench_floors(b: Bench, rates: dict) -> None:
          "per (sigma, fold) one (4/3) b^3 tridiagonal reduction serving every lambda"),
         ("floor_lscde_per_dim", "floor_lscde20_per_dim",
          "LSCDE CV and the per-dimension search, {reps} repetitions (lscde20_per_dim)",
-         "lscde_flops with every candidate width of the search as one more sigma"),
+         "lscde_flops for the shared CV plus per_dim_flops for each coordinate visit the run made"),
     ):
         if key not in b.shared:
             continue

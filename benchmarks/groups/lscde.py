@@ -81,13 +81,13 @@ def bench_lscde(b: Bench) -> None:
     nbytes = 4.0 * plan.lscde_reps * (n * 5 + b_ + 2 * b_)  # samples and centres in, alpha and choices out
     b.shared["floor_lscde"] = (med(t["oursR"]), flops, nbytes, xla_flops(oursR), plan.lscde_reps)
     _, _, pd_steps, pd_score, pd_shared = (np.asarray(a) for a in pdR(keys, Xj, Yj))
-    # the floor counts the steps the run took, from its own diagnostics (the cap is per_dim_passes x 6 coordinates)
+    # the floor counts the visits the run made, from its own diagnostics (the cap is per_dim_passes x 6 coordinates)
     b.add("lscde20_per_dim", med(t["pdR"]), "lscde20 (the shared CV alone)", med(t["oursR"]),
           ratio=med(t["pdR"]) / med(t["oursR"]), runs=plan.runs,
           what=what + f", then the per-dimension compass search (at most {s.per_dim_passes} passes x 6 coordinates, "
-                      f"two width vectors at one lambda a step, then the lambda grid), {plan.lscde_reps} "
+                      f"one width vector at one lambda a visit, then the lambda grid), {plan.lscde_reps} "
                       "repetitions (vmap)",
-          note=f"ratio = per-dim / shared; coordinate steps taken per repetition: median "
+          note=f"ratio = per-dim / shared; coordinate visits per repetition: median "
                f"{int(np.median(pd_steps))} (min {int(pd_steps.min())}, max {int(pd_steps.max())}); mean CV score "
                f"{float(pd_score.mean()):.3f} against the shared optimum's {float(pd_shared.mean()):.3f}, lower in "
                f"{int((pd_score < pd_shared).sum())}/{plan.lscde_reps}")
