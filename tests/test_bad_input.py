@@ -284,8 +284,8 @@ def test_bad_input__load_rejects_and_names_the_key(domain, overrides, key):
 @pytest.mark.parametrize(
     "domain, overrides",
     [
-        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.per_dim_scale_range": [1.0, 1.0], "lscde.lambda_grid": [1e-12, 1e12],
-             "features.rbf_width": 1e-6}),
+        (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.per_dim_scale_range": [1.0, 1.0],
+             "lscde.lambda_grid": [1e-12, 1e12], "features.rbf_width": 1e-6}),
         (G, {"lscde.sigma_grid": [1e-6, 1e6], "lscde.per_dim_scale_range": [1e-6, 1e6]}),  # widths clipped to the range
         (G, {"lscde.per_dim_passes": 1, "lscde.per_dim_step": 6.0, "lscde.per_dim_tol": 6.0}),
         (G, {"experiment.seed": 2**32 - 1, "reirl.gamma": 0.0, "reirl.epsilon": 0.0, "reirl.max_backtracks": 0}),
