@@ -22,7 +22,7 @@ lscde:
   per_dim_passes: 6         # per-dimension search: passes over the coordinates (log widths, log lambda)
   per_dim_step: 0.5         # its first step, in decades (doubled after a move, halved after a miss both ways)
   per_dim_tol: 0.05         # a coordinate whose step fell below this many decades is done
-  per_dim_scale_range: [0.01, 10000]    # bounds of the scales sigma_d / sigma* (the shared optimum's width)
+  per_dim_scale_range: [0.1, 10000]     # bounds of the scales sigma_d / sigma* (the shared optimum's width)
 reirl:
   gamma: 0.98               # discount rate (sec. IV-A)
   epsilon: 0.05             # feature-matching margin (sec. IV-A)

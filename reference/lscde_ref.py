@@ -289,11 +289,13 @@ def cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds: int) 
 
 
 def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_score, lambda_grid, n_folds: int,
-                   n_passes: int, step: float, tol: float, scale_range, width_range=(1e-6, 1e6)) -> dict:
+                   n_passes: int, step: float, tol: float, scale_range, width_range=(1e-6, 1e6),
+                   min_decrease: float = 1e-4) -> dict:
     """Compass search of theta = (log s_1 .. log s_D, log lambda) (widths s_d sigma0), from s = 1 and the shared
     optimum's lambda and score, written as a plain loop: the passes visit the D + 1 coordinates in turn and each
     visit scores theta + d_c h_c e_c (d_c = +1 at first; the opposite sign where the bounds would clip the step
-    to nothing). A strictly lower score than the best so far moves theta there and doubles h_c; otherwise d_c
+    to nothing). A score lower than the best so far by min_decrease x max(1, |best|) moves theta there and doubles
+    h_c; otherwise d_c
     flips and the second failure in a row halves h_c. A coordinate with h_c < tol decades is not tried, and the
     loop ends once no coordinate is left. Then the whole lambda grid at the chosen widths. Returns dict(scales,
     lam, score, alpha, steps) with alpha refitted on all samples."""
@@ -332,7 +334,7 @@ def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_scor
             failed[c] = False
             continue
         score = cv_scores_pd(x, y, fold_ids, centre_idx, widths_of(t), [np.exp(t[n_dims])], n_folds)[0]
-        if score < best:
+        if score < best - min_decrease * max(1.0, abs(best)):
             theta, best = t, score
             h[c] *= 2.0
             direction[c], failed[c] = sign, False
@@ -345,7 +347,7 @@ def refine_per_dim(x, y, fold_ids, centre_idx, sigma0, lambda_index0, start_scor
     grid = cv_scores_pd(x, y, fold_ids, centre_idx, widths, lambda_grid, n_folds)
     j = int(np.argmin(grid))
     lam = float(np.exp(theta[n_dims])) if best < start_score else lam0
-    if grid[j] < best:
+    if grid[j] < best - min_decrease * max(1.0, abs(best)):
         lam, best = float(lambda_grid[j]), float(grid[j])
     u, v = x[np.asarray(centre_idx)], y[np.asarray(centre_idx)]
     alpha = fit_pd(x, y, u, v, widths, lam)

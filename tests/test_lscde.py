@@ -553,7 +553,8 @@ def test_lscde__per_dim_search_matches_reference(x64):
                         lscde.LSCDEHyper(sg, LAMBDA_GRID), static)
     ref = lscde_ref.refine_per_dim(x, y, folds, ci, float(sg[int(cv.sigma_index)]), int(cv.lambda_index),
                                    float(cv.scores[cv.sigma_index, cv.lambda_index]), LAMBDA_GRID, 5, 6,
-                                   static.per_dim_step, static.per_dim_tol, static.per_dim_scale_range)
+                                   static.per_dim_step, static.per_dim_tol, static.per_dim_scale_range,
+                                   min_decrease=lscde.PER_DIM_MIN_DECREASE)
     # The search moved: some width and lambda away from the shared optimum's.
     assert ref["lam"] != float(LAMBDA_GRID[int(cv.lambda_index)]) and np.any(ref["scales"] != 1.0)
     np.testing.assert_allclose(pd.scales, ref["scales"], rtol=1e-12)

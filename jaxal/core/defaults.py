@@ -20,8 +20,11 @@ LAMBDA_GRID = tuple(float(v) for v in np.logspace(-3, 1, 9))
 PER_DIM_PASSES = 6
 PER_DIM_STEP = 0.5
 PER_DIM_TOL = 0.05
-PER_DIM_SCALE_RANGE = (1e-2, 1e4)
+PER_DIM_SCALE_RANGE = (0.1, 1e4)
 OFF_SPREADS = 100.0  # a width of at least this many sd of the samples on its dimension switches the dimension off
+# A move of the search must lower the CV score by this fraction of max(1, |score|): where the score is flat (a width
+# far beyond the data's spread, say) rounding alone would otherwise decide, differently in float32 and float64.
+PER_DIM_MIN_DECREASE = 1e-4
 
 # The methods of the paper's tables (sec. IV-C), in their row order (``jaxal.core.methods``).
 METHODS = methods.NAMES

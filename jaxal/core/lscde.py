@@ -36,6 +36,7 @@ WIDTH_RANGE = defaults.SIGMA_RANGE
 # A per-dimension width at least this many standard deviations of the samples on its dimension is "off": between two
 # samples 12 sd apart its kernel factor is still exp(-12^2 / (2 100^2)) = 0.993.
 OFF_SPREADS = defaults.OFF_SPREADS
+PER_DIM_MIN_DECREASE = defaults.PER_DIM_MIN_DECREASE
 
 
 class LSCDEData(NamedTuple):
@@ -486,6 +487,11 @@ def spread(a: jax.Array, weight: jax.Array) -> jax.Array:
     return jnp.sqrt(weight @ (a - mean) ** 2 / wsum)
 
 
+def _min_decrease(best: jax.Array) -> jax.Array:
+    """The least decrease of the CV score that counts as one (``PER_DIM_MIN_DECREASE``, relative above 1)."""
+    return PER_DIM_MIN_DECREASE * jnp.maximum(1.0, jnp.abs(best))
+
+
 def refine_per_dim(
     data: LSCDEData, cv: CVResult, hyper: LSCDEHyper, static: LSCDEStatic
 ) -> tuple[LSCDEModel, PerDimResult]:
@@ -496,13 +502,14 @@ def refine_per_dim(
     the shared optimum (s = 1, lambda*), ``static.per_dim_passes`` passes visit the dx + dy + 1 coordinates of
     theta in turn, and each visit scores one point (``width_scores``): theta + d_c h_c e_c, a step h_c along the
     coordinate's current direction d_c (at first +1: wider, a larger lambda; the other one where a bound leaves
-    no room). The point replaces theta only if it lowers the best score so far; then h_c doubles (a move that
-    worked is tried further next time). Otherwise d_c reverses, and after two failures in a row (both directions)
-    h_c halves (the optimum along c is closer than h_c). Every h_c starts at ``per_dim_step`` decades; a coordinate
-    whose step fell below ``per_dim_tol`` decades is not tried again, and the search ends when none is left. The
-    scales stay within ``per_dim_scale_range`` (and the widths within ``WIDTH_RANGE``), lambda within
-    ``lambda_grid``'s range. A last pass scores the whole lambda grid at the chosen widths (a grid value is taken
-    where it scores lower). So the result is never worse in CV than the shared optimum, and a step costs one width
+    no room). The point replaces theta only if it lowers the best score so far by at least
+    ``PER_DIM_MIN_DECREASE`` x max(1, |best|) (so that on a flat score rounding does not decide); then h_c
+    doubles (a move that worked is tried further next time). Otherwise d_c reverses, and after two failures in a
+    row (both directions) h_c halves (the optimum along c is closer than h_c). Every h_c starts at
+    ``per_dim_step`` decades; a coordinate whose step fell below ``per_dim_tol`` decades is not tried again, and
+    the search ends when none is left. The scales stay within ``per_dim_scale_range`` (and the widths within
+    ``WIDTH_RANGE``), lambda within ``lambda_grid``'s range. A last pass scores the whole lambda grid at the
+    chosen widths (a grid value is taken where it scores lower by the same margin). So the result is never worse in CV than the shared optimum, and a step costs one width
     vector at one lambda (the coordinate grid this replaces: seven width vectors at nine lambdas).
 
     A dimension whose width ends at least ``OFF_SPREADS`` times the data's standard deviation on it is reported
@@ -553,7 +560,7 @@ def refine_per_dim(
         cand = jnp.clip(theta + sign * step[c] * e, lo, hi)
         live = (cand[c] != theta[c]) & (step[c] >= tol)
         score = jnp.where(live, cv_score(cand), jnp.inf)
-        accept = score < best
+        accept = score < best - _min_decrease(best)
         # A failure reverses the direction; the second failure in a row (both directions) halves the step.
         halve = live & ~accept & failed[c]
         step = step.at[c].multiply(jnp.where(accept, 2.0, jnp.where(halve, 0.5, 1.0)))
@@ -573,8 +580,9 @@ def refine_per_dim(
     j = jnp.argmin(grid)
     # exp(log lambda*) need not round back to lambda*: the start's lambda is kept exactly where no step beat it.
     lam_steps = jnp.where(best < shared_score, jnp.exp(theta[n_dims]), lambda_grid[cv.lambda_index])
-    lam = jnp.where(grid[j] < best, lambda_grid[j], lam_steps)
-    best = jnp.minimum(grid[j], best)
+    take_grid = grid[j] < best - _min_decrease(best)
+    lam = jnp.where(take_grid, lambda_grid[j], lam_steps)
+    best = jnp.where(take_grid, grid[j], best)
     model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, widths, lam)
     off = widths >= OFF_SPREADS * jnp.concatenate([spread(x, sample_weight), spread(y, sample_weight)])
     return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score, steps=steps)
