@@ -509,8 +509,9 @@ def refine_per_dim(
     ``per_dim_step`` decades; a coordinate whose step fell below ``per_dim_tol`` decades is not tried again, and
     the search ends when none is left. The scales stay within ``per_dim_scale_range`` (and the widths within
     ``WIDTH_RANGE``), lambda within ``lambda_grid``'s range. A last pass scores the whole lambda grid at the
-    chosen widths (a grid value is taken where it scores lower by the same margin). So the result is never worse in CV than the shared optimum, and a step costs one width
-    vector at one lambda (the coordinate grid this replaces: seven width vectors at nine lambdas).
+    chosen widths (a grid value is taken where it scores lower by the same margin). So the result is never
+    worse in CV than the shared optimum, and a step costs one width vector at one lambda (the coordinate grid
+    this replaces: seven width vectors at nine lambdas).
 
     A dimension whose width ends at least ``OFF_SPREADS`` times the data's standard deviation on it is reported
     ``off``: its kernel factor is nearly constant over the data, so it hardly affects eq. 5 and eq. 7.
