@@ -480,11 +480,12 @@ def width_scores(d: _CVData, widths: jax.Array, lambdas: jax.Array) -> jax.Array
     return jnp.mean(jax.vmap(per_fold)(jnp.arange(st.n_folds)), axis=0)
 
 
-def spread(a: jax.Array, weight: jax.Array) -> jax.Array:
-    """Standard deviation of each column of ``a`` [n, d] over the samples, weighted by ``weight`` [n] -> [d]."""
+def weighted_moments(a: jax.Array, weight: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Each column's mean and variance [d] over the samples ``a`` [n, d], weighted by ``weight`` [n] (1 valid,
+    0 padding)."""
     wsum = jnp.maximum(jnp.sum(weight), 1.0)
     mean = weight @ a / wsum
-    return jnp.sqrt(weight @ (a - mean) ** 2 / wsum)
+    return mean, weight @ (a - mean) ** 2 / wsum
 
 
 def _min_decrease(best: jax.Array) -> jax.Array:
@@ -585,5 +586,7 @@ def refine_per_dim(
     lam = jnp.where(take_grid, lambda_grid[j], lam_steps)
     best = jnp.where(take_grid, grid[j], best)
     model = fit(x, y, sample_weight, x[centre_idx], y[centre_idx], kernel_mask, widths, lam)
-    off = widths >= OFF_SPREADS * jnp.concatenate([spread(x, sample_weight), spread(y, sample_weight)])
+    # A constant dimension (sd 0) is off at any width: its kernel factor is exactly constant over the data.
+    sd = jnp.sqrt(jnp.concatenate([weighted_moments(x, sample_weight)[1], weighted_moments(y, sample_weight)[1]]))
+    off = widths >= OFF_SPREADS * sd
     return model, PerDimResult(scales=scales, off=off, score=best, shared_score=shared_score, steps=steps)

@@ -145,9 +145,7 @@ def fit_standardizer(x: jax.Array, y: jax.Array, sample_weight: jax.Array, stand
 
 def weighted_moments(z: jax.Array, sample_weight: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Each dimension's weighted mean and sd over the samples z [n, d] (``fit_standardizer``'s units)."""
-    wsum = jnp.maximum(jnp.sum(sample_weight), 1.0)
-    mean = sample_weight @ z / wsum
-    var = sample_weight @ (z - mean) ** 2 / wsum
+    mean, var = lscde.weighted_moments(z, sample_weight)
     # A constant dimension keeps unit scale rather than dividing by zero.
     return mean, jnp.where(var > 0, jnp.sqrt(jnp.where(var > 0, var, 1.0)), 1.0)
 
