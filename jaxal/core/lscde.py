@@ -31,7 +31,7 @@ DENSITY_FLOOR = 2.2e-16
 SCORES = defaults.LSCDE_SCORES
 BANDWIDTHS = defaults.BANDWIDTHS
 # Per-dimension widths s_d sigma* are kept in the range allowed for sigma itself (docs/reference.md, "Bad input":
-# beyond it the kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale grid.
+# beyond it the kernels are all 0 or all 1 in float32), so a sigma grid at its edges works with any scale range.
 WIDTH_RANGE = defaults.SIGMA_RANGE
 # A per-dimension width at least this many standard deviations of the samples on its dimension is "off": between two
 # samples 12 sd apart its kernel factor is still exp(-12^2 / (2 100^2)) = 0.993.
@@ -417,7 +417,6 @@ def _check_score(static: LSCDEStatic) -> None:
         raise ValueError(f"lscde.score={static.score!r} is not one of {SCORES}")
 
 
-
 def _widths(sigma0: jax.Array, scales: jax.Array) -> jax.Array:
     return jnp.clip(sigma0 * scales, *WIDTH_RANGE)
 
@@ -430,7 +429,7 @@ def width_scores(d: _CVData, widths: jax.Array, lambdas: jax.Array) -> jax.Array
     The three kernel matrices k(x_i, u_l), k(y_i, v_l), k(v_l, v_l') do not depend on the fold, so they are
     computed once per width vector here (``_fold_scores`` builds them per fold); each fold reweights them, and its
     held-out score reads the rows of its own samples. The same operations in another order: equal to
-    ``_fold_scores`` to float rounding (tests/test_per_dim.py).
+    ``_fold_scores`` to float rounding (tests/test_lscde.py).
     """
     st = d.static
     x, y = d.x, d.y
