@@ -56,27 +56,25 @@ def lscde_flops(n: int, b: int, dx: int, dy: int, n_sigma: int, n_folds: int, n_
     return n_sigma * n_folds * per_fold + refit
 
 
-def width_scores_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda: int) -> float:
-    """One ``lscde.width_scores`` call: the CV score of one width vector at n_lambda lambdas.
-
-    The three kernel matrices once (as in ``lscde_flops``); per fold H and h on the training rows
-    (2 n_train b^2 + 2 b^2 + 2 n_train b); per (fold, lambda) one Cholesky factorisation and its two triangular
-    solves (b^3 / 3 + 2 b^2) and the held-out score (6 n_test b).
-    """
+def width_cv_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda: int) -> float:
+    """The CV score of one width vector at n_lambda lambdas (``lscde._fold_scores``, as one sigma of the shared CV
+    in ``lscde_flops`` without the refit): per fold the kernels, H and h, and the cheaper exact solve for the
+    lambdas: one (4/3) b^3 tridiagonal reduction serving them all, or a Cholesky factorisation per lambda
+    (b^3 / 3 + 2 b^2 each), which is cheaper below four lambdas; per lambda the held-out score (6 n_test b)."""
     n_test = n / n_folds
     n_train = n - n_test
     kernels = n * b * (3 * dx + 2) + n * b * (3 * dy + 2) + b * b * (3 * dy + 2)
-    per_fold = 2 * n_train * b * b + 2 * b * b + 2 * n_train * b
-    per_fold += n_lambda * (b**3 / 3 + 2 * b * b + 6 * n_test * b)
-    return kernels + n_folds * per_fold
+    solves = min((4 / 3) * b**3 + n_lambda * 4 * b * b, n_lambda * (b**3 / 3 + 2 * b * b))
+    per_fold = kernels + 2 * n_train * b * b + 2 * b * b + 2 * n_train * b + solves + n_lambda * 6 * n_test * b
+    return n_folds * per_fold
 
 
 def per_dim_flops(n: int, b: int, dx: int, dy: int, n_folds: int, n_lambda: int, coordinate_steps: int) -> float:
     """The per-dimension search after the shared CV (``lscde.refine_per_dim``): one candidate width vector at one
     lambda per coordinate visit it made, the final pass over the lambda grid, and the refit (b^3 / 3 + the
     kernels and H on all n samples)."""
-    step = width_scores_flops(n, b, dx, dy, n_folds, 1)
-    final = width_scores_flops(n, b, dx, dy, n_folds, n_lambda)
+    step = width_cv_flops(n, b, dx, dy, n_folds, 1)
+    final = width_cv_flops(n, b, dx, dy, n_folds, n_lambda)
     kernels = n * b * (3 * dx + 2) + n * b * (3 * dy + 2) + b * b * (3 * dy + 2)
     refit = kernels + 2 * n * b * b + 2 * b * b + 2 * n * b + b**3 / 3 + 2 * b * b
     return coordinate_steps * step + final + refit

@@ -569,20 +569,6 @@ def test_lscde__per_dim_search_matches_reference(x64):
     assert np.argmax(np.asarray(model.sigma)[:DX] / spread[:DX]) == 2
 
 
-@pytest.mark.parametrize("score,mask,fold_size", [("nll", False, 8), ("nll", True, None), ("squared", False, 8),
-                                                  ("squared", True, None)])
-def test_lscde__width_scores_equal_fold_scores(x64, score, mask, fold_size):
-    """The search's scorer (kernels built once per width vector) gives the grid's held-out scores (built per
-    fold) at per-dimension widths, for both scores, with and without held-out centres masked or fold sizes."""
-    x, y, ci = _data(seed=21, noise=0.1)
-    d = lscde._CVData(jnp.asarray(x), jnp.asarray(y), jnp.ones(N), jnp.arange(N) % 5, jnp.asarray(ci), jnp.ones(B),
-                      lscde.LSCDEStatic(5, fold_size=fold_size, score=score, mask_heldout_centres=mask))
-    widths = np.array([0.4, 1.3, 0.2, 2.5, 0.7])[: DX + DY]
-    fast = lscde.width_scores(d, widths, LAMBDA_GRID)
-    grid = lscde._grid_scores(d, widths[None], LAMBDA_GRID)[0]
-    np.testing.assert_allclose(fast, grid, rtol=1e-10, atol=1e-12)
-
-
 def test_lscde__per_dim_float32_jit_matches_eager():
     """Every candidate row of the per-dimension grid under jit + vmap equals eager evaluation (XLA:CPU once
     miscompiled the literal per-dimension sum; the kernels use scaled coordinates instead)."""
@@ -595,9 +581,6 @@ def test_lscde__per_dim_float32_jit_matches_eager():
     jitted = jax.jit(lambda c: lscde._grid_scores(d, c, lg))(cand)
     eager = lscde._grid_scores(d, jnp.asarray(cand), lg)
     np.testing.assert_allclose(jitted, eager, rtol=1e-5)
-    # The search's own scorer, vmapped over candidates as its steps are.
-    fast = jax.jit(jax.vmap(lambda c: lscde.width_scores(d, c, lg)))(cand)
-    np.testing.assert_allclose(fast, eager, rtol=1e-5)
 
 
 def test_lscde__padded_per_dim_search_equals_unpadded(x64):

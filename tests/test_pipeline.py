@@ -91,7 +91,6 @@ def test_defaults__one_set_shared_by_config_api_and_core():
     assert jaxal.DEFAULT_SIGMA_GRID == config.LSCDEConfig().sigma_grid == defaults.SIGMA_GRID
     assert jaxal.DEFAULT_LAMBDA_GRID == config.LSCDEConfig().lambda_grid == defaults.LAMBDA_GRID
     assert config.LSCDEConfig().per_dim_scale_range == defaults.PER_DIM_SCALE_RANGE
-    assert lscde.OFF_SPREADS == defaults.OFF_SPREADS
     assert config.METHODS is pipeline.METHODS is defaults.METHODS
     assert config.ExperimentSettings().methods == defaults.DEFAULT_METHODS
     assert config.EXPECTATIONS is mapping.EXPECTATIONS and config.FEATURE_KINDS is features.KINDS

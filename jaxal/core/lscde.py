@@ -421,62 +421,10 @@ def _widths(sigma0: jax.Array, scales: jax.Array) -> jax.Array:
     return jnp.clip(sigma0 * scales, *WIDTH_RANGE)
 
 
-def width_scores(d: _CVData, widths: jax.Array, lambdas: jax.Array) -> jax.Array:
-    """The cross-validation score (mean over the folds of the held-out score) of per-dimension widths ``widths``
-    [dx + dy] at each lambda of ``lambdas`` [n_lambda] -> [n_lambda]: ``_fold_scores``' numbers (eq. 9-11 per fold,
-    then the held-out -log p(y|x) or eq. 16), built so that a search can afford many of them.
-
-    The three kernel matrices k(x_i, u_l), k(y_i, v_l), k(v_l, v_l') do not depend on the fold, so they are
-    computed once per width vector here (``_fold_scores`` builds them per fold); each fold reweights them, and its
-    held-out score reads the rows of its own samples. The same operations in another order: equal to
-    ``_fold_scores`` to float rounding (tests/test_lscde.py).
-    """
-    st = d.static
-    x, y = d.x, d.y
-    u, v = x[d.centre_idx], y[d.centre_idx]
-    sx, sy = split_widths(widths, x.shape[-1])
-    log_kx, log_ky = _log_kernel(x, u, sx, 2.0), _log_kernel(y, v, sy, 2.0)  # [n, b]
-    kx, ky = jnp.exp(log_kx), jnp.exp(log_ky)
-    kvv = jnp.exp(_log_kernel(v, v, sy, 4.0))
-    norm = jnp.prod(jnp.sqrt(jnp.pi) * sy)
-    log_z0 = _log_gauss_norm(sy, y.shape[-1], jnp.sqrt(2.0 * jnp.pi))
-
-    def per_fold(fold):
-        in_fold = d.fold_ids == fold
-        train_w, test_w = d.sample_weight * (~in_fold), d.sample_weight * in_fold
-        kmask = d.kernel_mask
-        if st.mask_heldout_centres:
-            kmask = kmask * (~in_fold[d.centre_idx])
-        kxm = kx * kmask
-        weighted = kxm * train_w[:, None]
-        wsum = jnp.maximum(jnp.sum(train_w), 1.0)
-        H = norm * kvv * (weighted.T @ kxm) / wsum
-        h = jnp.sum(weighted * ky, axis=0) / wsum
-        Hm = _masked_system(H, kmask)
-        if st.fold_size is None:
-            idx, w_te = jnp.arange(x.shape[0]), test_w
-        else:
-            idx = jnp.nonzero(in_fold, size=st.fold_size, fill_value=0)[0]
-            w_te = jnp.where(jnp.arange(st.fold_size) < jnp.sum(in_fold), test_w[idx], 0.0)
-        te_sum = jnp.maximum(jnp.sum(w_te), 1.0)
-        lkx, lky, kx_te = log_kx[idx], log_ky[idx], kxm[idx]
-
-        def per_lambda(lam):
-            alpha = _alpha_from_system(Hm, h, lam, kmask)
-            if st.score == "nll":
-                log_a = jnp.where(alpha > 0, jnp.log(jnp.where(alpha > 0, alpha, 1.0)), -jnp.inf)
-                log_num = jax.nn.logsumexp(log_a + lkx + lky, axis=1)
-                log_z = log_z0 + jax.nn.logsumexp(log_a + lkx, axis=1)
-                logp = jnp.where(jnp.isfinite(log_z), log_num - log_z, -jnp.inf)
-                return -jnp.sum(w_te * jnp.maximum(logp, jnp.log(DENSITY_FLOOR))) / te_sum
-            w_kx = kx_te * w_te[:, None]
-            H_te = norm * kvv * (w_kx.T @ kx_te) / te_sum
-            h_te = jnp.sum(w_kx * ky[idx], axis=0) / te_sum
-            return 0.5 * alpha @ H_te @ alpha - h_te @ alpha
-
-        return jax.vmap(per_lambda)(lambdas)
-
-    return jnp.mean(jax.vmap(per_fold)(jnp.arange(st.n_folds)), axis=0)
+def _cv_scores(d: _CVData, widths: jax.Array, lambdas: jax.Array) -> jax.Array:
+    """The cross-validation score of one width vector ``widths`` [dx + dy] at each lambda of ``lambdas``
+    [n_lambda]: the mean over the folds of ``_fold_scores``, the shared CV's own scorer -> [n_lambda]."""
+    return jnp.mean(_fold_scores(d, widths, lambdas), axis=0)
 
 
 def weighted_moments(a: jax.Array, weight: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -498,20 +446,20 @@ def refine_per_dim(
     """Per-dimension widths sigma_d = s_d sigma* and lambda by a compass search on the cross-validation score.
 
     Beyond eq. 5 (which has one sigma). The objective is the shared CV's: the mean over the same folds of the same
-    held-out score (``cross_validate``), here a function of theta = (log s_1 .. log s_{dx+dy}, log lambda). From
-    the shared optimum (s = 1, lambda*), ``static.per_dim_passes`` passes visit the dx + dy + 1 coordinates of
-    theta in turn, and each visit scores one point (``width_scores``): theta + d_c h_c e_c, a step h_c along the
-    coordinate's current direction d_c (at first +1: wider, a larger lambda; the other one where a bound leaves
-    no room). The point replaces theta only if it lowers the best score so far by at least
-    ``PER_DIM_MIN_DECREASE`` x max(1, |best|) (so that on a flat score rounding does not decide); then h_c
-    doubles (a move that worked is tried further next time). Otherwise d_c reverses, and after two failures in a
-    row (both directions) h_c halves (the optimum along c is closer than h_c). Every h_c starts at
-    ``per_dim_step`` decades; a coordinate whose step fell below ``per_dim_tol`` decades is not tried again, and
-    the search ends when none is left. The scales stay within ``per_dim_scale_range`` (and the widths within
-    ``WIDTH_RANGE``), lambda within ``lambda_grid``'s range. A last pass scores the whole lambda grid at the
-    chosen widths (a grid value is taken where it scores lower by the same margin). So the result is never
-    worse in CV than the shared optimum, and a step costs one width vector at one lambda (the coordinate grid
-    this replaces: seven width vectors at nine lambdas).
+    held-out score (``cross_validate``), here a function of theta = (log s_1 .. log s_{dx+dy}, log lambda). From the
+    shared optimum (s = 1, lambda*), ``static.per_dim_passes`` passes visit the dx + dy + 1 coordinates of theta in
+    turn, and each visit scores one point with the shared CV's own scorer (``_fold_scores``): theta + d_c h_c e_c, a
+    step h_c along the coordinate's current direction d_c (at first +1: wider, a larger lambda; the other one where
+    a bound leaves no room). The point replaces theta only if it lowers the best score so far by at least
+    ``PER_DIM_MIN_DECREASE`` x max(1, |best|) (so that on a flat score rounding does not decide); then h_c doubles
+    (a move that worked is tried further next time). Otherwise d_c reverses, and after two failures in a row (both
+    directions) h_c halves (the optimum along c is closer than h_c). Every h_c starts at ``per_dim_step`` decades; a
+    coordinate whose step fell below ``per_dim_tol`` decades is not tried again, and the search ends when none is
+    left. The scales stay within ``per_dim_scale_range`` (and the widths within ``WIDTH_RANGE``), lambda within
+    ``lambda_grid``'s range. A last pass scores the whole lambda grid at the chosen widths (a grid value is taken
+    where it scores lower by the same margin). So the result is never worse in CV than the shared optimum, and a
+    step costs one width vector at one lambda (the coordinate grid this replaces: seven width vectors at nine
+    lambdas).
 
     A dimension whose width ends at least ``OFF_SPREADS`` times the data's standard deviation on it is reported
     ``off``: its kernel factor is nearly constant over the data, so it hardly affects eq. 5 and eq. 7.
@@ -544,7 +492,7 @@ def refine_per_dim(
     tol = static.per_dim_tol * ln10
 
     def cv_score(theta):
-        score = width_scores(d, _widths(sigma0, jnp.exp(theta[:n_dims])), jnp.exp(theta[n_dims:]))[0]
+        score = _cv_scores(d, _widths(sigma0, jnp.exp(theta[:n_dims])), jnp.exp(theta[n_dims:]))[0]
         return jnp.where(jnp.isfinite(score), score, jnp.inf)  # a non-finite score never wins a comparison
 
     def cond(carry):
@@ -577,7 +525,7 @@ def refine_per_dim(
     steps, theta, _, _, _, best = jax.lax.while_loop(cond, body, start)
     scales = jnp.exp(theta[:n_dims])
     widths = _widths(sigma0, scales)
-    grid = width_scores(d, widths, lambda_grid)  # [n_lambda]
+    grid = _cv_scores(d, widths, lambda_grid)  # [n_lambda]
     j = jnp.argmin(grid)
     # exp(log lambda*) need not round back to lambda*: the start's lambda is kept exactly where no step beat it.
     lam_steps = jnp.where(best < shared_score, jnp.exp(theta[n_dims]), lambda_grid[cv.lambda_index])
